@@ -1,0 +1,104 @@
+cmake_minimum_required(VERSION 3.22)
+
+# The version has one source: include/dse/version.hpp.
+file(STRINGS "${CMAKE_CURRENT_SOURCE_DIR}/include/dse/version.hpp" _dse_version_lines
+     REGEX "^#define DSE_VERSION_(MAJOR|MINOR|PATCH) [0-9]+$")
+foreach(_part MAJOR MINOR PATCH)
+  string(REGEX REPLACE ".*#define DSE_VERSION_${_part} ([0-9]+).*" "\\1" DSE_VERSION_${_part}
+                       "${_dse_version_lines}")
+endforeach()
+
+project(dse
+  VERSION ${DSE_VERSION_MAJOR}.${DSE_VERSION_MINOR}.${DSE_VERSION_PATCH}
+  DESCRIPTION "Diffusion Score Equilibrium: composing diffusion policies for few-shot movement learning"
+  LANGUAGES CXX)
+
+if(NOT DEFINED PROJECT_IS_TOP_LEVEL)
+  string(COMPARE EQUAL "${CMAKE_SOURCE_DIR}" "${PROJECT_SOURCE_DIR}" PROJECT_IS_TOP_LEVEL)
+endif()
+
+option(DSE_BUILD_TESTS "Build dse's tests" ${PROJECT_IS_TOP_LEVEL})
+option(DSE_BUILD_EXAMPLES "Build dse's examples" ${PROJECT_IS_TOP_LEVEL})
+option(DSE_BUILD_BENCHMARKS "Build dse's benchmarks" ${PROJECT_IS_TOP_LEVEL})
+option(DSE_INSTALL "Generate dse's install rules" ${PROJECT_IS_TOP_LEVEL})
+option(DSE_LONG_TESTS "Also register the long-running tests (minutes each)" OFF)
+
+if(PROJECT_IS_TOP_LEVEL)
+  set(CMAKE_CXX_EXTENSIONS OFF)
+  if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+    set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+  endif()
+endif()
+
+include(GNUInstallDirs)
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(dseDependencies)
+
+# ---- Targets, split along dependency lines --------------------------------------------------
+# dse::core   the diffusion core, kinematics, MMD, models, training, data (Eigen only)
+# dse::ceres  + the simplex manifold, the MMD-FK cost and the weight search (Ceres)
+# dse::urdf   + kinematic chains from URDF (urdfdom)
+# dse::dse    everything
+
+add_library(dse_core INTERFACE)
+add_library(dse::core ALIAS dse_core)
+set_target_properties(dse_core PROPERTIES EXPORT_NAME core)
+target_compile_features(dse_core INTERFACE cxx_std_20)
+target_include_directories(dse_core INTERFACE
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(dse_core INTERFACE Eigen3::Eigen Threads::Threads)
+# Where the bundled robot models live; the installed package sets its own path (dseConfig.cmake).
+target_compile_definitions(dse_core INTERFACE
+  $<BUILD_INTERFACE:DSE_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data">)
+
+add_library(dse_ceres INTERFACE)
+add_library(dse::ceres ALIAS dse_ceres)
+set_target_properties(dse_ceres PROPERTIES EXPORT_NAME ceres)
+target_link_libraries(dse_ceres INTERFACE dse_core Ceres::ceres)
+
+add_library(dse_urdf INTERFACE)
+add_library(dse::urdf ALIAS dse_urdf)
+set_target_properties(dse_urdf PROPERTIES EXPORT_NAME urdf)
+target_link_libraries(dse_urdf INTERFACE dse_core urdfdom::urdfdom_model console_bridge::console_bridge)
+
+add_library(dse INTERFACE)
+add_library(dse::dse ALIAS dse)
+set_target_properties(dse PROPERTIES EXPORT_NAME dse)
+target_link_libraries(dse INTERFACE dse_core dse_ceres dse_urdf)
+
+# ---- Install and export ----------------------------------------------------------------------
+if(DSE_INSTALL)
+  include(CMakePackageConfigHelpers)
+  set(DSE_CMAKE_INSTALL_DIR "${CMAKE_INSTALL_DATADIR}/dse/cmake")
+  set(DSE_DATA_INSTALL_DIR "${CMAKE_INSTALL_DATADIR}/dse")
+
+  install(DIRECTORY include/dse DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(DIRECTORY data/ DESTINATION ${DSE_DATA_INSTALL_DIR})
+  install(TARGETS dse_core dse_ceres dse_urdf dse EXPORT dseTargets)
+  install(EXPORT dseTargets NAMESPACE dse:: DESTINATION ${DSE_CMAKE_INSTALL_DIR})
+
+  configure_package_config_file(cmake/dseConfig.cmake.in
+    "${CMAKE_CURRENT_BINARY_DIR}/dseConfig.cmake"
+    INSTALL_DESTINATION ${DSE_CMAKE_INSTALL_DIR}
+    PATH_VARS DSE_DATA_INSTALL_DIR)
+  write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/dseConfigVersion.cmake"
+    COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+  install(FILES
+    "${CMAKE_CURRENT_BINARY_DIR}/dseConfig.cmake"
+    "${CMAKE_CURRENT_BINARY_DIR}/dseConfigVersion.cmake"
+    cmake/dseDependencies.cmake
+    DESTINATION ${DSE_CMAKE_INSTALL_DIR})
+endif()
+
+# ---- Tests, examples, benchmarks -------------------------------------------------------------
+if(DSE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(DSE_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+if(DSE_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()

@@ -1,0 +1,28 @@
+#pragma once
+// The batch layout every dse algorithm shares.
+//
+// A batch is a row-major matrix with one sample per row. A trajectory of `horizon` waypoints of a
+// `dof`-joint robot is one row of horizon * dof entries, waypoint-major: entry (k * dof + j) is joint
+// j at waypoint k. This is exactly NumPy's C order for an array shaped (count, horizon, dof), so a
+// batch maps to and from .npy files without a copy.
+
+#include <Eigen/Core>
+
+namespace dse {
+
+using Index = Eigen::Index;
+inline constexpr int Dynamic = Eigen::Dynamic;
+
+template <class Scalar>
+using Batch = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+template <class Scalar>
+using BatchRef = Eigen::Ref<Batch<Scalar>>;
+
+template <class Scalar>
+using ConstBatchRef = Eigen::Ref<const Batch<Scalar>>;
+
+template <class Scalar>
+using Vector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
+
+}  // namespace dse

@@ -1,0 +1,7 @@
+#pragma once
+// The whole public API of dse. Prefer the component headers to keep compile times down:
+//   dse/core.hpp        diffusion core, kinematics, MMD, models, data (Eigen only; link dse::core)
+//   dse/urdf.hpp        kinematic chains from URDF (link dse::urdf)
+//   dse/ceres.hpp       simplex manifold, MMD-FK cost, weight search (link dse::ceres)
+
+#include "dse/core.hpp"

@@ -1,0 +1,162 @@
+#pragma once
+// A small persistent thread pool for dse's batched hot paths.
+//
+// `parallelFor(n, task)` runs task(i, worker) for every i in [0, n) and returns when all are done;
+// the calling thread takes part, so a pool of one thread runs everything inline. Work is split by
+// the caller into index ranges whose boundaries depend only on the problem size, never on the
+// number of threads, so results are bit-identical for any thread count. `worker` in
+// [0, numThreads()) identifies the executing thread, for per-thread scratch.
+//
+// The first exception thrown by a task is rethrown in the caller after all tasks have stopped.
+// Nested calls from inside a task run inline (no oversubscription, no deadlock).
+//
+// The default pool has DSE_NUM_THREADS threads if that environment variable is a positive integer,
+// otherwise std::thread::hardware_concurrency().
+
+#include <atomic>
+#include <condition_variable>
+#include <cstdlib>
+#include <exception>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "dse/batch.hpp"
+#include "dse/error.hpp"
+
+namespace dse {
+
+class ThreadPool {
+ public:
+  explicit ThreadPool(int num_threads) {
+    if (num_threads < 1)
+      throw InvalidArgument(detail::message("ThreadPool: num_threads must be >= 1, got ", num_threads));
+    workers_.reserve(static_cast<std::size_t>(num_threads - 1));
+    for (int w = 1; w < num_threads; ++w) workers_.emplace_back([this, w] { workerLoop(w); });
+  }
+
+  ThreadPool(const ThreadPool&) = delete;
+  ThreadPool& operator=(const ThreadPool&) = delete;
+
+  ~ThreadPool() {
+    {
+      std::lock_guard lock(mutex_);
+      stopping_ = true;
+    }
+    wake_.notify_all();
+    for (auto& t : workers_) t.join();
+  }
+
+  [[nodiscard]] int numThreads() const { return static_cast<int>(workers_.size()) + 1; }
+
+  template <class Task>
+  void parallelFor(Index n, Task&& task) {
+    if (n <= 0) return;
+    if (workers_.empty() || n == 1 || inside_task_) {
+      for (Index i = 0; i < n; ++i) task(i, currentWorker());
+      return;
+    }
+    std::lock_guard run_lock(run_mutex_);  // one parallelFor at a time per pool
+    std::function<void(Index, int)> body = std::ref(task);
+    {
+      std::lock_guard lock(mutex_);
+      body_ = &body;
+      size_ = n;
+      next_.store(0);
+      pending_ = static_cast<int>(workers_.size());
+      error_ = nullptr;
+      ++generation_;
+    }
+    wake_.notify_all();
+    drain(0);
+    std::unique_lock lock(mutex_);
+    done_.wait(lock, [this] { return pending_ == 0; });
+    body_ = nullptr;
+    if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  }
+
+ private:
+  static int& currentWorkerSlot() {
+    thread_local int worker = 0;
+    return worker;
+  }
+  static int currentWorker() { return currentWorkerSlot(); }
+
+  void drain(int worker) {
+    inside_task_ = true;
+    currentWorkerSlot() = worker;
+    for (;;) {
+      const Index i = next_.fetch_add(1);
+      if (i >= size_) break;
+      try {
+        (*body_)(i, worker);
+      } catch (...) {
+        std::lock_guard lock(mutex_);
+        if (!error_) error_ = std::current_exception();
+        next_.store(size_);  // stop handing out work
+      }
+    }
+    inside_task_ = false;
+  }
+
+  void workerLoop(int worker) {
+    std::uint64_t seen = 0;
+    for (;;) {
+      {
+        std::unique_lock lock(mutex_);
+        wake_.wait(lock, [&] { return stopping_ || generation_ != seen; });
+        if (stopping_) return;
+        seen = generation_;
+      }
+      drain(worker);
+      {
+        std::lock_guard lock(mutex_);
+        if (--pending_ == 0) done_.notify_one();
+      }
+    }
+  }
+
+  static inline thread_local bool inside_task_ = false;
+
+  std::vector<std::thread> workers_;
+  std::mutex run_mutex_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  std::condition_variable done_;
+  std::function<void(Index, int)>* body_ = nullptr;
+  Index size_ = 0;
+  std::atomic<Index> next_{0};
+  int pending_ = 0;
+  std::uint64_t generation_ = 0;
+  bool stopping_ = false;
+  std::exception_ptr error_;
+};
+
+namespace detail {
+inline int defaultThreadCount() {
+  if (const char* env = std::getenv("DSE_NUM_THREADS")) {
+    char* end = nullptr;
+    const long n = std::strtol(env, &end, 10);
+    if (end != env && *end == '\0' && n > 0 && n <= 1024) return static_cast<int>(n);
+  }
+  const unsigned hw = std::thread::hardware_concurrency();
+  return hw == 0 ? 1 : static_cast<int>(hw);
+}
+inline std::unique_ptr<ThreadPool>& defaultPoolSlot() {
+  static std::unique_ptr<ThreadPool> pool = std::make_unique<ThreadPool>(defaultThreadCount());
+  return pool;
+}
+}  // namespace detail
+
+// The process-wide pool used by dse when no pool is passed explicitly.
+inline ThreadPool& defaultThreadPool() { return *detail::defaultPoolSlot(); }
+
+// Replaces the default pool with one of `num_threads` threads. Not thread-safe: call it while no
+// dse computation is running (at start-up, or between runs in a test).
+inline void setNumThreads(int num_threads) {
+  detail::defaultPoolSlot() = std::make_unique<ThreadPool>(num_threads);
+}
+
+}  // namespace dse

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The main job: installs what is missing, builds, and runs the few-shot reproduction on the
+# bundled Franka Research 3 model (examples/few_shot). Arguments are passed to the example.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+scripts/build.sh
+exec build/release/examples/main_job "$@"

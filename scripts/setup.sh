@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Installs the Debian packages dse needs, only those missing: quick when all are there.
+# Runs apt-get as root, or through sudo when not root.
+set -euo pipefail
+
+packages=(
+  g++ cmake make pkg-config
+  libeigen3-dev libceres-dev liburdfdom-dev libconsole-bridge-dev libtinyxml-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  liborocos-kdl-dev libkdl-parser-dev   # test-only: the independent forward-kinematics oracle
+  libcli11-dev                          # the command-line tools' argument parser
+  gnuplot-nox                           # the examples' plots
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#packages[@]} Debian packages present"
+  exit 0
+fi
+
+if [ "$(id -u)" -eq 0 ]; then sudo=(); else sudo=(sudo); fi
+echo "setup: installing ${missing[*]}"
+"${sudo[@]}" apt-get update -qq
+DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"

@@ -1,0 +1,53 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test binary per component: every *.cpp in tests/<component>/ belongs to it, so adding a test
+# file needs no CMake change. Each binary precompiles its heavy headers once.
+function(dse_add_test_suite name folder)
+  cmake_parse_arguments(ARG "" "" "LIBRARIES;PRECOMPILE" ${ARGN})
+  file(GLOB _sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp")
+  if(NOT _sources)
+    return()
+  endif()
+  add_executable(${name} ${_sources})
+  target_link_libraries(${name} PRIVATE ${ARG_LIBRARIES} GTest::gmock GTest::gtest_main)
+  target_include_directories(${name} PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
+  target_compile_options(${name} PRIVATE -Wall -Wextra -Wpedantic)
+  target_precompile_headers(${name} PRIVATE <gtest/gtest.h> <gmock/gmock.h> <Eigen/Dense> ${ARG_PRECOMPILE})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endfunction()
+
+dse_add_test_suite(dse_core_tests core LIBRARIES dse::core)
+dse_add_test_suite(dse_data_tests data LIBRARIES dse::core)
+dse_add_test_suite(dse_models_tests models LIBRARIES dse::core)
+
+# The forward-kinematics oracle: orocos KDL and its URDF parser (test-only). kdl_parser's own CMake
+# config drags in ROS' ament machinery, so its library is found directly.
+include(dseKdlOracle)
+if(TARGET dse_kdl_oracle)
+  dse_add_test_suite(dse_kinematics_tests kinematics LIBRARIES dse::urdf dse_kdl_oracle)
+else()
+  message(WARNING "orocos KDL / kdl_parser not found: the kinematics tests are not built "
+                  "(Debian: liborocos-kdl-dev libkdl-parser-dev)")
+endif()
+
+dse_add_test_suite(dse_ceres_tests ceres LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
+dse_add_test_suite(dse_pipeline_tests pipeline LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
+
+# The package as a user gets it: installed into a prefix and found with find_package, and the
+# same consumer through add_subdirectory.
+add_test(NAME consumer.installed_package
+  COMMAND ${CMAKE_COMMAND}
+    -DDSE_BINARY_DIR=${PROJECT_BINARY_DIR}
+    -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-installed
+    -DMODE=installed
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+add_test(NAME consumer.add_subdirectory
+  COMMAND ${CMAKE_COMMAND}
+    -DDSE_BINARY_DIR=${PROJECT_BINARY_DIR}
+    -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdirectory
+    -DMODE=subdirectory
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+set_tests_properties(consumer.installed_package consumer.add_subdirectory PROPERTIES TIMEOUT 600)
