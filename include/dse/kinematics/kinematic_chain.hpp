@@ -1,0 +1,41 @@
+#pragma once
+// The KinematicChain concept: a robot arm seen through the task-space positions of its control
+// points, which is all MMD-FK needs (paper Eq. 6) and what the IK and the datasets build on.
+//
+// A KinematicChain C with scalar type C::Scalar (float, double or ceres::Jet) provides
+//   c.dof()                 -> Index   number of joints n
+//   c.numControlPoints()    -> Index   number of control points M
+//   c.controlPointWeights() -> Eigen vector of M non-negative weights (the paper's 1/M each by
+//                                      default; re-weight to stress the end-effector)
+//   c.lowerLimits(), c.upperLimits() -> Eigen vectors of n joint limits
+//   c.makeData()            -> C::Data scratch for one thread
+//   c.controlPointPositions(data, q, points)
+//        q: n-vector of joint positions; points: 3 x M, column m = position of control point m in
+//        the base frame.
+// The chain is immutable and shared; C::Data holds all per-call scratch, so several threads may
+// evaluate one chain at once, each with its own Data (Pinocchio's Model/Data split).
+
+#include <concepts>
+
+#include <Eigen/Core>
+
+#include "dse/batch.hpp"
+
+namespace dse {
+
+template <class C>
+concept KinematicChain = requires(const C& c, typename C::Data& data,
+                                  const Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, 1>& q,
+                                  Eigen::Matrix<typename C::Scalar, 3, Eigen::Dynamic>& points) {
+  typename C::Scalar;
+  typename C::Data;
+  { c.dof() } -> std::convertible_to<Index>;
+  { c.numControlPoints() } -> std::convertible_to<Index>;
+  { c.controlPointWeights() };
+  { c.lowerLimits() };
+  { c.upperLimits() };
+  { c.makeData() } -> std::same_as<typename C::Data>;
+  c.controlPointPositions(data, q, points);
+};
+
+}  // namespace dse
