@@ -25,7 +25,8 @@ dse_add_test_suite(dse_models_tests models LIBRARIES dse::core)
 # config drags in ROS' ament machinery, so its library is found directly.
 include(dseKdlOracle)
 if(TARGET dse_kdl_oracle)
-  dse_add_test_suite(dse_kinematics_tests kinematics LIBRARIES dse::urdf dse_kdl_oracle)
+  # Ceres only for ceres::Jet: the chains are checked against autodiff.
+  dse_add_test_suite(dse_kinematics_tests kinematics LIBRARIES dse::urdf Ceres::ceres dse_kdl_oracle)
 else()
   message(WARNING "orocos KDL / kdl_parser not found: the kinematics tests are not built "
                   "(Debian: liborocos-kdl-dev libkdl-parser-dev)")
