@@ -1,0 +1,256 @@
+#pragma once
+// Trajectory CSV: one row per waypoint, trajectories one after another.
+//
+//   trajectory,waypoint,q1,q2,...,qn        <- header: the joint names, or q1..qn when unnamed
+//   0,0,0.1,-0.25,...                        <- trajectory 0, waypoint 0, joint positions
+//   0,1,...
+//   ...
+//   0,H-1,...
+//   1,0,...                                  <- trajectory 1 starts at waypoint 0
+//
+// Trajectories are numbered 0, 1, 2, ... in order and each has waypoints 0..H-1 in order, with one
+// horizon H for all. Every line ends in '\n' (a trailing '\r' is accepted, as is a UTF-8 byte-order
+// mark); fields are separated by ',' with no quoting and no spaces. Numbers are written as the
+// shortest decimal that reads back to the same double (std::to_chars), so a float64 round trip is
+// exact bit for bit; they are read with std::from_chars. Reading fails with a dse::ParseError
+// naming the source, line and column for a wrong header, a wrong field count, an empty line, a
+// field that is not a number, NaN or Inf, indices out of order, trajectories of different
+// horizons, and a truncated file (a last line without '\n', or a trajectory cut short).
+//
+// Functions are reentrant.
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <string>
+#include <string_view>
+#include <system_error>
+#include <unordered_set>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "dse/batch.hpp"
+#include "dse/error.hpp"
+#include "dse/io/atomic_file.hpp"
+#include "dse/io/read_file.hpp"
+
+namespace dse {
+
+struct TrajectoryCsv {
+  Batch<double> trajectories;            // count x (horizon * dof), waypoint-major rows (dse/batch.hpp)
+  Index horizon = 0;                     // waypoints per trajectory
+  std::vector<std::string> joint_names;  // dof names from the header; empty when it reads q1..qn
+
+  [[nodiscard]] Index count() const { return trajectories.rows(); }
+  [[nodiscard]] Index dof() const { return horizon == 0 ? 0 : trajectories.cols() / horizon; }
+};
+
+namespace detail {
+
+// Why `name` cannot be a CSV joint-name column, or nullptr if it can.
+[[nodiscard]] inline const char* csvNameProblem(std::string_view name) {
+  if (name.empty()) return "is empty";
+  for (const char c : name)
+    if (c == ',' || c == '"' || static_cast<unsigned char>(c) < 0x20 || c == 0x7F)
+      return "holds a comma, a quote or a control character";
+  return nullptr;
+}
+
+[[nodiscard]] inline std::string defaultJointName(Index j) { return "q" + std::to_string(j + 1); }
+
+// The next field of `line` from `pos`: [pos, next ',' or end).
+[[nodiscard]] inline std::string_view nextCsvField(std::string_view line, std::size_t& pos) {
+  const std::size_t end = std::min(line.find(',', pos), line.size());
+  const std::string_view field = line.substr(pos, end - pos);
+  pos = end + 1;
+  return field;
+}
+
+[[nodiscard]] inline std::size_t csvFieldCount(std::string_view line) {
+  return static_cast<std::size_t>(std::count(line.begin(), line.end(), ',')) + 1;
+}
+
+}  // namespace detail
+
+// Parses trajectory CSV text; `source` names it in messages (usually the path).
+[[nodiscard]] inline TrajectoryCsv parseTrajectoryCsv(std::string_view text, std::string_view source = "<memory>") {
+  const auto fail = [&](std::size_t line, const auto&... what) {
+    throw ParseError(detail::message(source, ": line ", line, ": ", what...));
+  };
+  if (text.substr(0, 3) == "\xEF\xBB\xBF") text.remove_prefix(3);
+  if (text.empty()) fail(1, "the file is empty, expected the header 'trajectory,waypoint,q1,...'");
+  if (text.back() != '\n') {
+    fail(static_cast<std::size_t>(std::count(text.begin(), text.end(), '\n')) + 1,
+         "truncated: the last line does not end with a newline");
+  }
+
+  std::size_t line_number = 0, pos = 0;
+  const auto nextLine = [&] {
+    const std::size_t end = text.find('\n', pos);
+    std::string_view line = text.substr(pos, end - pos);
+    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    pos = end + 1;
+    ++line_number;
+    return line;
+  };
+
+  // Header.
+  const std::string_view header = nextLine();
+  std::size_t at = 0;
+  if (detail::nextCsvField(header, at) != "trajectory" || at > header.size() ||
+      detail::nextCsvField(header, at) != "waypoint" || at > header.size())
+    fail(1, "the header must start with 'trajectory,waypoint,' and name the joints; got '", header, "'");
+  TrajectoryCsv table;
+  std::unordered_set<std::string_view> seen;
+  bool default_names = true;
+  std::vector<std::string> names;
+  while (at <= header.size()) {
+    const std::string_view name = detail::nextCsvField(header, at);
+    const std::size_t column = names.size() + 3;
+    if (const char* problem = detail::csvNameProblem(name))
+      fail(1, "column ", column, ": joint name '", name, "' ", problem);
+    if (!seen.insert(name).second) fail(1, "column ", column, ": joint name '", name, "' appears twice");
+    default_names = default_names && name == detail::defaultJointName(static_cast<Index>(names.size()));
+    names.emplace_back(name);
+  }
+  const auto dof = static_cast<Index>(names.size());
+  if (!default_names) table.joint_names = std::move(names);
+  const std::size_t fields = static_cast<std::size_t>(dof) + 2;
+
+  // One row per remaining line, bounded by the bytes present.
+  const auto rows = static_cast<Index>(std::count(text.begin() + static_cast<std::ptrdiff_t>(pos), text.end(), '\n'));
+  if (rows == 0) fail(2, "no waypoints after the header");
+  Batch<double> values(rows, dof);
+  const auto columnName = [&](std::size_t column) {
+    return column == 1 ? std::string("trajectory")
+           : column == 2 ? std::string("waypoint")
+           : table.joint_names.empty() ? detail::defaultJointName(static_cast<Index>(column) - 3)
+                                       : table.joint_names[column - 3];
+  };
+  const auto readIndex = [&](std::string_view field, std::size_t column) {
+    long long value = 0;
+    const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), value);
+    if (ec != std::errc() || end != field.data() + field.size() || value < 0)
+      fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is not a non-negative integer");
+    return static_cast<Index>(value);
+  };
+
+  Index horizon = 0, trajectory = 0, waypoint = -1;
+  for (Index r = 0; r < rows; ++r) {
+    const std::string_view line = nextLine();
+    if (line.empty()) fail(line_number, "empty line");
+    if (const std::size_t n = detail::csvFieldCount(line); n != fields)
+      fail(line_number, "expected ", fields, " fields (trajectory, waypoint and ", dof, " joints), got ", n);
+    at = 0;
+    const Index t = readIndex(detail::nextCsvField(line, at), 1);
+    const Index k = readIndex(detail::nextCsvField(line, at), 2);
+    if (r == 0) {
+      if (t != 0) fail(line_number, "column 1 (trajectory): the first row must be trajectory 0, got ", t);
+      if (k != 0) fail(line_number, "column 2 (waypoint): trajectory 0 must start at waypoint 0, got ", k);
+    } else if (t == trajectory) {
+      if (k != waypoint + 1)
+        fail(line_number, "column 2 (waypoint): waypoint ", k, " of trajectory ", t, " is out of order, expected ",
+             waypoint + 1);
+      if (horizon > 0 && k >= horizon)
+        fail(line_number, "column 2 (waypoint): trajectory ", t, " has more than the ", horizon,
+             " waypoints of trajectory 0; all trajectories need one horizon");
+    } else if (t == trajectory + 1) {
+      if (k != 0) fail(line_number, "column 2 (waypoint): trajectory ", t, " must start at waypoint 0, got ", k);
+      // The previous trajectory is complete; the first one fixes the horizon.
+      if (horizon == 0) horizon = waypoint + 1;
+      else if (waypoint + 1 != horizon)
+        fail(line_number, "trajectory ", trajectory, " ended after ", waypoint + 1, " waypoints, trajectory 0 has ",
+             horizon, "; all trajectories need one horizon");
+      trajectory = t;
+    } else {
+      fail(line_number, "column 1 (trajectory): trajectory ", t, " is out of order after trajectory ", trajectory,
+           ", expected ", trajectory, " or ", trajectory + 1);
+    }
+    waypoint = k;
+    for (Index j = 0; j < dof; ++j) {
+      const std::string_view field = detail::nextCsvField(line, at);
+      const auto column = static_cast<std::size_t>(j) + 3;
+      double x = 0.0;
+      const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), x);
+      if (ec == std::errc::result_out_of_range)
+        fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is out of the range of a double");
+      if (ec != std::errc() || end != field.data() + field.size() || field.empty())
+        fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is not a number");
+      if (!std::isfinite(x))
+        fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is not finite (NaN or Inf)");
+      values(r, j) = x;
+    }
+  }
+  if (horizon == 0) horizon = waypoint + 1;
+  else if (waypoint + 1 != horizon)
+    fail(line_number, "truncated: the last trajectory (", trajectory, ") has ", waypoint + 1, " of ", horizon, " waypoints");
+
+  table.horizon = horizon;
+  table.trajectories = Eigen::Map<const Batch<double>>(values.data(), trajectory + 1, horizon * dof);
+  return table;
+}
+
+// The CSV text of `trajectories` (count x (horizon * dof), waypoint-major). `joint_names` is empty
+// (the header reads q1..qn) or holds dof names without commas, quotes or control characters.
+// Throws DimensionMismatch for sizes that do not fit, InvalidArgument for a bad name, an empty
+// batch or a non-finite value (which could not be read back).
+[[nodiscard]] inline std::string formatTrajectoryCsv(ConstBatchRef<double> trajectories, Index horizon,
+                                                     const std::vector<std::string>& joint_names = {}) {
+  if (horizon < 1 || trajectories.cols() % horizon != 0 || trajectories.cols() == 0)
+    throw DimensionMismatch(detail::message("formatTrajectoryCsv: ", trajectories.cols(),
+                                            " columns do not split into ", horizon, " waypoints of >= 1 joint"));
+  if (trajectories.rows() == 0) throw InvalidArgument("formatTrajectoryCsv: no trajectories to write");
+  const Index dof = trajectories.cols() / horizon;
+  if (!joint_names.empty() && static_cast<Index>(joint_names.size()) != dof)
+    throw DimensionMismatch(detail::message("formatTrajectoryCsv: ", joint_names.size(), " joint names for ", dof, " joints"));
+  std::string out = "trajectory,waypoint";
+  std::unordered_set<std::string_view> seen;
+  for (Index j = 0; j < dof; ++j) {
+    const std::string name = joint_names.empty() ? detail::defaultJointName(j) : joint_names[static_cast<std::size_t>(j)];
+    if (const char* problem = detail::csvNameProblem(name))
+      throw InvalidArgument(detail::message("formatTrajectoryCsv: joint name '", name, "' ", problem));
+    if (!joint_names.empty() && !seen.insert(joint_names[static_cast<std::size_t>(j)]).second)
+      throw InvalidArgument(detail::message("formatTrajectoryCsv: joint name '", name, "' appears twice"));
+    out += ',' + name;
+  }
+  out += '\n';
+  out.reserve(out.size() + static_cast<std::size_t>(trajectories.size()) * 24);
+  char buffer[64];
+  const auto append = [&](auto value) {
+    const auto [end, ec] = std::to_chars(buffer, buffer + sizeof buffer, value);
+    out.append(buffer, end);
+  };
+  for (Index t = 0; t < trajectories.rows(); ++t)
+    for (Index k = 0; k < horizon; ++k) {
+      append(t);
+      out += ',';
+      append(k);
+      for (Index j = 0; j < dof; ++j) {
+        const double x = trajectories(t, k * dof + j);
+        if (!std::isfinite(x))
+          throw InvalidArgument(detail::message("formatTrajectoryCsv: trajectory ", t, " waypoint ", k, " joint ", j,
+                                                " is ", x, ", not finite"));
+        out += ',';
+        append(x);
+      }
+      out += '\n';
+    }
+  return out;
+}
+
+// Reads a trajectory CSV file: IoError if it cannot be read, ParseError (naming it) if malformed.
+[[nodiscard]] inline TrajectoryCsv readTrajectoryCsv(const std::filesystem::path& path) {
+  return parseTrajectoryCsv(readFile(path), path.string());
+}
+
+// Writes trajectory CSV atomically (dse/io/atomic_file.hpp); errors as formatTrajectoryCsv, and
+// IoError if the file cannot be written.
+inline void writeTrajectoryCsv(const std::filesystem::path& path, ConstBatchRef<double> trajectories, Index horizon,
+                               const std::vector<std::string>& joint_names = {}) {
+  writeFileAtomically(path, formatTrajectoryCsv(trajectories, horizon, joint_names));
+}
+
+}  // namespace dse
