@@ -1,0 +1,143 @@
+#pragma once
+// AnyScoreModel<Scalar>: a ScoreModel of any concrete type behind one runtime type, so that
+// policies of different architectures can live in one std::vector (DynamicComposition).
+//
+// It shares ownership of an immutable model: copies are cheap and refer to the same model. Its
+// Workspace erases the wrapped model's workspace; a default-constructed Workspace creates the
+// model's own on first use and reuses it afterwards (one allocation). A Workspace used with a
+// model whose workspace type differs re-creates it.
+//
+// AnyScoreModel always satisfies DifferentiableScoreModel; noiseVjp throws InvalidArgument when
+// the wrapped model has none (isDifferentiable() tells beforehand). numTrainSteps() forwards the
+// wrapped model's declaration (0 if it declares none).
+//
+// Thread-safety: const calls are safe from several threads with distinct Workspaces.
+
+#include <memory>
+#include <type_traits>
+#include <typeinfo>
+#include <utility>
+
+#include "dse/batch.hpp"
+#include "dse/diffusion/score_model.hpp"
+#include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/error.hpp"
+
+namespace dse {
+
+template <class Scalar_>
+class AnyScoreModel {
+ public:
+  using Scalar = Scalar_;
+
+  class Workspace {
+   public:
+    Workspace() = default;
+
+   private:
+    friend class AnyScoreModel;
+    struct Erased {
+      virtual ~Erased() = default;
+    };
+    template <class W>
+    struct Holder final : Erased {
+      W value;
+    };
+
+    // The wrapped model's workspace, created on first use.
+    template <class W>
+    W& get() {
+      if (auto* holder = dynamic_cast<Holder<W>*>(impl_.get())) return holder->value;
+      auto fresh = std::make_unique<Holder<W>>();
+      W& value = fresh->value;
+      impl_ = std::move(fresh);
+      return value;
+    }
+
+    std::unique_ptr<Erased> impl_;
+  };
+
+  // Wraps a copy (or the moved value) of `model`.
+  template <class M>
+    requires(!std::same_as<std::remove_cvref_t<M>, AnyScoreModel> && ScoreModel<std::remove_cvref_t<M>> &&
+             std::same_as<typename std::remove_cvref_t<M>::Scalar, Scalar>)
+  AnyScoreModel(M&& model)  // NOLINT(google-explicit-constructor): a model is an AnyScoreModel
+      : AnyScoreModel(std::make_shared<const std::remove_cvref_t<M>>(std::forward<M>(model))) {}
+
+  // Shares `model`. Throws InvalidArgument if it is null.
+  template <ScoreModel M>
+    requires std::same_as<typename M::Scalar, Scalar>
+  AnyScoreModel(std::shared_ptr<const M> model)  // NOLINT(google-explicit-constructor)
+      : self_(model ? std::make_shared<const Model<M>>(std::move(model)) : nullptr) {
+    if (!self_) throw InvalidArgument("AnyScoreModel: the model pointer is null");
+  }
+
+  template <ScoreModel M>
+    requires std::same_as<typename M::Scalar, Scalar>
+  AnyScoreModel(std::shared_ptr<M> model)  // NOLINT(google-explicit-constructor)
+      : AnyScoreModel(std::shared_ptr<const M>(std::move(model))) {}
+
+  [[nodiscard]] Index actionDim() const { return self_->actionDim(); }
+  [[nodiscard]] Index observationDim() const { return self_->observationDim(); }
+  [[nodiscard]] int numTrainSteps() const { return self_->numTrainSteps(); }
+  [[nodiscard]] bool isDifferentiable() const { return self_->isDifferentiable(); }
+
+  // The wrapped model if it is an M, else nullptr (like std::function::target).
+  template <class M>
+  [[nodiscard]] const M* target() const {
+    const auto* model = dynamic_cast<const Model<M>*>(self_.get());
+    return model ? model->model.get() : nullptr;
+  }
+
+  void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                    Workspace& ws) const {
+    self_->predictNoise(a_t, t, obs, eps, ws);
+  }
+
+  // Throws InvalidArgument if the wrapped model is not a DifferentiableScoreModel.
+  void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
+                BatchRef<Scalar> grad, Workspace& ws) const {
+    self_->noiseVjp(a_t, t, obs, cotangent, grad, ws);
+  }
+
+ private:
+  struct Concept {
+    virtual ~Concept() = default;
+    virtual Index actionDim() const = 0;
+    virtual Index observationDim() const = 0;
+    virtual int numTrainSteps() const = 0;
+    virtual bool isDifferentiable() const = 0;
+    virtual void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                              Workspace& ws) const = 0;
+    virtual void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                          ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const = 0;
+  };
+
+  template <class M>
+  struct Model final : Concept {
+    explicit Model(std::shared_ptr<const M> m) : model(std::move(m)) {}
+    Index actionDim() const override { return model->actionDim(); }
+    Index observationDim() const override { return model->observationDim(); }
+    int numTrainSteps() const override { return declaredTrainSteps(*model); }
+    bool isDifferentiable() const override { return DifferentiableScoreModel<M>; }
+    void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                      Workspace& ws) const override {
+      dse::predictNoise(*model, a_t, t, obs, eps, ws.template get<WorkspaceOf<M>>());
+    }
+    void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
+                  BatchRef<Scalar> grad, Workspace& ws) const override {
+      if constexpr (DifferentiableScoreModel<M>)
+        dse::noiseVjp(*model, a_t, t, obs, cotangent, grad, ws.template get<WorkspaceOf<M>>());
+      else
+        throw InvalidArgument(detail::message("AnyScoreModel::noiseVjp: the wrapped model (", typeid(M).name(),
+                                              ") has no noiseVjp"));
+    }
+    std::shared_ptr<const M> model;
+  };
+
+  std::shared_ptr<const Concept> self_;
+};
+
+static_assert(DifferentiableScoreModel<AnyScoreModel<double>>);
+
+}  // namespace dse

@@ -1,0 +1,316 @@
+#pragma once
+// Compositions of score models: the weighted sum of their noise predictions, itself a ScoreModel
+// (paper §4, "Diffusion Score Equilibrium"):
+//   eps_comp(a_t, t, obs) = sum_i w_i eps_i(a_t, t, obs),   w on the simplex.
+// The weights are finite, >= 0 and sum to 1 within 1e-12 (InvalidArgument naming the weights
+// otherwise). Members of weight 0 are not evaluated, and w = e_i reproduces member i bit for bit.
+// A composition is a DifferentiableScoreModel when its members are: VJP = sum_i w_i VJP_i.
+//
+//   Composition<M1, M2, ...>   a compile-time pack of heterogeneous member types, held by value
+//   DynamicComposition<S>      a runtime list of AnyScoreModel<S> (dse/diffusion/any_score_model.hpp)
+//
+// All members must agree on actionDim() and observationDim() (DimensionMismatch), and on
+// numTrainSteps() where they declare it (InvalidArgument); the composition declares the common T.
+// The weight search reads each member separately through predictMemberNoise / memberNoiseVjp,
+// which take the composition's Workspace.
+//
+// Thread-safety: const calls are safe from several threads with distinct Workspaces; setWeights
+// must not run concurrently with any call.
+
+#include <cmath>
+#include <cstddef>
+#include <string>
+#include <tuple>
+#include <type_traits>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "dse/batch.hpp"
+#include "dse/diffusion/any_score_model.hpp"
+#include "dse/diffusion/score_model.hpp"
+#include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/error.hpp"
+
+namespace dse {
+
+namespace detail {
+
+inline std::string describeWeights(const Eigen::VectorXd& w) {
+  std::string out = "(";
+  for (Index i = 0; i < w.size(); ++i) out += message(i == 0 ? "" : ", ", w[i]);
+  return out + ")";
+}
+
+// Throws unless w has n entries (DimensionMismatch), each finite and >= 0, summing to 1 within 1e-12
+// (InvalidArgument).
+inline void checkSimplexWeights(const char* who, const Eigen::VectorXd& w, Index n) {
+  if (w.size() != n)
+    throw DimensionMismatch(message(who, ": ", w.size(), " weights ", describeWeights(w), " for ", n, " members"));
+  double sum = 0.0;
+  for (Index i = 0; i < n; ++i) {
+    if (!(std::isfinite(w[i]) && w[i] >= 0.0))
+      throw InvalidArgument(message(who, ": weights ", describeWeights(w), ": weight ", i, " = ", w[i],
+                                    " must be finite and >= 0"));
+    sum += w[i];
+  }
+  if (!(std::abs(sum - 1.0) <= 1e-12))
+    throw InvalidArgument(message(who, ": weights ", describeWeights(w), " sum to ", sum,
+                                  ", not 1 (tolerance 1e-12)"));
+}
+
+// The common T of members that declare one (0 if none does); InvalidArgument if two disagree.
+inline int commonTrainSteps(const char* who, const std::vector<int>& declared) {
+  int common = 0;
+  for (std::size_t i = 0; i < declared.size(); ++i) {
+    if (declared[i] == 0) continue;
+    if (common != 0 && declared[i] != common)
+      throw InvalidArgument(message(who, ": member ", i, " was trained with T = ", declared[i],
+                                    " steps, an earlier member with T = ", common));
+    common = declared[i];
+  }
+  return common;
+}
+
+inline void checkMemberDims(const char* who, std::size_t i, Index action_dim, Index observation_dim,
+                            Index action_dim0, Index observation_dim0) {
+  if (action_dim != action_dim0 || observation_dim != observation_dim0)
+    throw DimensionMismatch(message(who, ": member ", i, " has actionDim ", action_dim, ", observationDim ",
+                                    observation_dim, "; member 0 has ", action_dim0, ", ", observation_dim0));
+}
+
+// out = sum_{i: w_i != 0} w_i f_i, where eval(i, dst) writes f_i into dst; buffer is scratch.
+template <class Scalar, class Eval>
+void weightedSum(const Eigen::VectorXd& w, BatchRef<Scalar> out, Batch<Scalar>& buffer, Eval&& eval) {
+  bool first = true;
+  for (Index i = 0; i < w.size(); ++i) {
+    if (w[i] == 0.0) continue;
+    if (first) {
+      eval(i, out);
+      if (w[i] != 1.0) out *= Scalar(w[i]);
+      first = false;
+    } else {
+      buffer.resize(out.rows(), out.cols());
+      eval(i, BatchRef<Scalar>(buffer));
+      out += Scalar(w[i]) * buffer;
+    }
+  }
+}
+
+inline void checkMemberIndex(const char* who, Index i, Index n) {
+  if (i < 0 || i >= n) throw InvalidArgument(message(who, ": member ", i, " is outside [0, ", n, ")"));
+}
+
+}  // namespace detail
+
+template <ScoreModel... Ms>
+  requires(sizeof...(Ms) >= 1)
+class Composition {
+ public:
+  using Scalar = typename std::tuple_element_t<0, std::tuple<Ms...>>::Scalar;
+  static_assert((std::same_as<typename Ms::Scalar, Scalar> && ...),
+                "Composition: all members must have the same Scalar");
+  static constexpr Index kNumMembers = sizeof...(Ms);
+
+  struct Workspace {
+    std::tuple<WorkspaceOf<Ms>...> members;
+    Batch<Scalar> buffer;
+  };
+
+  // Members are copied or moved in; weights as in the header comment.
+  explicit Composition(const Eigen::VectorXd& weights, Ms... members) : members_(std::move(members)...) {
+    constexpr const char* kWho = "Composition";
+    const Index d0 = std::get<0>(members_).actionDim(), o0 = std::get<0>(members_).observationDim();
+    std::vector<int> declared;
+    std::size_t i = 0;
+    std::apply(
+        [&](const auto&... m) {
+          ((detail::checkMemberDims(kWho, i++, m.actionDim(), m.observationDim(), d0, o0),
+            declared.push_back(declaredTrainSteps(m))),
+           ...);
+        },
+        members_);
+    num_train_steps_ = detail::commonTrainSteps(kWho, declared);
+    setWeights(weights);
+  }
+
+  [[nodiscard]] Index numMembers() const { return kNumMembers; }
+  [[nodiscard]] Index actionDim() const { return std::get<0>(members_).actionDim(); }
+  [[nodiscard]] Index observationDim() const { return std::get<0>(members_).observationDim(); }
+  [[nodiscard]] int numTrainSteps() const { return num_train_steps_; }
+  [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
+  [[nodiscard]] const std::tuple<Ms...>& members() const { return members_; }
+  template <std::size_t I>
+  [[nodiscard]] const auto& member() const {
+    return std::get<I>(members_);
+  }
+
+  // Throws as in the header comment; the weights are unchanged on error.
+  void setWeights(const Eigen::VectorXd& weights) {
+    detail::checkSimplexWeights("Composition::setWeights", weights, kNumMembers);
+    weights_ = weights;
+  }
+
+  // eps = sum_i w_i eps_i(a_t, t, obs); shapes per dse/diffusion/score_model_arguments.hpp.
+  void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                    Workspace& ws) const {
+    detail::checkNoiseCall("Composition::predictNoise", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                           obs, eps);
+    detail::weightedSum<Scalar>(weights_, eps, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
+      visitMember(i, ws, [&](const auto& m, auto& mws) { dse::predictNoise(m, a_t, t, obs, out, mws); });
+    });
+  }
+
+  // grad = sum_i w_i cotangent d eps_i / d a_t.
+  void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
+                BatchRef<Scalar> grad, Workspace& ws) const
+    requires(DifferentiableScoreModel<Ms> && ...)
+  {
+    detail::checkVjpCall("Composition::noiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
+                         cotangent, grad);
+    detail::weightedSum<Scalar>(weights_, grad, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
+      visitMember(i, ws, [&](const auto& m, auto& mws) { dse::noiseVjp(m, a_t, t, obs, cotangent, out, mws); });
+    });
+  }
+
+  // eps = eps_i(a_t, t, obs) of member i, whatever its weight. InvalidArgument for i outside
+  // [0, numMembers()).
+  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                          BatchRef<Scalar> eps, Workspace& ws) const {
+    detail::checkMemberIndex("Composition::predictMemberNoise", i, kNumMembers);
+    detail::checkNoiseCall("Composition::predictMemberNoise", actionDim(), observationDim(), t, num_train_steps_,
+                           a_t, obs, eps);
+    visitMember(i, ws, [&](const auto& m, auto& mws) { dse::predictNoise(m, a_t, t, obs, eps, mws); });
+  }
+
+  // grad = cotangent d eps_i / d a_t of member i.
+  void memberNoiseVjp(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                      ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const
+    requires(DifferentiableScoreModel<Ms> && ...)
+  {
+    detail::checkMemberIndex("Composition::memberNoiseVjp", i, kNumMembers);
+    detail::checkVjpCall("Composition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                         obs, cotangent, grad);
+    visitMember(i, ws, [&](const auto& m, auto& mws) { dse::noiseVjp(m, a_t, t, obs, cotangent, grad, mws); });
+  }
+
+ private:
+  // Calls f(member i, its workspace) for the runtime index i.
+  template <class F>
+  void visitMember(Index i, Workspace& ws, F&& f) const {
+    [&]<std::size_t... I>(std::index_sequence<I...>) {
+      (void)((static_cast<Index>(I) == i ? (f(std::get<I>(members_), std::get<I>(ws.members)), true) : false) ||
+             ...);
+    }(std::index_sequence_for<Ms...>{});
+  }
+
+  std::tuple<Ms...> members_;
+  Eigen::VectorXd weights_;
+  int num_train_steps_ = 0;
+};
+
+template <class Scalar_>
+class DynamicComposition {
+ public:
+  using Scalar = Scalar_;
+  using Member = AnyScoreModel<Scalar>;
+
+  struct Workspace {
+    std::vector<typename Member::Workspace> members;  // one per member, sized on first use
+    Batch<Scalar> buffer;
+  };
+
+  // At least one member (InvalidArgument); weights as in the header comment.
+  DynamicComposition(std::vector<Member> members, const Eigen::VectorXd& weights) : members_(std::move(members)) {
+    constexpr const char* kWho = "DynamicComposition";
+    if (members_.empty()) throw InvalidArgument(detail::message(kWho, ": no members"));
+    std::vector<int> declared;
+    for (std::size_t i = 0; i < members_.size(); ++i) {
+      detail::checkMemberDims(kWho, i, members_[i].actionDim(), members_[i].observationDim(),
+                              members_[0].actionDim(), members_[0].observationDim());
+      declared.push_back(members_[i].numTrainSteps());
+      differentiable_ = differentiable_ && members_[i].isDifferentiable();
+    }
+    num_train_steps_ = detail::commonTrainSteps(kWho, declared);
+    setWeights(weights);
+  }
+
+  [[nodiscard]] Index numMembers() const { return static_cast<Index>(members_.size()); }
+  [[nodiscard]] Index actionDim() const { return members_[0].actionDim(); }
+  [[nodiscard]] Index observationDim() const { return members_[0].observationDim(); }
+  [[nodiscard]] int numTrainSteps() const { return num_train_steps_; }
+  // Whether every member is differentiable (noiseVjp throws InvalidArgument otherwise).
+  [[nodiscard]] bool isDifferentiable() const { return differentiable_; }
+  [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
+  [[nodiscard]] const std::vector<Member>& members() const { return members_; }
+  [[nodiscard]] const Member& member(Index i) const {
+    detail::checkMemberIndex("DynamicComposition::member", i, numMembers());
+    return members_[static_cast<std::size_t>(i)];
+  }
+
+  // Throws as in the header comment; the weights are unchanged on error.
+  void setWeights(const Eigen::VectorXd& weights) {
+    detail::checkSimplexWeights("DynamicComposition::setWeights", weights, numMembers());
+    weights_ = weights;
+  }
+
+  void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                    Workspace& ws) const {
+    detail::checkNoiseCall("DynamicComposition::predictNoise", actionDim(), observationDim(), t, num_train_steps_,
+                           a_t, obs, eps);
+    prepare(ws);
+    detail::weightedSum<Scalar>(weights_, eps, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
+      members_[i].predictNoise(a_t, t, obs, out, ws.members[i]);
+    });
+  }
+
+  // Throws InvalidArgument unless isDifferentiable().
+  void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
+                BatchRef<Scalar> grad, Workspace& ws) const {
+    requireDifferentiable("DynamicComposition::noiseVjp");
+    detail::checkVjpCall("DynamicComposition::noiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                         obs, cotangent, grad);
+    prepare(ws);
+    detail::weightedSum<Scalar>(weights_, grad, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
+      members_[i].noiseVjp(a_t, t, obs, cotangent, out, ws.members[i]);
+    });
+  }
+
+  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                          BatchRef<Scalar> eps, Workspace& ws) const {
+    detail::checkMemberIndex("DynamicComposition::predictMemberNoise", i, numMembers());
+    detail::checkNoiseCall("DynamicComposition::predictMemberNoise", actionDim(), observationDim(), t,
+                           num_train_steps_, a_t, obs, eps);
+    prepare(ws);
+    members_[i].predictNoise(a_t, t, obs, eps, ws.members[i]);
+  }
+
+  // Throws InvalidArgument if member i is not differentiable.
+  void memberNoiseVjp(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                      ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const {
+    detail::checkMemberIndex("DynamicComposition::memberNoiseVjp", i, numMembers());
+    detail::checkVjpCall("DynamicComposition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_,
+                         a_t, obs, cotangent, grad);
+    prepare(ws);
+    members_[i].noiseVjp(a_t, t, obs, cotangent, grad, ws.members[i]);
+  }
+
+ private:
+  void prepare(Workspace& ws) const {
+    if (ws.members.size() != members_.size()) ws.members.resize(members_.size());
+  }
+  void requireDifferentiable(const char* who) const {
+    if (differentiable_) return;
+    for (std::size_t i = 0; i < members_.size(); ++i)
+      if (!members_[i].isDifferentiable())
+        throw InvalidArgument(detail::message(who, ": member ", i, " has no noiseVjp"));
+  }
+
+  std::vector<Member> members_;
+  Eigen::VectorXd weights_;
+  int num_train_steps_ = 0;
+  bool differentiable_ = true;
+};
+
+}  // namespace dse

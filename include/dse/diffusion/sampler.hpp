@@ -1,0 +1,174 @@
+#pragma once
+// The batched reverse-diffusion sampler: runs a SamplingPlan on a ScoreModel with the noise of a
+// NoiseTape and writes one sample per row.
+//
+//   x = tape.initial()                                           B x D, D = model.actionDim()
+//   for k = 0..K-1:  eps = model(x, steps[k].t, obs);  x = applyDenoisingStep(steps[k], x, eps, z_k)
+//   out = x
+//
+// Rows are split into chunks whose boundaries depend only on B and the SamplerOptions, never on the
+// thread count; each chunk runs the whole plan with its own model workspace and buffers, and the
+// chunks are shared among the pool's threads. Samples are therefore bit-identical for any number
+// of threads. A Sampler owns its buffers: after the first call with a given B, further calls
+// allocate nothing (a policy that replans in real time keeps one Sampler).
+//
+// With a SamplerTrace the sampler also records every state x entering a step and the model's eps
+// there: what a reverse-mode (adjoint) pass through the plan needs (denoisingStepVjp in
+// dse/diffusion/sampling_plan.hpp).
+//
+// Errors: DimensionMismatch for shapes (tape B x D, out B x D, obs B x observationDim or empty
+// when observationDim is 0); InvalidArgument for a plan that fails validatePlan, a tape drawn for
+// another plan, or a model that declares a numTrainSteps() other than the plan's; NumericalError
+// if a sample is not finite (the model produced NaN or Inf). Exceptions thrown by the model pass
+// through. `out` must not alias the tape or obs.
+//
+// Thread-safety: a Sampler is not re-entrant (it owns its buffers); distinct Samplers may run at
+// the same time on distinct pools.
+
+#include <algorithm>
+#include <utility>
+#include <vector>
+
+#include "dse/batch.hpp"
+#include "dse/diffusion/noise_tape.hpp"
+#include "dse/diffusion/sampling_plan.hpp"
+#include "dse/diffusion/score_model.hpp"
+#include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/error.hpp"
+#include "dse/thread_pool.hpp"
+
+namespace dse {
+
+template <class Scalar>
+struct SamplerTrace {
+  std::vector<Batch<Scalar>> states;  // K + 1 of B x D: states[k] enters step k, states[K] is the output
+  std::vector<Batch<Scalar>> noise;   // K of B x D: the model's eps at step k
+};
+
+struct SamplerOptions {
+  // numChunks(B) = clamp(ceil(B / rows_per_chunk), 1, max_chunks) chunks of near-equal size (they
+  // differ by at most one row).
+  Index rows_per_chunk = 32;
+  Index max_chunks = 64;
+  ThreadPool* pool = nullptr;  // nullptr: dse::defaultThreadPool() at each call
+
+  [[nodiscard]] Index numChunks(Index rows) const {
+    const Index per_chunk = std::max<Index>(1, rows_per_chunk);
+    return std::clamp<Index>((rows + per_chunk - 1) / per_chunk, 1, std::max<Index>(1, max_chunks));
+  }
+  // Chunk c of numChunks(rows) covers rows [chunkBegin(rows, c), chunkBegin(rows, c + 1)).
+  [[nodiscard]] Index chunkBegin(Index rows, Index c) const { return c * rows / numChunks(rows); }
+};
+
+template <ScoreModel M>
+class Sampler {
+ public:
+  using Scalar = typename M::Scalar;
+
+  // Throws InvalidArgument if the plan fails validatePlan.
+  explicit Sampler(SamplingPlan plan, SamplerOptions options = {})
+      : plan_(std::move(plan)), options_(options) {
+    validatePlan(plan_);
+  }
+
+  [[nodiscard]] const SamplingPlan& plan() const { return plan_; }
+  [[nodiscard]] const SamplerOptions& options() const { return options_; }
+
+  // out(i, :) = the sample of row i (see the header comment); records into *trace when given.
+  void sample(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, BatchRef<Scalar> out,
+              SamplerTrace<Scalar>* trace = nullptr) {
+    check(model, tape, obs, out);
+    const Index rows = out.rows(), cols = out.cols(), steps = plan_.numSteps();
+    const Index num_chunks = options_.numChunks(rows);
+    chunks_.resize(static_cast<std::size_t>(num_chunks));
+    bad_rows_.assign(static_cast<std::size_t>(num_chunks), -1);
+    const bool empty_obs = obs.rows() != rows;
+    if (empty_obs) no_obs_.resize(rows, 0);
+    if (trace) {
+      trace->states.resize(static_cast<std::size_t>(steps + 1));
+      trace->noise.resize(static_cast<std::size_t>(steps));
+      for (auto& s : trace->states) s.resize(rows, cols);
+      for (auto& e : trace->noise) e.resize(rows, cols);
+    }
+    ThreadPool& pool = options_.pool ? *options_.pool : defaultThreadPool();
+    pool.parallelFor(num_chunks, [&](Index c, int) {
+      const Index begin = options_.chunkBegin(rows, c), end = options_.chunkBegin(rows, c + 1);
+      const ConstBatchRef<Scalar> chunk_obs =
+          empty_obs ? ConstBatchRef<Scalar>(no_obs_.middleRows(begin, end - begin))
+                    : ConstBatchRef<Scalar>(obs.middleRows(begin, end - begin));
+      run(model, tape, chunk_obs, begin, end, chunks_[static_cast<std::size_t>(c)], trace);
+      const Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
+      out.middleRows(begin, end - begin) = chunk.x;
+      for (Index i = 0; i < chunk.x.rows(); ++i)
+        if (!chunk.x.row(i).allFinite()) {
+          bad_rows_[static_cast<std::size_t>(c)] = begin + i;
+          break;
+        }
+    });
+    for (const Index r : bad_rows_)
+      if (r >= 0)
+        throw NumericalError(detail::message("Sampler::sample: sample ", r,
+                                             " is not finite (the model's noise prediction produced NaN or Inf)"));
+  }
+
+ private:
+  struct Chunk {
+    WorkspaceOf<M> workspace;
+    Batch<Scalar> x;    // the chunk's state, in the sampler's own (aligned) storage
+    Batch<Scalar> eps;  // the model's prediction
+  };
+
+  void check(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs,
+             ConstBatchRef<Scalar> out) const {
+    constexpr const char* kWho = "Sampler::sample";
+    detail::checkBatch(kWho, "out", out.rows(), out.cols(), tape.rows(), model.actionDim());
+    detail::checkBatch(kWho, "tape", tape.rows(), tape.cols(), out.rows(), model.actionDim());
+    detail::checkObservations(kWho, out.rows(), model.observationDim(), obs.rows(), obs.cols());
+    const int declared = declaredTrainSteps(model);
+    if (declared != 0 && declared != plan_.num_train_steps)
+      throw InvalidArgument(detail::message(kWho, ": the model was trained with T = ", declared,
+                                            " steps, the plan is for T = ", plan_.num_train_steps));
+    if (tape.numSteps() != plan_.numSteps())
+      throw InvalidArgument(detail::message(kWho, ": the tape has noise for ", tape.numSteps(),
+                                            " steps, the plan has ", plan_.numSteps()));
+    for (Index k = 0; k < plan_.numSteps(); ++k)
+      if (tape.hasStepNoise(k) != plan_.steps[static_cast<std::size_t>(k)].isStochastic())
+        throw InvalidArgument(detail::message(kWho, ": step ", k, (tape.hasStepNoise(k) ? " has" : " has no"),
+                                              " noise on the tape but is", (tape.hasStepNoise(k) ? " not" : ""),
+                                              " stochastic in the plan (a tape drawn for another plan)"));
+  }
+
+  void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index begin, Index end,
+           Chunk& chunk, SamplerTrace<Scalar>* trace) const {
+    const Index n = end - begin;
+    chunk.x = tape.initial().middleRows(begin, n);
+    chunk.eps.resize(n, tape.cols());
+    for (std::size_t k = 0; k < plan_.steps.size(); ++k) {
+      const DenoisingStep& step = plan_.steps[k];
+      if (trace) trace->states[k].middleRows(begin, n) = chunk.x;
+      dse::predictNoise(model, chunk.x, step.t, obs, chunk.eps, chunk.workspace);
+      if (trace) trace->noise[k].middleRows(begin, n) = chunk.eps;
+      const Batch<Scalar>& noise = tape.stepNoise(static_cast<Index>(k));  // empty for deterministic steps
+      const ConstBatchRef<Scalar> z =
+          step.isStochastic() ? ConstBatchRef<Scalar>(noise.middleRows(begin, n)) : ConstBatchRef<Scalar>(noise);
+      applyDenoisingStep<Scalar>(step, plan_.clip, chunk.x, chunk.eps, z, chunk.x);
+    }
+    if (trace) trace->states.back().middleRows(begin, n) = chunk.x;
+  }
+
+  SamplingPlan plan_;
+  SamplerOptions options_;
+  std::vector<Chunk> chunks_;
+  std::vector<Index> bad_rows_;
+  Batch<Scalar> no_obs_;  // B x 0, for models without observations called with an empty obs
+};
+
+// One-shot form: builds a Sampler for this call (its buffers are freed on return).
+template <ScoreModel M>
+void sample(const M& model, const SamplingPlan& plan, const NoiseTape<typename M::Scalar>& tape,
+            ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> out,
+            SamplerTrace<typename M::Scalar>* trace = nullptr, const SamplerOptions& options = {}) {
+  Sampler<M>(plan, options).sample(model, tape, obs, out, trace);
+}
+
+}  // namespace dse
