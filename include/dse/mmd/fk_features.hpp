@@ -1,0 +1,139 @@
+#pragma once
+// Forward-kinematics features: what MMD-FK sees of a joint trajectory.
+//
+// A trajectory of H waypoints of an n-joint robot (one batch row, waypoint-major, dse/batch.hpp) is
+// mapped once, through any KinematicChain, to the base-frame positions P_mk of its M control points
+// m at every waypoint k. The features of a batch are stored as
+//
+//   positions   count x (M * H * 3), row-major, column (m * H + k) * 3 + c = coordinate c of P_mk
+//
+// so the whole trajectory of one control point is the contiguous column block [m*H*3, (m+1)*H*3)
+// and every Gram block of MMD-FK is a dense matrix product of two such blocks (dse/mmd/fk_kernel.hpp).
+// Features are double whatever the chain's scalar: a float chain's positions are converted.
+
+#include <cmath>
+#include <concepts>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "dse/batch.hpp"
+#include "dse/error.hpp"
+#include "dse/kinematics/kinematic_chain.hpp"
+#include "dse/thread_pool.hpp"
+
+namespace dse {
+
+// The features of a batch; positions.cols() == weights.size() * horizon * 3.
+struct FkFeatures {
+  Batch<double> positions;  // count x (M * H * 3), layout above
+  Eigen::VectorXd weights;  // M control-point weights, copied from the chain
+  Index horizon = 0;        // H
+
+  [[nodiscard]] Index count() const { return positions.rows(); }
+  [[nodiscard]] Index numControlPoints() const { return weights.size(); }
+  // The column of coordinate c of control point m at waypoint k.
+  [[nodiscard]] Index column(Index m, Index k, Index c) const { return (m * horizon + k) * 3 + c; }
+};
+
+// Per-thread scratch of computeFkFeatures for one chain (Pinocchio's Data(model)): a chain Data and
+// two small buffers per worker of the default pool. Workers are made on first use, and again only
+// if the pool grows; afterwards computeFkFeatures runs without allocation for batches of one shape.
+// The workspace refers to its chain, which must outlive it.
+template <KinematicChain Chain>
+class FkFeatureWorkspace {
+ public:
+  using Scalar = typename Chain::Scalar;
+
+  struct Worker {
+    typename Chain::Data data;
+    Eigen::Matrix<Scalar, Eigen::Dynamic, 1> q;
+    Eigen::Matrix<Scalar, 3, Eigen::Dynamic> points;
+  };
+
+  explicit FkFeatureWorkspace(const Chain& chain) : chain_(&chain) {}
+
+  [[nodiscard]] const Chain& chain() const { return *chain_; }
+
+  // Makes sure there are at least `num_workers` workers.
+  void reserveWorkers(int num_workers) {
+    while (static_cast<int>(workers_.size()) < num_workers)
+      workers_.push_back(Worker{chain_->makeData(), Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(chain_->dof()),
+                                Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints())});
+  }
+
+  [[nodiscard]] Worker& worker(int w) { return workers_[static_cast<std::size_t>(w)]; }
+
+ private:
+  const Chain* chain_;
+  std::vector<Worker> workers_;
+};
+
+// Writes the FK features of `trajectories` (count x horizon * chain.dof(), waypoint-major) into
+// `out`: out.positions as above, out.weights = chain.controlPointWeights(), out.horizon = horizon.
+// `out` is resized only when its shape changes. Runs in parallel over trajectories on the default
+// pool, one chain Data per worker; every row is computed the same way on any thread, so the result
+// is bit-identical for any thread count.
+// Throws DimensionMismatch if the columns are not horizon * dof or the chain reports a weight
+// vector of the wrong size, InvalidArgument for horizon < 1, a chain without control points or a
+// non-finite joint value (naming row, waypoint and joint), and if `workspace` belongs to another
+// chain. Thread-safety: concurrent calls need distinct workspaces and output objects.
+template <KinematicChain Chain>
+  requires std::floating_point<typename Chain::Scalar>
+void computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar> trajectories, Index horizon,
+                       FkFeatures& out, FkFeatureWorkspace<Chain>& workspace) {
+  if (&workspace.chain() != &chain)
+    throw InvalidArgument("computeFkFeatures: the workspace was made for another chain");
+  const Index dof = chain.dof();
+  const Index num_points = chain.numControlPoints();
+  if (horizon < 1) throw InvalidArgument(detail::message("computeFkFeatures: horizon must be >= 1, got ", horizon));
+  if (num_points < 1)
+    throw InvalidArgument(detail::message("computeFkFeatures: the chain has ", num_points, " control points"));
+  if (trajectories.cols() != horizon * dof)
+    throw DimensionMismatch(detail::message("computeFkFeatures: trajectories have ", trajectories.cols(),
+                                            " columns, expected horizon * dof = ", horizon, " * ", dof, " = ",
+                                            horizon * dof));
+  const auto& weights = chain.controlPointWeights();
+  if (weights.size() != num_points)
+    throw DimensionMismatch(detail::message("computeFkFeatures: the chain has ", num_points,
+                                            " control points but ", weights.size(), " control point weights"));
+  if (!trajectories.allFinite()) {
+    for (Index i = 0; i < trajectories.rows(); ++i)
+      for (Index c = 0; c < trajectories.cols(); ++c)
+        if (!std::isfinite(static_cast<double>(trajectories(i, c))))
+          throw InvalidArgument(detail::message("computeFkFeatures: trajectory ", i, ", waypoint ", c / dof,
+                                                ", joint ", c % dof, " is ", trajectories(i, c)));
+  }
+
+  const Index count = trajectories.rows();
+  out.positions.resize(count, num_points * horizon * 3);
+  out.weights.resize(num_points);
+  out.weights = weights.template cast<double>();
+  out.horizon = horizon;
+
+  ThreadPool& pool = defaultThreadPool();
+  workspace.reserveWorkers(pool.numThreads());
+  pool.parallelFor(count, [&](Index i, int w) {
+    auto& worker = workspace.worker(w);
+    for (Index k = 0; k < horizon; ++k) {
+      worker.q = trajectories.row(i).segment(k * dof, dof).transpose();
+      chain.controlPointPositions(worker.data, worker.q, worker.points);
+      for (Index m = 0; m < num_points; ++m)
+        out.positions.row(i).template segment<3>((m * horizon + k) * 3) =
+            worker.points.col(m).template cast<double>().transpose();
+    }
+  });
+}
+
+// As above with a workspace of its own (allocates; for one-off calls).
+template <KinematicChain Chain>
+  requires std::floating_point<typename Chain::Scalar>
+[[nodiscard]] FkFeatures computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar> trajectories,
+                                           Index horizon) {
+  FkFeatures out;
+  FkFeatureWorkspace<Chain> workspace(chain);
+  computeFkFeatures(chain, trajectories, horizon, out, workspace);
+  return out;
+}
+
+}  // namespace dse
