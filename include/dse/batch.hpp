@@ -6,12 +6,20 @@
 // j at waypoint k. This is exactly NumPy's C order for an array shaped (count, horizon, dof), so a
 // batch maps to and from .npy files without a copy.
 
+#include <cstddef>
+
 #include <Eigen/Core>
 
 namespace dse {
 
 using Index = Eigen::Index;
 inline constexpr int Dynamic = Eigen::Dynamic;
+
+// Workspaces that hold fixed-size Eigen matrices are aligned to this (the widest packet, AVX-512).
+// Eigen picks its vectorised code path by the run-time alignment of such members; were a workspace
+// only 16- or 32-byte aligned, its layout mod 64 would depend on the thread's stack or heap arena,
+// and one computation would round differently on different threads (measured on the DLS IK).
+inline constexpr std::size_t kWorkspaceAlignment = 64;
 
 template <class Scalar>
 using Batch = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;

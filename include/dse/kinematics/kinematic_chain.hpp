@@ -14,6 +14,10 @@
 //        the base frame.
 // The chain is immutable and shared; C::Data holds all per-call scratch, so several threads may
 // evaluate one chain at once, each with its own Data (Pinocchio's Model/Data split).
+//
+// DifferentiableKinematicChain refines it with the control points' position Jacobians
+//   c.controlPointJacobians(data, q, J)    J: 3M x n, rows 3m..3m+2 = d p_m / d q
+// which the weight search needs to back-propagate MMD-FK into joint space.
 
 #include <concepts>
 
@@ -37,5 +41,13 @@ concept KinematicChain = requires(const C& c, typename C::Data& data,
   { c.makeData() } -> std::same_as<typename C::Data>;
   c.controlPointPositions(data, q, points);
 };
+
+template <class C>
+concept DifferentiableKinematicChain =
+    KinematicChain<C> && requires(const C& c, typename C::Data& data,
+                                  const Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, 1>& q,
+                                  Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, Eigen::Dynamic>& J) {
+      c.controlPointJacobians(data, q, J);
+    };
 
 }  // namespace dse

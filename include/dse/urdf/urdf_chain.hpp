@@ -1,0 +1,257 @@
+#pragma once
+// Serial chains from URDF (target dse::urdf: urdfdom + console_bridge).
+//
+// The chain runs from a base link down the kinematic tree to a tip link; joints off that path are
+// ignored. URDF origins map to parent_from_joint = Trans(xyz) * Rz(yaw) Ry(pitch) Rx(roll) (urdfdom
+// gives the rotation as a quaternion, which is used as is); axes are normalised.
+//
+// Errors: every failure is a dse::ParseError whose message names the source (file path or the
+// given source name) and the element: XML or URDF that urdfdom rejects (its console_bridge
+// messages are captured into the exception, never printed), an unreadable file, a base or tip link
+// that does not exist or is not above / below the other, a branching tree with no tip given, a
+// floating or planar joint on the path, a zero or non-finite axis, non-finite origins, limits with
+// lower > upper or a negative velocity, and (when UrdfChainOptions::require_limits) a revolute or
+// prismatic joint without a position range or velocity limit.
+//
+// Thread-safety: urdfdom logs through console_bridge's process-wide handler, so parses are
+// serialised by a mutex; while one runs, console_bridge messages of other threads are captured
+// into it.
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <limits>
+#include <mutex>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <console_bridge/console.h>
+#include <urdf_parser/urdf_parser.h>
+
+#include <Eigen/Geometry>
+
+#include "dse/error.hpp"
+#include "dse/kinematics/joint_spec.hpp"
+#include "dse/kinematics/serial_chain.hpp"
+
+namespace dse {
+
+struct UrdfChainOptions {
+  std::string base_link;  // empty: the root link of the tree
+  std::string tip_link;   // empty: the single leaf below base_link (an error if the tree branches)
+  // Revolute and prismatic joints must state a position range (lower < upper) and a velocity limit
+  // (> 0). When false, a joint whose <limit> omits lower/upper (urdfdom reads both as 0) is
+  // unbounded and velocity="0" means no velocity limit.
+  bool require_limits = true;
+};
+
+namespace detail {
+
+// console_bridge output handler that collects urdfdom's messages while a parse runs. It is never
+// destroyed, so console_bridge's "previous handler" pointer to it stays valid; outside a parse it
+// prints like console_bridge's default handler.
+class UrdfdomLog final : public console_bridge::OutputHandler {
+ public:
+  static UrdfdomLog& instance() {
+    static auto* log = new UrdfdomLog;  // intentionally leaked, see above
+    return *log;
+  }
+
+  void log(const std::string& text, console_bridge::LogLevel level, const char* filename, int line) override {
+    if (!capturing_) {
+      fallback_.log(text, level, filename, line);
+      return;
+    }
+    if (level < console_bridge::CONSOLE_BRIDGE_LOG_WARN) return;
+    if (!text_.empty()) text_ += "; ";
+    text_ += text;
+  }
+
+  // Routes console_bridge to this handler until the returned guard is destroyed.
+  class Capture {
+   public:
+    Capture() : lock_(mutex()), previous_level_(console_bridge::getLogLevel()) {
+      instance().text_.clear();
+      instance().capturing_ = true;
+      console_bridge::setLogLevel(console_bridge::CONSOLE_BRIDGE_LOG_WARN);
+      console_bridge::useOutputHandler(&instance());
+    }
+    ~Capture() {
+      console_bridge::restorePreviousOutputHandler();
+      console_bridge::setLogLevel(previous_level_);
+      instance().capturing_ = false;
+    }
+    Capture(const Capture&) = delete;
+    Capture& operator=(const Capture&) = delete;
+
+    [[nodiscard]] const std::string& text() const { return instance().text_; }
+
+   private:
+    static std::mutex& mutex() {
+      static std::mutex m;
+      return m;
+    }
+    std::lock_guard<std::mutex> lock_;
+    console_bridge::LogLevel previous_level_;
+  };
+
+ private:
+  UrdfdomLog() = default;
+  console_bridge::OutputHandlerSTD fallback_;
+  std::string text_;
+  bool capturing_ = false;
+};
+
+inline bool finite3(const urdf::Vector3& v) { return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z); }
+
+inline const char* urdfJointTypeName(int type) {
+  switch (type) {
+    case urdf::Joint::REVOLUTE: return "revolute";
+    case urdf::Joint::CONTINUOUS: return "continuous";
+    case urdf::Joint::PRISMATIC: return "prismatic";
+    case urdf::Joint::FLOATING: return "floating";
+    case urdf::Joint::PLANAR: return "planar";
+    case urdf::Joint::FIXED: return "fixed";
+    default: return "unknown";
+  }
+}
+
+inline void collectLeaves(const urdf::Link& link, std::vector<std::string>& leaves) {
+  if (link.child_links.empty()) leaves.push_back(link.name);
+  for (const auto& child : link.child_links) collectLeaves(*child, leaves);
+}
+
+inline JointSpec jointSpecFromUrdf(const urdf::Joint& joint, const UrdfChainOptions& options, std::string_view source) {
+  const auto fail = [&](auto&&... args) {
+    return ParseError(message(source, ": joint '", joint.name, "': ", std::forward<decltype(args)>(args)...));
+  };
+  JointSpec spec;
+  spec.name = joint.name;
+  spec.child_link = joint.child_link_name;
+  switch (joint.type) {
+    case urdf::Joint::REVOLUTE: spec.type = JointType::kRevolute; break;
+    case urdf::Joint::CONTINUOUS: spec.type = JointType::kContinuous; break;
+    case urdf::Joint::PRISMATIC: spec.type = JointType::kPrismatic; break;
+    case urdf::Joint::FIXED: spec.type = JointType::kFixed; break;
+    default:
+      throw fail("type ", urdfJointTypeName(joint.type),
+                 " is not supported on a serial chain (revolute, continuous, prismatic, fixed)");
+  }
+
+  const urdf::Pose& origin = joint.parent_to_joint_origin_transform;
+  const urdf::Rotation& r = origin.rotation;
+  if (!finite3(origin.position) || !std::isfinite(r.x) || !std::isfinite(r.y) || !std::isfinite(r.z) ||
+      !std::isfinite(r.w))
+    throw fail("<origin> is not finite");
+  Eigen::Quaterniond rotation(r.w, r.x, r.y, r.z);  // Eigen is w-first, urdf::Rotation x, y, z, w
+  if (!(std::abs(rotation.norm() - 1.0) < 1e-9)) throw fail("<origin> rotation is not a unit quaternion");
+  spec.parent_from_joint = Eigen::Isometry3d::Identity();
+  spec.parent_from_joint.linear() = rotation.normalized().toRotationMatrix();
+  spec.parent_from_joint.translation() = Eigen::Vector3d(origin.position.x, origin.position.y, origin.position.z);
+  if (spec.type == JointType::kFixed) return spec;
+
+  if (!finite3(joint.axis)) throw fail("<axis> is not finite");
+  spec.axis = Eigen::Vector3d(joint.axis.x, joint.axis.y, joint.axis.z);
+  if (!(spec.axis.norm() > 1e-12)) throw fail("<axis xyz=\"", spec.axis.transpose(), "\"> has zero length");
+
+  const urdf::JointLimits* limits = joint.limits.get();
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  if (limits != nullptr) {
+    if (!std::isfinite(limits->lower) || !std::isfinite(limits->upper) || std::isnan(limits->velocity))
+      throw fail("<limit> is not finite");
+    if (limits->velocity < 0.0) throw fail("<limit velocity=\"", limits->velocity, "\"> is negative");
+    spec.velocity = limits->velocity > 0.0 ? limits->velocity : kInf;
+  }
+  const bool needs_range = spec.type == JointType::kRevolute || spec.type == JointType::kPrismatic;
+  if (!needs_range) return spec;
+  if (limits == nullptr) throw fail("no <limit> element");  // urdfdom rejects this itself; kept for safety
+  if (limits->lower > limits->upper)
+    throw fail("<limit lower=\"", limits->lower, "\" upper=\"", limits->upper, "\"> has lower > upper");
+  if (limits->lower < limits->upper) {
+    spec.lower = limits->lower;
+    spec.upper = limits->upper;
+  } else if (options.require_limits) {
+    throw fail("<limit lower=\"", limits->lower, "\" upper=\"", limits->upper,
+               "\"> gives no position range (set lower < upper, or UrdfChainOptions::require_limits = false)");
+  }
+  if (options.require_limits && limits->velocity == 0.0)
+    throw fail("<limit velocity=\"0\"> gives no velocity limit (or set UrdfChainOptions::require_limits = false)");
+  return spec;
+}
+
+}  // namespace detail
+
+// The chain of the URDF document `xml`; source_name names it in error messages. Errors: see above.
+inline SerialChain<double> parseUrdfChain(const std::string& xml, const UrdfChainOptions& options = {},
+                                          std::string_view source_name = "<string>") {
+  const auto fail = [&](auto&&... args) {
+    return ParseError(detail::message(source_name, ": ", std::forward<decltype(args)>(args)...));
+  };
+  urdf::ModelInterfaceSharedPtr model;
+  {
+    detail::UrdfdomLog::Capture capture;
+    model = urdf::parseURDF(xml);
+    if (!model) {
+      const std::string& why = capture.text();
+      throw fail("not a valid URDF (urdfdom: ", why.empty() ? std::string("no message") : why, ")");
+    }
+  }
+
+  urdf::LinkConstSharedPtr base = options.base_link.empty() ? model->getRoot() : model->getLink(options.base_link);
+  if (!base) throw fail("no link '", options.base_link, "' (UrdfChainOptions::base_link)");
+
+  urdf::LinkConstSharedPtr tip;
+  if (options.tip_link.empty()) {
+    std::vector<std::string> leaves;
+    detail::collectLeaves(*base, leaves);
+    if (leaves.size() != 1) {
+      std::sort(leaves.begin(), leaves.end());
+      std::string names;
+      for (const auto& name : leaves) names += (names.empty() ? "'" : ", '") + name + "'";
+      throw fail("the tree below '", base->name, "' branches into the leaves ", names,
+                 "; choose one with UrdfChainOptions::tip_link");
+    }
+    tip = model->getLink(leaves.front());
+  } else {
+    tip = model->getLink(options.tip_link);
+    if (!tip) throw fail("no link '", options.tip_link, "' (UrdfChainOptions::tip_link)");
+  }
+  if (tip->name == base->name) throw fail("the base and tip are the same link '", base->name, "'");
+
+  std::vector<const urdf::Joint*> path;  // tip to base
+  for (const urdf::Link* link = tip.get(); link->name != base->name;) {
+    const urdf::JointSharedPtr& joint = link->parent_joint;
+    if (!joint)
+      throw fail("link '", tip->name, "' (tip) is not below link '", base->name, "' (base) in the kinematic tree");
+    path.push_back(joint.get());
+    const urdf::LinkConstSharedPtr parent = model->getLink(joint->parent_link_name);
+    if (!parent) throw fail("joint '", joint->name, "': no parent link '", joint->parent_link_name, "'");
+    link = parent.get();
+  }
+
+  std::vector<JointSpec> specs;
+  for (auto it = path.rbegin(); it != path.rend(); ++it)
+    specs.push_back(detail::jointSpecFromUrdf(**it, options, source_name));
+  try {
+    return SerialChain<double>::fromJoints(base->name, specs);
+  } catch (const InvalidArgument& error) {
+    throw fail(error.what());
+  }
+}
+
+// The chain of the URDF file at `path`. Errors: see above; an unreadable file is a ParseError too.
+inline SerialChain<double> loadUrdfChain(const std::filesystem::path& path, const UrdfChainOptions& options = {}) {
+  std::error_code error;
+  if (!std::filesystem::is_regular_file(path, error))
+    throw ParseError(detail::message(path.string(), ": no such URDF file"));
+  std::ifstream in(path, std::ios::binary);
+  std::string text;
+  if (in) text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  if (!in.is_open() || in.bad()) throw ParseError(detail::message(path.string(), ": the URDF file cannot be read"));
+  return parseUrdfChain(text, options, path.string());
+}
+
+}  // namespace dse
