@@ -1,0 +1,67 @@
+#pragma once
+// A multimodal skill set: each demonstration follows one component, drawn with given probabilities
+// (paper §IV-C: "Line +X or +Y", "Line +X or -Y").
+
+#include <cmath>
+#include <numeric>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dse/error.hpp"
+#include "dse/motion/skill_library.hpp"
+#include "dse/rng.hpp"
+
+namespace dse {
+
+struct SkillMixture {
+  std::string name;
+  std::vector<Skill> components;
+  std::vector<double> probabilities;  // same length, >= 0, positive sum (normalised on use)
+
+  // A single skill is the mixture of one component.
+  static SkillMixture of(Skill skill) {
+    std::string name = skill.name;
+    return {std::move(name), {std::move(skill)}, {1.0}};
+  }
+
+  void validate() const {
+    if (components.empty() || components.size() != probabilities.size())
+      throw InvalidArgument(detail::message("SkillMixture '", name, "': ", components.size(),
+                                            " components but ", probabilities.size(), " probabilities"));
+    double total = 0.0;
+    for (std::size_t i = 0; i < probabilities.size(); ++i) {
+      if (!(probabilities[i] >= 0.0) || !std::isfinite(probabilities[i]))
+        throw InvalidArgument(detail::message("SkillMixture '", name, "': probabilities[", i,
+                                              "] = ", probabilities[i]));
+      total += probabilities[i];
+    }
+    if (!(total > 0.0))
+      throw InvalidArgument(detail::message("SkillMixture '", name, "': probabilities sum to 0"));
+  }
+
+  // The index of the component a new demonstration follows.
+  std::size_t draw(Rng& rng) const {
+    const double total = std::accumulate(probabilities.begin(), probabilities.end(), 0.0);
+    double u = rng.uniform() * total;
+    for (std::size_t i = 0; i + 1 < probabilities.size(); ++i) {
+      if (u < probabilities[i]) return i;
+      u -= probabilities[i];
+    }
+    return probabilities.size() - 1;
+  }
+};
+
+// "Line +X or +Y" and "Line +X or -Y", each mode with probability 1/2.
+inline SkillMixture linePlusXOrPlusY() {
+  return {"Line+X/+Y",
+          {makeSkill("Line+X", Line::along(Axis::kX)), makeSkill("Line+Y", Line::along(Axis::kY))},
+          {0.5, 0.5}};
+}
+inline SkillMixture linePlusXOrMinusY() {
+  return {"Line+X/-Y",
+          {makeSkill("Line+X", Line::along(Axis::kX)), makeSkill("Line-Y", Line{-0.15 * Eigen::Vector3d::UnitY()})},
+          {0.5, 0.5}};
+}
+
+}  // namespace dse
