@@ -1,0 +1,201 @@
+// The reference denoiser (shared/bench/reference.json, float32): one forward call and one noiseVjp
+// at the composition batch, and one DDPM training step at the training batch, each on 1 and 2
+// threads. The model is first trained for a few hundred steps on synthetic smooth trajectories so
+// that the timings see realistic activations (reference.json: not a random initialisation).
+// benchmarks/compare/torch_reference.py measures the same three figures in PyTorch. On a shared
+// machine run with --benchmark_repetitions=5 and read the medians.
+
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <string>
+#include <string_view>
+
+#include "dse/batch.hpp"
+#include "dse/diffusion/noise_schedule.hpp"
+#include "dse/error.hpp"
+#include "dse/io/read_file.hpp"
+#include "dse/models/mlp_denoiser.hpp"
+#include "dse/rng.hpp"
+#include "dse/thread_pool.hpp"
+#include "dse/training/ddpm_trainer.hpp"
+
+namespace {
+
+using dse::Batch;
+using dse::Index;
+using Model = dse::MlpDenoiser<float>;
+
+// The number after "key": inside the object that follows "section": (or at the top level when
+// section is empty). Enough for the flat, pinned reference.json.
+long long workloadValue(std::string_view section, std::string_view key) {
+  static const std::string text = dse::readFile(DSE_REFERENCE_WORKLOAD);
+  std::size_t from = 0;
+  if (!section.empty()) {
+    from = text.find("\"" + std::string(section) + "\":");
+    if (from == std::string::npos)
+      throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no section '", section, "'"));
+  }
+  const std::size_t at = text.find("\"" + std::string(key) + "\":", from);
+  if (at == std::string::npos)
+    throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no field '", section, ".", key, "'"));
+  return std::stoll(text.substr(at + key.size() + 3));
+}
+
+struct Workload {
+  Index horizon = workloadValue("", "horizon"), dof = workloadValue("", "dof");
+  Index obs_dim = workloadValue("", "obs_dim");
+  dse::MlpArchitecture architecture{horizon * dof, obs_dim, workloadValue("denoiser", "width"),
+                                    workloadValue("denoiser", "depth"), workloadValue("denoiser", "time_embedding")};
+  Index sample_batch = workloadValue("composition", "batch");
+  Index train_batch = workloadValue("training", "batch");
+  int train_steps = static_cast<int>(workloadValue("schedule", "train_steps"));
+  dse::BetaSchedule schedule = dse::BetaSchedule::cosine(train_steps);
+  Batch<double> trajectories, observations;
+
+  // Smooth joint motions q_j(k) = c_j + a_j sin(2 pi f_j k / (H - 1) + phi_j), the observation
+  // being the first waypoint: roughly the range of normalised robot data.
+  Workload() {
+    const Index n = 4096;
+    trajectories.resize(n, horizon * dof);
+    observations.resize(n, dof);
+    dse::Rng rng(2024);
+    for (Index i = 0; i < n; ++i)
+      for (Index j = 0; j < dof; ++j) {
+        const double c = rng.uniform(-0.8, 0.8), a = rng.uniform(0.05, 0.4), f = rng.uniform(0.25, 1.0),
+                     phi = rng.uniform(0.0, 2.0 * std::numbers::pi);
+        for (Index k = 0; k < horizon; ++k) {
+          const double s = static_cast<double>(k) / static_cast<double>(horizon - 1);
+          trajectories(i, k * dof + j) = c + a * std::sin(2.0 * std::numbers::pi * f * s + phi);
+        }
+        observations(i, j) = trajectories(i, j);
+      }
+  }
+
+  // The MLP after a short training run (Adam 1e-3, batch 256), trained once per process.
+  const Model& trained() {
+    static const Model model = [this] {
+      dse::Rng init(1);
+      Model m(architecture, init);
+      dse::DdpmTrainerOptions options;
+      options.steps = 300;
+      options.batch_size = train_batch;
+      options.learning_rate = 1e-3;
+      options.seed = 3;
+      dse::DdpmTrainer trainer(m, schedule, trajectories, observations, options);
+      const dse::TrainingSummary summary = trainer.train();
+      std::fprintf(stderr, "setup: %lld training steps in %.1f s, smoothed loss %.4f\n", summary.steps,
+                   summary.seconds, summary.smoothed_loss);
+      return m;
+    }();
+    return model;
+  }
+
+  // Noisy actions at step t drawn like the training inputs, and their observations.
+  void noisyBatch(Index rows, int t, Batch<float>& a_t, Batch<float>& obs) const {
+    dse::Rng rng(99);
+    const double ab = schedule.alphaBar(t);
+    a_t.resize(rows, horizon * dof);
+    obs.resize(rows, dof);
+    for (Index i = 0; i < rows; ++i) {
+      for (Index c = 0; c < a_t.cols(); ++c)
+        a_t(i, c) = static_cast<float>(std::sqrt(ab) * trajectories(i, c) + std::sqrt(1.0 - ab) * rng.normal());
+      obs.row(i) = observations.row(i).cast<float>();
+    }
+  }
+
+  // 2 B sum_l in_l out_l: the matrix products of one call (reference.json: 26.39 MFLOP at B = 50).
+  double forwardFlops(Index rows) const { return 2.0 * static_cast<double>(rows) * macs(0); }
+  // Forward, weight gradients of every layer, input gradients of layers 1 .. depth.
+  double trainingFlops(Index rows) const { return 2.0 * static_cast<double>(rows) * (2.0 * macs(0) + macs(1)); }
+  double macs(Index first_layer) const {
+    double total = 0.0;
+    for (Index l = first_layer; l < architecture.numLayers(); ++l)
+      total += static_cast<double>(architecture.layerInputs(l) * architecture.layerOutputs(l));
+    return total;
+  }
+};
+
+Workload& workload() {
+  static Workload w;
+  return w;
+}
+
+void setThreads(benchmark::State& state) { dse::setNumThreads(static_cast<int>(state.range(1))); }
+
+void BM_MlpForward(benchmark::State& state) {
+  Workload& w = workload();
+  const Model& model = w.trained();
+  setThreads(state);
+  const Index rows = state.range(0);
+  Batch<float> a_t, obs, eps(rows, w.architecture.action_dim);
+  w.noisyBatch(rows, 50, a_t, obs);
+  Model::Workspace ws;
+  model.predictNoise(a_t, 50, obs, eps, ws);
+  for (auto _ : state) {
+    model.predictNoise(a_t, 50, obs, eps, ws);
+    benchmark::DoNotOptimize(eps.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(w.forwardFlops(rows) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["MFLOP"] = w.forwardFlops(rows) * 1e-6;
+}
+
+void BM_MlpNoiseVjp(benchmark::State& state) {
+  Workload& w = workload();
+  const Model& model = w.trained();
+  setThreads(state);
+  const Index rows = state.range(0);
+  Batch<float> a_t, obs, grad(rows, w.architecture.action_dim);
+  w.noisyBatch(rows, 50, a_t, obs);
+  const Batch<float> cotangent = a_t.reverse();
+  Model::Workspace ws;
+  model.noiseVjp(a_t, 50, obs, cotangent, grad, ws);
+  for (auto _ : state) {
+    model.noiseVjp(a_t, 50, obs, cotangent, grad, ws);
+    benchmark::DoNotOptimize(grad.data());
+    benchmark::ClobberMemory();
+  }
+}
+
+void BM_MlpTrainingStep(benchmark::State& state) {
+  Workload& w = workload();
+  Model model = w.trained();
+  setThreads(state);
+  dse::DdpmTrainerOptions options;
+  options.steps = 1 << 30;
+  options.batch_size = state.range(0);
+  options.learning_rate = 1e-3;
+  options.seed = 11;
+  dse::DdpmTrainer trainer(model, w.schedule, w.trajectories, w.observations, options);
+  trainer.step();
+  for (auto _ : state) benchmark::DoNotOptimize(trainer.step());
+  state.counters["GFLOP/s"] = benchmark::Counter(w.trainingFlops(state.range(0)) * 1e-9,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["MFLOP"] = w.trainingFlops(state.range(0)) * 1e-6;
+}
+
+void referenceArgs(benchmark::internal::Benchmark* b, bool train) {
+  const Workload& w = workload();
+  b->ArgNames({"batch", "threads"});
+  for (const int threads : {1, 2}) b->Args({train ? w.train_batch : w.sample_batch, threads});
+  b->UseRealTime()->Unit(benchmark::kMicrosecond);
+}
+
+BENCHMARK(BM_MlpForward)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, false); });
+// Smaller calls, as a sampler that splits the batch into row chunks makes them (per-row cost).
+BENCHMARK(BM_MlpForward)
+    ->ArgNames({"batch", "threads"})
+    ->Args({8, 1})
+    ->Args({25, 1})
+    ->UseRealTime()
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_MlpNoiseVjp)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, false); });
+BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, true); });
+
+}  // namespace
+
+BENCHMARK_MAIN();

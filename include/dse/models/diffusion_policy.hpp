@@ -1,0 +1,89 @@
+#pragma once
+// DiffusionPolicy: a noise-prediction model together with everything needed to sample from it and
+// to read its samples: the noise schedule it was trained on, the normaliser of its data and the
+// trajectory shape.
+//
+// Actions are trajectories of `horizon` waypoints of a `dof`-joint robot, one row of horizon * dof
+// entries (dse/batch.hpp); the observation is the initial joint configuration (dof entries) or
+// nothing. The model sees both normalised by the same per-joint Normalizer (x - shift) / scale.
+//
+// The policy is itself a ScoreModel (and a DifferentiableScoreModel when its model is one): it
+// forwards to the model and declares numTrainSteps(), so a sampler or a composition checks that
+// every policy agrees on T (a step outside [0, T) is an InvalidArgument). Immutable once built;
+// thread-safety is the model's.
+
+#include <utility>
+
+#include "dse/batch.hpp"
+#include "dse/data/normalizer.hpp"
+#include "dse/diffusion/noise_schedule.hpp"
+#include "dse/diffusion/score_model.hpp"
+#include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/error.hpp"
+
+namespace dse {
+
+template <ScoreModel Model>
+class DiffusionPolicy {
+ public:
+  using Scalar = typename Model::Scalar;
+  using Workspace = WorkspaceOf<Model>;
+
+  // DimensionMismatch unless horizon, dof >= 1, model.actionDim() == horizon * dof,
+  // normalizer.dim() == dof and model.observationDim() is 0 or dof.
+  DiffusionPolicy(Model model, BetaSchedule schedule, Normalizer normalizer, Index horizon, Index dof)
+      : model_(std::move(model)),
+        schedule_(std::move(schedule)),
+        normalizer_(std::move(normalizer)),
+        horizon_(horizon),
+        dof_(dof) {
+    if (horizon < 1 || dof < 1)
+      throw DimensionMismatch(detail::message("DiffusionPolicy: horizon = ", horizon, " and dof = ", dof,
+                                              " must both be >= 1"));
+    if (model_.actionDim() != horizon * dof)
+      throw DimensionMismatch(detail::message("DiffusionPolicy: the model's actionDim is ", model_.actionDim(),
+                                              ", expected horizon * dof = ", horizon, " * ", dof));
+    if (normalizer_.dim() != dof)
+      throw DimensionMismatch(detail::message("DiffusionPolicy: the normaliser has dimension ", normalizer_.dim(),
+                                              ", expected dof = ", dof));
+    if (model_.observationDim() != 0 && model_.observationDim() != dof)
+      throw DimensionMismatch(detail::message("DiffusionPolicy: the model's observationDim is ",
+                                              model_.observationDim(), ", expected 0 or dof = ", dof));
+  }
+
+  [[nodiscard]] const Model& model() const { return model_; }
+  [[nodiscard]] const BetaSchedule& schedule() const { return schedule_; }
+  [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
+  [[nodiscard]] Index horizon() const { return horizon_; }
+  [[nodiscard]] Index dof() const { return dof_; }
+  [[nodiscard]] Index actionDim() const { return model_.actionDim(); }
+  [[nodiscard]] Index observationDim() const { return model_.observationDim(); }
+  [[nodiscard]] int numTrainSteps() const { return schedule_.numTrainSteps(); }
+
+  // In place, per joint; DimensionMismatch if the columns are not whole waypoints of dof entries.
+  void normalize(BatchRef<Scalar> batch) const { normalizer_.normalize<Scalar>(batch); }
+  void denormalize(BatchRef<Scalar> batch) const { normalizer_.denormalize<Scalar>(batch); }
+
+  void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                    Workspace& ws) const {
+    detail::checkTrainStep("DiffusionPolicy::predictNoise", t, numTrainSteps());
+    dse::predictNoise(model_, a_t, t, obs, eps, ws);
+  }
+
+  void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
+                BatchRef<Scalar> grad, Workspace& ws) const
+    requires DifferentiableScoreModel<Model>
+  {
+    detail::checkTrainStep("DiffusionPolicy::noiseVjp", t, numTrainSteps());
+    dse::noiseVjp(model_, a_t, t, obs, cotangent, grad, ws);
+  }
+
+ private:
+  Model model_;
+  BetaSchedule schedule_;
+  Normalizer normalizer_;
+  Index horizon_;
+  Index dof_;
+};
+
+}  // namespace dse

@@ -1,0 +1,310 @@
+#include "dse/training/ddpm_trainer.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <regex>
+#include <sstream>
+#include <vector>
+
+#include "dse/data/normalizer.hpp"
+#include "dse/diffusion/composition.hpp"
+#include "dse/diffusion/noise_tape.hpp"
+#include "dse/diffusion/sampler.hpp"
+#include "dse/diffusion/sampling_plan.hpp"
+#include "dse/models/diffusion_policy.hpp"
+#include "dse/models/mlp_denoiser.hpp"
+#include "dse/thread_pool.hpp"
+
+namespace {
+
+using dse::Batch;
+using dse::BetaSchedule;
+using dse::DdpmTrainer;
+using dse::DdpmTrainerOptions;
+using dse::Index;
+using dse::MlpArchitecture;
+using dse::MlpDenoiser;
+using dse::Rng;
+using dse::Vector;
+
+Batch<double> gaussianSamples(Index rows, Index cols, double mean, double stddev, std::uint64_t seed) {
+  Rng rng(seed);
+  Batch<double> out(rows, cols);
+  for (Index i = 0; i < out.size(); ++i) out.data()[i] = rng.normal(mean, stddev);
+  return out;
+}
+
+// A small conditional dataset: trajectories of 4 waypoints x 2 joints whose waypoints drift from the
+// observation (the initial configuration), so the model has something to learn from it.
+struct Dataset {
+  Batch<double> trajectories, observations;
+};
+Dataset smallDataset(Index rows, std::uint64_t seed) {
+  Rng rng(seed);
+  Dataset d{Batch<double>(rows, 8), Batch<double>(rows, 2)};
+  for (Index i = 0; i < rows; ++i) {
+    const double q0 = rng.uniform(-1, 1), q1 = rng.uniform(-1, 1), v = rng.uniform(-0.3, 0.3);
+    d.observations.row(i) << q0, q1;
+    for (Index k = 0; k < 4; ++k) d.trajectories.row(i).segment(2 * k, 2) << q0 + v * k, q1 - v * k;
+  }
+  return d;
+}
+
+const MlpArchitecture kSmall{8, 2, 16, 2, 8};
+
+TEST(DdpmLoss, IsTheMeanSquaredNoiseErrorAndItsGradientIsExact) {
+  const BetaSchedule schedule = BetaSchedule::cosine(100);
+  Rng rng(1);
+  MlpDenoiser<double> model(kSmall, rng);
+  const Dataset data = smallDataset(11, 2);
+  const Batch<double> eps = gaussianSamples(11, 8, 0.0, 1.0, 3);
+  const std::vector<int> t{0, 5, 99, 42, 42, 17, 3, 64, 80, 1, 30};
+  dse::DdpmLossWorkspace<MlpDenoiser<double>> ws;
+  Vector<double> grad = Vector<double>::Zero(model.numParameters());
+  const double loss = dse::ddpmLoss(model, schedule, data.trajectories, data.observations, t, eps, ws, &grad);
+
+  // Oracle: noise each row by hand and call predictNoise one row (one step) at a time.
+  double sum = 0.0;
+  MlpDenoiser<double>::Workspace pws;
+  for (Index i = 0; i < 11; ++i) {
+    const double ab = schedule.alphaBar(t[static_cast<std::size_t>(i)]);
+    const Batch<double> noisy = std::sqrt(ab) * data.trajectories.row(i) + std::sqrt(1 - ab) * eps.row(i);
+    Batch<double> pred(1, 8);
+    model.predictNoise(noisy, t[static_cast<std::size_t>(i)], data.observations.row(i), pred, pws);
+    sum += (pred - eps.row(i)).squaredNorm();
+  }
+  EXPECT_NEAR(loss, sum / (11 * 8), 1e-13);
+
+  const Vector<double> theta = model.parameters();
+  const double h = 1e-6;
+  Vector<double> fd(theta.size());
+  for (Index k = 0; k < theta.size(); ++k) {
+    Vector<double> shifted = theta;
+    shifted[k] += h;
+    model.setParameters(shifted);
+    const double up = dse::ddpmLoss(model, schedule, data.trajectories, data.observations, t, eps, ws);
+    shifted[k] -= 2 * h;
+    model.setParameters(shifted);
+    fd[k] = (up - dse::ddpmLoss(model, schedule, data.trajectories, data.observations, t, eps, ws)) / (2 * h);
+  }
+  EXPECT_LT((grad - fd).norm() / fd.norm(), 1e-6);
+  const std::vector<int> past_the_end(11, 100);
+  EXPECT_THROW(dse::ddpmLoss(model, schedule, data.trajectories, data.observations, past_the_end, eps, ws),
+               dse::InvalidArgument);
+}
+
+DdpmTrainerOptions quickOptions(std::uint64_t seed) {
+  DdpmTrainerOptions o;
+  o.steps = 12;
+  o.batch_size = 256;  // two chunks of 128
+  o.learning_rate = 3e-3;
+  o.warmup_steps = 2;
+  o.weight_decay = 1e-4;
+  o.clip_norm = 0.5;
+  o.ema_decay = 0.99;
+  o.seed = seed;
+  return o;
+}
+
+Vector<float> trainedParameters(std::uint64_t seed, const Dataset& data) {
+  Rng init(5);
+  MlpDenoiser<float> model(kSmall, init);
+  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, quickOptions(seed));
+  trainer.train();
+  return model.parameters();
+}
+
+TEST(DdpmTrainer, SameSeedSameParameters) {
+  const Dataset data = smallDataset(300, 7);
+  const Vector<float> a = trainedParameters(1, data), b = trainedParameters(1, data), c = trainedParameters(2, data);
+  EXPECT_EQ(std::memcmp(a.data(), b.data(), sizeof(float) * a.size()), 0);
+  EXPECT_GT((a - c).cwiseAbs().maxCoeff(), 1e-4f);
+}
+
+TEST(DdpmTrainer, OneAndTwoThreadsGiveIdenticalBits) {
+  const Dataset data = smallDataset(300, 8);
+  dse::setNumThreads(1);
+  const Vector<float> one = trainedParameters(3, data);
+  dse::setNumThreads(2);
+  const Vector<float> two = trainedParameters(3, data);
+  dse::setNumThreads(dse::detail::defaultThreadCount());
+  EXPECT_EQ(std::memcmp(one.data(), two.data(), sizeof(float) * one.size()), 0);
+}
+
+TEST(DdpmTrainer, LossFallsAndEmaTrailsTheParameters) {
+  const Dataset data = smallDataset(500, 9);
+  Rng init(5);
+  MlpDenoiser<float> model(kSmall, init);
+  DdpmTrainerOptions o = quickOptions(4);
+  o.steps = 300;
+  o.clip_norm = 0.0;
+  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  const double first = trainer.step();
+  const dse::TrainingSummary summary = trainer.train();
+  EXPECT_EQ(summary.steps, 300);
+  EXPECT_FALSE(summary.stopped_on_plateau);
+  EXPECT_LT(summary.smoothed_loss, 0.6 * first);
+  EXPECT_EQ(trainer.numChunks(), 2);
+  EXPECT_NEAR(trainer.lastLearningRate(), dse::WarmupCosineSchedule(3e-3, 2, 300)(299), 1e-18);
+  const Vector<float>& ema = trainer.emaParameters();
+  EXPECT_GT((ema - model.parameters()).cwiseAbs().maxCoeff(), 0.0f);
+  EXPECT_LT((ema - model.parameters()).norm(), 0.2 * model.parameters().norm());
+}
+
+TEST(DdpmTrainer, PlateauStopTriggers) {
+  const Dataset data = smallDataset(200, 10);
+  Rng init(5);
+  MlpDenoiser<float> model(kSmall, init);
+  DdpmTrainerOptions o;
+  o.steps = 1000;
+  o.batch_size = 64;
+  o.learning_rate = 1e-12;  // the loss cannot improve
+  o.plateau_patience = 40;
+  o.plateau_tolerance = 0.25;
+  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  const dse::TrainingSummary summary = trainer.train();
+  EXPECT_TRUE(summary.stopped_on_plateau);
+  EXPECT_EQ(summary.steps, 41);  // best set at step 1, then 40 steps without a 25% improvement
+
+  o.plateau_patience = 0;
+  o.steps = 60;
+  MlpDenoiser<float> again(kSmall, init);
+  DdpmTrainer no_stop(again, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  EXPECT_EQ(no_stop.train().steps, 60);
+}
+
+TEST(DdpmTrainer, ReportsProgress) {
+  const Dataset data = smallDataset(100, 11);
+  Rng init(5);
+  MlpDenoiser<float> model(kSmall, init);
+  DdpmTrainerOptions o;
+  o.steps = 25;
+  o.batch_size = 32;
+  o.progress_every = 10;
+  std::vector<dse::TrainingProgress> reports;
+  o.progress = [&](const dse::TrainingProgress& p) { reports.push_back(p); };
+  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  trainer.train();
+  ASSERT_EQ(reports.size(), 3u);
+  EXPECT_EQ(reports[0].step, 10);
+  EXPECT_EQ(reports[1].step, 20);
+  EXPECT_EQ(reports[2].step, 25);
+  EXPECT_EQ(reports[2].total_steps, 25);
+  EXPECT_EQ(reports[2].eta_seconds, 0.0);
+  EXPECT_GT(reports[0].steps_per_second, 0.0);
+  EXPECT_GT(reports[0].eta_seconds, 0.0);
+
+  std::ostringstream out;
+  dse::progressPrinter(out)(reports[1]);
+  EXPECT_TRUE(std::regex_match(out.str(), std::regex("step +20/25  loss [0-9.]+  smoothed [0-9.]+  lr [0-9.e+-]+  "
+                                                     "\\|g\\| [0-9.e+-]+  [0-9.]+ steps/s  ETA [0-9.]+s\n")))
+      << out.str();
+  EXPECT_EQ(dse::formatDuration(3725.0), "1h02m");
+  EXPECT_EQ(dse::formatDuration(187.0), "3m07s");
+}
+
+TEST(DdpmTrainer, FineTuningStartsFromThePretrainedParameters) {
+  const Dataset data = smallDataset(100, 12);
+  Rng init(5);
+  const MlpDenoiser<float> pretrained(kSmall, init);
+  MlpDenoiser<float> model(kSmall);  // zeros
+  DdpmTrainerOptions o;
+  o.steps = 5;
+  o.batch_size = 16;
+  o.ema_decay = 0.5;
+  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  trainer.step();
+  trainer.startFrom(pretrained);
+  EXPECT_EQ(model.parameters(), pretrained.parameters());
+  EXPECT_EQ(trainer.emaParameters(), pretrained.parameters());
+  EXPECT_EQ(trainer.stepsTaken(), 0);
+  trainer.train();
+  EXPECT_EQ(trainer.stepsTaken(), 5);
+  EXPECT_GT((model.parameters() - pretrained.parameters()).cwiseAbs().maxCoeff(), 0.0f);
+  MlpArchitecture wider = kSmall;
+  wider.width = 17;
+  EXPECT_THROW(trainer.startFrom(MlpDenoiser<float>(wider)), dse::InvalidArgument);
+}
+
+TEST(DdpmTrainer, RejectsBadSetup) {
+  const Dataset data = smallDataset(20, 13);
+  MlpDenoiser<float> model(kSmall);
+  const BetaSchedule schedule = BetaSchedule::cosine(100);
+  DdpmTrainerOptions o;
+  EXPECT_THROW(DdpmTrainer(model, schedule, data.trajectories.leftCols(6), data.observations, o),
+               dse::DimensionMismatch);
+  EXPECT_THROW(DdpmTrainer(model, schedule, data.trajectories, data.observations.topRows(5), o),
+               dse::DimensionMismatch);
+  Batch<double> bad = data.trajectories;
+  bad(3, 3) = std::nan("");
+  EXPECT_THROW(DdpmTrainer(model, schedule, bad, data.observations, o), dse::InvalidArgument);
+  o.batch_size = 0;
+  EXPECT_THROW(DdpmTrainer(model, schedule, data.trajectories, data.observations, o), dse::InvalidArgument);
+  o.batch_size = 8;
+  o.warmup_steps = 2000;  // more than the 1000 steps
+  EXPECT_THROW(DdpmTrainer(model, schedule, data.trajectories, data.observations, o), dse::InvalidArgument);
+  o.warmup_steps = 0;
+  o.ema_decay = 1.0;
+  EXPECT_THROW(DdpmTrainer(model, schedule, data.trajectories, data.observations, o), dse::InvalidArgument);
+  o.ema_decay = 0.0;
+  DdpmTrainer no_ema(model, schedule, data.trajectories, data.observations, o);
+  EXPECT_THROW(static_cast<void>(no_ema.emaParameters()), dse::InvalidArgument);
+}
+
+// The paper's Fig. 2: two diffusion models trained on 2-D unit Gaussians at (5, 5) and (-5, -5),
+// sampled alone and composed 1:1 with DDPM (cosine schedule, T = 100).
+TEST(DdpmTrainer, LearnsTwoGaussiansAndTheirCompositionLandsBetween) {
+  using Model = MlpDenoiser<float>;
+  using Policy = dse::DiffusionPolicy<Model>;
+  const BetaSchedule schedule = BetaSchedule::cosine(100);
+  const Batch<double> upper = gaussianSamples(4000, 2, 5.0, 1.0, 21);
+  const Batch<double> lower = gaussianSamples(4000, 2, -5.0, 1.0, 22);
+  Batch<double> pooled(8000, 2);
+  pooled << upper, lower;
+  // One normaliser for both, as composition requires: each cluster lands near +-1 with spread 0.2.
+  const dse::Normalizer normalizer = dse::Normalizer::fit(dse::Normalizer::Kind::kGaussian, pooled, 2);
+  DdpmTrainerOptions o;
+  o.steps = 2000;
+  o.batch_size = 256;
+  o.learning_rate = 2e-3;
+  o.warmup_steps = 100;
+  o.min_learning_rate = 1e-5;
+  o.seed = 5;
+  const MlpArchitecture arch{2, 0, 64, 3, 16};
+  const auto train = [&](const Batch<double>& data, std::uint64_t seed) {
+    Batch<double> normalised = data;
+    normalizer.normalize<double>(normalised);
+    Rng init(seed);
+    Model model(arch, init);
+    DdpmTrainer trainer(model, schedule, normalised, Batch<double>(normalised.rows(), 0), o);
+    trainer.train();
+    return Policy(model, schedule, normalizer, 1, 2);
+  };
+  const Policy a = train(upper, 1), b = train(lower, 2);
+
+  const dse::SamplingPlan plan = dse::makeDdpmPlan(schedule);
+  const dse::NoiseTape<float> tape(plan, 2000, 2, 77);
+  const auto meanOf = [&](const auto& model) {
+    Batch<float> out(2000, 2);
+    dse::sample(model, plan, tape, Batch<float>(0, 0), out);
+    normalizer.denormalize<float>(out);
+    return Eigen::Vector2d(out.cast<double>().colwise().mean().transpose());
+  };
+  const Eigen::Vector2d mean_a = meanOf(a), mean_b = meanOf(b);
+  EXPECT_LT((mean_a - Eigen::Vector2d(5, 5)).cwiseAbs().maxCoeff(), 0.2) << mean_a.transpose();
+  EXPECT_LT((mean_b - Eigen::Vector2d(-5, -5)).cwiseAbs().maxCoeff(), 0.2) << mean_b.transpose();
+  // 1:1 lands between the two (measured (0.17, 0.14)); 2:1 and 1:2 shift towards the heavier one
+  // (measured +-1.6 .. 1.9), the interpolation of the paper's Fig. 2.
+  const Eigen::Vector2d mean_ab = meanOf(dse::Composition<Policy, Policy>(Eigen::Vector2d(0.5, 0.5), a, b));
+  EXPECT_LT(mean_ab.cwiseAbs().maxCoeff(), 0.5) << mean_ab.transpose();
+  const Eigen::Vector2d mean_2a = meanOf(dse::Composition<Policy, Policy>(Eigen::Vector2d(2.0 / 3, 1.0 / 3), a, b));
+  const Eigen::Vector2d mean_2b = meanOf(dse::Composition<Policy, Policy>(Eigen::Vector2d(1.0 / 3, 2.0 / 3), a, b));
+  EXPECT_GT(mean_2a.minCoeff(), 0.75) << mean_2a.transpose();
+  EXPECT_LT(mean_2a.maxCoeff(), 3.5) << mean_2a.transpose();
+  EXPECT_LT(mean_2b.maxCoeff(), -0.75) << mean_2b.transpose();
+  EXPECT_GT(mean_2b.minCoeff(), -3.5) << mean_2b.transpose();
+}
+
+}  // namespace

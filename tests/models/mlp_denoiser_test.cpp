@@ -1,0 +1,432 @@
+#include "dse/models/mlp_denoiser.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <vector>
+
+#include "dse/thread_pool.hpp"
+
+namespace {
+
+using dse::Batch;
+using dse::Index;
+using dse::MlpArchitecture;
+using dse::MlpDenoiser;
+using dse::Rng;
+using dse::Vector;
+
+static_assert(dse::ScoreModel<MlpDenoiser<float>>);
+static_assert(dse::DifferentiableScoreModel<MlpDenoiser<double>>);
+static_assert(dse::TrainableModel<MlpDenoiser<double>>);
+
+const MlpArchitecture kReference{32 * 7, 7, 256, 3, 64};
+const MlpArchitecture kSmall{12, 3, 16, 3, 8};  // horizon 4 x dof 3, observation 3
+
+template <class Scalar>
+Batch<Scalar> randomBatch(Index rows, Index cols, std::uint64_t seed, double scale = 1.0) {
+  Rng rng(seed);
+  Batch<Scalar> out(rows, cols);
+  for (Index i = 0; i < out.size(); ++i) out.data()[i] = static_cast<Scalar>(scale * rng.normal());
+  return out;
+}
+
+// An independent evaluation of the reference definition, one row at a time, with plain loops and
+// std::exp: x = [a, emb(t), o], h = SiLU(W x + b) ..., out = W h + b.
+std::vector<double> naiveForward(const MlpDenoiser<double>& m, const double* a, double t, const double* o) {
+  const MlpArchitecture& arch = m.architecture();
+  std::vector<double> x;
+  for (Index j = 0; j < arch.action_dim; ++j) x.push_back(a[j]);
+  const Index half = arch.time_embedding / 2;
+  std::vector<double> sines, cosines;
+  for (Index k = 0; k < half; ++k) {
+    const double f = std::exp(-std::log(10000.0) * static_cast<double>(k) / static_cast<double>(half));
+    sines.push_back(std::sin(t * f));
+    cosines.push_back(std::cos(t * f));
+  }
+  x.insert(x.end(), sines.begin(), sines.end());
+  x.insert(x.end(), cosines.begin(), cosines.end());
+  for (Index j = 0; j < arch.observation_dim; ++j) x.push_back(o[j]);
+  for (Index l = 0; l <= arch.depth; ++l) {
+    const auto w = m.weight(l);
+    const auto b = m.bias(l);
+    std::vector<double> y(static_cast<std::size_t>(w.rows()));
+    for (Index r = 0; r < w.rows(); ++r) {
+      double z = b[r];
+      for (Index c = 0; c < w.cols(); ++c) z += w(r, c) * x[static_cast<std::size_t>(c)];
+      y[static_cast<std::size_t>(r)] = l < arch.depth ? z / (1.0 + std::exp(-z)) : z;
+    }
+    x = std::move(y);
+  }
+  return x;
+}
+
+double maxAbs(const auto& m) { return m.cwiseAbs().maxCoeff(); }
+
+TEST(MlpArchitecture, ParameterCountOfTheReference) {
+  // (295 + 1) * 256 + 2 * (256 + 1) * 256 + (256 + 1) * 224
+  EXPECT_EQ(kReference.inputDim(), 295);
+  EXPECT_EQ(kReference.numParameters(), 75776 + 2 * 65792 + 57568);
+  EXPECT_EQ(MlpDenoiser<float>(kReference).numParameters(), 264928);
+}
+
+TEST(MlpArchitecture, RejectsInvalidHyperParameters) {
+  const auto with = [](auto change) {
+    MlpArchitecture a = kSmall;
+    change(a);
+    return a;
+  };
+  EXPECT_THROW(with([](auto& a) { a.time_embedding = 7; }).validate(), dse::InvalidArgument);
+  EXPECT_THROW(with([](auto& a) { a.depth = 0; }).validate(), dse::InvalidArgument);
+  EXPECT_THROW(with([](auto& a) { a.action_dim = 0; }).validate(), dse::InvalidArgument);
+  EXPECT_THROW(with([](auto& a) { a.observation_dim = -1; }).validate(), dse::InvalidArgument);
+  EXPECT_THROW(with([](auto& a) { a.width = Index{1} << 40; }).numParameters(), dse::InvalidArgument);
+  EXPECT_THROW(MlpDenoiser<float>(with([](auto& a) { a.width = 0; })), dse::InvalidArgument);
+  const std::vector<std::int64_t> values = kSmall.hyperParameters();
+  EXPECT_EQ(MlpArchitecture::fromHyperParameters(values), kSmall);
+  EXPECT_THROW(MlpArchitecture::fromHyperParameters(std::span(values).first(4)), dse::InvalidArgument);
+}
+
+TEST(MlpDenoiser, TimeEmbeddingMatchesItsFormula) {
+  Vector<double> emb(64);
+  dse::sinusoidalTimeEmbedding(37.0, emb);
+  for (Index k = 0; k < 32; ++k) {
+    const double f = std::pow(10000.0, -static_cast<double>(k) / 32.0);
+    EXPECT_NEAR(emb[k], std::sin(37.0 * f), 1e-14) << k;
+    EXPECT_NEAR(emb[32 + k], std::cos(37.0 * f), 1e-14) << k;
+  }
+  dse::sinusoidalTimeEmbedding(0.0, emb);
+  EXPECT_EQ(emb.head(32).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ(emb.tail(32).minCoeff(), 1.0);
+  Vector<float> odd(7);
+  EXPECT_THROW(dse::sinusoidalTimeEmbedding(1.0, odd), dse::DimensionMismatch);
+}
+
+TEST(MlpDenoiser, PredictNoiseEqualsTheNaiveReferenceInDouble) {
+  for (const MlpArchitecture& arch : {kSmall, kReference, MlpArchitecture{5, 0, 9, 1, 4}}) {
+    Rng rng(7);
+    const MlpDenoiser<double> model(arch, rng);
+    const Index rows = arch.width == 256 ? 5 : 70;  // 70 rows run as three chunks
+    const Batch<double> a = randomBatch<double>(rows, arch.action_dim, 1);
+    const Batch<double> o = randomBatch<double>(rows, arch.observation_dim, 2);
+    Batch<double> eps(rows, arch.action_dim);
+    MlpDenoiser<double>::Workspace ws;
+    for (const int t : {0, 13, 99}) {
+      model.predictNoise(a, t, o, eps, ws);
+      double worst = 0.0;
+      for (Index i = 0; i < rows; ++i) {
+        const std::vector<double> ref = naiveForward(model, a.row(i).data(), t, o.row(i).data());
+        for (Index j = 0; j < arch.action_dim; ++j)
+          worst = std::max(worst, std::abs(eps(i, j) - ref[static_cast<std::size_t>(j)]));
+      }
+      EXPECT_LT(worst, 1e-12) << arch << " t = " << t;
+      EXPECT_GT(maxAbs(eps), 0.01);  // the comparison is not between zeros
+    }
+  }
+}
+
+TEST(MlpDenoiser, UnconditionalModelAcceptsAnEmptyObservation) {
+  const MlpArchitecture arch{6, 0, 8, 2, 4};
+  Rng rng(3);
+  const MlpDenoiser<double> model(arch, rng);
+  const Batch<double> a = randomBatch<double>(4, 6, 5);
+  Batch<double> eps(4, 6), eps_rows(4, 6);
+  MlpDenoiser<double>::Workspace ws;
+  model.predictNoise(a, 5, Batch<double>(0, 0), eps, ws);
+  model.predictNoise(a, 5, Batch<double>(4, 0), eps_rows, ws);
+  EXPECT_EQ(eps, eps_rows);
+  const std::vector<double> ref = naiveForward(model, a.row(2).data(), 5, nullptr);
+  for (Index j = 0; j < 6; ++j) EXPECT_NEAR(eps(2, j), ref[static_cast<std::size_t>(j)], 1e-13);
+}
+
+TEST(MlpDenoiser, FloatAgreesWithDouble) {
+  Rng rng(11);
+  const MlpDenoiser<double> model(kReference, rng);
+  const MlpDenoiser<float> model_f = model.cast<float>();
+  const Batch<double> a = randomBatch<double>(50, kReference.action_dim, 1);
+  const Batch<double> o = randomBatch<double>(50, kReference.observation_dim, 2);
+  Batch<double> eps(50, kReference.action_dim);
+  Batch<float> eps_f(50, kReference.action_dim);
+  MlpDenoiser<double>::Workspace ws;
+  MlpDenoiser<float>::Workspace ws_f;
+  model.predictNoise(a, 42, o, eps, ws);
+  model_f.predictNoise(a.cast<float>(), 42, o.cast<float>(), eps_f, ws_f);
+  const double diff = maxAbs(eps_f.cast<double>() - eps);
+  EXPECT_LT(diff, 1e-5 * std::max(1.0, maxAbs(eps)));
+  EXPECT_GT(diff, 0.0);  // float really ran in float
+  EXPECT_EQ(model.cast<float>().cast<double>().parameters(), model.parameters().cast<float>().cast<double>());
+}
+
+TEST(MlpDenoiser, ExtremePreActivationsStayFiniteAndNormal) {
+  Rng rng(5);
+  MlpDenoiser<float> model(kSmall, rng);
+  Vector<float> p = model.parameters();
+  // First-layer biases of -1e4 and +1e4 alternately: every SiLU sees |z| ~ 1e4.
+  const Index offset = kSmall.width * kSmall.inputDim();
+  for (Index r = 0; r < kSmall.width; ++r) p[offset + r] = r % 2 == 0 ? -1e4f : 1e4f;
+  model.setParameters(p);
+  const Batch<float> a = randomBatch<float>(40, kSmall.action_dim, 1);
+  const Batch<float> o = randomBatch<float>(40, kSmall.observation_dim, 2);
+  Batch<float> eps(40, kSmall.action_dim), grad(40, kSmall.action_dim);
+  MlpDenoiser<float>::Workspace ws;
+  model.noiseVjp(a, 3, o, a, grad, ws);
+  model.predictNoise(a, 3, o, eps, ws);
+  EXPECT_TRUE(eps.allFinite());
+  EXPECT_TRUE(grad.allFinite());
+  for (const auto& h : ws.hidden)
+    for (Index i = 0; i < h.size(); ++i) {
+      const float x = h.data()[i];
+      EXPECT_TRUE(x == 0.0f || std::abs(x) >= std::numeric_limits<float>::min()) << x;
+    }
+  for (const auto& h : ws.hidden) EXPECT_TRUE(h.allFinite());
+  EXPECT_NEAR(ws.hidden[0](0, 0), -80.0f / (1.0f + std::exp(80.0f)), 1e-38f);  // held at z = -80
+}
+
+TEST(MlpDenoiser, NoiseVjpMatchesCentralDifferences) {
+  Rng rng(21);
+  const MlpDenoiser<double> model(kSmall, rng);
+  const Index rows = 40, d = kSmall.action_dim;
+  const Batch<double> a = randomBatch<double>(rows, d, 1);
+  const Batch<double> o = randomBatch<double>(rows, kSmall.observation_dim, 2);
+  const Batch<double> cot = randomBatch<double>(rows, d, 3);
+  Batch<double> grad(rows, d), plus(rows, d), minus(rows, d);
+  MlpDenoiser<double>::Workspace ws;
+  model.noiseVjp(a, 17, o, cot, grad, ws);
+  // Rows are independent, so shifting column j of every row at once gives row i's derivative.
+  const double h = 1e-5;
+  Batch<double> fd(rows, d);
+  for (Index j = 0; j < d; ++j) {
+    Batch<double> shifted = a;
+    shifted.col(j).array() += h;
+    model.predictNoise(shifted, 17, o, plus, ws);
+    shifted.col(j).array() -= 2 * h;
+    model.predictNoise(shifted, 17, o, minus, ws);
+    fd.col(j) = ((plus - minus).cwiseProduct(cot)).rowwise().sum() / (2 * h);
+  }
+  EXPECT_LT(maxAbs(grad - fd) / maxAbs(fd), 1e-6);
+  EXPECT_GT(maxAbs(fd), 1e-2);
+}
+
+TEST(MlpDenoiser, NoiseVjpSpotCheckAtReferenceSize) {
+  Rng rng(22);
+  const MlpDenoiser<double> model(kReference, rng);
+  const Index rows = 3, d = kReference.action_dim;
+  const Batch<double> a = randomBatch<double>(rows, d, 4);
+  const Batch<double> o = randomBatch<double>(rows, 7, 5);
+  const Batch<double> cot = randomBatch<double>(rows, d, 6);
+  Batch<double> grad(rows, d), plus(rows, d), minus(rows, d);
+  MlpDenoiser<double>::Workspace ws;
+  model.noiseVjp(a, 60, o, cot, grad, ws);
+  Rng pick(9);
+  const double h = 1e-5;
+  for (int trial = 0; trial < 12; ++trial) {
+    const auto j = static_cast<Index>(pick.below(static_cast<std::uint64_t>(d)));
+    Batch<double> shifted = a;
+    shifted.col(j).array() += h;
+    model.predictNoise(shifted, 60, o, plus, ws);
+    shifted.col(j).array() -= 2 * h;
+    model.predictNoise(shifted, 60, o, minus, ws);
+    for (Index i = 0; i < rows; ++i) {
+      const double fd = (plus.row(i) - minus.row(i)).dot(cot.row(i)) / (2 * h);
+      EXPECT_NEAR(grad(i, j), fd, 1e-6 * std::max(1.0, std::abs(fd))) << "row " << i << " column " << j;
+    }
+  }
+}
+
+// L(theta) = sum_ij C_ij eps_ij + 0.5 sum_ij eps_ij^2 over a minibatch with a step per row, so
+// d L / d eps = C + eps.
+double trainingLoss(const MlpDenoiser<double>& m, const Batch<double>& a, const std::vector<int>& t,
+                    const Batch<double>& o, const Batch<double>& c, Batch<double>* d_eps = nullptr) {
+  MlpDenoiser<double>::Workspace ws;
+  Batch<double> eps(a.rows(), a.cols());
+  m.trainingForward(a, t, o, eps, ws);
+  if (d_eps) *d_eps = c + eps;
+  return c.cwiseProduct(eps).sum() + 0.5 * eps.squaredNorm();
+}
+
+TEST(MlpDenoiser, ParameterGradientMatchesCentralDifferences) {
+  const MlpArchitecture arch{6, 2, 8, 2, 4};
+  Rng rng(31);
+  MlpDenoiser<double> model(arch, rng);
+  const Index rows = 9;
+  const Batch<double> a = randomBatch<double>(rows, 6, 1);
+  const Batch<double> o = randomBatch<double>(rows, 2, 2);
+  const Batch<double> c = randomBatch<double>(rows, 6, 3);
+  const std::vector<int> t{0, 3, 99, 7, 7, 50, 1, 12, 64};
+  MlpDenoiser<double>::Workspace ws;
+  Batch<double> eps(rows, 6), d_eps;
+  trainingLoss(model, a, t, o, c, &d_eps);
+  model.trainingForward(a, t, o, eps, ws);
+  Vector<double> grad = Vector<double>::Zero(model.numParameters());
+  model.trainingBackward(d_eps, grad, ws);
+
+  const Vector<double> theta = model.parameters();
+  Vector<double> fd(theta.size());
+  const double h = 1e-6;
+  for (Index k = 0; k < theta.size(); ++k) {
+    Vector<double> shifted = theta;
+    shifted[k] += h;
+    model.setParameters(shifted);
+    const double up = trainingLoss(model, a, t, o, c);
+    shifted[k] -= 2 * h;
+    model.setParameters(shifted);
+    fd[k] = (up - trainingLoss(model, a, t, o, c)) / (2 * h);
+  }
+  EXPECT_LT((grad - fd).norm() / fd.norm(), 1e-6);
+  EXPECT_LT(maxAbs(grad - fd), 1e-6 * maxAbs(fd));
+  EXPECT_EQ(model.numParameters(), 8 * 13 + 8 * 9 + 6 * 9);  // every parameter was checked
+
+  // Accumulates rather than overwrites.
+  model.setParameters(theta);
+  Vector<double> twice = grad;
+  model.trainingBackward(d_eps, twice, ws);
+  EXPECT_LT(maxAbs(twice - 2 * grad), 1e-12 * maxAbs(grad));
+}
+
+TEST(MlpDenoiser, ParameterGradientSpotCheckAtReferenceSize) {
+  Rng rng(32);
+  MlpDenoiser<double> model(kReference, rng);
+  const Index rows = 4, d = kReference.action_dim;
+  const Batch<double> a = randomBatch<double>(rows, d, 1);
+  const Batch<double> o = randomBatch<double>(rows, 7, 2);
+  const Batch<double> c = randomBatch<double>(rows, d, 3);
+  const std::vector<int> t{2, 40, 41, 98};
+  MlpDenoiser<double>::Workspace ws;
+  Batch<double> eps(rows, d), d_eps;
+  trainingLoss(model, a, t, o, c, &d_eps);
+  model.trainingForward(a, t, o, eps, ws);
+  Vector<double> grad = Vector<double>::Zero(model.numParameters());
+  model.trainingBackward(d_eps, grad, ws);
+  const Vector<double> theta = model.parameters();
+  // A few coordinates in every weight block and bias of every layer.
+  std::vector<Index> coords;
+  Rng pick(4);
+  Index offset = 0;
+  for (Index l = 0; l <= kReference.depth; ++l) {
+    const Index in = kReference.layerInputs(l), out = kReference.layerOutputs(l);
+    for (int k = 0; k < 4; ++k)
+      coords.push_back(offset + static_cast<Index>(pick.below(static_cast<std::uint64_t>(out * in))));
+    coords.push_back(offset + out * in + static_cast<Index>(pick.below(static_cast<std::uint64_t>(out))));
+    offset += out * (in + 1);
+  }
+  coords.push_back(kReference.action_dim + 5);  // an embedding column of W_0, row 0
+  const double h = 1e-5;
+  for (const Index k : coords) {
+    Vector<double> shifted = theta;
+    shifted[k] += h;
+    model.setParameters(shifted);
+    const double up = trainingLoss(model, a, t, o, c);
+    shifted[k] -= 2 * h;
+    model.setParameters(shifted);
+    const double fd = (up - trainingLoss(model, a, t, o, c)) / (2 * h);
+    EXPECT_NEAR(grad[k], fd, 1e-6 * std::max(1.0, std::abs(fd))) << "parameter " << k;
+  }
+}
+
+TEST(MlpDenoiser, TrainingForwardWithOneStepEqualsPredictNoise) {
+  Rng rng(8);
+  const MlpDenoiser<double> model(kSmall, rng);
+  const Batch<double> a = randomBatch<double>(10, 12, 1);
+  const Batch<double> o = randomBatch<double>(10, 3, 2);
+  Batch<double> eps(10, 12), eps_train(10, 12);
+  MlpDenoiser<double>::Workspace ws;
+  model.predictNoise(a, 33, o, eps, ws);
+  model.trainingForward(a, std::vector<int>(10, 33), o, eps_train, ws);
+  EXPECT_LT(maxAbs(eps - eps_train), 1e-13);
+}
+
+TEST(MlpDenoiser, BitIdenticalForAnyThreadCount) {
+  Rng rng(12);
+  const MlpDenoiser<float> model(kReference, rng);
+  const Batch<float> a = randomBatch<float>(150, kReference.action_dim, 1);
+  const Batch<float> o = randomBatch<float>(150, 7, 2);
+  Batch<float> eps1(150, kReference.action_dim), eps2 = eps1, vjp1 = eps1, vjp2 = eps1;
+  MlpDenoiser<float>::Workspace ws;
+  dse::setNumThreads(1);
+  model.predictNoise(a, 9, o, eps1, ws);
+  model.noiseVjp(a, 9, o, a, vjp1, ws);
+  dse::setNumThreads(2);
+  model.predictNoise(a, 9, o, eps2, ws);
+  model.noiseVjp(a, 9, o, a, vjp2, ws);
+  dse::setNumThreads(dse::detail::defaultThreadCount());
+  EXPECT_EQ(std::memcmp(eps1.data(), eps2.data(), sizeof(float) * eps1.size()), 0);
+  EXPECT_EQ(std::memcmp(vjp1.data(), vjp2.data(), sizeof(float) * vjp1.size()), 0);
+}
+
+TEST(MlpDenoiser, WorkspaceIsReusedWithoutReallocation) {
+  Rng rng(13);
+  const MlpDenoiser<float> model(kSmall, rng);
+  const Batch<float> a = randomBatch<float>(64, 12, 1);
+  const Batch<float> o = randomBatch<float>(64, 3, 2);
+  Batch<float> eps(64, 12), grad(64, 12);
+  MlpDenoiser<float>::Workspace ws;
+  model.noiseVjp(a, 1, o, a, grad, ws);
+  std::vector<const float*> storage;
+  for (const auto& m : ws.hidden) storage.push_back(m.data());
+  for (const auto& m : ws.sigmoid) storage.push_back(m.data());
+  for (const auto& m : ws.back) storage.push_back(m.data());
+  model.predictNoise(a, 2, o, eps, ws);
+  model.noiseVjp(a.topRows(20), 3, o.topRows(20), a.topRows(20), grad.topRows(20), ws);
+  model.noiseVjp(a, 4, o, a, grad, ws);
+  std::vector<const float*> after;
+  for (const auto& m : ws.hidden) after.push_back(m.data());
+  for (const auto& m : ws.sigmoid) after.push_back(m.data());
+  for (const auto& m : ws.back) after.push_back(m.data());
+  EXPECT_EQ(storage, after);
+}
+
+TEST(MlpDenoiser, InitialisationIsPyTorchsUniformAndSeeded) {
+  Rng rng_a(5), rng_b(5), rng_c(6);
+  const MlpDenoiser<double> a(kReference, rng_a), b(kReference, rng_b), c(kReference, rng_c);
+  EXPECT_EQ(a.parameters(), b.parameters());
+  EXPECT_NE(a.parameters(), c.parameters());
+  for (Index l = 0; l <= kReference.depth; ++l) {
+    const double bound = 1.0 / std::sqrt(static_cast<double>(kReference.layerInputs(l)));
+    const auto w = a.weight(l);
+    EXPECT_LE(maxAbs(w), bound);
+    EXPECT_LE(maxAbs(a.bias(l)), bound);
+    // Uniform on [-bound, bound): mean 0, variance bound^2 / 3 (tens of thousands of draws).
+    const double mean = w.mean();
+    const double var = (w.array() - mean).square().mean();
+    EXPECT_NEAR(mean, 0.0, 0.02 * bound);
+    EXPECT_NEAR(var / (bound * bound / 3.0), 1.0, 0.03);
+  }
+}
+
+TEST(MlpDenoiser, RejectsBadArguments) {
+  Rng rng(1);
+  MlpDenoiser<double> model(kSmall, rng);
+  MlpDenoiser<double>::Workspace ws;
+  const Batch<double> a = randomBatch<double>(4, 12, 1), o = randomBatch<double>(4, 3, 2);
+  Batch<double> eps(4, 12);
+  EXPECT_THROW(model.predictNoise(randomBatch<double>(4, 11, 1), 0, o, eps, ws), dse::DimensionMismatch);
+  EXPECT_THROW(model.predictNoise(a, 0, o.topRows(3), eps, ws), dse::DimensionMismatch);
+  EXPECT_THROW(model.predictNoise(a, 0, Batch<double>(0, 0), eps, ws), dse::DimensionMismatch);
+  EXPECT_THROW(model.predictNoise(a, -1, o, eps, ws), dse::InvalidArgument);
+  Batch<double> small(3, 12);
+  EXPECT_THROW(model.noiseVjp(a, 0, o, a, small, ws), dse::DimensionMismatch);
+  EXPECT_THROW(model.trainingForward(a, std::vector<int>(3, 0), o, eps, ws), dse::DimensionMismatch);
+  EXPECT_THROW(model.trainingForward(a, std::vector<int>{0, 1, -2, 3}, o, eps, ws), dse::InvalidArgument);
+  Vector<double> grad = Vector<double>::Zero(model.numParameters());
+  EXPECT_THROW(model.trainingBackward(eps, grad, ws), dse::InvalidArgument);  // no trainingForward yet
+  model.trainingForward(a, std::vector<int>(4, 1), o, eps, ws);
+  EXPECT_THROW(model.trainingBackward(eps.topRows(2), grad, ws), dse::DimensionMismatch);
+  Vector<double> short_grad(5);
+  EXPECT_THROW(model.trainingBackward(eps, short_grad, ws), dse::DimensionMismatch);
+  EXPECT_THROW(model.weight(4), dse::InvalidArgument);
+
+  const Vector<double> before = model.parameters();
+  Vector<double> bad = before;
+  bad[17] = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(model.setParameters(bad), dse::InvalidArgument);
+  EXPECT_THROW(model.setParameters(before.head(10)), dse::DimensionMismatch);
+  EXPECT_EQ(model.parameters(), before);
+  Vector<double> huge = before;
+  huge[3] = 1e300;
+  model.setParameters(huge);
+  EXPECT_THROW(model.cast<float>(), dse::InvalidArgument);  // 1e300 is inf in float
+}
+
+}  // namespace
