@@ -5,4 +5,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 scripts/build.sh
-exec build/release/examples/main_job "$@"
+exec build/release/examples/few_shot/few_shot "$@"

@@ -1,7 +1,9 @@
 #pragma once
 // The whole public API of dse. Prefer the component headers to keep compile times down:
-//   dse/core.hpp        diffusion core, kinematics, MMD, models, data (Eigen only; link dse::core)
-//   dse/urdf.hpp        kinematic chains from URDF (link dse::urdf)
-//   dse/ceres.hpp       simplex manifold, MMD-FK cost, weight search (link dse::ceres)
+//   dse/core.hpp   diffusion, kinematics, MMD-FK, models, data (Eigen only; link dse::core)
+//   dse/urdf.hpp   kinematic chains from URDF (link dse::urdf)
+//   dse/ceres.hpp  simplex manifold, MMD-FK cost, weight search (link dse::ceres)
 
+#include "dse/ceres.hpp"
 #include "dse/core.hpp"
+#include "dse/urdf.hpp"

@@ -1,0 +1,2 @@
+add_executable(few_shot main.cpp)
+target_link_libraries(few_shot PRIVATE dse::dse)
