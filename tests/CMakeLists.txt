@@ -1,6 +1,9 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# `dse_tests` builds what ctest runs, and nothing else (scripts/test.sh builds only this).
+add_custom_target(dse_tests)
+
 # One test binary per component: every *.cpp in tests/<component>/ belongs to it, so adding a test
 # file needs no CMake change. Each binary precompiles its heavy headers once.
 function(dse_add_test_suite name folder)
@@ -10,6 +13,7 @@ function(dse_add_test_suite name folder)
     return()
   endif()
   add_executable(${name} ${_sources})
+  add_dependencies(dse_tests ${name})
   target_link_libraries(${name} PRIVATE ${ARG_LIBRARIES} GTest::gmock GTest::gtest_main)
   target_include_directories(${name} PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
   # GCC 12 reports hundreds of false -Wmaybe-uninitialized inside Eigen's AVX-512 kernels.
