@@ -2,7 +2,7 @@ find_package(benchmark REQUIRED)
 include(dseKdlOracle)
 
 # Every benchmarks/*.cpp is one Google Benchmark binary, dse_bench_<file name>. Benchmarks read the
-# pinned workload from shared/bench/reference.json through DSE_REFERENCE_WORKLOAD (bench/workload.hpp).
+# pinned workload from shared/bench/reference.json through DSE_REFERENCE_WORKLOAD (reference_workload.hpp).
 set(DSE_REFERENCE_WORKLOAD "${PROJECT_SOURCE_DIR}/../shared/bench/reference.json" CACHE FILEPATH
     "The pinned benchmark workload")
 file(GLOB _bench_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/*.cpp")

@@ -13,6 +13,7 @@
 #include <string>
 #include <string_view>
 
+#include "reference_workload.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/error.hpp"
@@ -28,21 +29,6 @@ using dse::Batch;
 using dse::Index;
 using Model = dse::MlpDenoiser<float>;
 
-// The number after "key": inside the object that follows "section": (or at the top level when
-// section is empty). Enough for the flat, pinned reference.json.
-long long workloadValue(std::string_view section, std::string_view key) {
-  static const std::string text = dse::readFile(DSE_REFERENCE_WORKLOAD);
-  std::size_t from = 0;
-  if (!section.empty()) {
-    from = text.find("\"" + std::string(section) + "\":");
-    if (from == std::string::npos)
-      throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no section '", section, "'"));
-  }
-  const std::size_t at = text.find("\"" + std::string(key) + "\":", from);
-  if (at == std::string::npos)
-    throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no field '", section, ".", key, "'"));
-  return std::stoll(text.substr(at + key.size() + 3));
-}
 
 struct Workload {
   Index horizon = workloadValue("", "horizon"), dof = workloadValue("", "dof");

@@ -16,6 +16,7 @@
 #include <string_view>
 #include <vector>
 
+#include "reference_workload.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/gaussian_score_model.hpp"
@@ -32,21 +33,6 @@ namespace {
 using dse::Batch;
 using dse::Index;
 
-// The number after "key": inside the object that follows "section": (top level when section is
-// empty). Enough for the flat, pinned reference.json.
-long long workloadValue(std::string_view section, std::string_view key) {
-  static const std::string text = dse::readFile(DSE_REFERENCE_WORKLOAD);
-  std::size_t from = 0;
-  if (!section.empty()) {
-    from = text.find("\"" + std::string(section) + "\":");
-    if (from == std::string::npos)
-      throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no section '", section, "'"));
-  }
-  const std::size_t at = text.find("\"" + std::string(key) + "\":", from);
-  if (at == std::string::npos)
-    throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no field '", section, ".", key, "'"));
-  return std::stoll(text.substr(at + key.size() + 3));
-}
 
 constexpr Index kComponents = 3;
 
