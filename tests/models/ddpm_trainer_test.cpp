@@ -295,8 +295,9 @@ TEST(DdpmTrainer, LearnsTwoGaussiansAndTheirCompositionLandsBetween) {
   const Eigen::Vector2d mean_a = meanOf(a), mean_b = meanOf(b);
   EXPECT_LT((mean_a - Eigen::Vector2d(5, 5)).cwiseAbs().maxCoeff(), 0.2) << mean_a.transpose();
   EXPECT_LT((mean_b - Eigen::Vector2d(-5, -5)).cwiseAbs().maxCoeff(), 0.2) << mean_b.transpose();
-  // 1:1 lands between the two (measured (0.17, 0.14)); 2:1 and 1:2 shift towards the heavier one
-  // (measured +-1.6 .. 1.9), the interpolation of the paper's Fig. 2.
+  // Measured: means (5.05, 5.05) and (-4.94, -4.95). 1:1 lands between the two (0.14, 0.14); 2:1
+  // and 1:2 shift towards the heavier one (1.90, 1.91) and (-1.65, -1.65): the interpolation of the
+  // paper's Fig. 2.
   const Eigen::Vector2d mean_ab = meanOf(dse::Composition<Policy, Policy>(Eigen::Vector2d(0.5, 0.5), a, b));
   EXPECT_LT(mean_ab.cwiseAbs().maxCoeff(), 0.5) << mean_ab.transpose();
   const Eigen::Vector2d mean_2a = meanOf(dse::Composition<Policy, Policy>(Eigen::Vector2d(2.0 / 3, 1.0 / 3), a, b));

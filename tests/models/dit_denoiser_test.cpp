@@ -217,7 +217,7 @@ TEST(DitArchitecture, ParameterCountAndValidation) {
   EXPECT_THROW(with([](auto& a) { a.depth = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.mlp_ratio = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.time_embedding = 9; }).validate(), dse::InvalidArgument);
-  EXPECT_THROW(with([](auto& a) { a.hidden = Index{1} << 40; }).numParameters(), dse::InvalidArgument);
+  EXPECT_THROW(static_cast<void>(with([](auto& a) { a.hidden = Index{1} << 40; }).numParameters()), dse::InvalidArgument);
   EXPECT_THROW(DitDenoiser<double>(with([](auto& a) { a.heads = 7; })), dse::InvalidArgument);
   try {
     with([](auto& a) { a.heads = 3; }).validate();

@@ -165,6 +165,16 @@ TEST(MultiHeadAttention, UniformAndOneHotLimits) {
   EXPECT_NEAR(probs(1, 1), 1.0, 1e-12);
   EXPECT_NEAR(probs(L + 2, 2), 1.0, 1e-12);
   EXPECT_LT(maxAbs(out.row(1) - qkv.row(1).rightCols(C)), 1e-12);
+  // The weights far below the row's largest are held at e^-80 (float) / e^-700 (double) of it:
+  // normal numbers, not subnormals.
+  EXPECT_GE(probs.minCoeff(), std::numeric_limits<double>::min());
+  EXPECT_NEAR(probs(0, 0), std::exp(-700.0), 1e-310);
+  const Batch<float> qkv_f = qkv.cast<float>();
+  Batch<float> probs_f(heads * L, L), out_f(L, C);
+  dse::multiHeadAttention<float>(qkv_f, heads, probs_f, out_f);
+  EXPECT_GE(probs_f.minCoeff(), std::numeric_limits<float>::min());
+  EXPECT_EQ(probs_f(0, 3), 1.0f);
+  EXPECT_LT(maxAbs(out_f.cast<double>() - out), 1e-6);
 }
 
 TEST(MultiHeadAttention, ProbabilitiesAreRowStochastic) {

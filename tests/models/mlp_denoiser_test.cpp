@@ -82,7 +82,8 @@ TEST(MlpArchitecture, RejectsInvalidHyperParameters) {
   EXPECT_THROW(with([](auto& a) { a.depth = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.action_dim = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.observation_dim = -1; }).validate(), dse::InvalidArgument);
-  EXPECT_THROW(with([](auto& a) { a.width = Index{1} << 40; }).numParameters(), dse::InvalidArgument);
+  EXPECT_THROW(static_cast<void>(with([](auto& a) { a.width = Index{1} << 40; }).numParameters()),
+               dse::InvalidArgument);
   EXPECT_THROW(MlpDenoiser<float>(with([](auto& a) { a.width = 0; })), dse::InvalidArgument);
   const std::vector<std::int64_t> values = kSmall.hyperParameters();
   EXPECT_EQ(MlpArchitecture::fromHyperParameters(values), kSmall);
@@ -415,7 +416,7 @@ TEST(MlpDenoiser, RejectsBadArguments) {
   EXPECT_THROW(model.trainingBackward(eps.topRows(2), grad, ws), dse::DimensionMismatch);
   Vector<double> short_grad(5);
   EXPECT_THROW(model.trainingBackward(eps, short_grad, ws), dse::DimensionMismatch);
-  EXPECT_THROW(model.weight(4), dse::InvalidArgument);
+  EXPECT_THROW(static_cast<void>(model.weight(4)), dse::InvalidArgument);
 
   const Vector<double> before = model.parameters();
   Vector<double> bad = before;
@@ -426,7 +427,7 @@ TEST(MlpDenoiser, RejectsBadArguments) {
   Vector<double> huge = before;
   huge[3] = 1e300;
   model.setParameters(huge);
-  EXPECT_THROW(model.cast<float>(), dse::InvalidArgument);  // 1e300 is inf in float
+  EXPECT_THROW(static_cast<void>(model.cast<float>()), dse::InvalidArgument);  // 1e300 is inf in float
 }
 
 }  // namespace

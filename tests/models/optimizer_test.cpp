@@ -102,7 +102,7 @@ TEST(WarmupCosineSchedule, ValuesAtGivenSteps) {
   EXPECT_THROW(dse::WarmupCosineSchedule(1.0, 5, 4), dse::InvalidArgument);
   EXPECT_THROW(dse::WarmupCosineSchedule(1.0, 0, 4, 2.0), dse::InvalidArgument);
   EXPECT_THROW(dse::WarmupCosineSchedule(0.0, 0, 4), dse::InvalidArgument);
-  EXPECT_THROW(lr(-1), dse::InvalidArgument);
+  EXPECT_THROW(static_cast<void>(lr(-1)), dse::InvalidArgument);
 }
 
 TEST(GradientClipping, ScalesToTheNormAndKeepsTheDirection) {

@@ -149,7 +149,7 @@ TEST(PolicyFile, SaveAndLoadThroughTheFileSystem) {
   dse::savePolicy(makePolicy<float>(5), path);  // overwrites atomically
   EXPECT_EQ(dse::loadPolicy<MlpDenoiser<float>>(path).model().parameters(),
             makePolicy<float>(5).model().parameters());
-  EXPECT_THROW(dse::loadPolicy<MlpDenoiser<float>>(dir / "missing.dsepolicy"), dse::IoError);
+  EXPECT_THROW(static_cast<void>(dse::loadPolicy<MlpDenoiser<float>>(dir / "missing.dsepolicy")), dse::IoError);
   EXPECT_THROW(dse::savePolicy(policy, dir / "no" / "such" / "dir.dsepolicy"), dse::IoError);
   std::filesystem::remove_all(dir);
 }

@@ -7,7 +7,10 @@
 //
 //   S_h = Q_h K_h^T / sqrt(d),   P_h = softmax of each row of S_h,   out[:, h d : (h + 1) d] = P_h V_h
 //
-// The softmax subtracts each row's maximum before exp, so no score overflows. The reverse mode,
+// The softmax subtracts each row's maximum before exp, so no score overflows, and holds the shifted
+// scores at kAttentionScoreFloor (-80 in float, -700 in double): a weight below e^-80 of the row's
+// largest stays a normal number instead of a subnormal, which x86 multiplies far more slowly; the
+// change is below the rounding of the row's sum. The reverse mode,
 // given dO = dL/dout and the P_h of the forward pass, is
 //
 //   dV_h = P_h^T dO_h,   dP_h = dO_h V_h^T,   dS_h = P_h * (dP_h - rowsum(dP_h * P_h)),
@@ -17,6 +20,7 @@
 // Thread-safe: pure functions of their arguments.
 
 #include <cmath>
+#include <type_traits>
 
 #include <Eigen/Core>
 
@@ -24,6 +28,9 @@
 #include "dse/error.hpp"
 
 namespace dse {
+
+template <class Scalar>
+inline constexpr Scalar kAttentionScoreFloor = std::is_same_v<Scalar, float> ? Scalar(-80) : Scalar(-700);
 
 namespace detail {
 inline void checkAttentionSizes(const char* who, Index tokens, Index qkv_cols, Index heads, Index probs_rows,
@@ -54,7 +61,7 @@ void multiHeadAttention(ConstBatchRef<Scalar> qkv, Index heads, BatchRef<Scalar>
     p.noalias() = scale * qkv.middleCols(h * d, d) * qkv.middleCols(c + h * d, d).transpose();
     for (Index i = 0; i < tokens; ++i) {
       auto row = p.row(i).array();
-      row = (row - row.maxCoeff()).exp();
+      row = (row - row.maxCoeff()).max(kAttentionScoreFloor<Scalar>).exp();
       row *= Scalar(1) / row.sum();
     }
     out.middleCols(h * d, d).noalias() = p * qkv.middleCols(2 * c + h * d, d);
