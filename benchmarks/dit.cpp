@@ -53,7 +53,7 @@ struct Workload {
       }
   }
 
-  // The DiT after a short training run (Adam 1e-3, batch 256), trained once per process.
+  // The DiT after a short training run (Adam at a constant 1e-3, batch 256), trained once per process.
   const Model& trained() {
     static const Model model = [this] {
       dse::Rng init(1);
@@ -62,6 +62,7 @@ struct Workload {
       options.steps = 20;
       options.batch_size = kTrainBatch;
       options.learning_rate = 1e-3;
+      options.min_learning_rate = 1e-3;  // constant, as the PyTorch counterpart
       options.seed = 3;
       dse::DdpmTrainer trainer(m, schedule, trajectories, observations, options);
       const dse::TrainingSummary summary = trainer.train();

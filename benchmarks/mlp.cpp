@@ -10,14 +10,10 @@
 #include <cmath>
 #include <cstdio>
 #include <numbers>
-#include <string>
-#include <string_view>
 
 #include "reference_workload.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
-#include "dse/error.hpp"
-#include "dse/io/read_file.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/rng.hpp"
 #include "dse/thread_pool.hpp"
@@ -28,7 +24,6 @@ namespace {
 using dse::Batch;
 using dse::Index;
 using Model = dse::MlpDenoiser<float>;
-
 
 struct Workload {
   Index horizon = workloadValue("", "horizon"), dof = workloadValue("", "dof");

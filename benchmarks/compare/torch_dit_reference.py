@@ -4,7 +4,10 @@ benchmarks/dit.cpp (forward and noise VJP at the composition batch, one DDPM tra
 training batch), default size (hidden 128, depth 4, 4 heads, MLP ratio 4, time embedding 64) on the
 shapes of shared/bench/reference.json, float32, torch.set_num_threads(2).
 
-    /usr/bin/python3 benchmarks/compare/torch_dit_reference.py [path/to/reference.json]
+    /usr/bin/python3 benchmarks/compare/torch_dit_reference.py [path/to/reference.json] [--threads N]
+
+--threads overrides the 2 threads (1 gives a figure that other work on a shared machine disturbs
+less: OpenMP's barriers stall whenever one of its threads is descheduled).
 
 The module mirrors the C++ definition and parameter layout: DiT's adaLN-Zero blocks over the
 horizon's waypoints as tokens, a fixed sinusoidal position embedding, c = MLP(emb(t)) + W_o obs,
@@ -159,10 +162,16 @@ def forward_flops(model, rows):
 
 
 def main():
-    workload = json.loads(pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else DEFAULT_WORKLOAD).read_text())
+    args = sys.argv[1:]
+    threads = 2
+    if "--threads" in args:
+        at = args.index("--threads")
+        threads = int(args[at + 1])
+        del args[at:at + 2]
+    workload = json.loads(pathlib.Path(args[0] if args else DEFAULT_WORKLOAD).read_text())
     horizon, dof, obs_dim = workload["horizon"], workload["dof"], workload["obs_dim"]
     sample_batch, train_batch = workload["composition"]["batch"], workload["training"]["batch"]
-    torch.set_num_threads(2)
+    torch.set_num_threads(threads)
     torch.manual_seed(1)
     generator = torch.Generator().manual_seed(2024)
 
