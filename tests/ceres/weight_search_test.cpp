@@ -14,6 +14,7 @@
 #include "dse/kinematics/serial_chain.hpp"
 #include "dse/mmd/median_heuristic.hpp"
 #include "dse/mmd/rational_quadratic_kernel.hpp"
+#include "dse/models/diffusion_policy.hpp"
 #include "dse/search/composed_mmd_objective.hpp"
 
 namespace {
@@ -92,6 +93,25 @@ TEST(ComposedMmdObjective, ExactGradientMatchesCentralDifferences) {
     EXPECT_EQ(value, same);  // common random numbers: f is a deterministic function of w
     EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm()) << "exact " << exact.transpose() << "\nnumeric "
                                                              << numeric.transpose();
+  }
+}
+
+TEST(ComposedMmdObjective, RequiresTheMembersNormaliser) {
+  Fixture fx;
+  const dse::Batch<double> demos = fx.composedSamples(Eigen::Vector4d(0.25, 0.25, 0.25, 0.25), 20, 3);
+  const auto policy = [&](const dse::Normalizer& n) -> dse::AnyScoreModel<double> {
+    return dse::DiffusionPolicy<dse::GaussianScoreModel<double>>(
+        *fx.members[0].target<dse::GaussianScoreModel<double>>(), fx.schedule, n, 1, 3);
+  };
+  const dse::Normalizer scaled(dse::Normalizer::Kind::kGaussian, Eigen::Vector3d::Zero(), Eigen::Vector3d::Constant(2));
+  // The setup denormalises with the identity: a member declaring it is fine, one trained on
+  // another normaliser is an error naming it.
+  EXPECT_NO_THROW(fx.objective(demos, 10, 1, {fx.members[1], policy(dse::Normalizer::identity(3))}));
+  try {
+    fx.objective(demos, 10, 1, {fx.members[1], policy(scaled)});
+    ADD_FAILURE() << "no error";
+  } catch (const dse::InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("member 1: normalisers differ"), std::string::npos) << e.what();
   }
 }
 

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <limits>
 #include <memory>
 #include <stdexcept>
@@ -9,6 +10,7 @@
 
 #include "dse/diffusion/any_score_model.hpp"
 #include "dse/diffusion/gaussian_score_model.hpp"
+#include "dse/models/diffusion_policy.hpp"
 #include "dse/rng.hpp"
 #include "dse/testing/score_model_properties.hpp"
 
@@ -243,6 +245,53 @@ TEST(Composition, RejectsMembersThatDisagree) {
   decltype(mixed)::Workspace ws;
   EXPECT_THROW(mixed.predictNoise(Batch<double>(3, 3), 0, Batch<double>(), eps, ws), dse::DimensionMismatch);
   EXPECT_THROW(mixed.predictNoise(Batch<double>::Zero(3, 2), 100, Batch<double>(), eps, ws), dse::InvalidArgument);
+}
+
+// Policies over one 2-joint waypoint, normalised by `normalizer`.
+dse::DiffusionPolicy<Gaussian> policyOf(const Gaussian& model, const dse::Normalizer& normalizer) {
+  return {model, cosine(), normalizer, 1, 2};
+}
+
+TEST(Composition, RequiresOneNormaliser) {
+  const dse::Normalizer unit = dse::Normalizer::identity(2);
+  const dse::Normalizer minmax(dse::Normalizer::Kind::kMinMax, Eigen::Vector2d(0.1, -0.2), Eigen::Vector2d(1.5, 2.0));
+  const dse::Normalizer nudged(dse::Normalizer::Kind::kMinMax, Eigen::Vector2d(0.1, -0.2),
+                               Eigen::Vector2d(1.5, std::nextafter(2.0, 3.0)));  // one ulp off
+  const Eigen::Vector3d w(0.5, 0.25, 0.25);
+  const auto a = policyOf(gaussianA(), minmax), b = policyOf(gaussianB(), minmax);
+
+  // Same normaliser (a bare model declares none and is free to join): the composition declares it.
+  const dse::Composition same(w, a, b, gaussianA());
+  ASSERT_NE(same.declaredNormalizer(), nullptr);
+  EXPECT_EQ(*same.declaredNormalizer(), minmax);
+  const dse::Composition copy = same;  // looked up in the copy's own members
+  EXPECT_EQ(copy.declaredNormalizer(), &copy.member<0>().normalizer());
+  const dse::DynamicComposition<double> dynamic({gaussianA(), a, b}, w);
+  ASSERT_NE(dynamic.declaredNormalizer(), nullptr);
+  EXPECT_EQ(*dynamic.declaredNormalizer(), minmax);
+  const dse::AnyScoreModel<double> any(a);
+  EXPECT_EQ(dse::declaredNormalizer(any), &any.target<dse::DiffusionPolicy<Gaussian>>()->normalizer());
+  EXPECT_EQ(dse::declaredNormalizer(gaussianA()), nullptr);
+  EXPECT_EQ(dse::Composition(Eigen::Vector2d(0.5, 0.5), gaussianA(), gaussianB()).declaredNormalizer(), nullptr);
+  // A composition of policies is itself a member that declares the normaliser.
+  const dse::DynamicComposition<double> nested({dse::AnyScoreModel<double>(same), gaussianB()},
+                                               Eigen::Vector2d(0.5, 0.5));
+  EXPECT_EQ(*nested.declaredNormalizer(), minmax);
+
+  // Any difference, down to one ulp of one scale, or the kind, is an error naming both members.
+  const auto c = policyOf(gaussianB(), nudged), d = policyOf(gaussianB(), unit);
+  EXPECT_THROW(dse::Composition(w, a, gaussianA(), c), dse::InvalidArgument);
+  EXPECT_THROW(dse::DynamicComposition<double>({a, gaussianA(), d}, w), dse::InvalidArgument);
+  EXPECT_THROW(dse::DynamicComposition<double>({dse::AnyScoreModel<double>(same), d}, Eigen::Vector2d(0.5, 0.5)),
+               dse::InvalidArgument);
+  try {
+    dse::DynamicComposition<double>({a, gaussianA(), c}, w);
+    ADD_FAILURE() << "no error";
+  } catch (const dse::InvalidArgument& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("member 0 and member 2"), std::string::npos) << what;
+    EXPECT_NE(what.find("normalisers differ"), std::string::npos) << what;
+  }
 }
 
 TEST(AnyScoreModel, ForwardsToTheWrappedModel) {

@@ -9,7 +9,8 @@
 //
 // AnyScoreModel always satisfies DifferentiableScoreModel; noiseVjp throws InvalidArgument when
 // the wrapped model has none (isDifferentiable() tells beforehand). numTrainSteps() forwards the
-// wrapped model's declaration (0 if it declares none).
+// wrapped model's declaration (0 if it declares none), declaredNormalizer() the wrapped model's
+// normaliser (nullptr if it declares none).
 //
 // Thread-safety: const calls are safe from several threads with distinct Workspaces.
 
@@ -81,6 +82,7 @@ class AnyScoreModel {
   [[nodiscard]] Index observationDim() const { return self_->observationDim(); }
   [[nodiscard]] int numTrainSteps() const { return self_->numTrainSteps(); }
   [[nodiscard]] bool isDifferentiable() const { return self_->isDifferentiable(); }
+  [[nodiscard]] const Normalizer* declaredNormalizer() const { return self_->declaredNormalizer(); }
 
   // The wrapped model if it is an M, else nullptr (like std::function::target).
   template <class M>
@@ -107,6 +109,7 @@ class AnyScoreModel {
     virtual Index observationDim() const = 0;
     virtual int numTrainSteps() const = 0;
     virtual bool isDifferentiable() const = 0;
+    virtual const Normalizer* declaredNormalizer() const = 0;
     virtual void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                               Workspace& ws) const = 0;
     virtual void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
@@ -120,6 +123,7 @@ class AnyScoreModel {
     Index observationDim() const override { return model->observationDim(); }
     int numTrainSteps() const override { return declaredTrainSteps(*model); }
     bool isDifferentiable() const override { return DifferentiableScoreModel<M>; }
+    const Normalizer* declaredNormalizer() const override { return dse::declaredNormalizer(*model); }
     void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                       Workspace& ws) const override {
       dse::predictNoise(*model, a_t, t, obs, eps, ws.template get<WorkspaceOf<M>>());

@@ -11,6 +11,8 @@
 //
 // All members must agree on actionDim() and observationDim() (DimensionMismatch), and on
 // numTrainSteps() where they declare it (InvalidArgument); the composition declares the common T.
+// Members that declare a normaliser (dse/diffusion/score_model_arguments.hpp) must declare the
+// same one (InvalidArgument naming both); the composition declares it in turn.
 // The weight search reads each member separately through predictMemberNoise / memberNoiseVjp,
 // which take the composition's Workspace.
 //
@@ -73,6 +75,20 @@ inline int commonTrainSteps(const char* who, const std::vector<int>& declared) {
   return common;
 }
 
+// The one normaliser the members declare (nullptr if none does); InvalidArgument if two differ.
+inline const Normalizer* commonNormalizer(const char* who, const std::vector<const Normalizer*>& declared) {
+  const Normalizer* common = nullptr;
+  std::size_t first = 0;
+  for (std::size_t i = 0; i < declared.size(); ++i) {
+    if (!declared[i]) continue;
+    if (common)
+      common->requireSame(*declared[i], message(who, ": member ", first, " and member ", i));
+    else
+      common = declared[i], first = i;
+  }
+  return common;
+}
+
 inline void checkMemberDims(const char* who, std::size_t i, Index action_dim, Index observation_dim,
                             Index action_dim0, Index observation_dim0) {
   if (action_dim != action_dim0 || observation_dim != observation_dim0)
@@ -123,15 +139,17 @@ class Composition {
     constexpr const char* kWho = "Composition";
     const Index d0 = std::get<0>(members_).actionDim(), o0 = std::get<0>(members_).observationDim();
     std::vector<int> declared;
+    std::vector<const Normalizer*> normalizers;
     std::size_t i = 0;
     std::apply(
         [&](const auto&... m) {
           ((detail::checkMemberDims(kWho, i++, m.actionDim(), m.observationDim(), d0, o0),
-            declared.push_back(declaredTrainSteps(m))),
+            declared.push_back(declaredTrainSteps(m)), normalizers.push_back(dse::declaredNormalizer(m))),
            ...);
         },
         members_);
     num_train_steps_ = detail::commonTrainSteps(kWho, declared);
+    detail::commonNormalizer(kWho, normalizers);
     setWeights(weights);
   }
 
@@ -139,6 +157,17 @@ class Composition {
   [[nodiscard]] Index actionDim() const { return std::get<0>(members_).actionDim(); }
   [[nodiscard]] Index observationDim() const { return std::get<0>(members_).observationDim(); }
   [[nodiscard]] int numTrainSteps() const { return num_train_steps_; }
+  // The members' common normaliser, nullptr if none declares one. Looked up, not stored: members
+  // are held by value, so a pointer would dangle in a copy.
+  [[nodiscard]] const Normalizer* declaredNormalizer() const {
+    return std::apply(
+        [](const auto&... m) {
+          const Normalizer* found = nullptr;
+          ((found = found ? found : dse::declaredNormalizer(m)), ...);
+          return found;
+        },
+        members_);
+  }
   [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
   [[nodiscard]] const std::tuple<Ms...>& members() const { return members_; }
   template <std::size_t I>
@@ -226,13 +255,16 @@ class DynamicComposition {
     constexpr const char* kWho = "DynamicComposition";
     if (members_.empty()) throw InvalidArgument(detail::message(kWho, ": no members"));
     std::vector<int> declared;
+    std::vector<const Normalizer*> normalizers;
     for (std::size_t i = 0; i < members_.size(); ++i) {
       detail::checkMemberDims(kWho, i, members_[i].actionDim(), members_[i].observationDim(),
                               members_[0].actionDim(), members_[0].observationDim());
       declared.push_back(members_[i].numTrainSteps());
+      normalizers.push_back(members_[i].declaredNormalizer());
       differentiable_ = differentiable_ && members_[i].isDifferentiable();
     }
     num_train_steps_ = detail::commonTrainSteps(kWho, declared);
+    normalizer_ = detail::commonNormalizer(kWho, normalizers);
     setWeights(weights);
   }
 
@@ -240,6 +272,8 @@ class DynamicComposition {
   [[nodiscard]] Index actionDim() const { return members_[0].actionDim(); }
   [[nodiscard]] Index observationDim() const { return members_[0].observationDim(); }
   [[nodiscard]] int numTrainSteps() const { return num_train_steps_; }
+  // The members' common normaliser, nullptr if none declares one.
+  [[nodiscard]] const Normalizer* declaredNormalizer() const { return normalizer_; }
   // Whether every member is differentiable (noiseVjp throws InvalidArgument otherwise).
   [[nodiscard]] bool isDifferentiable() const { return differentiable_; }
   [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
@@ -310,6 +344,7 @@ class DynamicComposition {
   std::vector<Member> members_;
   Eigen::VectorXd weights_;
   int num_train_steps_ = 0;
+  const Normalizer* normalizer_ = nullptr;  // owned by a member (shared, immutable)
   bool differentiable_ = true;
 };
 

@@ -12,11 +12,18 @@
 // A model may declare the T of the schedule it was trained on with `int numTrainSteps() const`.
 // The concept does not require it; where it is declared, samplers and compositions check that
 // every party agrees on T.
+//
+// Likewise a model may declare the normaliser of its data, `const Normalizer& normalizer() const`
+// (DiffusionPolicy does; type-erased wrappers and compositions forward it as
+// `const Normalizer* declaredNormalizer() const`). Noise predictions in different normalised
+// units must not be summed, so compositions and the weight search require every declared
+// normaliser to be the same one.
 
 #include <concepts>
 #include <string>
 
 #include "dse/batch.hpp"
+#include "dse/data/normalizer.hpp"
 #include "dse/error.hpp"
 
 namespace dse {
@@ -28,6 +35,17 @@ template <class M>
     return static_cast<int>(model.numTrainSteps());
   else
     return 0;
+}
+
+// The normaliser the model declares (see above), or nullptr if it declares none.
+template <class M>
+[[nodiscard]] const Normalizer* declaredNormalizer(const M& model) {
+  if constexpr (requires { { model.declaredNormalizer() } -> std::convertible_to<const Normalizer*>; })
+    return model.declaredNormalizer();
+  else if constexpr (requires { { model.normalizer() } -> std::convertible_to<const Normalizer&>; })
+    return &model.normalizer();
+  else
+    return nullptr;
 }
 
 namespace detail {

@@ -69,7 +69,8 @@ template <class Scalar, KinematicChain Chain, Kernel Kern>
 class ComposedMmdObjective {
  public:
   // Throws InvalidArgument / DimensionMismatch if the members disagree on shapes, the action
-  // dimension is not horizon * chain.dof(), the normaliser is not per joint of the chain, the
+  // dimension is not horizon * chain.dof(), the normaliser is not per joint of the chain or is not
+  // the one a member declares (dse/diffusion/score_model_arguments.hpp), the
   // observations do not match the members, or the plan is invalid. The chain must outlive this.
   ComposedMmdObjective(ComposedSamplingSetup<Scalar> setup, const Chain& chain, MmdFkObjective<Kern> mmd)
       : setup_(std::move(setup)),
@@ -160,6 +161,11 @@ class ComposedMmdObjective {
     if (s.normalizer.dim() != chain.dof())
       throw DimensionMismatch(detail::message(who, ": the normaliser has dimension ", s.normalizer.dim(),
                                               ", the chain ", chain.dof(), " joints"));
+    // The samples are denormalised with s.normalizer: a member trained in other units would be
+    // composed and read wrongly.
+    for (std::size_t i = 0; i < s.members.size(); ++i)
+      if (const Normalizer* declared = s.members[i].declaredNormalizer())
+        s.normalizer.requireSame(*declared, detail::message(who, ": the setup and member ", i));
     if (s.observations.cols() != obs)
       throw DimensionMismatch(detail::message(who, ": observations have ", s.observations.cols(),
                                               " columns, the members take ", obs));
