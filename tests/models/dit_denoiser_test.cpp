@@ -10,6 +10,7 @@
 
 #include "dse/testing/score_model_properties.hpp"
 #include "dse/thread_pool.hpp"
+#include "models/gradient_check.hpp"
 
 namespace {
 
@@ -19,6 +20,8 @@ using dse::DitDenoiser;
 using dse::Index;
 using dse::Rng;
 using dse::Vector;
+using dse::test::maxAbs;
+using dse::test::randomBatch;
 
 static_assert(dse::ScoreModel<DitDenoiser<float>>);
 static_assert(dse::DifferentiableScoreModel<DitDenoiser<double>>);
@@ -28,14 +31,6 @@ static_assert(dse::TrainableModel<DitDenoiser<double>>);
 const DitArchitecture kSmall{5, 3, 3, 16, 2, 2, 4, 8};
 // The benchmark's shape: horizon 32 x dof 7, observation 7, default size.
 const DitArchitecture kDefault{32, 7, 7};
-
-template <class Scalar>
-Batch<Scalar> randomBatch(Index rows, Index cols, std::uint64_t seed, double scale = 1.0) {
-  Rng rng(seed);
-  Batch<Scalar> out(rows, cols);
-  for (Index i = 0; i < out.size(); ++i) out.data()[i] = static_cast<Scalar>(scale * rng.normal());
-  return out;
-}
 
 // A model with every parameter N(0, scale^2): the zero-initialised modulations and output layer
 // would otherwise make most of the network invisible to the checks.
@@ -48,8 +43,6 @@ DitDenoiser<Scalar> perturbedModel(const DitArchitecture& arch, std::uint64_t se
   model.setParameters(p);
   return model;
 }
-
-double maxAbs(const auto& m) { return m.cwiseAbs().maxCoeff(); }
 
 // ---------------------------------------------------------------------------------------------
 // An independent evaluation of the documented definition for one sample: plain loops over
@@ -317,34 +310,13 @@ TEST(DitDenoiser, NoiseVjpMatchesCentralDifferences) {
   const Batch<double> a = randomBatch<double>(rows, d, 1);
   const Batch<double> o = randomBatch<double>(rows, 3, 2);
   const Batch<double> cot = randomBatch<double>(rows, d, 3);
-  Batch<double> grad(rows, d), plus(rows, d), minus(rows, d);
+  Batch<double> grad(rows, d);
   DitDenoiser<double>::Workspace ws;
   model.noiseVjp(a, 17, o, cot, grad, ws);
-  // Rows are independent, so shifting column j of every row at once gives row i's derivative.
-  const double h = 1e-6;
-  Batch<double> fd(rows, d);
-  for (Index j = 0; j < d; ++j) {
-    Batch<double> shifted = a;
-    shifted.col(j).array() += h;
-    model.predictNoise(shifted, 17, o, plus, ws);
-    shifted.col(j).array() -= 2 * h;
-    model.predictNoise(shifted, 17, o, minus, ws);
-    fd.col(j) = ((plus - minus).cwiseProduct(cot)).rowwise().sum() / (2 * h);
-  }
+  const Batch<double> fd = dse::test::noiseVjpByCentralDifferences(model, a, 17, o, cot, 1e-6);
   EXPECT_LT((grad - fd).norm() / fd.norm(), 1e-6);
   EXPECT_LT(maxAbs(grad - fd), 1e-6 * maxAbs(fd));
   EXPECT_GT(maxAbs(fd), 0.1);
-}
-
-// L(theta) = sum_ij C_ij eps_ij + 0.5 sum_ij eps_ij^2 over a minibatch with a step per row, so
-// d L / d eps = C + eps.
-double trainingLoss(const DitDenoiser<double>& m, const Batch<double>& a, const std::vector<int>& t,
-                    const Batch<double>& o, const Batch<double>& c, Batch<double>* d_eps = nullptr) {
-  DitDenoiser<double>::Workspace ws;
-  Batch<double> eps(a.rows(), a.cols());
-  m.trainingForward(a, t, o, eps, ws);
-  if (d_eps) *d_eps = c + eps;
-  return c.cwiseProduct(eps).sum() + 0.5 * eps.squaredNorm();
 }
 
 void expectParameterGradientExact(const DitArchitecture& arch, std::uint64_t seed) {
@@ -355,25 +327,9 @@ void expectParameterGradientExact(const DitArchitecture& arch, std::uint64_t see
   const Batch<double> c = randomBatch<double>(rows, d, 3);
   const std::vector<int> t{0, 37, 99, 12};
   DitDenoiser<double>::Workspace ws;
-  Batch<double> eps(rows, d), d_eps;
-  trainingLoss(model, a, t, o, c, &d_eps);
-  model.trainingForward(a, t, o, eps, ws);
-  Vector<double> grad = Vector<double>::Zero(model.numParameters());
-  model.trainingBackward(d_eps, grad, ws);
-
-  const Vector<double> theta = model.parameters();
-  Vector<double> fd(theta.size());
-  const double h = 1e-6;
-  Vector<double> shifted = theta;
-  for (Index k = 0; k < theta.size(); ++k) {
-    shifted[k] = theta[k] + h;
-    model.setParameters(shifted);
-    const double up = trainingLoss(model, a, t, o, c);
-    shifted[k] = theta[k] - h;
-    model.setParameters(shifted);
-    fd[k] = (up - trainingLoss(model, a, t, o, c)) / (2 * h);
-    shifted[k] = theta[k];
-  }
+  Batch<double> d_eps;
+  const Vector<double> grad = dse::test::parameterGradient(model, a, t, o, c, d_eps, ws);
+  const Vector<double> fd = dse::test::parameterGradientByCentralDifferences(model, a, t, o, c, 1e-6);
   EXPECT_LT((grad - fd).norm() / fd.norm(), 1e-6) << arch;
   EXPECT_LT(maxAbs(grad - fd), 1e-6 * maxAbs(fd)) << arch;
   EXPECT_GT(maxAbs(fd), 0.1);
@@ -386,7 +342,6 @@ void expectParameterGradientExact(const DitArchitecture& arch, std::uint64_t see
   EXPECT_GT(maxAbs(grad.segment(b_key - w, w)), 1e-6 * maxAbs(grad)) << arch;  // the query bias has one
 
   // Accumulates rather than overwrites.
-  model.setParameters(theta);
   Vector<double> twice = grad;
   model.trainingBackward(d_eps, twice, ws);
   EXPECT_LT(maxAbs(twice - 2 * grad), 1e-12 * maxAbs(grad));

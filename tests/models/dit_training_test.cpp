@@ -179,6 +179,31 @@ TEST(DitComposition, ComposesWithAnMlpUnchanged) {
   EXPECT_THROW(composed.predictNoise(x, 10, o, e, ws), dse::InvalidArgument);  // t >= T = 10
 }
 
+TEST(DitPolicy, TheModelsHorizonMustBeThePolicys) {
+  static_assert(dse::DeclaresHorizon<DitDenoiser<float>>);
+  static_assert(!dse::DeclaresHorizon<dse::MlpDenoiser<float>>);
+  // Horizon 16 x dof 14 and horizon 32 x dof 7 are both 224 entries a row, and the DiT's
+  // observation size (7) is free: only the declared horizon tells the two shapes apart.
+  const DitDenoiser<float> dit(DitArchitecture{16, 14, 7, 8, 1, 2, 2, 4});
+  ASSERT_EQ(dit.actionDim(), 32 * 7);
+  EXPECT_EQ(dse::declaredHorizon(dit), 16);
+  const Normalizer normalizer = Normalizer::identity(7);
+  try {
+    const DiffusionPolicy<DitDenoiser<float>> policy(dit, BetaSchedule::cosine(10), normalizer, 32, 7);
+    ADD_FAILURE() << "a DiT of horizon 16 was accepted into a policy of horizon 32";
+  } catch (const dse::DimensionMismatch& e) {
+    EXPECT_NE(std::string(e.what()).find("horizon is 16"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("horizon is 32"), std::string::npos) << e.what();
+  }
+  const DitDenoiser<float> matching(DitArchitecture{32, 7, 7, 8, 1, 2, 2, 4});
+  EXPECT_EQ(DiffusionPolicy<DitDenoiser<float>>(matching, BetaSchedule::cosine(10), normalizer, 32, 7).horizon(), 32);
+  // The MLP declares no horizon: only actionDim is checked.
+  Rng rng(2);
+  const dse::MlpDenoiser<float> mlp(dse::MlpArchitecture{32 * 7, 7, 8, 1, 4}, rng);
+  EXPECT_EQ(dse::declaredHorizon(mlp), 0);
+  EXPECT_NO_THROW(DiffusionPolicy<dse::MlpDenoiser<float>>(mlp, BetaSchedule::cosine(10), normalizer, 32, 7));
+}
+
 TEST(DitTraining, OneAndTwoThreadsTrainIdenticalBits) {
   const DitArchitecture arch{4, 2, 2, 16, 2, 2, 2, 8};
   Batch<double> trajectories = randomBatch<double>(300, 8, 1), observations = trajectories.leftCols(2);

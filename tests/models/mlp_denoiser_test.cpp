@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "dse/thread_pool.hpp"
+#include "models/gradient_check.hpp"
 
 namespace {
 
@@ -17,6 +18,8 @@ using dse::MlpArchitecture;
 using dse::MlpDenoiser;
 using dse::Rng;
 using dse::Vector;
+using dse::test::maxAbs;
+using dse::test::randomBatch;
 
 static_assert(dse::ScoreModel<MlpDenoiser<float>>);
 static_assert(dse::DifferentiableScoreModel<MlpDenoiser<double>>);
@@ -24,14 +27,6 @@ static_assert(dse::TrainableModel<MlpDenoiser<double>>);
 
 const MlpArchitecture kReference{32 * 7, 7, 256, 3, 64};
 const MlpArchitecture kSmall{12, 3, 16, 3, 8};  // horizon 4 x dof 3, observation 3
-
-template <class Scalar>
-Batch<Scalar> randomBatch(Index rows, Index cols, std::uint64_t seed, double scale = 1.0) {
-  Rng rng(seed);
-  Batch<Scalar> out(rows, cols);
-  for (Index i = 0; i < out.size(); ++i) out.data()[i] = static_cast<Scalar>(scale * rng.normal());
-  return out;
-}
 
 // An independent evaluation of the reference definition, one row at a time, with plain loops and
 // std::exp: x = [a, emb(t), o], h = SiLU(W x + b) ..., out = W h + b.
@@ -62,8 +57,6 @@ std::vector<double> naiveForward(const MlpDenoiser<double>& m, const double* a, 
   }
   return x;
 }
-
-double maxAbs(const auto& m) { return m.cwiseAbs().maxCoeff(); }
 
 TEST(MlpArchitecture, ParameterCountOfTheReference) {
   // (295 + 1) * 256 + 2 * (256 + 1) * 256 + (256 + 1) * 224
@@ -192,20 +185,10 @@ TEST(MlpDenoiser, NoiseVjpMatchesCentralDifferences) {
   const Batch<double> a = randomBatch<double>(rows, d, 1);
   const Batch<double> o = randomBatch<double>(rows, kSmall.observation_dim, 2);
   const Batch<double> cot = randomBatch<double>(rows, d, 3);
-  Batch<double> grad(rows, d), plus(rows, d), minus(rows, d);
+  Batch<double> grad(rows, d);
   MlpDenoiser<double>::Workspace ws;
   model.noiseVjp(a, 17, o, cot, grad, ws);
-  // Rows are independent, so shifting column j of every row at once gives row i's derivative.
-  const double h = 1e-5;
-  Batch<double> fd(rows, d);
-  for (Index j = 0; j < d; ++j) {
-    Batch<double> shifted = a;
-    shifted.col(j).array() += h;
-    model.predictNoise(shifted, 17, o, plus, ws);
-    shifted.col(j).array() -= 2 * h;
-    model.predictNoise(shifted, 17, o, minus, ws);
-    fd.col(j) = ((plus - minus).cwiseProduct(cot)).rowwise().sum() / (2 * h);
-  }
+  const Batch<double> fd = dse::test::noiseVjpByCentralDifferences(model, a, 17, o, cot, 1e-5);
   EXPECT_LT(maxAbs(grad - fd) / maxAbs(fd), 1e-6);
   EXPECT_GT(maxAbs(fd), 1e-2);
 }
@@ -236,17 +219,6 @@ TEST(MlpDenoiser, NoiseVjpSpotCheckAtReferenceSize) {
   }
 }
 
-// L(theta) = sum_ij C_ij eps_ij + 0.5 sum_ij eps_ij^2 over a minibatch with a step per row, so
-// d L / d eps = C + eps.
-double trainingLoss(const MlpDenoiser<double>& m, const Batch<double>& a, const std::vector<int>& t,
-                    const Batch<double>& o, const Batch<double>& c, Batch<double>* d_eps = nullptr) {
-  MlpDenoiser<double>::Workspace ws;
-  Batch<double> eps(a.rows(), a.cols());
-  m.trainingForward(a, t, o, eps, ws);
-  if (d_eps) *d_eps = c + eps;
-  return c.cwiseProduct(eps).sum() + 0.5 * eps.squaredNorm();
-}
-
 TEST(MlpDenoiser, ParameterGradientMatchesCentralDifferences) {
   const MlpArchitecture arch{6, 2, 8, 2, 4};
   Rng rng(31);
@@ -257,30 +229,14 @@ TEST(MlpDenoiser, ParameterGradientMatchesCentralDifferences) {
   const Batch<double> c = randomBatch<double>(rows, 6, 3);
   const std::vector<int> t{0, 3, 99, 7, 7, 50, 1, 12, 64};
   MlpDenoiser<double>::Workspace ws;
-  Batch<double> eps(rows, 6), d_eps;
-  trainingLoss(model, a, t, o, c, &d_eps);
-  model.trainingForward(a, t, o, eps, ws);
-  Vector<double> grad = Vector<double>::Zero(model.numParameters());
-  model.trainingBackward(d_eps, grad, ws);
-
-  const Vector<double> theta = model.parameters();
-  Vector<double> fd(theta.size());
-  const double h = 1e-6;
-  for (Index k = 0; k < theta.size(); ++k) {
-    Vector<double> shifted = theta;
-    shifted[k] += h;
-    model.setParameters(shifted);
-    const double up = trainingLoss(model, a, t, o, c);
-    shifted[k] -= 2 * h;
-    model.setParameters(shifted);
-    fd[k] = (up - trainingLoss(model, a, t, o, c)) / (2 * h);
-  }
+  Batch<double> d_eps;
+  const Vector<double> grad = dse::test::parameterGradient(model, a, t, o, c, d_eps, ws);
+  const Vector<double> fd = dse::test::parameterGradientByCentralDifferences(model, a, t, o, c, 1e-6);
   EXPECT_LT((grad - fd).norm() / fd.norm(), 1e-6);
   EXPECT_LT(maxAbs(grad - fd), 1e-6 * maxAbs(fd));
   EXPECT_EQ(model.numParameters(), 8 * 13 + 8 * 9 + 6 * 9);  // every parameter was checked
 
   // Accumulates rather than overwrites.
-  model.setParameters(theta);
   Vector<double> twice = grad;
   model.trainingBackward(d_eps, twice, ws);
   EXPECT_LT(maxAbs(twice - 2 * grad), 1e-12 * maxAbs(grad));
@@ -295,12 +251,8 @@ TEST(MlpDenoiser, ParameterGradientSpotCheckAtReferenceSize) {
   const Batch<double> c = randomBatch<double>(rows, d, 3);
   const std::vector<int> t{2, 40, 41, 98};
   MlpDenoiser<double>::Workspace ws;
-  Batch<double> eps(rows, d), d_eps;
-  trainingLoss(model, a, t, o, c, &d_eps);
-  model.trainingForward(a, t, o, eps, ws);
-  Vector<double> grad = Vector<double>::Zero(model.numParameters());
-  model.trainingBackward(d_eps, grad, ws);
-  const Vector<double> theta = model.parameters();
+  Batch<double> d_eps;
+  const Vector<double> grad = dse::test::parameterGradient(model, a, t, o, c, d_eps, ws);
   // A few coordinates in every weight block and bias of every layer.
   std::vector<Index> coords;
   Rng pick(4);
@@ -313,17 +265,9 @@ TEST(MlpDenoiser, ParameterGradientSpotCheckAtReferenceSize) {
     offset += out * (in + 1);
   }
   coords.push_back(kReference.action_dim + 5);  // an embedding column of W_0, row 0
-  const double h = 1e-5;
-  for (const Index k : coords) {
-    Vector<double> shifted = theta;
-    shifted[k] += h;
-    model.setParameters(shifted);
-    const double up = trainingLoss(model, a, t, o, c);
-    shifted[k] -= 2 * h;
-    model.setParameters(shifted);
-    const double fd = (up - trainingLoss(model, a, t, o, c)) / (2 * h);
-    EXPECT_NEAR(grad[k], fd, 1e-6 * std::max(1.0, std::abs(fd))) << "parameter " << k;
-  }
+  const std::vector<double> fd = dse::test::parameterGradientByCentralDifferences(model, a, t, o, c, 1e-5, coords);
+  for (std::size_t i = 0; i < coords.size(); ++i)
+    EXPECT_NEAR(grad[coords[i]], fd[i], 1e-6 * std::max(1.0, std::abs(fd[i]))) << "parameter " << coords[i];
 }
 
 TEST(MlpDenoiser, TrainingForwardWithOneStepEqualsPredictNoise) {

@@ -12,6 +12,7 @@
 // every policy agrees on T (a step outside [0, T) is an InvalidArgument). Immutable once built;
 // thread-safety is the model's.
 
+#include <concepts>
 #include <utility>
 
 #include "dse/batch.hpp"
@@ -23,14 +24,32 @@
 
 namespace dse {
 
+// A model that knows the trajectory shape it was built for declares `Index horizon() const` (the
+// DiT's tokens are waypoints); the MLP sees only a flat row and declares none.
+template <class M>
+concept DeclaresHorizon = requires(const M& model) {
+  { model.horizon() } -> std::convertible_to<Index>;
+};
+
+// The model's horizon if it declares one, else 0 (unknown).
+template <class M>
+[[nodiscard]] Index declaredHorizon(const M& model) {
+  if constexpr (DeclaresHorizon<M>)
+    return static_cast<Index>(model.horizon());
+  else
+    return 0;
+}
+
 template <ScoreModel Model>
 class DiffusionPolicy {
  public:
   using Scalar = typename Model::Scalar;
   using Workspace = WorkspaceOf<Model>;
 
-  // DimensionMismatch unless horizon, dof >= 1, model.actionDim() == horizon * dof,
-  // normalizer.dim() == dof and model.observationDim() is 0 or dof.
+  // DimensionMismatch unless horizon, dof >= 1, model.actionDim() == horizon * dof, the model's
+  // declared horizon (if any) == horizon, normalizer.dim() == dof and model.observationDim() is 0
+  // or dof. The horizon check is not implied by the others: a DiT of horizon 16 x dof 14 has the
+  // actionDim 224 of horizon 32 x dof 7, and the same observation and normaliser sizes.
   DiffusionPolicy(Model model, BetaSchedule schedule, Normalizer normalizer, Index horizon, Index dof)
       : model_(std::move(model)),
         schedule_(std::move(schedule)),
@@ -43,6 +62,9 @@ class DiffusionPolicy {
     if (model_.actionDim() != horizon * dof)
       throw DimensionMismatch(detail::message("DiffusionPolicy: the model's actionDim is ", model_.actionDim(),
                                               ", expected horizon * dof = ", horizon, " * ", dof));
+    if (const Index declared = declaredHorizon(model_); declared != 0 && declared != horizon)
+      throw DimensionMismatch(detail::message("DiffusionPolicy: the model's horizon is ", declared,
+                                              ", the policy's horizon is ", horizon));
     if (normalizer_.dim() != dof)
       throw DimensionMismatch(detail::message("DiffusionPolicy: the normaliser has dimension ", normalizer_.dim(),
                                               ", expected dof = ", dof));
