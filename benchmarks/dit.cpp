@@ -12,32 +12,30 @@
 #include <cstdio>
 #include <vector>
 
+#include "denoiser_benchmarks.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/models/dit_denoiser.hpp"
 #include "dse/rng.hpp"
-#include "dse/thread_pool.hpp"
 #include "dse/training/ddpm_trainer.hpp"
 
 namespace {
 
 using dse::Batch;
 using dse::Index;
-using Model = dse::DitDenoiser<float>;
 
 // The sizes of shared/bench/reference.json (horizon, dof, obs_dim, composition.batch,
 // training.batch, schedule.train_steps).
 constexpr Index kHorizon = 32, kDof = 7, kObsDim = 7, kSampleBatch = 50, kTrainBatch = 256;
 constexpr int kTrainSteps = 100;
 
-struct Workload {
+struct Workload : dse_bench::DenoiserData {
+  using Model = dse::DitDenoiser<float>;
   dse::DitArchitecture architecture{kHorizon, kDof, kObsDim};
-  dse::BetaSchedule schedule = dse::BetaSchedule::cosine(kTrainSteps);
-  Batch<double> trajectories, observations;
 
   // Minimum-jerk motions between random configurations in [-0.8, 0.8]:
   // q(s) = q0 + (q1 - q0)(10 s^3 - 15 s^4 + 6 s^5), s = k / (H - 1); the observation is q0.
-  Workload() {
+  Workload() : DenoiserData{dse::BetaSchedule::cosine(kTrainSteps), {}, {}} {
     const Index n = 2048;
     trajectories.resize(n, kHorizon * kDof);
     observations.resize(n, kDof);
@@ -73,18 +71,7 @@ struct Workload {
     return model;
   }
 
-  // Noisy actions at step t drawn like the training inputs, and their observations.
-  void noisyBatch(Index rows, int t, Batch<float>& a_t, Batch<float>& obs) const {
-    dse::Rng rng(99);
-    const double ab = schedule.alphaBar(t);
-    a_t.resize(rows, kHorizon * kDof);
-    obs.resize(rows, kDof);
-    for (Index i = 0; i < rows; ++i) {
-      for (Index c = 0; c < a_t.cols(); ++c)
-        a_t(i, c) = static_cast<float>(std::sqrt(ab) * trajectories(i, c) + std::sqrt(1.0 - ab) * rng.normal());
-      obs.row(i) = observations.row(i).cast<float>();
-    }
-  }
+  [[nodiscard]] Index actionDim() const { return architecture.actionDim(); }
 
   // 2 x the multiply-adds of one forward call's matrix products: per token the embedding, qkv,
   // projection, MLP and output; per sample and block the attention (2 H^2 C) and the modulation.
@@ -96,6 +83,8 @@ struct Workload {
     const double per_sample = static_cast<double>(a.depth) * (2.0 * h * h * c + 6.0 * c * c) + 2.0 * c * c;
     return 2.0 * static_cast<double>(rows) * (h * per_token + per_sample);
   }
+  // Forward, backward to the activations and to the weights: three times the forward products.
+  double trainingFlops(Index rows) const { return 3.0 * forwardFlops(rows); }
 };
 
 Workload& workload() {
@@ -103,59 +92,9 @@ Workload& workload() {
   return w;
 }
 
-void setThreads(benchmark::State& state) { dse::setNumThreads(static_cast<int>(state.range(1))); }
-
-void BM_DitForward(benchmark::State& state) {
-  Workload& w = workload();
-  const Model& model = w.trained();
-  setThreads(state);
-  const Index rows = state.range(0);
-  Batch<float> a_t, obs, eps(rows, w.architecture.actionDim());
-  w.noisyBatch(rows, 50, a_t, obs);
-  Model::Workspace ws;
-  model.predictNoise(a_t, 50, obs, eps, ws);
-  for (auto _ : state) {
-    model.predictNoise(a_t, 50, obs, eps, ws);
-    benchmark::DoNotOptimize(eps.data());
-    benchmark::ClobberMemory();
-  }
-  state.counters["GFLOP/s"] = benchmark::Counter(w.forwardFlops(rows) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
-  state.counters["MFLOP"] = w.forwardFlops(rows) * 1e-6;
-}
-
-void BM_DitNoiseVjp(benchmark::State& state) {
-  Workload& w = workload();
-  const Model& model = w.trained();
-  setThreads(state);
-  const Index rows = state.range(0);
-  Batch<float> a_t, obs, grad(rows, w.architecture.actionDim());
-  w.noisyBatch(rows, 50, a_t, obs);
-  const Batch<float> cotangent = a_t.reverse();
-  Model::Workspace ws;
-  model.noiseVjp(a_t, 50, obs, cotangent, grad, ws);
-  for (auto _ : state) {
-    model.noiseVjp(a_t, 50, obs, cotangent, grad, ws);
-    benchmark::DoNotOptimize(grad.data());
-    benchmark::ClobberMemory();
-  }
-}
-
-void BM_DitTrainingStep(benchmark::State& state) {
-  Workload& w = workload();
-  Model model = w.trained();
-  setThreads(state);
-  dse::DdpmTrainerOptions options;
-  options.steps = 1 << 30;
-  options.batch_size = state.range(0);
-  options.learning_rate = 1e-3;
-  options.seed = 11;
-  dse::DdpmTrainer trainer(model, w.schedule, w.trajectories, w.observations, options);
-  trainer.step();
-  for (auto _ : state) benchmark::DoNotOptimize(trainer.step());
-  // Forward, backward to the activations and to the weights: three times the forward products.
-  state.counters["GFLOP/s"] = benchmark::Counter(3.0 * w.forwardFlops(state.range(0)) * 1e-9,
-                                                 benchmark::Counter::kIsIterationInvariantRate);
-}
+void BM_DitForward(benchmark::State& state) { dse_bench::forwardBenchmark(state, workload()); }
+void BM_DitNoiseVjp(benchmark::State& state) { dse_bench::noiseVjpBenchmark(state, workload()); }
+void BM_DitTrainingStep(benchmark::State& state) { dse_bench::trainingStepBenchmark(state, workload()); }
 
 void referenceArgs(benchmark::internal::Benchmark* b, Index batch) {
   b->ArgNames({"batch", "threads"});

@@ -11,34 +11,32 @@
 #include <cstdio>
 #include <numbers>
 
+#include "denoiser_benchmarks.hpp"
 #include "reference_workload.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/rng.hpp"
-#include "dse/thread_pool.hpp"
 #include "dse/training/ddpm_trainer.hpp"
 
 namespace {
 
 using dse::Batch;
 using dse::Index;
-using Model = dse::MlpDenoiser<float>;
 
-struct Workload {
+struct Workload : dse_bench::DenoiserData {
+  using Model = dse::MlpDenoiser<float>;
   Index horizon = workloadValue("", "horizon"), dof = workloadValue("", "dof");
   Index obs_dim = workloadValue("", "obs_dim");
   dse::MlpArchitecture architecture{horizon * dof, obs_dim, workloadValue("denoiser", "width"),
                                     workloadValue("denoiser", "depth"), workloadValue("denoiser", "time_embedding")};
   Index sample_batch = workloadValue("composition", "batch");
   Index train_batch = workloadValue("training", "batch");
-  int train_steps = static_cast<int>(workloadValue("schedule", "train_steps"));
-  dse::BetaSchedule schedule = dse::BetaSchedule::cosine(train_steps);
-  Batch<double> trajectories, observations;
 
   // Smooth joint motions q_j(k) = c_j + a_j sin(2 pi f_j k / (H - 1) + phi_j), the observation
   // being the first waypoint: roughly the range of normalised robot data.
-  Workload() {
+  Workload()
+      : DenoiserData{dse::BetaSchedule::cosine(static_cast<int>(workloadValue("schedule", "train_steps"))), {}, {}} {
     const Index n = 4096;
     trajectories.resize(n, horizon * dof);
     observations.resize(n, dof);
@@ -74,18 +72,7 @@ struct Workload {
     return model;
   }
 
-  // Noisy actions at step t drawn like the training inputs, and their observations.
-  void noisyBatch(Index rows, int t, Batch<float>& a_t, Batch<float>& obs) const {
-    dse::Rng rng(99);
-    const double ab = schedule.alphaBar(t);
-    a_t.resize(rows, horizon * dof);
-    obs.resize(rows, dof);
-    for (Index i = 0; i < rows; ++i) {
-      for (Index c = 0; c < a_t.cols(); ++c)
-        a_t(i, c) = static_cast<float>(std::sqrt(ab) * trajectories(i, c) + std::sqrt(1.0 - ab) * rng.normal());
-      obs.row(i) = observations.row(i).cast<float>();
-    }
-  }
+  [[nodiscard]] Index actionDim() const { return architecture.action_dim; }
 
   // 2 B sum_l in_l out_l: the matrix products of one call (reference.json: 26.39 MFLOP at B = 50).
   double forwardFlops(Index rows) const { return 2.0 * static_cast<double>(rows) * macs(0); }
@@ -104,60 +91,9 @@ Workload& workload() {
   return w;
 }
 
-void setThreads(benchmark::State& state) { dse::setNumThreads(static_cast<int>(state.range(1))); }
-
-void BM_MlpForward(benchmark::State& state) {
-  Workload& w = workload();
-  const Model& model = w.trained();
-  setThreads(state);
-  const Index rows = state.range(0);
-  Batch<float> a_t, obs, eps(rows, w.architecture.action_dim);
-  w.noisyBatch(rows, 50, a_t, obs);
-  Model::Workspace ws;
-  model.predictNoise(a_t, 50, obs, eps, ws);
-  for (auto _ : state) {
-    model.predictNoise(a_t, 50, obs, eps, ws);
-    benchmark::DoNotOptimize(eps.data());
-    benchmark::ClobberMemory();
-  }
-  state.counters["GFLOP/s"] =
-      benchmark::Counter(w.forwardFlops(rows) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
-  state.counters["MFLOP"] = w.forwardFlops(rows) * 1e-6;
-}
-
-void BM_MlpNoiseVjp(benchmark::State& state) {
-  Workload& w = workload();
-  const Model& model = w.trained();
-  setThreads(state);
-  const Index rows = state.range(0);
-  Batch<float> a_t, obs, grad(rows, w.architecture.action_dim);
-  w.noisyBatch(rows, 50, a_t, obs);
-  const Batch<float> cotangent = a_t.reverse();
-  Model::Workspace ws;
-  model.noiseVjp(a_t, 50, obs, cotangent, grad, ws);
-  for (auto _ : state) {
-    model.noiseVjp(a_t, 50, obs, cotangent, grad, ws);
-    benchmark::DoNotOptimize(grad.data());
-    benchmark::ClobberMemory();
-  }
-}
-
-void BM_MlpTrainingStep(benchmark::State& state) {
-  Workload& w = workload();
-  Model model = w.trained();
-  setThreads(state);
-  dse::DdpmTrainerOptions options;
-  options.steps = 1 << 30;
-  options.batch_size = state.range(0);
-  options.learning_rate = 1e-3;
-  options.seed = 11;
-  dse::DdpmTrainer trainer(model, w.schedule, w.trajectories, w.observations, options);
-  trainer.step();
-  for (auto _ : state) benchmark::DoNotOptimize(trainer.step());
-  state.counters["GFLOP/s"] = benchmark::Counter(w.trainingFlops(state.range(0)) * 1e-9,
-                                                 benchmark::Counter::kIsIterationInvariantRate);
-  state.counters["MFLOP"] = w.trainingFlops(state.range(0)) * 1e-6;
-}
+void BM_MlpForward(benchmark::State& state) { dse_bench::forwardBenchmark(state, workload()); }
+void BM_MlpNoiseVjp(benchmark::State& state) { dse_bench::noiseVjpBenchmark(state, workload()); }
+void BM_MlpTrainingStep(benchmark::State& state) { dse_bench::trainingStepBenchmark(state, workload()); }
 
 void referenceArgs(benchmark::internal::Benchmark* b, bool train) {
   const Workload& w = workload();
