@@ -64,4 +64,17 @@ inline SkillMixture linePlusXOrMinusY() {
           {0.5, 0.5}};
 }
 
+// A skill set by name: the two mixtures above, or one skill of skillByName (skill_library.hpp).
+// InvalidArgument naming the known names otherwise.
+inline SkillMixture mixtureByName(const std::string& name) {
+  if (name == "Line+X/+Y") return linePlusXOrPlusY();
+  if (name == "Line+X/-Y") return linePlusXOrMinusY();
+  try {
+    return SkillMixture::of(skillByName(name));
+  } catch (const InvalidArgument& e) {
+    throw InvalidArgument(detail::message("mixtureByName: unknown skill set '", name,
+                                          "' (Line+X/+Y, Line+X/-Y, or a skill: ", e.what(), ")"));
+  }
+}
+
 }  // namespace dse

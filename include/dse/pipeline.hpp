@@ -1,0 +1,8 @@
+#pragma once
+// The few-shot pipeline (dse::dse): prior policies trained on generated demonstrations and cached
+// on disk, and the experiment that composes them with a few-shot policy (paper §IV).
+#include "dse/pipeline/config_text.hpp"
+#include "dse/pipeline/few_shot_experiment.hpp"
+#include "dse/pipeline/model_cache.hpp"
+#include "dse/pipeline/policy_training.hpp"
+#include "dse/pipeline/prior_library.hpp"

@@ -1,0 +1,215 @@
+#pragma once
+// One few-shot experiment (paper §IV-D): given the base policies, a policy trained on the few
+// demonstrations of a new skill, the demonstrations and optionally a held-out reference set of
+// the skill, it produces the three policies the paper compares and scores them:
+//   vanilla composition   the priors only, weights found by minimising MMD-FK to the demos
+//   fine-tuned policy     the demo policy alone
+//   DSE                   priors + the demo policy, weights found the same way
+// Each is scored by MMD^2_u-FK of `rollouts` samples, conditioned on the reference's initial
+// configurations (cycled), against the reference, and by the MSE [rad^2] to the demonstrations of
+// samples drawn from the demonstrations' own initial configurations. One gamma serves every
+// method and both the search and the scores: the median heuristic on the reference set (on the
+// demos when there is none), stated in the result.
+//
+// Sampling is DDPM over every training step (fixed_small) or DDIM over fewer steps, with x0
+// clipped to +-clip in the normalised space: a few-shot policy must not throw samples far out of the data's range. Every
+// noise tape is seeded from options.seed, so a result is a deterministic function of its inputs.
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <ostream>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dse/ceres/weight_search.hpp"
+#include "dse/data/normalizer.hpp"
+#include "dse/data/trajectory_dataset.hpp"
+#include "dse/diffusion/any_score_model.hpp"
+#include "dse/diffusion/sampling_plan.hpp"
+#include "dse/error.hpp"
+#include "dse/kinematics/serial_chain.hpp"
+#include "dse/mmd/fk_features.hpp"
+#include "dse/mmd/fk_kernel.hpp"
+#include "dse/mmd/median_heuristic.hpp"
+#include "dse/mmd/mmd.hpp"
+#include "dse/mmd/rational_quadratic_kernel.hpp"
+#include "dse/search/composed_mmd_objective.hpp"
+
+namespace dse {
+
+struct NamedPolicy {
+  std::string name;
+  AnyScoreModel<float> model;
+};
+
+struct FewShotOptions {
+  Index rollouts = 50;               // samples per method and score (the paper's 50)
+  double clip = 1.0;                 // x0 clipping bound in normalised units; 0 turns it off
+  // 0: DDPM over every training step (fixed_small); n > 0: DDIM (eta = 0) over n trailing steps,
+  // T/n times cheaper for the search (Diffusion Policy deploys 8-step DDIM). On the CircleX prior
+  // 10 DDIM steps matched 100 DDPM steps in MMD-FK to the training data (0.032 vs 0.052).
+  int inference_steps = 10;
+  WeightSearchOptions search{};      // starts, iterations, seed of the random starts
+  std::uint64_t seed = 1;            // of every noise tape
+  std::ostream* log = nullptr;       // search summaries
+};
+
+struct MethodResult {
+  std::string name;
+  std::vector<std::string> members;
+  Eigen::VectorXd weights;
+  double search_cost = std::numeric_limits<double>::quiet_NaN();  // MMD-FK to the demos
+  long evaluations = 0;              // of the objective during the search
+  double search_seconds = 0.0;
+  double mmd_fk = std::numeric_limits<double>::quiet_NaN();       // against the reference; NaN without one
+  double mse = 0.0;                  // to the demos, from their initial configurations
+  Batch<double> rollouts;            // joint space: rollouts x horizon * dof (from the reference's starts)
+  Batch<double> replays;             // joint space: one per demo, from its initial configuration
+};
+
+struct FewShotResult {
+  double gamma = 0.0;                // of the RQ kernel, 1/m^2
+  std::vector<MethodResult> methods; // vanilla, fine-tuned, DSE
+  double seconds = 0.0;
+};
+
+class FewShotExperiment {
+ public:
+  using Kernel = RationalQuadraticKernel<double>;
+  using Objective = ComposedMmdObjective<float, SerialChain<double>, Kernel>;
+
+  // The chain must outlive the experiment. InvalidArgument for bad options.
+  FewShotExperiment(const SerialChain<double>& chain, Normalizer normalizer, const BetaSchedule& schedule,
+                    FewShotOptions options)
+      : chain_(&chain), normalizer_(std::move(normalizer)), options_(std::move(options)) {
+    if (options_.rollouts < 2)
+      throw InvalidArgument(detail::message("FewShotExperiment: rollouts = ", options_.rollouts, " < 2"));
+    if (!(options_.clip >= 0.0) || !std::isfinite(options_.clip))
+      throw InvalidArgument(detail::message("FewShotExperiment: clip = ", options_.clip, " is not >= 0"));
+    if (options_.inference_steps < 0 || options_.inference_steps > schedule.numTrainSteps())
+      throw InvalidArgument(detail::message("FewShotExperiment: inference_steps = ", options_.inference_steps,
+                                            " is outside [0, T = ", schedule.numTrainSteps(), "]"));
+    const SampleClipping clip{.enabled = options_.clip > 0.0, .lower = -options_.clip, .upper = options_.clip};
+    plan_ = options_.inference_steps == 0
+                ? makeDdpmPlan(schedule, {.clip = clip})
+                : makeDdimPlan(schedule, {.num_inference_steps = options_.inference_steps,
+                                          .spacing = TimestepSpacing::kTrailing, .clip = clip});
+  }
+
+  [[nodiscard]] const SamplingPlan& plan() const { return plan_; }
+  [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
+
+  // The median-heuristic gamma of a set of trajectories.
+  [[nodiscard]] double medianGamma(const TrajectoryDataset& set) const {
+    const FkFeatures f = computeFkFeatures(*chain_, set.trajectories(), set.horizon());
+    return medianHeuristicGamma(f, f);
+  }
+
+  // MMD^2_u-FK against `target` of `count` samples of sum_i w_i members_i, conditioned on the
+  // target's initial configurations (cycled), drawn with the noise tape of `seed`; the samples
+  // (joint space) into *samples when given.
+  double composedMmd(const std::vector<AnyScoreModel<float>>& members, const Eigen::VectorXd& weights,
+                     const TrajectoryDataset& target, double gamma, Index count, std::uint64_t seed,
+                     Batch<double>* samples = nullptr) const {
+    Objective f = objective(members, target, gamma, count, seed);
+    const double value = f.value(weights);
+    if (samples) *samples = f.lastSamples();
+    return value;
+  }
+
+  // The three methods on one skill; `reference` may be null (then mmd_fk stays NaN and gamma
+  // comes from the demos). Needs >= 2 demos.
+  FewShotResult run(const std::vector<NamedPolicy>& priors, const NamedPolicy& few_shot,
+                    const TrajectoryDataset& demos, const TrajectoryDataset* reference) const {
+    const auto start = std::chrono::steady_clock::now();
+    if (demos.count() < 2)
+      throw InvalidArgument(detail::message("FewShotExperiment::run: ", demos.count(),
+                                            " demonstrations; MMD^2_u needs >= 2"));
+    if (priors.empty()) throw InvalidArgument("FewShotExperiment::run: no prior policies");
+    FewShotResult result;
+    result.gamma = medianGamma(reference ? *reference : demos);
+    std::vector<AnyScoreModel<float>> prior_models;
+    std::vector<std::string> prior_names;
+    for (const auto& p : priors) prior_models.push_back(p.model), prior_names.push_back(p.name);
+
+    result.methods.resize(3);
+    MethodResult& vanilla = result.methods[0];
+    MethodResult& tuned = result.methods[1];
+    MethodResult& dse = result.methods[2];
+    vanilla.name = "Vanilla composition";
+    vanilla.members = prior_names;
+    tuned.name = "Fine-tuned policy";
+    tuned.members = {few_shot.name};
+    tuned.weights = Eigen::VectorXd::Ones(1);
+    dse.name = "Diffusion Score Equilibrium";
+    dse.members = prior_names;
+    dse.members.push_back(few_shot.name);
+    std::vector<AnyScoreModel<float>> dse_models = prior_models;
+    dse_models.push_back(few_shot.model);
+
+    search(vanilla, prior_models, demos, result.gamma);
+    search(dse, dse_models, demos, result.gamma);
+
+    const std::vector<AnyScoreModel<float>> tuned_models{few_shot.model};
+    const std::vector<AnyScoreModel<float>>* models[] = {&prior_models, &tuned_models, &dse_models};
+    for (int m = 0; m < 3; ++m) {
+      MethodResult& r = result.methods[static_cast<std::size_t>(m)];
+      if (reference)
+        r.mmd_fk = composedMmd(*models[m], r.weights, *reference, result.gamma, options_.rollouts,
+                               options_.seed + 30, &r.rollouts);
+      composedMmd(*models[m], r.weights, demos, result.gamma, demos.count(), options_.seed + 31, &r.replays);
+      if (!reference) r.rollouts = r.replays;
+      r.mse = (r.replays - demos.trajectories()).squaredNorm() / static_cast<double>(demos.trajectories().size());
+    }
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return result;
+  }
+
+ private:
+  Objective objective(const std::vector<AnyScoreModel<float>>& members, const TrajectoryDataset& target,
+                      double gamma, Index count, std::uint64_t seed) const {
+    if (target.dof() != chain_->dof())
+      throw DimensionMismatch(detail::message("FewShotExperiment: the target set has ", target.dof(),
+                                              " joints, the chain ", chain_->dof()));
+    const FkFeatures target_features = computeFkFeatures(*chain_, target.trajectories(), target.horizon());
+    const FkKernel<Kernel> kernel(Kernel(gamma), target_features);
+    ComposedSamplingSetup<float> setup;
+    setup.members = members;
+    setup.plan = plan_;
+    setup.normalizer = normalizer_;
+    setup.horizon = target.horizon();
+    Batch<double> obs(count, chain_->dof());
+    for (Index i = 0; i < count; ++i) obs.row(i) = target.trajectories().row(i % target.count()).leftCols(chain_->dof());
+    normalizer_.normalize<double>(obs);
+    setup.observations = obs.cast<float>();
+    setup.seed = seed;
+    return Objective(std::move(setup), *chain_, MmdFkObjective<Kernel>(kernel, target_features.positions));
+  }
+
+  void search(MethodResult& r, const std::vector<AnyScoreModel<float>>& members, const TrajectoryDataset& demos,
+              double gamma) const {
+    Objective f = objective(members, demos, gamma, options_.rollouts, options_.seed + 20);
+    const WeightSearchResult found = searchWeights(f, options_.search);
+    r.weights = found.weights;
+    r.search_cost = found.cost;
+    r.evaluations = found.evaluations;
+    r.search_seconds = found.seconds;
+    if (options_.log) {
+      *options_.log << r.name << ": weights";
+      for (Index i = 0; i < r.weights.size(); ++i)
+        *options_.log << " " << r.members[static_cast<std::size_t>(i)] << " " << r.weights[i];
+      *options_.log << "; MMD-FK to the demos " << found.cost << " (" << found.evaluations << " evaluations, "
+                    << found.seconds << " s)\n";
+    }
+  }
+
+  const SerialChain<double>* chain_;
+  Normalizer normalizer_;
+  FewShotOptions options_;
+  SamplingPlan plan_;
+};
+
+}  // namespace dse

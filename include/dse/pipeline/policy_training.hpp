@@ -1,0 +1,130 @@
+#pragma once
+// Training one diffusion policy of the pipeline: the reference MLP (dse/models/mlp_denoiser.hpp)
+// conditioned on a trajectory's initial configuration, trained with the DDPM loss on a dataset
+// normalised by the shared normaliser.
+//
+// The DiT (dse/models/dit_denoiser.hpp) trains as well, but costs ~70x the MLP per call
+// (docs/performance.md), and the weight search calls every member at every one of the 100
+// denoising steps hundreds of times; the pipeline therefore composes MLPs.
+//
+// policyTrainingConfig() is the full configuration of a training run (options, schedule,
+// normaliser, and a fingerprint of the data bytes), the cache key of dse/pipeline/model_cache.hpp.
+
+#include <algorithm>
+#include <cstdint>
+#include <ostream>
+#include <string_view>
+
+#include "dse/data/normalizer.hpp"
+#include "dse/data/trajectory_dataset.hpp"
+#include "dse/diffusion/noise_schedule.hpp"
+#include "dse/error.hpp"
+#include "dse/io/crc32.hpp"
+#include "dse/models/diffusion_policy.hpp"
+#include "dse/models/mlp_denoiser.hpp"
+#include "dse/pipeline/config_text.hpp"
+#include "dse/rng.hpp"
+#include "dse/training/ddpm_trainer.hpp"
+#include "dse/training/training_progress.hpp"
+#include "dse/version.hpp"
+
+namespace dse {
+
+// The defaults were chosen on the FR3 CircleX prior (200 demos, 3000 steps, 50 rollouts against
+// 50 of its training trajectories, docs/reproduction.md): the benchmark's reference MLP (width 256,
+// depth 3, lr 1e-3) reaches a loss of 0.23 and rollouts whose first waypoint is 0.16 rad^2 (MSE)
+// off the configuration they are conditioned on; width 512, depth 2, lr 3e-3 reaches 0.10 and
+// 0.008 rad^2 at 1.4x the cost per call. A 256-wide layer in front of a 224-wide output is a
+// bottleneck.
+struct PolicyTrainingOptions {
+  Index width = 512, depth = 2, time_embedding = 64;
+  int steps = 3000;
+  Index batch_size = 256;
+  double learning_rate = 3e-3;       // peak, after a linear warm-up over warmup_fraction * steps
+  double min_learning_rate = 3e-4;   // the cosine decay's floor
+  double warmup_fraction = 0.05;
+  double clip_norm = 1.0;
+  std::uint64_t seed = 0;            // of the initial parameters and the minibatches
+};
+
+using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
+
+// CRC-32 of the trajectories' bytes and their shape: any change of the data changes the key.
+[[nodiscard]] inline std::string dataFingerprint(const TrajectoryDataset& data) {
+  const Batch<double>& x = data.trajectories();
+  const std::uint32_t crc = crc32(std::string_view(reinterpret_cast<const char*>(x.data()),
+                                                   static_cast<std::size_t>(x.size()) * sizeof(double)));
+  return detail::message(data.count(), "x", data.horizon(), "x", data.dof(), ":", crc);
+}
+
+[[nodiscard]] inline ConfigText policyTrainingConfig(const TrajectoryDataset& data, const Normalizer& normalizer,
+                                                     const BetaSchedule& schedule,
+                                                     const PolicyTrainingOptions& o) {
+  ConfigText c;
+  c.add("dse_version", kVersionString)
+      .add("model", "mlp float32")
+      .add("width", o.width)
+      .add("depth", o.depth)
+      .add("time_embedding", o.time_embedding)
+      .add("steps", o.steps)
+      .add("batch_size", o.batch_size)
+      .add("learning_rate", o.learning_rate)
+      .add("min_learning_rate", o.min_learning_rate)
+      .add("warmup_fraction", o.warmup_fraction)
+      .add("clip_norm", o.clip_norm)
+      .add("seed", o.seed)
+      .add("data.skill", data.skill())
+      .add("data.robot", data.robot())
+      .add("data.bytes", dataFingerprint(data))
+      .add("normalizer.kind", static_cast<int>(normalizer.kind()))
+      .add("normalizer.shift", normalizer.shift())
+      .add("normalizer.scale", normalizer.scale())
+      .add("schedule.kind", static_cast<int>(schedule.kind()))
+      .add("schedule.betas", Eigen::VectorXd(Eigen::Map<const Eigen::VectorXd>(
+                                 schedule.betas().data(), static_cast<Index>(schedule.betas().size()))));
+  return c;
+}
+
+// Trains a policy on `data` (observations: each trajectory's first waypoint). Progress lines go
+// to `progress` when given. InvalidArgument for bad options or an empty dataset; DimensionMismatch
+// if the normaliser is not per joint of the data.
+[[nodiscard]] inline PipelinePolicy trainPolicy(const TrajectoryDataset& data, const Normalizer& normalizer,
+                                                const BetaSchedule& schedule, const PolicyTrainingOptions& o,
+                                                std::ostream* progress = nullptr) {
+  if (o.steps < 1 || o.batch_size < 1 || !(o.warmup_fraction >= 0.0 && o.warmup_fraction <= 1.0))
+    throw InvalidArgument(detail::message("trainPolicy: steps = ", o.steps, ", batch_size = ", o.batch_size,
+                                          ", warmup_fraction = ", o.warmup_fraction,
+                                          " (need >= 1, >= 1, in [0, 1])"));
+  if (data.count() < 1) throw InvalidArgument("trainPolicy: the dataset is empty");
+  if (normalizer.dim() != data.dof())
+    throw DimensionMismatch(detail::message("trainPolicy: the normaliser has dimension ", normalizer.dim(),
+                                            ", the data ", data.dof(), " joints"));
+  Batch<double> x = data.trajectories();
+  normalizer.normalize<double>(x);
+  const Batch<double> obs = x.leftCols(data.dof());
+  MlpArchitecture arch;
+  arch.action_dim = data.horizon() * data.dof();
+  arch.observation_dim = data.dof();
+  arch.width = o.width;
+  arch.depth = o.depth;
+  arch.time_embedding = o.time_embedding;
+  Rng rng(o.seed);
+  MlpDenoiser<float> model(arch, rng);
+  DdpmTrainerOptions t;
+  t.steps = o.steps;
+  t.batch_size = o.batch_size;
+  t.learning_rate = o.learning_rate;
+  t.min_learning_rate = o.min_learning_rate;
+  t.warmup_steps = static_cast<int>(o.warmup_fraction * o.steps);
+  t.clip_norm = o.clip_norm;
+  t.seed = o.seed;
+  if (progress) {
+    t.progress_every = std::max(1, o.steps / 4);
+    t.progress = progressPrinter(*progress);
+  }
+  DdpmTrainer<MlpDenoiser<float>> trainer(model, schedule, x, obs, t);
+  trainer.train();
+  return {std::move(model), schedule, normalizer, data.horizon(), data.dof()};
+}
+
+}  // namespace dse

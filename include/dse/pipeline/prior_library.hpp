@@ -1,0 +1,113 @@
+#pragma once
+// PriorLibrary: the pipeline's base policies (paper §IV-A): the nine base skills LineX/Y/Z,
+// CircleX/Y/Z, OscX/Y/Z and the two multimodal sets Line+X/+Y and Line+X/-Y, each trained on
+// generated DLS-IK demonstrations, on demand, through a ModelCache.
+//
+// Construction generates every prior's dataset (cheap: ~0.15 s per 200 trajectories) and fits
+// the one min-max normaliser every policy of the pipeline shares, few-shot policies included, over
+// all of them; the normaliser therefore depends only on the library's options, never on which
+// priors or which novel skill an experiment uses, and a cached prior serves every experiment.
+// Dataset i is generated with seed options.seed * 1000 + i; the policy of prior i trains with seed
+// options.seed * 1000 + 500 + i.
+
+#include <algorithm>
+#include <cstdint>
+#include <map>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "dse/data/normalizer.hpp"
+#include "dse/data/trajectory_dataset.hpp"
+#include "dse/error.hpp"
+#include "dse/kinematics/serial_chain.hpp"
+#include "dse/motion/demonstration_generator.hpp"
+#include "dse/motion/skill_mixture.hpp"
+#include "dse/pipeline/model_cache.hpp"
+#include "dse/pipeline/policy_training.hpp"
+
+namespace dse {
+
+struct PriorLibraryOptions {
+  Index demos_per_prior = 200;
+  DemonstrationOptions demonstrations{};  // horizon, tolerances; the seed is set per prior
+  PolicyTrainingOptions training{};       // the seed is set per prior
+  int train_steps_T = 100;                // cosine schedule length
+  std::uint64_t seed = 1;
+  std::filesystem::path cache_directory;  // empty: train every time
+  std::ostream* log = nullptr;            // progress and cache events
+};
+
+class PriorLibrary {
+ public:
+  // The prior names, in a fixed order.
+  static const std::vector<std::string>& names() {
+    static const std::vector<std::string> all = {"LineX",   "LineY", "LineZ", "CircleX",   "CircleY",  "CircleZ",
+                                                 "OscX",    "OscY",  "OscZ",  "Line+X/+Y", "Line+X/-Y"};
+    return all;
+  }
+  static std::vector<std::string> baseNames() { return {names().begin(), names().begin() + 9}; }
+
+  // Throws as generateDemonstrations for bad demonstration options.
+  PriorLibrary(const SerialChain<double>& chain, const Eigen::VectorXd& home, PriorLibraryOptions options)
+      : options_(std::move(options)),
+        schedule_(BetaSchedule::cosine(options_.train_steps_T)),
+        cache_(options_.cache_directory, options_.log) {
+    Batch<double> all(0, options_.demonstrations.horizon * chain.dof());
+    for (std::size_t i = 0; i < names().size(); ++i) {
+      DemonstrationOptions demo = options_.demonstrations;
+      demo.seed = options_.seed * 1000 + i;
+      TrajectoryDataset data =
+          generateDemonstrations(chain, home, mixtureByName(names()[i]), options_.demos_per_prior, demo);
+      all.conservativeResize(all.rows() + data.count(), Eigen::NoChange);
+      all.bottomRows(data.count()) = data.trajectories();
+      data_.push_back(std::move(data));
+    }
+    normalizer_ = Normalizer::fit(Normalizer::Kind::kMinMax, all, chain.dof());
+  }
+
+  [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
+  [[nodiscard]] const BetaSchedule& schedule() const { return schedule_; }
+  [[nodiscard]] const PriorLibraryOptions& options() const { return options_; }
+  [[nodiscard]] ModelCache& cache() { return cache_; }
+
+  // InvalidArgument for an unknown name.
+  [[nodiscard]] const TrajectoryDataset& data(const std::string& name) const { return data_[indexOf(name)]; }
+
+  // The trained policy of prior `name`, trained (or loaded from the cache) on first use.
+  const PipelinePolicy& policy(const std::string& name) {
+    const std::size_t i = indexOf(name);
+    if (auto it = policies_.find(i); it != policies_.end()) return it->second;
+    PolicyTrainingOptions training = options_.training;
+    training.seed = options_.seed * 1000 + 500 + i;
+    const ConfigText config = policyTrainingConfig(data_[i], normalizer_, schedule_, training);
+    PipelinePolicy policy = cache_.getOrTrain<MlpDenoiser<float>>(name, config, [&] {
+      if (options_.log)
+        *options_.log << "training prior " << name << " on " << data_[i].count() << " trajectories, "
+                      << training.steps << " steps\n";
+      return trainPolicy(data_[i], normalizer_, schedule_, training, options_.log);
+    });
+    return policies_.emplace(i, std::move(policy)).first->second;
+  }
+
+ private:
+  static std::size_t indexOf(const std::string& name) {
+    const auto& all = names();
+    const auto it = std::find(all.begin(), all.end(), name);
+    if (it == all.end()) {
+      std::string known;
+      for (const auto& n : all) known += (known.empty() ? "" : ", ") + n;
+      throw InvalidArgument(detail::message("PriorLibrary: unknown prior '", name, "' (known: ", known, ")"));
+    }
+    return static_cast<std::size_t>(it - all.begin());
+  }
+
+  PriorLibraryOptions options_;
+  BetaSchedule schedule_;
+  ModelCache cache_;
+  std::vector<TrajectoryDataset> data_;
+  Normalizer normalizer_;
+  std::map<std::size_t, PipelinePolicy> policies_;
+};
+
+}  // namespace dse
