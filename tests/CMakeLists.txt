@@ -39,6 +39,11 @@ endif()
 
 dse_add_test_suite(dse_ceres_tests ceres LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
 dse_add_test_suite(dse_pipeline_tests pipeline LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
+# The pipeline tests also run the dse-fewshot tool on files, when the examples are built.
+if(TARGET dse_pipeline_tests AND DSE_BUILD_EXAMPLES)
+  add_dependencies(dse_tests dse_fewshot)
+  target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>")
+endif()
 
 # The package as a user gets it: installed into a prefix and found with find_package, and the
 # same consumer through add_subdirectory.

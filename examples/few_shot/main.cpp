@@ -1,255 +1,255 @@
-// Few-shot learning of a new movement on the FR3 by composing diffusion policies (the paper's
-// SpiralX experiment, §IV-D): priors Line +X/+Y and CircleX, a handful of SpiralX demonstrations,
-// and three ways to get a SpiralX policy:
-//   vanilla composition   the priors only, weights found by minimising MMD-FK to the demos
-//   fine-tuned            a policy trained on the demos alone
-//   DSE                   priors + the demo policy, weights found the same way
-// each scored by MMD-FK of 50 rollouts against a held-out reference set of the skill (one gamma
-// for all methods: the median heuristic on the reference set), and by the MSE to the demos
-// rolled out from the demos' own initial configurations.
+// Few-shot learning of new movements on the FR3 by composing diffusion policies: the paper's
+// experiments (§IV-C, §IV-D) end to end.
 //
-// Usage: few_shot [--demos N] [--seed S] [--steps K] [--out DIR]
-//   --demos  few-shot demonstrations (default 5)        --steps  training steps per prior (3000)
-//   --seed   of data, training and sampling (1)         --out    output directory (out/few_shot)
-// Writes DIR/results.md, DIR/results.csv, DIR/weights.csv, and DIR/paths.png (gnuplot) of the
-// end-effector paths. Everything is seeded: the same arguments print the same numbers.
+// Quick (the README's main command): SpiralX from 5 demonstrations, priors Line+X/+Y and CircleX,
+// one seed. --full: every novel skill of the paper's Tables II and III at 5/15/40 (simulated) and
+// 5/15 (noisy, "real-robot-like") demonstrations over --seeds seeds, and the composition table
+// (Table I). Priors and few-shot policies are cached under --cache keyed by their full
+// configuration, so a rerun only samples and searches.
+//
+// For each (skill, demos, seed): vanilla composition, the fine-tuned policy and DSE
+// (dse/pipeline/few_shot_experiment.hpp), scored by MMD-FK of 50 rollouts against 50 held-out
+// trajectories of the skill and by the MSE to the demonstrations. Writes to --out: results.md and
+// results.csv (mean and sample standard deviation over seeds), runs.csv (every run with its
+// weights), paths-<skill>.png, composition.md (with --full or --composition).
+#include <CLI/CLI.hpp>
+
 #include <chrono>
-#include <cstdio>
-#include <cstdlib>
+#include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <map>
 #include <string>
 #include <vector>
 
-#include "dse/ceres/weight_search.hpp"
-#include "dse/core.hpp"
-#include "dse/models/mlp_denoiser.hpp"
-#include "dse/training/ddpm_trainer.hpp"
-#include "dse/training/training_progress.hpp"
+#include "dse/dse.hpp"
+#include "path_plot.hpp"
 
 namespace {
 
-using Scalar = float;
-using Model = dse::MlpDenoiser<Scalar>;
-using Kernel = dse::RationalQuadraticKernel<double>;
-using Objective = dse::ComposedMmdObjective<Scalar, dse::SerialChain<double>, Kernel>;
-constexpr dse::Index kHorizon = 32, kDof = 7, kRollouts = 50, kReference = 50, kPriorDemos = 200;
-
-struct Arguments {
-  dse::Index demos = 5;
-  std::uint64_t seed = 1;
-  int steps = 3000;
-  std::filesystem::path out = "out/few_shot";
+struct NovelSkill {
+  std::string name;
+  std::vector<std::string> priors;
+  std::vector<dse::Index> demo_counts;
+  bool noisy = false;  // hand-guided-like demonstrations (paper Table III)
 };
 
-Arguments parse(int argc, char** argv) {
-  Arguments a;
-  for (int i = 1; i < argc; ++i) {
-    const std::string flag = argv[i];
-    if (i + 1 >= argc) throw dse::InvalidArgument("few_shot: " + flag + " needs a value");
-    const std::string value = argv[++i];
-    if (flag == "--demos") a.demos = std::stol(value);
-    else if (flag == "--seed") a.seed = std::stoull(value);
-    else if (flag == "--steps") a.steps = std::stoi(value);
-    else if (flag == "--out") a.out = value;
-    else throw dse::InvalidArgument("few_shot: unknown option " + flag);
-  }
-  if (a.demos < 2) throw dse::InvalidArgument("few_shot: --demos must be >= 2 (MMD^2_u needs two)");
-  if (a.steps < 1) throw dse::InvalidArgument("few_shot: --steps must be >= 1");
-  return a;
+std::vector<NovelSkill> paperSkills() {
+  const std::vector<std::string> base = dse::PriorLibrary::baseNames();
+  return {{"SpiralX", {"Line+X/+Y", "CircleX"}, {5, 15, 40}, false},
+          {"Step", base, {5, 15, 40}, false},
+          {"OscX+LineXZ", base, {5, 15, 40}, false},
+          {"SMotion", base, {5, 15}, true},
+          {"Spring", base, {5, 15}, true}};
 }
 
 double seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-Model train(const char* name, const dse::TrajectoryDataset& data, const dse::Normalizer& normalizer,
-            const dse::BetaSchedule& schedule, int steps, std::uint64_t seed) {
-  dse::Batch<double> x = data.trajectories();
-  normalizer.normalize<double>(x);
-  const dse::Batch<double> obs = x.leftCols(kDof);
-  dse::MlpArchitecture arch;
-  arch.action_dim = kHorizon * kDof;
-  arch.observation_dim = kDof;
-  dse::Rng rng(seed);
-  Model model(arch, rng);
-  dse::DdpmTrainerOptions options;
-  options.steps = steps;
-  options.warmup_steps = steps / 20;
-  options.min_learning_rate = 1e-4;
-  options.clip_norm = 1.0;
-  options.seed = seed;
-  options.progress_every = std::max(1, steps / 4);
-  std::cout << "training " << name << " on " << data.count() << " trajectories, " << steps << " steps\n";
-  options.progress = dse::progressPrinter(std::cout);
-  dse::DdpmTrainer<Model> trainer(model, schedule, x, obs, options);
-  trainer.train();
-  return model;
+struct Stats {
+  double mean = 0, sd = 0;
+};
+Stats stats(const std::vector<double>& v) {
+  Stats s;
+  for (double x : v) s.mean += x / static_cast<double>(v.size());
+  if (v.size() > 1) {
+    for (double x : v) s.sd += (x - s.mean) * (x - s.mean);
+    s.sd = std::sqrt(s.sd / static_cast<double>(v.size() - 1));
+  }
+  return s;
+}
+std::string fmt(const std::vector<double>& v, int digits) {
+  const Stats s = stats(v);
+  char out[64];
+  if (v.size() > 1)
+    std::snprintf(out, sizeof out, "%.*f ± %.*f", digits, s.mean, digits, s.sd);
+  else
+    std::snprintf(out, sizeof out, "%.*f", digits, s.mean);
+  return out;
 }
 
-struct Method {
-  std::string name;
-  std::vector<dse::AnyScoreModel<Scalar>> members;
-  Eigen::VectorXd weights;
-  double mmd = 0, mse = 0;
-  dse::Batch<double> rollouts;
-};
+dse::DemonstrationOptions demoOptions(bool noisy, std::uint64_t seed) {
+  dse::DemonstrationOptions o;
+  o.horizon = 32;
+  o.seed = seed;
+  if (noisy) {
+    o.joint_noise = 0.002;   // rad
+    o.timing_jitter = 0.15;  // relative
+  }
+  return o;
+}
 
 }  // namespace
 
 int main(int argc, char** argv) try {
-  const Arguments args = parse(argc, argv);
+  CLI::App app{"Few-shot learning of new FR3 movements by composing diffusion policies (DSE)"};
+  std::string skill = "SpiralX";
+  std::vector<dse::Index> demo_counts{5};
+  int seeds = 1;
+  bool full = false, composition = false;
+  int prior_steps = 3000, few_shot_steps = 1000;
+  std::filesystem::path out = "out/few_shot", cache = "out/cache";
+  app.add_option("--skill", skill, "novel skill: SpiralX, Step, OscX+LineXZ, SMotion, Spring")->capture_default_str();
+  app.add_option("--demos", demo_counts, "few-shot demonstration counts")->capture_default_str();
+  app.add_option("--seeds", seeds, "seeds per cell (1..N); --full defaults to 3")->check(CLI::Range(1, 100));
+  app.add_flag("--full", full, "every skill and demo count of the paper's Tables II-III, and Table I");
+  app.add_flag("--composition", composition, "the composition table (Table I)");
+  app.add_option("--prior-steps", prior_steps, "training steps per prior")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--few-shot-steps", few_shot_steps, "training steps of a few-shot policy")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--out", out, "output directory")->capture_default_str();
+  app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  if (full && app.count("--seeds") == 0) seeds = 3;
+  for (dse::Index n : demo_counts)
+    if (n < 2) throw dse::InvalidArgument(dse::detail::message("few_shot: --demos ", n, " < 2 (MMD^2_u needs two)"));
+
   const auto start = std::chrono::steady_clock::now();
-  std::filesystem::create_directories(args.out);
+  std::filesystem::create_directories(out);
   const dse::SerialChain<double> chain = dse::fr3Chain<double>();
-  const dse::BetaSchedule schedule = dse::BetaSchedule::cosine(100);
-  // x0 clipped to the normalised data range [-1, 1]: a few-shot policy cannot throw samples out of
-  // the joints' range (clip_sample, as LeRobot's diffusion policy with min-max normalisation).
-  const dse::SamplingPlan plan = dse::makeDdpmPlan(schedule, {.clip = {.enabled = true, .lower = -1.0, .upper = 1.0}});
+  const dse::Index horizon = 32;
 
-  // 1. Data: the priors' datasets, the few-shot demos and a held-out reference set of SpiralX.
-  dse::DemonstrationOptions demo;
-  demo.horizon = kHorizon;
-  demo.seed = args.seed;
-  const auto line = dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::linePlusXOrPlusY(), kPriorDemos, demo);
-  demo.seed = args.seed + 1;
-  const auto circle =
-      dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::SkillMixture::of(dse::circleSkill(dse::Axis::kX)),
-                                  kPriorDemos, demo);
-  demo.seed = args.seed + 2;
-  const auto spiral = dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::SkillMixture::of(dse::spiralXSkill()),
-                                                  args.demos + kReference, demo);
-  std::vector<dse::Index> first(static_cast<std::size_t>(args.demos)), rest(static_cast<std::size_t>(kReference));
-  for (dse::Index i = 0; i < args.demos; ++i) first[static_cast<std::size_t>(i)] = i;
-  for (dse::Index i = 0; i < kReference; ++i) rest[static_cast<std::size_t>(i)] = args.demos + i;
-  const dse::TrajectoryDataset demos = spiral.select(first), reference = spiral.select(rest);
-  std::cout << "data: " << line.count() << " Line+X/+Y, " << circle.count() << " CircleX, " << demos.count()
-            << " SpiralX demos, " << reference.count() << " held-out SpiralX (" << seconds(start) << " s)\n";
-
-  // One normaliser for every policy of the composition: fitted on all the data they see.
-  dse::Batch<double> all(line.count() + circle.count() + demos.count(), kHorizon * kDof);
-  all << line.trajectories(), circle.trajectories(), demos.trajectories();
-  const dse::Normalizer normalizer = dse::Normalizer::fit(dse::Normalizer::Kind::kMinMax, all, kDof);
-
-  // 2. Policies.
-  std::vector<dse::AnyScoreModel<Scalar>> priors;
-  priors.emplace_back(train("Line+X/+Y", line, normalizer, schedule, args.steps, args.seed + 10));
-  priors.emplace_back(train("CircleX", circle, normalizer, schedule, args.steps, args.seed + 11));
-  const dse::AnyScoreModel<Scalar> few_shot = train("few-shot SpiralX", demos, normalizer, schedule,
-                                                    std::max(200, args.steps / 3), args.seed + 12);
-
-  // 3. MMD-FK: one gamma for every method, the median heuristic on the reference set.
-  const dse::FkFeatures demo_features = dse::computeFkFeatures(chain, demos.trajectories(), kHorizon);
-  const dse::FkFeatures reference_features = dse::computeFkFeatures(chain, reference.trajectories(), kHorizon);
-  const double gamma = dse::medianHeuristicGamma(reference_features, reference_features);
-  const dse::FkKernel<Kernel> kernel(Kernel(gamma), demo_features);
-  std::cout << "MMD-FK: RQ kernel, gamma = " << gamma << " 1/m^2 (median heuristic on the reference set)\n";
-
-  // Observations of the search's and the evaluation's samples: the demos' initial configurations.
-  const auto observations = [&](const dse::TrajectoryDataset& from, dse::Index count) {
-    dse::Batch<double> obs(count, kDof);
-    for (dse::Index i = 0; i < count; ++i) obs.row(i) = from.trajectories().row(i % from.count()).leftCols(kDof);
-    normalizer.normalize<double>(obs);
-    return dse::Batch<Scalar>(obs.cast<Scalar>());
-  };
-  const auto objectiveFor = [&](std::vector<dse::AnyScoreModel<Scalar>> members, const dse::TrajectoryDataset& target,
-                                const dse::FkFeatures& target_features, std::uint64_t seed) {
-    dse::ComposedSamplingSetup<Scalar> setup;
-    setup.members = std::move(members);
-    setup.plan = plan;
-    setup.normalizer = normalizer;
-    setup.horizon = kHorizon;
-    setup.observations = observations(target, kRollouts);
-    setup.seed = seed;
-    return Objective(std::move(setup), chain, dse::MmdFkObjective<Kernel>(kernel, target_features.positions));
-  };
-
-  std::vector<Method> methods(3);
-  methods[0].name = "Vanilla composition";
-  methods[0].members = priors;
-  methods[1].name = "Fine-tuned policy";
-  methods[1].members = {few_shot};
-  methods[1].weights = Eigen::VectorXd::Ones(1);
-  methods[2].name = "Diffusion Score Equilibrium";
-  methods[2].members = priors;
-  methods[2].members.push_back(few_shot);
-
-  // 4. Weight searches against the demos (paper Algorithm 1, 4 starts).
-  for (Method* m : {&methods[0], &methods[2]}) {
-    Objective search = objectiveFor(m->members, demos, demo_features, args.seed + 20);
-    dse::WeightSearchOptions options;
-    options.seed = args.seed;
-    options.max_iterations = 20;
-    const auto found = dse::searchWeights(search, options);
-    m->weights = found.weights;
-    std::cout << m->name << ": weights " << found.weights.transpose() << ", MMD-FK to the demos " << found.cost
-              << " (" << found.evaluations << " evaluations, " << found.seconds << " s)\n";
-  }
-
-  // 5. Evaluation: fresh rollouts from the reference's initial states against the reference, and
-  // from the demos' initial states against the demos (MSE).
-  for (Method& m : methods) {
-    Objective eval = objectiveFor(m.members, reference, reference_features, args.seed + 30);
-    m.mmd = eval.value(m.weights);
-    m.rollouts = eval.lastSamples();
-    Objective replay = objectiveFor(m.members, demos, demo_features, args.seed + 31);
-    replay.value(m.weights);
-    double se = 0;
-    for (dse::Index i = 0; i < demos.count(); ++i)
-      se += (replay.lastSamples().row(i) - demos.trajectories().row(i)).squaredNorm();
-    m.mse = se / static_cast<double>(demos.count() * kHorizon * kDof);
-  }
-
-  // 6. Report.
-  std::string md = "| Trajectories | demos | Vanilla Composition | Fine-tuned Policy | Diffusion Score Equilibrium |\n"
-                   "|---|---|---|---|---|\n";
-  md += dse::detail::message("| SpiralX | ", args.demos, " | ", methods[0].mmd, " / ", methods[0].mse, " | ",
-                             methods[1].mmd, " / ", methods[1].mse, " | ", methods[2].mmd, " / ", methods[2].mse, " |\n");
-  md += dse::detail::message("\nMMD-FK (50 rollouts vs ", kReference, " held-out) / MSE to the demos [rad^2]; gamma = ",
-                             gamma, "; seed ", args.seed, "; ", seconds(start), " s\n");
-  std::string csv = "method,demos,mmd_fk,mse,weights\n";
-  for (const Method& m : methods) {
-    std::string w;
-    for (dse::Index i = 0; i < m.weights.size(); ++i) w += (i ? " " : "") + std::to_string(m.weights[i]);
-    csv += dse::detail::message(m.name, ",", args.demos, ",", m.mmd, ",", m.mse, ",", w, "\n");
-  }
-  dse::writeFileAtomically(args.out / "results.md", md);
-  dse::writeFileAtomically(args.out / "results.csv", csv);
-  std::cout << "\n" << md;
-
-  // End-effector paths: demos and each method's first rollouts, as x-y-z columns per path.
-  std::string paths = "# set path x y z (blank lines between paths)\n";
-  auto data = chain.makeData();
-  const auto addPaths = [&](const char* set, const dse::Batch<double>& trajectories, dse::Index count) {
-    for (dse::Index i = 0; i < std::min(count, trajectories.rows()); ++i) {
-      for (dse::Index k = 0; k < kHorizon; ++k) {
-        const Eigen::VectorXd q = trajectories.row(i).segment(k * kDof, kDof).transpose();
-        const Eigen::Vector3d p = chain.tipPose(data, q).translation();
-        paths += dse::detail::message(set, " ", i, " ", p.x(), " ", p.y(), " ", p.z(), "\n");
-      }
-      paths += "\n";
+  std::vector<NovelSkill> skills;
+  if (full) {
+    skills = paperSkills();
+  } else {
+    for (const NovelSkill& s : paperSkills())
+      if (s.name == skill) skills.push_back({s.name, s.priors, demo_counts, s.noisy});
+    if (skills.empty()) {
+      (void)dse::skillByName(skill);  // InvalidArgument naming the known skills
+      skills.push_back({skill, dse::PriorLibrary::baseNames(), demo_counts, false});
     }
-    paths += "\n";
-  };
-  addPaths("demos", demos.trajectories(), 5);
-  for (const Method& m : methods) addPaths(m.name.substr(0, m.name.find(' ')).c_str(), m.rollouts, 5);
-  dse::writeFileAtomically(args.out / "paths.dat", paths);
-  // Side views (x-z) of the end-effector paths: the spiral's progress along X and its turns.
-  const std::string data_file = (args.out / "paths.dat").string();
-  std::string script = dse::detail::message("set terminal pngcairo size 1600,420\nset output '",
-                                            (args.out / "paths.png").string(),
-                                            "'\nset multiplot layout 1,4\nset xlabel 'x [m]'\nset ylabel 'z [m]'\n");
-  const char* titles[] = {"SpiralX demos", "Vanilla composition", "Fine-tuned policy", "DSE"};
-  for (int panel = 0; panel < 4; ++panel)
-    script += dse::detail::message("set title '", titles[panel], "'\nplot '", data_file, "' index ", panel,
-                                   " u 3:5 w l lw 1.5 notitle\n");
-  script += "unset multiplot\n";
-  dse::writeFileAtomically(args.out / "paths.gp", script);
-  if (std::system(("gnuplot '" + (args.out / "paths.gp").string() + "' 2>/dev/null").c_str()) == 0)
-    std::cout << "wrote " << (args.out / "paths.png").string() << "\n";
-  else
-    std::cout << "gnuplot not found: wrote the paths to " << (args.out / "paths.dat").string() << " only\n";
-  std::cout << "done in " << seconds(start) << " s\n";
+  }
+
+  dse::PriorLibraryOptions library_options;
+  library_options.training.steps = prior_steps;
+  library_options.cache_directory = cache;
+  library_options.log = &std::cout;
+  dse::PriorLibrary library(chain, dse::fr3ReadyPose(), library_options);
+  std::cout << "prior data: " << dse::PriorLibrary::names().size() << " sets of "
+            << library_options.demos_per_prior << " trajectories (" << seconds(start) << " s)\n";
+
+  dse::FewShotOptions options;
+  options.search.max_iterations = 20;
+  options.log = &std::cout;
+  dse::PolicyTrainingOptions few_shot_training = library_options.training;
+  few_shot_training.steps = few_shot_steps;
+
+  std::string table = "| Trajectories | demos | Vanilla Composition | Fine-tuned Policy | Diffusion Score Equilibrium |\n"
+                      "|---|---|---|---|---|\n";
+  std::string table_csv = "skill,demos,seeds,method,mmd_fk_mean,mmd_fk_sd,mse_mean,mse_sd\n";
+  std::string runs_csv = "skill,demos,seed,gamma,method,mmd_fk,mse,search_cost,evaluations,search_seconds,weights\n";
+  for (std::size_t si = 0; si < skills.size(); ++si) {
+    const NovelSkill& s = skills[si];
+    std::vector<dse::NamedPolicy> priors;
+    for (const std::string& name : s.priors) priors.push_back({name, library.policy(name)});
+    // One held-out reference set per skill, from a seed no demonstration set uses.
+    const dse::Index most = *std::max_element(s.demo_counts.begin(), s.demo_counts.end());
+    const dse::TrajectoryDataset reference = dse::generateDemonstrations(
+        chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), 50, demoOptions(s.noisy, 900 + si));
+    std::vector<few_shot::PathPanel> panels;
+    for (dse::Index count : s.demo_counts) {
+      std::vector<double> mmd[3], mse[3];
+      for (int seed = 1; seed <= seeds; ++seed) {
+        std::cout << "\n== " << s.name << ", " << count << " demos, seed " << seed << " (" << seconds(start)
+                  << " s) ==\n";
+        // The demos of a seed are nested: the 5 are the first of the 15, which are the first of the 40.
+        const dse::TrajectoryDataset pool = dse::generateDemonstrations(
+            chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), most, demoOptions(s.noisy, 100 * seed + si));
+        std::vector<dse::Index> first(static_cast<std::size_t>(count));
+        for (dse::Index i = 0; i < count; ++i) first[static_cast<std::size_t>(i)] = i;
+        const dse::TrajectoryDataset demos = pool.select(first);
+        dse::PolicyTrainingOptions training = few_shot_training;
+        training.seed = 7000 + 100 * seed + count;
+        const auto config = dse::policyTrainingConfig(demos, library.normalizer(), library.schedule(), training);
+        const std::string label = dse::detail::message("fewshot-", s.name, "-", count, "-seed", seed);
+        const dse::PipelinePolicy policy = library.cache().getOrTrain<dse::MlpDenoiser<float>>(label, config, [&] {
+          std::cout << "training the few-shot policy on " << count << " demos, " << training.steps << " steps\n";
+          return dse::trainPolicy(demos, library.normalizer(), library.schedule(), training, &std::cout);
+        });
+        options.seed = 10 * seed;
+        options.search.seed = seed;
+        const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
+        const dse::FewShotResult r = experiment.run(priors, {s.name + " demos", policy}, demos, &reference);
+        for (int m = 0; m < 3; ++m) {
+          const dse::MethodResult& method = r.methods[static_cast<std::size_t>(m)];
+          mmd[m].push_back(method.mmd_fk);
+          mse[m].push_back(method.mse);
+          std::string w;
+          for (dse::Index i = 0; i < method.weights.size(); ++i)
+            w += dse::detail::message(i ? " " : "", method.members[static_cast<std::size_t>(i)], "=", method.weights[i]);
+          runs_csv += dse::detail::message(s.name, ",", count, ",", seed, ",", r.gamma, ",", method.name, ",",
+                                           method.mmd_fk, ",", method.mse, ",", method.search_cost, ",",
+                                           method.evaluations, ",", method.search_seconds, ",", w, "\n");
+          std::cout << "  " << method.name << ": MMD-FK " << method.mmd_fk << ", MSE " << method.mse << "\n";
+        }
+        dse::writeFileAtomically(out / "runs.csv", runs_csv);  // after every run: a long run keeps its results
+        if (seed == 1 && (panels.empty() || count == 15)) {
+          panels = {{s.name + dse::detail::message(" demos (", count, ")"), demos.trajectories()}};
+          for (const auto& method : r.methods) panels.push_back({method.name, method.rollouts});
+        }
+      }
+      table += dse::detail::message("| ", s.name, " | ", count, " | ", fmt(mmd[0], 3), " / ", fmt(mse[0], 4), " | ",
+                                    fmt(mmd[1], 3), " / ", fmt(mse[1], 4), " | ", fmt(mmd[2], 3), " / ",
+                                    fmt(mse[2], 4), " |\n");
+      const char* names[] = {"vanilla", "fine-tuned", "dse"};
+      for (int m = 0; m < 3; ++m)
+        table_csv += dse::detail::message(s.name, ",", count, ",", seeds, ",", names[m], ",", stats(mmd[m]).mean, ",",
+                                          stats(mmd[m]).sd, ",", stats(mse[m]).mean, ",", stats(mse[m]).sd, "\n");
+    }
+    std::string stem = s.name;
+    for (char& c : stem)
+      if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
+    few_shot::plotPaths(chain, horizon, panels, 5, out / ("paths-" + stem));
+  }
+  table += dse::detail::message("\nMMD^2_u-FK of 50 rollouts against 50 held-out trajectories of the skill / MSE to "
+                                "the demos [rad^2]; mean ± sample sd over ", seeds,
+                                " seed(s); gamma by the median heuristic on each skill's reference set (runs.csv)\n");
+  dse::writeFileAtomically(out / "results.md", table);
+  dse::writeFileAtomically(out / "results.csv", table_csv);
+  dse::writeFileAtomically(out / "runs.csv", runs_csv);
+  std::cout << "\n" << table;
+
+  if (full || composition) {
+    // Table I: weights 1/2, 1/2; each set's rollouts from the target's initial configurations.
+    dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
+    const auto firstRows = [](const dse::TrajectoryDataset& d, dse::Index n) {
+      std::vector<dse::Index> idx(static_cast<std::size_t>(n));
+      for (dse::Index i = 0; i < n; ++i) idx[static_cast<std::size_t>(i)] = i;
+      return d.select(idx);
+    };
+    const dse::TrajectoryDataset spiral = dse::generateDemonstrations(
+        chain, dse::fr3ReadyPose(), dse::mixtureByName("SpiralX"), 50, demoOptions(false, 900));
+    std::map<std::string, dse::TrajectoryDataset> target;
+    for (const char* name : {"Line+X/+Y", "Line+X/-Y", "LineX", "CircleX"}) target.emplace(name, firstRows(library.data(name), 50));
+    target.emplace("SpiralX", spiral);
+    dse::Batch<double> pooled(0, spiral.trajectories().cols());
+    for (const auto& [name, set] : target) {
+      pooled.conservativeResize(pooled.rows() + set.count(), Eigen::NoChange);
+      pooled.bottomRows(set.count()) = set.trajectories();
+    }
+    const double gamma = experiment.medianGamma(dse::TrajectoryDataset(pooled, horizon));
+    const auto mmd = [&](std::vector<dse::AnyScoreModel<float>> members, const std::string& against) {
+      const Eigen::VectorXd w = Eigen::VectorXd::Constant(static_cast<dse::Index>(members.size()), 1.0 / members.size());
+      return experiment.composedMmd(members, w, target.at(against), gamma, 50, 77);
+    };
+    const auto A = library.policy("Line+X/+Y"), B = library.policy("Line+X/-Y");
+    const auto L = library.policy("LineX"), C = library.policy("CircleX");
+    std::string md = dse::detail::message(
+        "| composed (w = 1/2, 1/2) | vs +X/+Y data | vs +X/-Y data | vs LineX (+X) data | vs CircleX data | vs SpiralX |\n"
+        "|---|---|---|---|---|---|\n| Line+X/+Y ∘ Line+X/-Y | ",
+        mmd({A, B}, "Line+X/+Y"), " | ", mmd({A, B}, "Line+X/-Y"), " | ", mmd({A, B}, "LineX"), " | | |\n",
+        "| LineX ∘ CircleX (spiral) | | | ", mmd({L, C}, "LineX"), " | ", mmd({L, C}, "CircleX"), " | ",
+        mmd({L, C}, "SpiralX"), " |\n", "| self-comparison | ", mmd({A}, "Line+X/+Y"), " | ", mmd({B}, "Line+X/-Y"),
+        " | ", mmd({L}, "LineX"), " | ", mmd({C}, "CircleX"), " | |\n",
+        "\nMMD^2_u-FK of 50 rollouts against 50 trajectories of each set (the priors' own training data for "
+        "self-comparison); gamma = ", gamma, " 1/m^2, the median heuristic on the pooled sets\n");
+    dse::writeFileAtomically(out / "composition.md", md);
+    std::cout << "\n" << md;
+  }
+  std::cout << "\ncache: " << library.cache().hits() << " models loaded, " << library.cache().misses()
+            << " trained; done in " << seconds(start) << " s\n";
   return 0;
 } catch (const dse::Error& e) {
   std::cerr << "few_shot: " << e.what() << "\n";
