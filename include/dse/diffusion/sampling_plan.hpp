@@ -143,70 +143,72 @@ inline void validatePlan(const SamplingPlan& plan) {
   }
 }
 
-// The DDPM ancestral sampler of the header comment. Throws InvalidArgument for a step count outside
-// [0, T], a schedule with abar outside (0, 1) or an invalid clip range.
-template <NoiseSchedule S>
-[[nodiscard]] SamplingPlan makeDdpmPlan(const S& schedule, const DdpmOptions& options = {}) {
-  constexpr const char* kWho = "makeDdpmPlan";
-  detail::checkClipping(kWho, options.clip);
-  const std::vector<int> ts = detail::planTimesteps(kWho, schedule, options.num_inference_steps, options.spacing);
+namespace detail {
+
+// The plan over the inference timesteps, each step's t, t_prev and alpha bars filled in and its
+// coefficients set by fill(step). The part every sampler shares.
+template <NoiseSchedule S, class Fill>
+[[nodiscard]] SamplingPlan buildPlan(const char* who, const S& schedule, int num_inference_steps,
+                                     TimestepSpacing spacing, const SampleClipping& clip, Fill&& fill) {
+  checkClipping(who, clip);
+  const std::vector<int> ts = planTimesteps(who, schedule, num_inference_steps, spacing);
   SamplingPlan plan;
   plan.num_train_steps = schedule.numTrainSteps();
-  plan.clip = options.clip;
+  plan.clip = clip;
   plan.steps.reserve(ts.size());
   for (std::size_t k = 0; k < ts.size(); ++k) {
     DenoisingStep s;
     s.t = ts[k];
     s.t_prev = k + 1 < ts.size() ? ts[k + 1] : -1;
-    s.alpha_bar = detail::checkedAlphaBar(kWho, schedule, s.t);
-    s.alpha_bar_prev = s.t_prev >= 0 ? detail::checkedAlphaBar(kWho, schedule, s.t_prev) : 1.0;
-    const double alpha_tilde = s.alpha_bar / s.alpha_bar_prev;
-    const double beta_tilde = 1.0 - alpha_tilde;
-    const double one_minus = 1.0 - s.alpha_bar;
-    s.coef_x0 = std::sqrt(s.alpha_bar_prev) * beta_tilde / one_minus;
-    s.coef_x = std::sqrt(alpha_tilde) * (1.0 - s.alpha_bar_prev) / one_minus;
-    s.coef_eps = 0.0;
-    if (s.t_prev >= 0) {
-      const double variance = options.variance == DdpmVariance::kFixedSmall
-                                  ? std::max((1.0 - s.alpha_bar_prev) / one_minus * beta_tilde, 1e-20)
-                                  : beta_tilde;
-      s.sigma = std::sqrt(variance);
-    }
+    s.alpha_bar = checkedAlphaBar(who, schedule, s.t);
+    s.alpha_bar_prev = s.t_prev >= 0 ? checkedAlphaBar(who, schedule, s.t_prev) : 1.0;
+    fill(s);
     plan.steps.push_back(s);
   }
   validatePlan(plan);
   return plan;
 }
 
+}  // namespace detail
+
+// The DDPM ancestral sampler of the header comment. Throws InvalidArgument for a step count outside
+// [0, T], a schedule with abar outside (0, 1) or an invalid clip range.
+template <NoiseSchedule S>
+[[nodiscard]] SamplingPlan makeDdpmPlan(const S& schedule, const DdpmOptions& options = {}) {
+  return detail::buildPlan("makeDdpmPlan", schedule, options.num_inference_steps, options.spacing, options.clip,
+                           [&](DenoisingStep& s) {
+                             const double alpha_tilde = s.alpha_bar / s.alpha_bar_prev;
+                             const double beta_tilde = 1.0 - alpha_tilde;
+                             const double one_minus = 1.0 - s.alpha_bar;
+                             s.coef_x0 = std::sqrt(s.alpha_bar_prev) * beta_tilde / one_minus;
+                             s.coef_x = std::sqrt(alpha_tilde) * (1.0 - s.alpha_bar_prev) / one_minus;
+                             s.coef_eps = 0.0;
+                             if (s.t_prev >= 0) {
+                               const double variance =
+                                   options.variance == DdpmVariance::kFixedSmall
+                                       ? std::max((1.0 - s.alpha_bar_prev) / one_minus * beta_tilde, 1e-20)
+                                       : beta_tilde;
+                               s.sigma = std::sqrt(variance);
+                             }
+                           });
+}
+
 // The DDIM sampler of the header comment. Throws InvalidArgument for eta outside [0, 1], a step
 // count outside [0, T], a schedule with abar outside (0, 1) or an invalid clip range.
 template <NoiseSchedule S>
 [[nodiscard]] SamplingPlan makeDdimPlan(const S& schedule, const DdimOptions& options = {}) {
-  constexpr const char* kWho = "makeDdimPlan";
   if (!(options.eta >= 0.0 && options.eta <= 1.0))
-    throw InvalidArgument(detail::message(kWho, ": eta = ", options.eta, " is outside [0, 1]"));
-  detail::checkClipping(kWho, options.clip);
-  const std::vector<int> ts = detail::planTimesteps(kWho, schedule, options.num_inference_steps, options.spacing);
-  SamplingPlan plan;
-  plan.num_train_steps = schedule.numTrainSteps();
-  plan.clip = options.clip;
-  plan.steps.reserve(ts.size());
-  for (std::size_t k = 0; k < ts.size(); ++k) {
-    DenoisingStep s;
-    s.t = ts[k];
-    s.t_prev = k + 1 < ts.size() ? ts[k + 1] : -1;
-    s.alpha_bar = detail::checkedAlphaBar(kWho, schedule, s.t);
-    s.alpha_bar_prev = s.t_prev >= 0 ? detail::checkedAlphaBar(kWho, schedule, s.t_prev) : 1.0;
-    s.sigma = options.eta * std::sqrt((1.0 - s.alpha_bar_prev) / (1.0 - s.alpha_bar)) *
-              std::sqrt(1.0 - s.alpha_bar / s.alpha_bar_prev);
-    s.coef_x0 = std::sqrt(s.alpha_bar_prev);
-    s.coef_x = 0.0;
-    // 1 - abar' - sigma^2 = (1 - abar') abar_t (1 / abar' - 1) / (1 - abar_t) >= 0; clamp the rounding.
-    s.coef_eps = std::sqrt(std::max(0.0, 1.0 - s.alpha_bar_prev - s.sigma * s.sigma));
-    plan.steps.push_back(s);
-  }
-  validatePlan(plan);
-  return plan;
+    throw InvalidArgument(detail::message("makeDdimPlan: eta = ", options.eta, " is outside [0, 1]"));
+  return detail::buildPlan("makeDdimPlan", schedule, options.num_inference_steps, options.spacing, options.clip,
+                           [&](DenoisingStep& s) {
+                             s.sigma = options.eta * std::sqrt((1.0 - s.alpha_bar_prev) / (1.0 - s.alpha_bar)) *
+                                       std::sqrt(1.0 - s.alpha_bar / s.alpha_bar_prev);
+                             s.coef_x0 = std::sqrt(s.alpha_bar_prev);
+                             s.coef_x = 0.0;
+                             // 1 - abar' - sigma^2 = (1 - abar') abar_t (1 / abar' - 1) / (1 - abar_t) >= 0;
+                             // clamp the rounding.
+                             s.coef_eps = std::sqrt(std::max(0.0, 1.0 - s.alpha_bar_prev - s.sigma * s.sigma));
+                           });
 }
 
 // One step of the plan on a batch (rows are samples): x_prev = step(x_t, eps, noise).

@@ -104,6 +104,29 @@ struct ZipSizes {
   std::uint64_t offset = 0;
 };
 
+// The fields a central-directory entry and a local header share, from flags to the extra-field
+// length (after the version field(s), which the caller skips).
+struct ZipHeaderFields {
+  std::uint16_t flags = 0, method = 0;
+  std::uint32_t crc = 0;
+  ZipSizes sizes;
+  std::uint16_t name_length = 0, extra_length = 0;
+};
+
+template <class Reader>
+ZipHeaderFields readZipHeaderFields(Reader& in, const char* what) {
+  ZipHeaderFields h;
+  h.flags = in.template read<std::uint16_t>(what);
+  h.method = in.template read<std::uint16_t>(what);
+  in.take(4, what);  // time, date
+  h.crc = in.template read<std::uint32_t>(what);
+  h.sizes.compressed = in.template read<std::uint32_t>(what);
+  h.sizes.uncompressed = in.template read<std::uint32_t>(what);
+  h.name_length = in.template read<std::uint16_t>(what);
+  h.extra_length = in.template read<std::uint16_t>(what);
+  return h;
+}
+
 // Replaces the saturated fields of `sizes` from the zip64 extra field, in the order the zip
 // specification fixes (uncompressed, compressed, offset). A local header's zip64 field holds both
 // sizes even when neither is saturated (as Python's zipfile writes it), so `local` reads both.
@@ -212,15 +235,11 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
       throw ParseError(detail::message(source, ": byte ", entry_at, ": central directory entry ", e, " of ",
                                        dir.entries, " has a wrong signature"));
     central.take(4, "a central directory entry");  // versions made by / needed
-    const auto flags = central.read<std::uint16_t>("a central directory entry");
-    const auto method = central.read<std::uint16_t>("a central directory entry");
-    central.take(4, "a central directory entry");  // time, date
-    const auto crc = central.read<std::uint32_t>("a central directory entry");
-    ZipSizes sizes;
-    sizes.compressed = central.read<std::uint32_t>("a central directory entry");
-    sizes.uncompressed = central.read<std::uint32_t>("a central directory entry");
-    const auto name_length = central.read<std::uint16_t>("a central directory entry");
-    const auto extra_length = central.read<std::uint16_t>("a central directory entry");
+    const ZipHeaderFields entry = readZipHeaderFields(central, "a central directory entry");
+    const auto flags = entry.flags, method = entry.method;
+    const auto crc = entry.crc;
+    ZipSizes sizes = entry.sizes;
+    const auto name_length = entry.name_length, extra_length = entry.extra_length;
     const auto comment_length = central.read<std::uint16_t>("a central directory entry");
     const auto disk = central.read<std::uint16_t>("a central directory entry");
     central.take(6, "a central directory entry");  // attributes
@@ -249,15 +268,11 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
     ByteReader local(bytes.substr(0, dir.offset), source, sizes.offset);
     if (local.read<std::uint32_t>("a local header") != kZipLocalHeader) fail(sizes.offset, "has no local header there");
     local.take(2, "a local header");  // version needed
-    const auto local_flags = local.read<std::uint16_t>("a local header");
-    const auto local_method = local.read<std::uint16_t>("a local header");
-    local.take(4, "a local header");  // time, date
-    const auto local_crc = local.read<std::uint32_t>("a local header");
-    ZipSizes local_sizes;
-    local_sizes.compressed = local.read<std::uint32_t>("a local header");
-    local_sizes.uncompressed = local.read<std::uint32_t>("a local header");
-    const auto local_name_length = local.read<std::uint16_t>("a local header");
-    const auto local_extra_length = local.read<std::uint16_t>("a local header");
+    const ZipHeaderFields header = readZipHeaderFields(local, "a local header");
+    const auto local_flags = header.flags, local_method = header.method;
+    const auto local_crc = header.crc;
+    ZipSizes local_sizes = header.sizes;
+    const auto local_name_length = header.name_length, local_extra_length = header.extra_length;
     if (local.take(local_name_length, "a local member name") != name)
       fail(sizes.offset, "has a different name in its local header");
     const std::size_t local_extra_at = local.offset();
