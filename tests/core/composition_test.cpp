@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "random_batch.hpp"
+
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -25,14 +27,6 @@ using Mixture = dse::GaussianMixtureScoreModel<double>;
 const dse::BetaSchedule& cosine() {
   static const auto s = dse::BetaSchedule::cosine(100);
   return s;
-}
-
-Batch<double> normalBatch(std::uint64_t seed, dse::Index rows, dse::Index cols, double scale = 1.0) {
-  dse::Rng rng(seed);
-  Batch<double> b(rows, cols);
-  for (dse::Index i = 0; i < rows; ++i)
-    for (dse::Index j = 0; j < cols; ++j) b(i, j) = scale * rng.normal();
-  return b;
 }
 
 // eps = scale * a_t: no workspace, no declared T, no VJP.
@@ -95,7 +89,7 @@ TEST(Composition, IsTheWeightedSumOfItsMembers) {
   const Eigen::Vector3d w(0.2, 0.5, 0.3);
   const dse::Composition fixed(w, gaussianA(), gaussianB(), twoModes());
   const dse::DynamicComposition<double> dynamic({gaussianA(), gaussianB(), twoModes()}, w);
-  const Batch<double> x = normalBatch(1, 9, 2, 3.0), v = normalBatch(2, 9, 2);
+  const Batch<double> x = dse::test::randomBatch(9, 2, 1, 3.0), v = dse::test::randomBatch(9, 2, 2);
   for (const int t : {0, 33, 99}) {
     const Batch<double> expected =
         0.2 * noiseOf(gaussianA(), x, t) + 0.5 * noiseOf(gaussianB(), x, t) + 0.3 * noiseOf(twoModes(), x, t);
@@ -114,7 +108,7 @@ TEST(Composition, IsTheWeightedSumOfItsMembers) {
 }
 
 TEST(Composition, UnitWeightReproducesTheMemberBitForBit) {
-  const Batch<double> x = normalBatch(3, 7, 2, 3.0), v = normalBatch(4, 7, 2);
+  const Batch<double> x = dse::test::randomBatch(7, 2, 3, 3.0), v = dse::test::randomBatch(7, 2, 4);
   for (int i = 0; i < 3; ++i) {
     const Eigen::Vector3d e = Eigen::Vector3d::Unit(i);
     const dse::Composition fixed(e, gaussianA(), gaussianB(), twoModes());
@@ -135,7 +129,7 @@ TEST(Composition, UnitWeightReproducesTheMemberBitForBit) {
 }
 
 TEST(Composition, MembersOfWeightZeroAreNotEvaluated) {
-  const Batch<double> x = normalBatch(5, 4, 2), v = normalBatch(6, 4, 2);
+  const Batch<double> x = dse::test::randomBatch(4, 2, 5), v = dse::test::randomBatch(4, 2, 6);
   dse::Composition fixed(Eigen::Vector2d(1.0, 0.0), gaussianA(), Throwing{});
   EXPECT_EQ(noiseOf(fixed, x, 10), noiseOf(gaussianA(), x, 10));
   EXPECT_EQ(vjpOf(fixed, x, 10, v), vjpOf(gaussianA(), x, 10, v));
@@ -150,7 +144,7 @@ TEST(Composition, MemberAccessForTheWeightSearch) {
   const Eigen::Vector3d w(0.6, 0.4, 0.0);
   const dse::Composition fixed(w, gaussianA(), gaussianB(), twoModes());
   const dse::DynamicComposition<double> dynamic({gaussianA(), gaussianB(), twoModes()}, w);
-  const Batch<double> x = normalBatch(7, 5, 2, 2.0), v = normalBatch(8, 5, 2);
+  const Batch<double> x = dse::test::randomBatch(5, 2, 7, 2.0), v = dse::test::randomBatch(5, 2, 8);
   decltype(fixed)::Workspace fws;
   dse::DynamicComposition<double>::Workspace dws;
   Batch<double> eps(5, 2);
@@ -181,7 +175,7 @@ TEST(Composition, NestsAsAFlatComposition) {
   const dse::Composition inner(Eigen::Vector2d(0.25, 0.75), gaussianA(), gaussianB());
   const dse::Composition nested(Eigen::Vector2d(0.4, 0.6), inner, twoModes());
   const dse::Composition flat(Eigen::Vector3d(0.1, 0.3, 0.6), gaussianA(), gaussianB(), twoModes());
-  const Batch<double> x = normalBatch(9, 6, 2, 2.0);
+  const Batch<double> x = dse::test::randomBatch(6, 2, 9, 2.0);
   for (const int t : {0, 60, 99}) EXPECT_TRUE(noiseOf(nested, x, t).isApprox(noiseOf(flat, x, t), 1e-14));
 }
 
@@ -306,7 +300,7 @@ TEST(AnyScoreModel, ForwardsToTheWrappedModel) {
   EXPECT_TRUE(by_value.isDifferentiable());
   EXPECT_EQ(by_value.numTrainSteps(), 100);
   EXPECT_EQ(by_value.actionDim(), 2);
-  const Batch<double> x = normalBatch(10, 6, 2, 2.0), v = normalBatch(11, 6, 2);
+  const Batch<double> x = dse::test::randomBatch(6, 2, 10, 2.0), v = dse::test::randomBatch(6, 2, 11);
   EXPECT_EQ(noiseOf(by_pointer, x, 42), noiseOf(*shared, x, 42));
   EXPECT_EQ(vjpOf(by_pointer, x, 42, v), vjpOf(*shared, x, 42, v));
   EXPECT_EQ(noiseOf(by_value, x, 42), noiseOf(gaussianA(), x, 42));
@@ -329,7 +323,7 @@ TEST(AnyScoreModel, ReportsAMissingVjp) {
   const dse::AnyScoreModel<double> model(ScaledIdentity{});
   EXPECT_FALSE(model.isDifferentiable());
   EXPECT_EQ(model.numTrainSteps(), 0);
-  const Batch<double> x = normalBatch(12, 3, 2);
+  const Batch<double> x = dse::test::randomBatch(3, 2, 12);
   EXPECT_EQ(noiseOf(model, x, 7), 0.5 * x);
   Batch<double> grad(3, 2);
   dse::AnyScoreModel<double>::Workspace ws;

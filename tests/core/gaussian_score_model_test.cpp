@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "random_batch.hpp"
+
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -19,14 +21,6 @@ using Mixture = dse::GaussianMixtureScoreModel<double>;
 const dse::BetaSchedule& cosine() {
   static const auto s = dse::BetaSchedule::cosine(100);
   return s;
-}
-
-Batch<double> normalBatch(std::uint64_t seed, dse::Index rows, dse::Index cols, double scale = 1.0) {
-  dse::Rng rng(seed);
-  Batch<double> b(rows, cols);
-  for (dse::Index i = 0; i < rows; ++i)
-    for (dse::Index j = 0; j < cols; ++j) b(i, j) = scale * rng.normal();
-  return b;
 }
 
 // A three-component mixture in 2-D, one variance 0 (a point mass in that coordinate).
@@ -56,7 +50,7 @@ Real mixtureLogDensity(const dse::GaussianMixtureScoreModel<double>& m, int t, c
 TEST(GaussianScoreModel, MatchesTheClosedFormAtEveryStep) {
   const Eigen::Vector3d mean(1.0, -2.0, 0.5), variance(0.25, 4.0, 0.0);
   const dse::GaussianScoreModel<double> model(cosine(), mean, variance);
-  const Batch<double> x = normalBatch(1, 5, 3, 2.0);
+  const Batch<double> x = dse::test::randomBatch(5, 3, 1, 2.0);
   Batch<double> eps(5, 3);
   for (const int t : {0, 1, 17, 50, 98, 99}) {
     model.predictNoise(x, t, Batch<double>(), eps);
@@ -78,7 +72,7 @@ TEST(GaussianScoreModel, MatchesTheClosedFormAtEveryStep) {
 // eps = -sqrt(1 - abar_t) grad log q_t, with the gradient by central differences of the density.
 TEST(GaussianMixtureScoreModel, IsTweediesNoiseOfTheDiffusedMixture) {
   const auto model = threeModes();
-  const Batch<double> x = normalBatch(2, 6, 2, 2.5);
+  const Batch<double> x = dse::test::randomBatch(6, 2, 2, 2.5);
   Batch<double> eps(6, 2);
   dse::GaussianMixtureScoreModel<double>::Workspace ws;
   for (const int t : {0, 5, 30, 60, 90, 99}) {
@@ -101,7 +95,7 @@ TEST(GaussianMixtureScoreModel, OneComponentIsTheGaussian) {
   const dse::GaussianScoreModel<double> gaussian(cosine(), mean, variance);
   const dse::GaussianMixtureScoreModel<double> mixture(cosine(), Eigen::VectorXd::Ones(1), mean.transpose(),
                                                        variance.transpose());
-  const Batch<double> x = normalBatch(3, 8, 2, 3.0), v = normalBatch(4, 8, 2);
+  const Batch<double> x = dse::test::randomBatch(8, 2, 3, 3.0), v = dse::test::randomBatch(8, 2, 4);
   Batch<double> a(8, 2), b(8, 2);
   dse::GaussianMixtureScoreModel<double>::Workspace ws;
   for (const int t : {0, 40, 99}) {
@@ -143,7 +137,7 @@ TEST(GaussianMixtureScoreModel, StableFarFromTheModes) {
 
 TEST(GaussianMixtureScoreModel, JacobianIsSymmetric) {
   const auto model = threeModes();
-  const Batch<double> x = normalBatch(5, 10, 2, 2.0), v = normalBatch(6, 10, 2), w = normalBatch(7, 10, 2);
+  const Batch<double> x = dse::test::randomBatch(10, 2, 5, 2.0), v = dse::test::randomBatch(10, 2, 6), w = dse::test::randomBatch(10, 2, 7);
   Batch<double> jv(10, 2), jw(10, 2);
   dse::GaussianMixtureScoreModel<double>::Workspace ws;
   for (const int t : {0, 50, 99}) {
@@ -246,7 +240,7 @@ TEST(GaussianScoreModels, RejectBadParametersAndCalls) {
 TEST(GaussianScoreModels, ObservationsAreIgnored) {
   const auto with_obs = threeModes(2);
   const auto without = threeModes();
-  const Batch<double> x = normalBatch(8, 5, 2, 2.0), obs = normalBatch(9, 5, 2, 10.0);
+  const Batch<double> x = dse::test::randomBatch(5, 2, 8, 2.0), obs = dse::test::randomBatch(5, 2, 9, 10.0);
   Batch<double> a(5, 2), b(5, 2);
   dse::GaussianMixtureScoreModel<double>::Workspace ws;
   with_obs.predictNoise(x, 30, obs, a, ws);

@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include "random_batch.hpp"
+
 #include <cmath>
 #include <limits>
 #include <vector>
@@ -19,12 +21,7 @@ using dse::Index;
 using dse::Rng;
 using dse::Vector;
 
-Batch<double> randomBatch(Index rows, Index cols, std::uint64_t seed, double scale = 1.0) {
-  Rng rng(seed);
-  Batch<double> out(rows, cols);
-  for (Index i = 0; i < out.size(); ++i) out.data()[i] = scale * rng.normal();
-  return out;
-}
+using dse::test::randomBatch;
 
 double maxAbs(const auto& m) { return m.cwiseAbs().maxCoeff(); }
 

@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include "random_batch.hpp"
+
 #include <unistd.h>
 
 #include <cmath>
@@ -60,13 +62,7 @@ DiffusionPolicy<DitDenoiser<Scalar>> makePolicy(std::uint64_t seed = 1) {
           Normalizer(Normalizer::Kind::kMinMax, shift, scale), 3, 2};
 }
 
-template <class Scalar>
-Batch<Scalar> randomBatch(Index rows, Index cols, std::uint64_t seed) {
-  Rng rng(seed);
-  Batch<Scalar> out(rows, cols);
-  for (Index i = 0; i < out.size(); ++i) out.data()[i] = static_cast<Scalar>(rng.normal());
-  return out;
-}
+using dse::test::randomBatch;
 
 std::string parseErrorOf(auto&& decode) {
   try {

@@ -9,16 +9,9 @@
 
 #include "dse/batch.hpp"
 #include "dse/rng.hpp"
+#include "random_batch.hpp"
 
 namespace dse::test {
-
-template <class Scalar>
-Batch<Scalar> randomBatch(Index rows, Index cols, std::uint64_t seed, double scale = 1.0) {
-  Rng rng(seed);
-  Batch<Scalar> out(rows, cols);
-  for (Index i = 0; i < out.size(); ++i) out.data()[i] = static_cast<Scalar>(scale * rng.normal());
-  return out;
-}
 
 inline double maxAbs(const auto& m) { return m.cwiseAbs().maxCoeff(); }
 
