@@ -25,7 +25,7 @@ import time
 
 import torch
 
-from torch_reference import DEFAULT_WORKLOAD, cosine_alpha_bars, loaded_blas, time_it
+from torch_reference import DEFAULT_WORKLOAD, cosine_alpha_bars, print_blas, time_denoiser, training_step
 
 
 def sinusoid(positions, size):
@@ -138,20 +138,6 @@ def minimum_jerk_data(n, horizon, dof, generator):
     return q.reshape(n, horizon * dof).float(), q0[:, 0, :].float()
 
 
-def training_step(model, optimiser, trajectories, observations, alpha_bars, batch, generator):
-    idx = torch.randint(0, trajectories.shape[0], (batch,), generator=generator)
-    t = torch.randint(0, alpha_bars.shape[0], (batch,), generator=generator)
-    a0, obs = trajectories[idx], observations[idx]
-    eps = torch.randn(a0.shape, generator=generator)
-    ab = alpha_bars[t].float()[:, None]
-    a_t = ab.sqrt() * a0 + (1 - ab).sqrt() * eps
-    loss = torch.nn.functional.mse_loss(model(a_t, t, obs), eps)
-    optimiser.zero_grad(set_to_none=True)
-    loss.backward()
-    optimiser.step()
-    return loss.item()
-
-
 def forward_flops(model, rows):
     """2 x the multiply-adds of the matrix products of one forward call (as benchmarks/dit.cpp)."""
     c, h, d = model.hidden, model.horizon, model.dof
@@ -187,35 +173,15 @@ def main():
           f"({parameters} parameters)")
 
     flops = forward_flops(model, sample_batch)
-    t_step = torch.full((sample_batch,), 50, dtype=torch.long)
-    ab = alpha_bars[50].item()
-    a_t = (math.sqrt(ab) * trajectories[:sample_batch] +
-           math.sqrt(1 - ab) * torch.randn(sample_batch, horizon * dof, generator=generator)).contiguous()
-    obs = observations[:sample_batch].contiguous()
-    cotangent = a_t.flip(0).contiguous()
-
-    def forward():
-        with torch.no_grad():
-            return model(a_t, t_step, obs)
-
-    def vjp():
-        x = a_t.detach().requires_grad_(True)
-        (grad,) = torch.autograd.grad(model(x, t_step, obs), x, cotangent)
-        return grad
-
-    def step():
-        return training_step(model, optimiser, trajectories, observations, alpha_bars, train_batch, generator)
-
-    seconds_forward, seconds_vjp, seconds_step = time_it(forward), time_it(vjp), time_it(step, warmup=3)
+    seconds_forward, seconds_vjp, seconds_step = time_denoiser(
+        model, optimiser, trajectories, observations, alpha_bars, sample_batch, train_batch, generator)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float32")
     print(f"forward   batch {sample_batch:4d}: {seconds_forward * 1e3:9.2f} ms  "
           f"{flops / seconds_forward * 1e-9:6.1f} GFLOP/s ({flops * 1e-6:.1f} MFLOP)")
     print(f"noiseVjp  batch {sample_batch:4d}: {seconds_vjp * 1e3:9.2f} ms")
     print(f"train     batch {train_batch:4d}: {seconds_step * 1e3:9.2f} ms  "
           f"{3 * forward_flops(model, train_batch) / seconds_step * 1e-9:6.1f} GFLOP/s (3 x forward products)")
-    print("BLAS loaded:", ", ".join(loaded_blas()) or "(none found in /proc/self/maps)")
-    blas = [line.strip() for line in torch.__config__.show().splitlines() if "BLAS" in line or "LAPACK" in line]
-    print("torch build:", " | ".join(blas))
+    print_blas()
 
 
 if __name__ == "__main__":

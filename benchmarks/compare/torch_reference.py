@@ -107,6 +107,37 @@ def loaded_blas():
         return []
 
 
+def time_denoiser(model, optimiser, trajectories, observations, alpha_bars, sample_batch, train_batch, generator):
+    """Seconds of one forward, one VJP in a_t (batch sample_batch, t = 50) and one training step
+    (batch train_batch) of `model`: the three figures both comparisons quote."""
+    t_step = torch.full((sample_batch,), 50, dtype=torch.long)
+    ab = alpha_bars[50].item()
+    a_t = (math.sqrt(ab) * trajectories[:sample_batch] +
+           math.sqrt(1 - ab) * torch.randn(sample_batch, trajectories.shape[1], generator=generator)).contiguous()
+    obs = observations[:sample_batch].contiguous()
+    cotangent = a_t.flip(0).contiguous()
+
+    def forward():
+        with torch.no_grad():
+            return model(a_t, t_step, obs)
+
+    def vjp():
+        x = a_t.detach().requires_grad_(True)
+        (grad,) = torch.autograd.grad(model(x, t_step, obs), x, cotangent)
+        return grad
+
+    def step():
+        return training_step(model, optimiser, trajectories, observations, alpha_bars, train_batch, generator)
+
+    return time_it(forward), time_it(vjp), time_it(step, warmup=3)
+
+
+def print_blas():
+    print("BLAS loaded:", ", ".join(loaded_blas()) or "(none found in /proc/self/maps)")
+    blas = [line.strip() for line in torch.__config__.show().splitlines() if "BLAS" in line or "LAPACK" in line]
+    print("torch build:", " | ".join(blas))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("workload", nargs="?", default=str(DEFAULT_WORKLOAD), help="reference.json")
@@ -134,35 +165,15 @@ def main():
     flops = 2.0 * sample_batch * sum(layer_macs)
     # forward, weight gradients of every layer, input gradients of all but the first
     train_flops = 2.0 * train_batch * (2 * sum(layer_macs) + sum(layer_macs[1:]))
-    t_step = torch.full((sample_batch,), 50, dtype=torch.long)
-    ab = alpha_bars[50].item()
-    a_t = (math.sqrt(ab) * trajectories[:sample_batch] +
-           math.sqrt(1 - ab) * torch.randn(sample_batch, action_dim, generator=generator)).contiguous()
-    obs = observations[:sample_batch].contiguous()
-    cotangent = a_t.flip(0).contiguous()
-
-    def forward():
-        with torch.no_grad():
-            return model(a_t, t_step, obs)
-
-    def vjp():
-        x = a_t.detach().requires_grad_(True)
-        (grad,) = torch.autograd.grad(model(x, t_step, obs), x, cotangent)
-        return grad
-
-    def step():
-        return training_step(model, optimiser, trajectories, observations, alpha_bars, train_batch, generator)
-
-    seconds_forward, seconds_vjp, seconds_step = time_it(forward), time_it(vjp), time_it(step, warmup=3)
+    seconds_forward, seconds_vjp, seconds_step = time_denoiser(
+        model, optimiser, trajectories, observations, alpha_bars, sample_batch, train_batch, generator)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, float32")
     print(f"forward   batch {sample_batch:4d}: {seconds_forward * 1e6:9.1f} us  "
           f"{flops / seconds_forward * 1e-9:6.1f} GFLOP/s ({flops * 1e-6:.2f} MFLOP)")
     print(f"noiseVjp  batch {sample_batch:4d}: {seconds_vjp * 1e6:9.1f} us")
     print(f"train     batch {train_batch:4d}: {seconds_step * 1e6:9.1f} us  "
           f"{train_flops / seconds_step * 1e-9:6.1f} GFLOP/s ({train_flops * 1e-6:.1f} MFLOP)")
-    print("BLAS loaded:", ", ".join(loaded_blas()) or "(none found in /proc/self/maps)")
-    blas = [line.strip() for line in torch.__config__.show().splitlines() if "BLAS" in line or "LAPACK" in line]
-    print("torch build:", " | ".join(blas))
+    print_blas()
 
 
 if __name__ == "__main__":
