@@ -232,7 +232,7 @@ int main(int argc, char** argv) try {
     const double gamma = experiment.medianGamma(dse::TrajectoryDataset(pooled, horizon));
     const auto mmd = [&](std::vector<dse::AnyScoreModel<float>> members, const std::string& against) {
       const Eigen::VectorXd w = Eigen::VectorXd::Constant(static_cast<dse::Index>(members.size()), 1.0 / members.size());
-      return experiment.composedMmd(members, w, target.at(against), gamma, 50, 77);
+      return fmt({experiment.composedMmd(members, w, target.at(against), gamma, 50, 77)}, 3);
     };
     const auto A = library.policy("Line+X/+Y"), B = library.policy("Line+X/-Y");
     const auto L = library.policy("LineX"), C = library.policy("CircleX");
@@ -244,7 +244,7 @@ int main(int argc, char** argv) try {
         mmd({L, C}, "SpiralX"), " |\n", "| self-comparison | ", mmd({A}, "Line+X/+Y"), " | ", mmd({B}, "Line+X/-Y"),
         " | ", mmd({L}, "LineX"), " | ", mmd({C}, "CircleX"), " | |\n",
         "\nMMD^2_u-FK of 50 rollouts against 50 trajectories of each set (the priors' own training data for "
-        "self-comparison); gamma = ", gamma, " 1/m^2, the median heuristic on the pooled sets\n");
+        "self-comparison); gamma = ", fmt({gamma}, 1), " 1/m^2, the median heuristic on the pooled sets\n");
     dse::writeFileAtomically(out / "composition.md", md);
     std::cout << "\n" << md;
   }
