@@ -92,7 +92,7 @@ class Fr3ControlPoints:
         self.frames = npz["control_point_frames"].astype(int)
         self.offsets = torch.from_numpy(npz["control_point_offsets"])
         if (self.types == 2).any():
-            raise ValueError("prismatic joints are not implemented here; the FR3 has none")
+            raise ValueError("prismatic joints are outside this script (the FR3 has none)")
 
     def __call__(self, q):  # q: (n, dof) float64 -> (n, M, 3)
         count = q.shape[0]
