@@ -9,6 +9,7 @@
 
 #include "dse/thread_pool.hpp"
 #include "models/gradient_check.hpp"
+#include "models/trainable_model_contract.hpp"
 
 namespace {
 
@@ -342,36 +343,9 @@ TEST(MlpDenoiser, InitialisationIsPyTorchsUniformAndSeeded) {
 
 TEST(MlpDenoiser, RejectsBadArguments) {
   Rng rng(1);
-  MlpDenoiser<double> model(kSmall, rng);
-  MlpDenoiser<double>::Workspace ws;
-  const Batch<double> a = randomBatch<double>(4, 12, 1), o = randomBatch<double>(4, 3, 2);
-  Batch<double> eps(4, 12);
-  EXPECT_THROW(model.predictNoise(randomBatch<double>(4, 11, 1), 0, o, eps, ws), dse::DimensionMismatch);
-  EXPECT_THROW(model.predictNoise(a, 0, o.topRows(3), eps, ws), dse::DimensionMismatch);
-  EXPECT_THROW(model.predictNoise(a, 0, Batch<double>(0, 0), eps, ws), dse::DimensionMismatch);
-  EXPECT_THROW(model.predictNoise(a, -1, o, eps, ws), dse::InvalidArgument);
-  Batch<double> small(3, 12);
-  EXPECT_THROW(model.noiseVjp(a, 0, o, a, small, ws), dse::DimensionMismatch);
-  EXPECT_THROW(model.trainingForward(a, std::vector<int>(3, 0), o, eps, ws), dse::DimensionMismatch);
-  EXPECT_THROW(model.trainingForward(a, std::vector<int>{0, 1, -2, 3}, o, eps, ws), dse::InvalidArgument);
-  Vector<double> grad = Vector<double>::Zero(model.numParameters());
-  EXPECT_THROW(model.trainingBackward(eps, grad, ws), dse::InvalidArgument);  // no trainingForward yet
-  model.trainingForward(a, std::vector<int>(4, 1), o, eps, ws);
-  EXPECT_THROW(model.trainingBackward(eps.topRows(2), grad, ws), dse::DimensionMismatch);
-  Vector<double> short_grad(5);
-  EXPECT_THROW(model.trainingBackward(eps, short_grad, ws), dse::DimensionMismatch);
+  const MlpDenoiser<double> model(kSmall, rng);
+  dse::test::expectTrainableModelRejectsBadArguments(model);
   EXPECT_THROW(static_cast<void>(model.weight(4)), dse::InvalidArgument);
-
-  const Vector<double> before = model.parameters();
-  Vector<double> bad = before;
-  bad[17] = std::numeric_limits<double>::quiet_NaN();
-  EXPECT_THROW(model.setParameters(bad), dse::InvalidArgument);
-  EXPECT_THROW(model.setParameters(before.head(10)), dse::DimensionMismatch);
-  EXPECT_EQ(model.parameters(), before);
-  Vector<double> huge = before;
-  huge[3] = 1e300;
-  model.setParameters(huge);
-  EXPECT_THROW(static_cast<void>(model.cast<float>()), dse::InvalidArgument);  // 1e300 is inf in float
 }
 
 }  // namespace
