@@ -34,6 +34,7 @@
 #include "dse/mmd/rational_quadratic_kernel.hpp"
 
 #include "dse/data/normalizer.hpp"
+#include "dse/data/temporal_basis.hpp"
 #include "dse/data/trajectory_dataset.hpp"
 #include "dse/io/atomic_file.hpp"
 #include "dse/io/csv.hpp"

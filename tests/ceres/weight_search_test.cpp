@@ -15,6 +15,7 @@
 #include "dse/mmd/median_heuristic.hpp"
 #include "dse/mmd/rational_quadratic_kernel.hpp"
 #include "dse/models/diffusion_policy.hpp"
+#include "dse/rng.hpp"
 #include "dse/search/composed_mmd_objective.hpp"
 
 namespace {
@@ -67,7 +68,7 @@ struct Fixture {
   Objective objective(const dse::Batch<double>& demos, dse::Index samples, std::uint64_t seed,
                       std::vector<dse::AnyScoreModel<double>> list) const {
     const dse::FkFeatures demo_features = dse::computeFkFeatures(chain, demos, 1);
-    const double gamma = dse::medianHeuristicGamma(demo_features, demo_features);
+    const double gamma = dse::medianHeuristicGamma(demo_features);
     dse::FkKernel<Kernel> kernel(Kernel(gamma), demo_features);
     dse::ComposedSamplingSetup<double> setup;
     setup.members = std::move(list);
@@ -93,6 +94,48 @@ TEST(ComposedMmdObjective, ExactGradientMatchesCentralDifferences) {
     EXPECT_EQ(value, same);  // common random numbers: f is a deterministic function of w
     EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm()) << "exact " << exact.transpose() << "\nnumeric "
                                                              << numeric.transpose();
+  }
+}
+
+// Members in a temporal basis: the objective decodes their coefficients before the FK, and the
+// exact gradient goes back through the basis' transpose (and its standardisation).
+TEST(ComposedMmdObjective, ExactGradientThroughATemporalBasisMatchesCentralDifferences) {
+  Fixture fx;
+  constexpr dse::Index kHorizon = 8, kK = 4, kDof = 3;
+  dse::Batch<double> spread(30, kHorizon * kDof);
+  dse::Rng rng(5);
+  for (dse::Index i = 0; i < spread.size(); ++i) spread.data()[i] = 0.3 * rng.normal();
+  for (const dse::TemporalBasis& basis :
+       {dse::TemporalBasis::dct(kHorizon, kK),
+        dse::TemporalBasis::bspline(kHorizon, kK).standardizedOn(dse::Normalizer::Kind::kGaussian, spread)}) {
+    SCOPED_TRACE(basis.describe());
+    std::vector<dse::AnyScoreModel<double>> members;
+    for (int i = 0; i < 3; ++i) {
+      Eigen::VectorXd mu(kK * kDof);
+      for (dse::Index c = 0; c < mu.size(); ++c) mu[c] = 0.5 * std::sin(1.0 + i + 0.7 * static_cast<double>(c));
+      members.emplace_back(dse::GaussianScoreModel<double>(fx.schedule, mu, Eigen::VectorXd::Constant(kK * kDof, 0.01)));
+    }
+    dse::Batch<double> demos(12, kHorizon * kDof);
+    for (dse::Index i = 0; i < demos.size(); ++i) demos.data()[i] = 0.2 * rng.normal();
+    const dse::FkFeatures demo_features = dse::computeFkFeatures(fx.chain, demos, kHorizon);
+    dse::FkKernel<Kernel> kernel(Kernel(dse::medianHeuristicGamma(demo_features)), demo_features);
+    dse::ComposedSamplingSetup<double> setup;
+    setup.members = members;
+    setup.plan = fx.plan;
+    setup.normalizer = dse::Normalizer::identity(kDof);
+    setup.horizon = kHorizon;
+    setup.basis = basis;
+    setup.observations.resize(20, 0);
+    setup.seed = 3;
+    Objective f(std::move(setup), fx.chain, dse::MmdFkObjective<Kernel>(kernel, demo_features.positions));
+    const Eigen::Vector3d w(0.5, 0.3, 0.2);
+    Eigen::VectorXd exact, numeric;
+    f.valueAndGradient(w, exact);
+    f.centralDifferenceGradient(w, numeric, 1e-5);
+    EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm()) << "exact " << exact.transpose() << "\nnumeric "
+                                                             << numeric.transpose();
+    // The samples it reports are decoded trajectories: horizon x dof columns.
+    EXPECT_EQ(f.lastSamples().cols(), kHorizon * kDof);
   }
 }
 

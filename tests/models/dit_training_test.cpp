@@ -91,7 +91,7 @@ void expectRoundTripExact() {
   EXPECT_EQ(dse::encodePolicy(loaded), bytes);
   // magic 8 + version 4 + tag 4 + 3 + count 4 + 8 hyper-parameters + scalar size 4 + shapes 24 +
   // normaliser 4 + 8 + 2 x 16 + schedule 4 + 8 + 10 x 8 + parameters 8 + P x scalar + CRC 4.
-  EXPECT_EQ(bytes.size(), 8 + 4 + 4 + 3 + 4 + 64 + 4 + 24 + 4 + 8 + 32 + 4 + 8 + 80 + 8 +
+  EXPECT_EQ(bytes.size(), 8 + 4 + 4 + 3 + 4 + 64 + 4 + 24 + 4 + 8 + 32 + 24 + 4 + 8 + 80 + 8 +
                               sizeof(Scalar) * static_cast<std::size_t>(kArch.numParameters()) + 4);
   // The loaded model predicts the same bits.
   const Batch<Scalar> x = randomBatch<Scalar>(5, 6, 1), o = randomBatch<Scalar>(5, 2, 2);

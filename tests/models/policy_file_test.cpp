@@ -46,11 +46,11 @@ DiffusionPolicy<MlpDenoiser<Scalar>> makePolicy(std::uint64_t seed = 1) {
 // Byte offsets of the documented layout, computed here independently of the implementation.
 struct Layout {
   std::size_t version = 8, tag_length = 12, tag = 16, hyper_count, hyper, scalar_size, horizon, dof, obs_dim,
-              normaliser_kind, normaliser_dim, shift, scale, schedule_kind, schedule_steps, betas, param_count,
-              params, checksum, end;
+              normaliser_kind, normaliser_dim, shift, scale, basis_kind, basis_coefficients, standard_kind,
+              standard_dim, standard_shift, schedule_kind, schedule_steps, betas, param_count, params, checksum, end;
 };
 Layout layoutOf(std::size_t tag_length, std::size_t num_hyper, std::size_t dim, std::size_t steps,
-                std::size_t num_params, std::size_t scalar_size) {
+                std::size_t num_params, std::size_t scalar_size, std::size_t standard = 0) {
   Layout l;
   l.hyper_count = l.tag + tag_length;
   l.hyper = l.hyper_count + 4;
@@ -62,7 +62,12 @@ Layout layoutOf(std::size_t tag_length, std::size_t num_hyper, std::size_t dim, 
   l.normaliser_dim = l.normaliser_kind + 4;
   l.shift = l.normaliser_dim + 8;
   l.scale = l.shift + 8 * dim;
-  l.schedule_kind = l.scale + 8 * dim;
+  l.basis_kind = l.scale + 8 * dim;
+  l.basis_coefficients = l.basis_kind + 4;
+  l.standard_kind = l.basis_coefficients + 8;
+  l.standard_dim = l.standard_kind + 4;
+  l.standard_shift = l.standard_dim + 8;
+  l.schedule_kind = l.standard_shift + 16 * standard;
   l.schedule_steps = l.schedule_kind + 4;
   l.betas = l.schedule_steps + 8;
   l.param_count = l.betas + 8 * steps;
@@ -123,7 +128,10 @@ TEST(PolicyFile, RoundTripIsExact) {
 TEST(PolicyFile, FieldsSitWhereTheFormatSaysTheyDo) {
   const std::string bytes = dse::encodePolicy(makePolicy<float>());
   EXPECT_EQ(bytes.substr(0, 8), std::string("\x89" "DSEPOL\n", 8));
-  EXPECT_EQ(dse::loadLittleEndian<std::uint32_t>(bytes.data() + kLayout.version), 1u);
+  EXPECT_EQ(dse::loadLittleEndian<std::uint32_t>(bytes.data() + kLayout.version), 2u);
+  EXPECT_EQ(dse::loadLittleEndian<std::uint32_t>(bytes.data() + kLayout.basis_kind), 0u);  // identity
+  EXPECT_EQ(dse::loadLittleEndian<std::int64_t>(bytes.data() + kLayout.basis_coefficients), 3);
+  EXPECT_EQ(dse::loadLittleEndian<std::int64_t>(bytes.data() + kLayout.standard_dim), 0);
   EXPECT_EQ(bytes.substr(kLayout.tag, 3), "mlp");
   EXPECT_EQ(dse::loadLittleEndian<std::int64_t>(bytes.data() + kLayout.hyper + 16), 8);  // width
   EXPECT_EQ(dse::loadLittleEndian<std::uint32_t>(bytes.data() + kLayout.scalar_size), 4u);
@@ -136,6 +144,39 @@ TEST(PolicyFile, FieldsSitWhereTheFormatSaysTheyDo) {
             makePolicy<float>().model().parameters()[7]);
   EXPECT_EQ(dse::loadLittleEndian<std::uint32_t>(bytes.data() + kLayout.checksum),
             dse::crc32(std::string_view(bytes).substr(0, kLayout.checksum)));
+}
+
+TEST(PolicyFile, StoresTheTemporalBasisAndReadsVersion1) {
+  // A policy on 2 standardised DCT coefficients of a 3-step horizon, 2 joints: actionDim 4.
+  Rng rng(3);
+  const MlpArchitecture arch{4, 2, 8, 2, 4};
+  Eigen::VectorXd shift(4), scale(4);
+  shift << 0.5, -0.25, 0.0, 0.125;
+  scale << 1.5, 0.75, 2.0, 0.0625;
+  const dse::TemporalBasis basis =
+      dse::TemporalBasis::dct(3, 2).withStandardization(Normalizer(Normalizer::Kind::kGaussian, shift, scale));
+  const DiffusionPolicy<MlpDenoiser<float>> policy(MlpDenoiser<float>(arch, rng), BetaSchedule::cosine(10),
+                                                   Normalizer::identity(2), 3, 2, basis);
+  const std::string bytes = dse::encodePolicy(policy);
+  EXPECT_EQ(bytes.size(), layoutOf(3, 5, 2, 10, static_cast<std::size_t>(arch.numParameters()), 4, 4).end);
+  const auto loaded = dse::decodePolicy<MlpDenoiser<float>>(bytes);
+  EXPECT_EQ(loaded.basis(), basis);
+  EXPECT_EQ(loaded.basis().kind(), dse::TemporalBasis::Kind::kDct);
+  EXPECT_EQ(dse::encodePolicy(loaded), bytes);
+  // A standardisation that does not match coefficients x dof is named.
+  std::string bad = bytes;  // one coefficient per joint: 2 standardised entries, not the 4 stored
+  poke<std::int64_t>(bad, kLayout.basis_coefficients, 1);
+  reseal(bad);
+  EXPECT_NE(parseErrorOf(bad).find("basis.standardisation"), std::string::npos) << parseErrorOf(bad);
+
+  // Version 1 had no basis section and means the identity: drop the 24 bytes, mark it version 1.
+  const std::string v2 = dse::encodePolicy(makePolicy<float>());
+  std::string v1 = v2.substr(0, kLayout.basis_kind) + v2.substr(kLayout.schedule_kind);
+  poke<std::uint32_t>(v1, kLayout.version, 1);
+  reseal(v1);
+  const auto old = dse::decodePolicy<MlpDenoiser<float>>(v1);
+  EXPECT_EQ(old.basis(), dse::TemporalBasis::identity(3));
+  EXPECT_EQ(old.model().parameters(), makePolicy<float>().model().parameters());
 }
 
 TEST(PolicyFile, SaveAndLoadThroughTheFileSystem) {
@@ -167,6 +208,9 @@ TEST(PolicyFile, EveryTruncationIsAParseErrorNamingTheField) {
       {kLayout.horizon, "shapes.horizon"},
       {kLayout.normaliser_kind, "normaliser.kind"},
       {kLayout.shift, "normaliser.dimension"},  // the 2 entries no longer fit
+      {kLayout.basis_kind, "basis.kind"},
+      {kLayout.basis_coefficients, "basis.coefficients"},
+      {kLayout.standard_kind, "basis.standardisation kind"},
       {kLayout.schedule_kind, "schedule.kind"},
       {kLayout.betas, "schedule.steps"},
       {kLayout.param_count, "parameters.count"},
@@ -201,7 +245,7 @@ TEST(PolicyFile, RejectsForeignAndMismatchedFiles) {
   magic[1] = 'X';
   EXPECT_NE(parseErrorOf(magic).find("not a dse policy file"), std::string::npos);
   std::string future = bytes;
-  poke<std::uint32_t>(future, kLayout.version, 2);
+  poke<std::uint32_t>(future, kLayout.version, 3);
   EXPECT_NE(parseErrorOf(future).find("newer"), std::string::npos);
 
   std::string other = bytes;
@@ -219,6 +263,7 @@ TEST(PolicyFile, RejectsForeignAndMismatchedFiles) {
 
   std::string horizon = bytes;  // 4 x 2 waypoints, but the network's action_dim is 6
   poke<std::int64_t>(horizon, kLayout.horizon, 4);
+  poke<std::int64_t>(horizon, kLayout.basis_coefficients, 4);  // the identity basis of horizon 4
   reseal(horizon);
   EXPECT_NE(parseErrorOf(horizon).find("shapes"), std::string::npos) << parseErrorOf(horizon);
 

@@ -9,8 +9,8 @@
 //
 // AnyScoreModel always satisfies DifferentiableScoreModel; noiseVjp throws InvalidArgument when
 // the wrapped model has none (isDifferentiable() tells beforehand). numTrainSteps() forwards the
-// wrapped model's declaration (0 if it declares none), declaredNormalizer() the wrapped model's
-// normaliser (nullptr if it declares none).
+// wrapped model's declaration (0 if it declares none), declaredNormalizer() and declaredBasis() the
+// wrapped model's normaliser and temporal basis (nullptr if it declares none).
 //
 // Thread-safety: const calls are safe from several threads with distinct Workspaces.
 
@@ -83,6 +83,7 @@ class AnyScoreModel {
   [[nodiscard]] int numTrainSteps() const { return self_->numTrainSteps(); }
   [[nodiscard]] bool isDifferentiable() const { return self_->isDifferentiable(); }
   [[nodiscard]] const Normalizer* declaredNormalizer() const { return self_->declaredNormalizer(); }
+  [[nodiscard]] const TemporalBasis* declaredBasis() const { return self_->declaredBasis(); }
 
   // The wrapped model if it is an M, else nullptr (like std::function::target).
   template <class M>
@@ -110,6 +111,7 @@ class AnyScoreModel {
     virtual int numTrainSteps() const = 0;
     virtual bool isDifferentiable() const = 0;
     virtual const Normalizer* declaredNormalizer() const = 0;
+    virtual const TemporalBasis* declaredBasis() const = 0;
     virtual void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                               Workspace& ws) const = 0;
     virtual void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
@@ -124,6 +126,7 @@ class AnyScoreModel {
     int numTrainSteps() const override { return declaredTrainSteps(*model); }
     bool isDifferentiable() const override { return DifferentiableScoreModel<M>; }
     const Normalizer* declaredNormalizer() const override { return dse::declaredNormalizer(*model); }
+    const TemporalBasis* declaredBasis() const override { return dse::declaredBasis(*model); }
     void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                       Workspace& ws) const override {
       dse::predictNoise(*model, a_t, t, obs, eps, ws.template get<WorkspaceOf<M>>());

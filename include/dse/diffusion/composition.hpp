@@ -12,7 +12,8 @@
 // All members must agree on actionDim() and observationDim() (DimensionMismatch), and on
 // numTrainSteps() where they declare it (InvalidArgument); the composition declares the common T.
 // Members that declare a normaliser (dse/diffusion/score_model_arguments.hpp) must declare the
-// same one (InvalidArgument naming both); the composition declares it in turn.
+// same one (InvalidArgument naming both), and so must members that declare a temporal basis; the
+// composition declares both in turn.
 // The weight search reads each member separately through predictMemberNoise / memberNoiseVjp,
 // which take the composition's Workspace.
 //
@@ -75,20 +76,6 @@ inline int commonTrainSteps(const char* who, const std::vector<int>& declared) {
   return common;
 }
 
-// The one normaliser the members declare (nullptr if none does); InvalidArgument if two differ.
-inline const Normalizer* commonNormalizer(const char* who, const std::vector<const Normalizer*>& declared) {
-  const Normalizer* common = nullptr;
-  std::size_t first = 0;
-  for (std::size_t i = 0; i < declared.size(); ++i) {
-    if (!declared[i]) continue;
-    if (common)
-      common->requireSame(*declared[i], message(who, ": member ", first, " and member ", i));
-    else
-      common = declared[i], first = i;
-  }
-  return common;
-}
-
 inline void checkMemberDims(const char* who, std::size_t i, Index action_dim, Index observation_dim,
                             Index action_dim0, Index observation_dim0) {
   if (action_dim != action_dim0 || observation_dim != observation_dim0)
@@ -140,16 +127,19 @@ class Composition {
     const Index d0 = std::get<0>(members_).actionDim(), o0 = std::get<0>(members_).observationDim();
     std::vector<int> declared;
     std::vector<const Normalizer*> normalizers;
+    std::vector<const TemporalBasis*> bases;
     std::size_t i = 0;
     std::apply(
         [&](const auto&... m) {
           ((detail::checkMemberDims(kWho, i++, m.actionDim(), m.observationDim(), d0, o0),
-            declared.push_back(declaredTrainSteps(m)), normalizers.push_back(dse::declaredNormalizer(m))),
+            declared.push_back(declaredTrainSteps(m)), normalizers.push_back(dse::declaredNormalizer(m)),
+            bases.push_back(dse::declaredBasis(m))),
            ...);
         },
         members_);
     num_train_steps_ = detail::commonTrainSteps(kWho, declared);
-    detail::commonNormalizer(kWho, normalizers);
+    detail::commonDeclared(kWho, normalizers);
+    detail::commonDeclared(kWho, bases);
     setWeights(weights);
   }
 
@@ -164,6 +154,16 @@ class Composition {
         [](const auto&... m) {
           const Normalizer* found = nullptr;
           ((found = found ? found : dse::declaredNormalizer(m)), ...);
+          return found;
+        },
+        members_);
+  }
+  // Likewise the members' common temporal basis.
+  [[nodiscard]] const TemporalBasis* declaredBasis() const {
+    return std::apply(
+        [](const auto&... m) {
+          const TemporalBasis* found = nullptr;
+          ((found = found ? found : dse::declaredBasis(m)), ...);
           return found;
         },
         members_);
@@ -256,15 +256,18 @@ class DynamicComposition {
     if (members_.empty()) throw InvalidArgument(detail::message(kWho, ": no members"));
     std::vector<int> declared;
     std::vector<const Normalizer*> normalizers;
+    std::vector<const TemporalBasis*> bases;
     for (std::size_t i = 0; i < members_.size(); ++i) {
       detail::checkMemberDims(kWho, i, members_[i].actionDim(), members_[i].observationDim(),
                               members_[0].actionDim(), members_[0].observationDim());
       declared.push_back(members_[i].numTrainSteps());
       normalizers.push_back(members_[i].declaredNormalizer());
+      bases.push_back(members_[i].declaredBasis());
       differentiable_ = differentiable_ && members_[i].isDifferentiable();
     }
     num_train_steps_ = detail::commonTrainSteps(kWho, declared);
-    normalizer_ = detail::commonNormalizer(kWho, normalizers);
+    normalizer_ = detail::commonDeclared(kWho, normalizers);
+    basis_ = detail::commonDeclared(kWho, bases);
     setWeights(weights);
   }
 
@@ -274,6 +277,8 @@ class DynamicComposition {
   [[nodiscard]] int numTrainSteps() const { return num_train_steps_; }
   // The members' common normaliser, nullptr if none declares one.
   [[nodiscard]] const Normalizer* declaredNormalizer() const { return normalizer_; }
+  // The members' common temporal basis, nullptr if none declares one.
+  [[nodiscard]] const TemporalBasis* declaredBasis() const { return basis_; }
   // Whether every member is differentiable (noiseVjp throws InvalidArgument otherwise).
   [[nodiscard]] bool isDifferentiable() const { return differentiable_; }
   [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
@@ -345,6 +350,7 @@ class DynamicComposition {
   Eigen::VectorXd weights_;
   int num_train_steps_ = 0;
   const Normalizer* normalizer_ = nullptr;  // owned by a member (shared, immutable)
+  const TemporalBasis* basis_ = nullptr;     // likewise
   bool differentiable_ = true;
 };
 

@@ -17,13 +17,17 @@
 // (DiffusionPolicy does; type-erased wrappers and compositions forward it as
 // `const Normalizer* declaredNormalizer() const`). Noise predictions in different normalised
 // units must not be summed, so compositions and the weight search require every declared
-// normaliser to be the same one.
+// normaliser to be the same one. The same holds for the temporal basis a model's actions are
+// coefficients of (dse/data/temporal_basis.hpp): `const TemporalBasis& basis() const`, forwarded
+// as `const TemporalBasis* declaredBasis() const`.
 
 #include <concepts>
 #include <string>
+#include <vector>
 
 #include "dse/batch.hpp"
 #include "dse/data/normalizer.hpp"
+#include "dse/data/temporal_basis.hpp"
 #include "dse/error.hpp"
 
 namespace dse {
@@ -48,7 +52,34 @@ template <class M>
     return nullptr;
 }
 
+// The temporal basis the model declares (see above), or nullptr if it declares none.
+template <class M>
+[[nodiscard]] const TemporalBasis* declaredBasis(const M& model) {
+  if constexpr (requires { { model.declaredBasis() } -> std::convertible_to<const TemporalBasis*>; })
+    return model.declaredBasis();
+  else if constexpr (requires { { model.basis() } -> std::convertible_to<const TemporalBasis&>; })
+    return &model.basis();
+  else
+    return nullptr;
+}
+
 namespace detail {
+
+// The one value the members declare (nullptr if none does); InvalidArgument (T::requireSame) if two
+// differ. T is Normalizer or TemporalBasis.
+template <class T>
+const T* commonDeclared(const char* who, const std::vector<const T*>& declared) {
+  const T* common = nullptr;
+  std::size_t first = 0;
+  for (std::size_t i = 0; i < declared.size(); ++i) {
+    if (!declared[i]) continue;
+    if (common)
+      common->requireSame(*declared[i], message(who, ": member ", first, " and member ", i));
+    else
+      common = declared[i], first = i;
+  }
+  return common;
+}
 
 inline void checkObservations(const char* who, Index rows, Index observation_dim, Index obs_rows,
                               Index obs_cols) {

@@ -2,11 +2,12 @@
 // The policy file: a DiffusionPolicy<M> (dse/models/diffusion_policy.hpp) as versioned
 // little-endian binary.
 //
-// Format version 1. Integers are little-endian two's complement, floats IEEE-754 little-endian:
+// Format version 2. Integers are little-endian two's complement, floats IEEE-754 little-endian:
 //
 //   section       field                   type         value
 //   header        magic                   8 bytes      89 44 53 45 50 4F 4C 0A  ("\x89" "DSEPOL\n")
-//                 format version          u32          1
+//                 format version          u32          2 (1 is read too: it has no basis section
+//                                                      and means the identity basis)
 //   architecture  tag length n            u32          1 .. 64
 //                 tag                     n bytes      M::kArchitectureTag, e.g. "mlp"
 //                 hyper-parameter count h u32          0 .. 64
@@ -18,6 +19,11 @@
 //   normaliser    kind                    u32          0 identity, 1 min-max, 2 gaussian
 //                 dimension d             i64          = dof
 //                 shift, then scale       2d x f64
+//   basis         kind                    u32          0 identity, 1 dct, 2 bspline (version >= 2)
+//                 coefficients K          i64          per joint; = horizon for the identity
+//                 standardisation kind    u32          as the normaliser's
+//                 dimension s             i64          0 (none) or K * dof
+//                 shift, then scale       2s x f64
 //   schedule      kind                    u32          0 linear, 1 cosine, 2 custom
 //                 steps T                 i64          >= 1
 //                 betas                   T x f64
@@ -72,7 +78,7 @@ concept PersistentModel =
       { a.numParameters() } -> std::convertible_to<Index>;
     };
 
-inline constexpr std::uint32_t kPolicyFormatVersion = 1;
+inline constexpr std::uint32_t kPolicyFormatVersion = 2;
 
 namespace detail {
 
@@ -133,6 +139,13 @@ template <PersistentModel M>
   appendLittleEndian<std::int64_t>(out, normalizer.dim());
   for (Index i = 0; i < normalizer.dim(); ++i) appendLittleEndian<double>(out, normalizer.shift()[i]);
   for (Index i = 0; i < normalizer.dim(); ++i) appendLittleEndian<double>(out, normalizer.scale()[i]);
+  appendLittleEndian<std::uint32_t>(out, static_cast<std::uint32_t>(policy.basis().kind()));
+  appendLittleEndian<std::int64_t>(out, policy.basis().numCoefficients());
+  const Normalizer& standard = policy.basis().standardization();
+  appendLittleEndian<std::uint32_t>(out, static_cast<std::uint32_t>(standard.kind()));
+  appendLittleEndian<std::int64_t>(out, standard.dim());
+  for (Index i = 0; i < standard.dim(); ++i) appendLittleEndian<double>(out, standard.shift()[i]);
+  for (Index i = 0; i < standard.dim(); ++i) appendLittleEndian<double>(out, standard.scale()[i]);
   appendLittleEndian<std::uint32_t>(out, detail::scheduleKindCode(policy.schedule().kind()));
   appendLittleEndian<std::int64_t>(out, static_cast<std::int64_t>(betas.size()));
   for (const double b : betas) appendLittleEndian<double>(out, b);
@@ -163,10 +176,10 @@ template <PersistentModel M>
   if (in.take(detail::kPolicyMagic.size(), "field 'magic'") != detail::kPolicyMagic)
     throw ParseError(detail::message(source, ": not a dse policy file (the magic bytes differ)"));
   const auto version = in.read<std::uint32_t>("field 'format version'");
-  if (version != kPolicyFormatVersion)
+  if (version < 1 || version > kPolicyFormatVersion)
     throw fail("format version", version,
                version > kPolicyFormatVersion ? " is newer than this build of dse reads (" : " is unknown (expected ",
-               kPolicyFormatVersion, ")");
+               "1 .. ", kPolicyFormatVersion, ")");
 
   const auto tag_length = in.read<std::uint32_t>("field 'architecture.tag length'");
   if (tag_length < 1 || tag_length > detail::kMaxPolicyTagLength)
@@ -190,6 +203,19 @@ template <PersistentModel M>
       count(in, "normaliser.dimension", in.read<std::int64_t>("field 'normaliser.dimension'"), 16);
   const std::string_view shift_bytes = in.take(8 * dim, "field 'normaliser.shift'");
   const std::string_view scale_bytes = in.take(8 * dim, "field 'normaliser.scale'");
+  std::uint32_t basis_kind = 0, standard_kind = 0;
+  std::int64_t coefficients = horizon;
+  std::size_t standard_dim = 0;
+  std::string_view standard_shift, standard_scale;
+  if (version >= 2) {
+    basis_kind = in.read<std::uint32_t>("field 'basis.kind'");
+    coefficients = in.read<std::int64_t>("field 'basis.coefficients'");
+    standard_kind = in.read<std::uint32_t>("field 'basis.standardisation kind'");
+    standard_dim = count(in, "basis.standardisation dimension",
+                         in.read<std::int64_t>("field 'basis.standardisation dimension'"), 16);
+    standard_shift = in.take(8 * standard_dim, "field 'basis.standardisation shift'");
+    standard_scale = in.take(8 * standard_dim, "field 'basis.standardisation scale'");
+  }
 
   const auto schedule_kind = in.read<std::uint32_t>("field 'schedule.kind'");
   const std::size_t steps = count(in, "schedule.steps", in.read<std::int64_t>("field 'schedule.steps'"), 8);
@@ -233,6 +259,11 @@ template <PersistentModel M>
   extent("shapes.observation dim", obs_dim, 0);
   if (normalizer_kind > 2) throw fail("normaliser.kind", normalizer_kind, " is not 0, 1 or 2");
   if (static_cast<std::int64_t>(dim) != dof) throw fail("normaliser.dimension", dim, ", but dof is ", dof);
+  if (basis_kind > 2) throw fail("basis.kind", basis_kind, " is not 0, 1 or 2");
+  extent("basis.coefficients", coefficients, 1);
+  if (standard_kind > 2) throw fail("basis.standardisation kind", standard_kind, " is not 0, 1 or 2");
+  if (standard_dim != 0 && static_cast<std::int64_t>(standard_dim) != coefficients * dof)
+    throw fail("basis.standardisation dimension", standard_dim, ", but coefficients x dof is ", coefficients * dof);
   if (schedule_kind > 2) throw fail("schedule.kind", schedule_kind, " is not 0, 1 or 2");
   if (steps < 1 || steps > static_cast<std::size_t>(std::numeric_limits<int>::max()))
     throw fail("schedule.steps", steps, " is outside [1, ", std::numeric_limits<int>::max(), "]");
@@ -258,9 +289,24 @@ template <PersistentModel M>
   });
   BetaSchedule schedule =
       build("schedule.betas", [&] { return BetaSchedule(std::move(betas), kScheduleKinds[schedule_kind]); });
+  const auto vectorAt = [](std::string_view bytes, std::size_t n) {
+    Eigen::VectorXd v(static_cast<Index>(n));
+    for (std::size_t i = 0; i < n; ++i) v[static_cast<Index>(i)] = loadLittleEndian<double>(bytes.data() + 8 * i);
+    return v;
+  };
+  TemporalBasis basis = build("basis", [&] {
+    return TemporalBasis::make(static_cast<TemporalBasis::Kind>(basis_kind), static_cast<Index>(horizon),
+                               static_cast<Index>(coefficients));
+  });
+  if (standard_dim > 0)
+    basis = build("basis.standardisation", [&] {
+      return basis.withStandardization(Normalizer(static_cast<Normalizer::Kind>(standard_kind),
+                                                  vectorAt(standard_shift, standard_dim),
+                                                  vectorAt(standard_scale, standard_dim)));
+    });
   M model(architecture);
-  if (model.actionDim() != horizon * dof || model.observationDim() != obs_dim)
-    throw fail("shapes", "horizon ", horizon, " x dof ", dof, " and observation dim ", obs_dim,
+  if (model.actionDim() != coefficients * dof || model.observationDim() != obs_dim)
+    throw fail("shapes", "basis coefficients ", coefficients, " x dof ", dof, " and observation dim ", obs_dim,
                " do not match the architecture's actionDim ", model.actionDim(), " and observationDim ",
                model.observationDim());
   build("parameters.values", [&] {
@@ -269,7 +315,7 @@ template <PersistentModel M>
   });
   return build("shapes", [&] {
     return DiffusionPolicy<M>(std::move(model), std::move(schedule), std::move(normalizer),
-                              static_cast<Index>(horizon), static_cast<Index>(dof));
+                              static_cast<Index>(horizon), static_cast<Index>(dof), std::move(basis));
   });
 }
 

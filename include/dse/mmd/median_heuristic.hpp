@@ -88,9 +88,15 @@ inline void requireLayout(const FkFeatures& f, const char* who) {
   return 2.0 / median_squared_distance;
 }
 
-// gamma = 2 / medianSquaredDistance(x, y).
+// gamma = 2 / medianSquaredDistance(x, y), over the pooled set x u y. Never pass one set twice:
+// pooled with itself a set's zero self-distances lower the median; use the one-set form below.
 [[nodiscard]] inline double medianHeuristicGamma(const FkFeatures& x, const FkFeatures& y) {
   return medianHeuristicGamma(medianSquaredDistance(x, y));
+}
+
+// gamma = 2 / the median over the distinct pairs of one set.
+[[nodiscard]] inline double medianHeuristicGamma(const FkFeatures& set) {
+  return medianHeuristicGamma(medianSquaredDistance(set));
 }
 
 }  // namespace dse

@@ -1,11 +1,14 @@
 #pragma once
 // DiffusionPolicy: a noise-prediction model together with everything needed to sample from it and
-// to read its samples: the noise schedule it was trained on, the normaliser of its data and the
-// trajectory shape.
+// to read its samples: the noise schedule it was trained on, the normaliser of its data, the
+// temporal basis of its actions and the trajectory shape.
 //
-// Actions are trajectories of `horizon` waypoints of a `dof`-joint robot, one row of horizon * dof
-// entries (dse/batch.hpp); the observation is the initial joint configuration (dof entries) or
-// nothing. The model sees both normalised by the same per-joint Normalizer (x - shift) / scale.
+// Trajectories have `horizon` waypoints of a `dof`-joint robot, one row of horizon * dof entries
+// (dse/batch.hpp); the observation is the initial joint configuration (dof entries) or nothing. Both
+// are normalised by the same per-joint Normalizer (x - shift) / scale. The model's actions are the
+// coefficients of the normalised trajectory in the policy's TemporalBasis (dse/data/temporal_basis.hpp),
+// K * dof entries: encode() maps joint trajectories to them and decode() back. With the identity
+// basis (the default) the actions are the normalised waypoints.
 //
 // The policy is itself a ScoreModel (and a DifferentiableScoreModel when its model is one): it
 // forwards to the model and declares numTrainSteps(), so a sampler or a composition checks that
@@ -17,6 +20,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/data/normalizer.hpp"
+#include "dse/data/temporal_basis.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
@@ -46,25 +50,35 @@ class DiffusionPolicy {
   using Scalar = typename Model::Scalar;
   using Workspace = WorkspaceOf<Model>;
 
-  // DimensionMismatch unless horizon, dof >= 1, model.actionDim() == horizon * dof, the model's
-  // declared horizon (if any) == horizon, normalizer.dim() == dof and model.observationDim() is 0
-  // or dof. The horizon check is not implied by the others: a DiT of horizon 16 x dof 14 has the
-  // actionDim 224 of horizon 32 x dof 7, and the same observation and normaliser sizes.
-  DiffusionPolicy(Model model, BetaSchedule schedule, Normalizer normalizer, Index horizon, Index dof)
+  // DimensionMismatch unless horizon, dof >= 1, the basis (the identity when empty) is of this
+  // horizon, model.actionDim() == K * dof for the basis' K coefficients, the model's declared
+  // horizon (if any) == K, normalizer.dim() == dof and model.observationDim() is 0 or dof. The
+  // horizon check is not implied by the others: a DiT of horizon 16 x dof 14 has the actionDim 224
+  // of horizon 32 x dof 7, and the same observation and normaliser sizes.
+  DiffusionPolicy(Model model, BetaSchedule schedule, Normalizer normalizer, Index horizon, Index dof,
+                  TemporalBasis basis = {})
       : model_(std::move(model)),
         schedule_(std::move(schedule)),
         normalizer_(std::move(normalizer)),
+        basis_(std::move(basis)),
         horizon_(horizon),
         dof_(dof) {
     if (horizon < 1 || dof < 1)
       throw DimensionMismatch(detail::message("DiffusionPolicy: horizon = ", horizon, " and dof = ", dof,
                                               " must both be >= 1"));
-    if (model_.actionDim() != horizon * dof)
+    if (basis_.empty()) basis_ = TemporalBasis::identity(horizon);
+    if (basis_.horizon() != horizon)
+      throw DimensionMismatch(detail::message("DiffusionPolicy: the basis (", basis_.describe(),
+                                              ") is not of the policy's horizon ", horizon));
+    const Index K = basis_.numCoefficients();
+    if (model_.actionDim() != K * dof)
       throw DimensionMismatch(detail::message("DiffusionPolicy: the model's actionDim is ", model_.actionDim(),
-                                              ", expected horizon * dof = ", horizon, " * ", dof));
-    if (const Index declared = declaredHorizon(model_); declared != 0 && declared != horizon)
+                                              ", expected coefficients * dof = ", K, " * ", dof, " (basis ",
+                                              basis_.describe(), ")"));
+    if (const Index declared = declaredHorizon(model_); declared != 0 && declared != K)
       throw DimensionMismatch(detail::message("DiffusionPolicy: the model's horizon is ", declared,
-                                              ", the policy's horizon is ", horizon));
+                                              ", the policy's horizon is ", horizon, " with ", K, " basis steps (",
+                                              basis_.describe(), ")"));
     if (normalizer_.dim() != dof)
       throw DimensionMismatch(detail::message("DiffusionPolicy: the normaliser has dimension ", normalizer_.dim(),
                                               ", expected dof = ", dof));
@@ -76,6 +90,7 @@ class DiffusionPolicy {
   [[nodiscard]] const Model& model() const { return model_; }
   [[nodiscard]] const BetaSchedule& schedule() const { return schedule_; }
   [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
+  [[nodiscard]] const TemporalBasis& basis() const { return basis_; }
   [[nodiscard]] Index horizon() const { return horizon_; }
   [[nodiscard]] Index dof() const { return dof_; }
   [[nodiscard]] Index actionDim() const { return model_.actionDim(); }
@@ -85,6 +100,19 @@ class DiffusionPolicy {
   // In place, per joint; DimensionMismatch if the columns are not whole waypoints of dof entries.
   void normalize(BatchRef<Scalar> batch) const { normalizer_.normalize<Scalar>(batch); }
   void denormalize(BatchRef<Scalar> batch) const { normalizer_.denormalize<Scalar>(batch); }
+
+  // Joint trajectories (B x horizon * dof) -> the model's actions (B x K * dof), and back.
+  template <class S>
+  [[nodiscard]] Batch<S> encode(Batch<S> trajectories) const {
+    normalizer_.normalize<S>(trajectories);
+    return basis_.encode<S>(trajectories);
+  }
+  template <class S>
+  [[nodiscard]] Batch<S> decode(ConstBatchRef<S> actions) const {
+    Batch<S> trajectories = basis_.decode<S>(actions);
+    normalizer_.denormalize<S>(trajectories);
+    return trajectories;
+  }
 
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                     Workspace& ws) const {
@@ -104,6 +132,7 @@ class DiffusionPolicy {
   Model model_;
   BetaSchedule schedule_;
   Normalizer normalizer_;
+  TemporalBasis basis_;
   Index horizon_;
   Index dof_;
 };

@@ -2,7 +2,10 @@
 // MMD-FK of composed samples as a function of the composition weights: the objective of DSE's
 // weight search (paper §III-D, Algorithm 1).
 //
-//   f(w) = MMD^2_u( FK(denormalise(sample(sum_i w_i eps_i, tape, obs))), FK(demos) )
+//   f(w) = MMD^2_u( FK(denormalise(decode(sample(sum_i w_i eps_i, tape, obs)))), FK(demos) )
+//
+// where decode maps the members' actions, coefficients in their common TemporalBasis, to normalised
+// waypoints (dse/data/temporal_basis.hpp; the identity by default).
 //
 // The sample set is drawn with a fixed NoiseTape (common random numbers), so f is a deterministic,
 // piecewise-smooth function of w: smooth without x0-clipping, and with it smooth between the
@@ -14,8 +17,8 @@
 //   (g_x, g_eps) = denoisingStepVjp(step_k, x_k, eps_k, g)
 //   df/dw_i     += <g_eps, eps_i(x_k)>
 //   g           <- g_x + sum_i w_i noiseVjp_i(x_k, g_eps)
-// seeded by back-propagating MMD^2_u through the FK features (the control points' Jacobians) and
-// the normaliser. Its cost is one forward evaluation of all N+1 members plus one VJP per member with
+// seeded by back-propagating MMD^2_u through the FK features (the control points' Jacobians), the
+// normaliser and the basis (decodeTranspose). Its cost is one forward evaluation of all N+1 members plus one VJP per member with
 // a non-zero weight per step: a small constant times f, whatever N is (df/dw_i needs eps_i even
 // where w_i = 0, so gradients evaluate every member). It needs every member to be differentiable
 // (AnyScoreModel::isDifferentiable) and the chain to give Jacobians; otherwise
@@ -39,6 +42,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/data/normalizer.hpp"
+#include "dse/data/temporal_basis.hpp"
 #include "dse/diffusion/any_score_model.hpp"
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampler.hpp"
@@ -57,8 +61,9 @@ template <class Scalar>
 struct ComposedSamplingSetup {
   std::vector<AnyScoreModel<Scalar>> members;  // the N+1 (DSE) or N (vanilla) policies
   SamplingPlan plan;                           // shared by all members
-  Normalizer normalizer;                       // model space -> joint positions, per joint
+  Normalizer normalizer;                       // normalised waypoints -> joint positions, per joint
   Index horizon = 0;                           // waypoints per trajectory
+  TemporalBasis basis;                         // of the members' actions; empty: the identity
   Batch<Scalar> observations;                  // normalised, one row per sample (B rows)
   std::uint64_t seed = 0;                      // of the noise tape
   SamplerOptions sampler{};                    // row chunks and pool
@@ -68,10 +73,11 @@ template <class Scalar, KinematicChain Chain, Kernel Kern>
   requires std::same_as<typename Chain::Scalar, double>
 class ComposedMmdObjective {
  public:
-  // Throws InvalidArgument / DimensionMismatch if the members disagree on shapes, the action
-  // dimension is not horizon * chain.dof(), the normaliser is not per joint of the chain or is not
-  // the one a member declares (dse/diffusion/score_model_arguments.hpp), the
-  // observations do not match the members, or the plan is invalid. The chain must outlive this.
+  // Throws InvalidArgument / DimensionMismatch if the members disagree on shapes, the basis is not
+  // of the horizon, the action dimension is not K * chain.dof() for the basis' K coefficients, the
+  // normaliser is not per joint of the chain, the normaliser or the basis is not the one a member
+  // declares (dse/diffusion/score_model_arguments.hpp), the observations do not match the members,
+  // or the plan is invalid. The chain must outlive this.
   ComposedMmdObjective(ComposedSamplingSetup<Scalar> setup, const Chain& chain, MmdFkObjective<Kern> mmd)
       : setup_(std::move(setup)),
         chain_(&chain),
@@ -147,7 +153,7 @@ class ComposedMmdObjective {
                                             observations.rows(), " rows"));
     return observations.rows();
   }
-  static Index checkedCols(const ComposedSamplingSetup<Scalar>& s, const Chain& chain) {
+  static Index checkedCols(ComposedSamplingSetup<Scalar>& s, const Chain& chain) {
     const char* who = "ComposedMmdObjective";
     if (s.members.empty()) throw InvalidArgument(detail::message(who, ": no members"));
     const Index action = s.members.front().actionDim(), obs = s.members.front().observationDim();
@@ -155,9 +161,15 @@ class ComposedMmdObjective {
       if (s.members[i].actionDim() != action || s.members[i].observationDim() != obs)
         throw DimensionMismatch(detail::message(who, ": member ", i, " is ", s.members[i].actionDim(), " -> ",
                                                 s.members[i].observationDim(), ", member 0 is ", action, " -> ", obs));
-    if (s.horizon < 1 || action != s.horizon * chain.dof())
-      throw DimensionMismatch(detail::message(who, ": action dimension ", action, " is not horizon ", s.horizon,
-                                              " x dof ", chain.dof()));
+    if (s.horizon < 1)
+      throw DimensionMismatch(detail::message(who, ": horizon = ", s.horizon, " must be >= 1"));
+    if (s.basis.empty()) s.basis = TemporalBasis::identity(s.horizon);
+    if (s.basis.horizon() != s.horizon)
+      throw DimensionMismatch(detail::message(who, ": the basis (", s.basis.describe(), ") is not of horizon ",
+                                              s.horizon));
+    if (action != s.basis.numCoefficients() * chain.dof())
+      throw DimensionMismatch(detail::message(who, ": action dimension ", action, " is not ", s.basis.numCoefficients(),
+                                              " coefficients (", s.basis.describe(), ") x dof ", chain.dof()));
     if (s.normalizer.dim() != chain.dof())
       throw DimensionMismatch(detail::message(who, ": the normaliser has dimension ", s.normalizer.dim(),
                                               ", the chain ", chain.dof(), " joints"));
@@ -166,6 +178,9 @@ class ComposedMmdObjective {
     for (std::size_t i = 0; i < s.members.size(); ++i)
       if (const Normalizer* declared = s.members[i].declaredNormalizer())
         s.normalizer.requireSame(*declared, detail::message(who, ": the setup and member ", i));
+    for (std::size_t i = 0; i < s.members.size(); ++i)
+      if (const TemporalBasis* declared = s.members[i].declaredBasis())
+        s.basis.requireSame(*declared, detail::message(who, ": the setup and member ", i));
     if (s.observations.cols() != obs)
       throw DimensionMismatch(detail::message(who, ": observations have ", s.observations.cols(),
                                               " columns, the members take ", obs));
@@ -254,7 +269,9 @@ class ComposedMmdObjective {
   // MMD^2_u of samples_ and, with a gradient, grad_samples_ = d f / d samples_ (model space).
   double metric(bool gradient) {
     const Index B = samples_.rows(), n = chain_->dof(), H = setup_.horizon;
-    joints_ = samples_.template cast<double>();
+    coefficients_ = samples_.template cast<double>();
+    joints_.resize(B, H * n);
+    setup_.basis.template decode<double>(coefficients_, joints_);
     setup_.normalizer.template denormalize<double>(joints_);
     computeFkFeatures(*chain_, joints_, H, features_, fk_workspace_);
     if (!gradient) return mmd_.value(features_.positions, mmd_workspace_);
@@ -268,7 +285,7 @@ class ComposedMmdObjective {
         for (int i = static_cast<int>(jacobian_workers_.size()); i < pool.numThreads(); ++i)
           jacobian_workers_.push_back({chain_->makeData(), Eigen::MatrixXd(3 * M, n), Eigen::VectorXd(n),
                                        Eigen::VectorXd(3 * M), Eigen::VectorXd(n)});
-      grad_samples_.resize(B, samples_.cols());
+      grad_joints_.resize(B, H * n);
       const Eigen::VectorXd& scale = setup_.normalizer.scale();
       pool.parallelFor(B, [&](Index r, int worker) {
         JacobianWorker& jw = jacobian_workers_[static_cast<std::size_t>(worker)];
@@ -277,9 +294,12 @@ class ComposedMmdObjective {
           chain_->controlPointJacobians(jw.data, jw.q, jw.jacobian);
           for (Index m = 0; m < M; ++m) jw.cotangent.template segment<3>(3 * m) = grad_features_.row(r).template segment<3>((m * H + k) * 3);
           jw.g_q.noalias() = jw.jacobian.transpose() * jw.cotangent;
-          for (Index j = 0; j < n; ++j) grad_samples_(r, k * n + j) = static_cast<Scalar>(jw.g_q[j] * scale[j]);
+          for (Index j = 0; j < n; ++j) grad_joints_(r, k * n + j) = jw.g_q[j] * scale[j];
         }
       });
+      grad_coefficients_.resize(B, samples_.cols());
+      setup_.basis.template decodeTranspose<double>(grad_joints_, grad_coefficients_);
+      grad_samples_ = grad_coefficients_.template cast<Scalar>();
     }
     return f;
   }
@@ -325,7 +345,7 @@ class ComposedMmdObjective {
   std::vector<Chunk> chunks_;
   std::vector<JacobianWorker> jacobian_workers_;
   Batch<Scalar> samples_, grad_samples_;
-  Batch<double> joints_;
+  Batch<double> coefficients_, joints_, grad_joints_, grad_coefficients_;
   FkFeatures features_;
   Batch<double> grad_features_;
 };
