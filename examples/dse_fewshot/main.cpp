@@ -84,7 +84,7 @@ int main(int argc, char** argv) try {
   app.add_option("--rollouts", options.rollouts, "rollouts per method")->capture_default_str()->check(CLI::Range(2, 100000));
   app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
       ->capture_default_str();
-  app.add_option("--clip", options.clip, "x0 clipping bound in normalised units (0: off)")->capture_default_str();
+  app.add_option("--clip", options.clip, "x0 clipping bound in the model's units, standardised basis coefficients (0: off)")->capture_default_str();
   app.add_option("--seed", options.seed, "seed of training, search and sampling")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   std::filesystem::create_directories(out);
@@ -114,6 +114,7 @@ int main(int argc, char** argv) try {
   std::vector<std::optional<dse::PipelinePolicy>> loaded;
   std::vector<std::optional<dse::TrajectoryDataset>> datasets;
   std::optional<dse::Normalizer> normalizer;
+  std::optional<dse::TemporalBasis> basis;
   std::optional<dse::BetaSchedule> schedule;
   dse::Batch<double> pooled = demos.trajectories();
   for (const auto& p : prior_paths) {
@@ -125,7 +126,9 @@ int main(int argc, char** argv) try {
                                                         " x ", policy.dof(), " joints, the demos are ", horizon,
                                                         " x ", chain.dof()));
       if (normalizer) normalizer->requireSame(policy.normalizer(), p.string() + " and an earlier prior policy");
+      if (basis) basis->requireSame(policy.basis(), p.string() + " and an earlier prior policy");
       normalizer = policy.normalizer();
+      basis = policy.basis();
       schedule = policy.schedule();
       datasets.emplace_back();
     } else {
@@ -136,6 +139,7 @@ int main(int argc, char** argv) try {
     }
   }
   if (!normalizer) normalizer = dse::Normalizer::fit(dse::Normalizer::Kind::kMinMax, pooled, chain.dof());
+  if (!basis) basis = dse::fitTrainingBasis(training, *normalizer, pooled, horizon);
   if (!schedule) schedule = dse::BetaSchedule::cosine(100);
 
   dse::ModelCache model_cache(cache, &std::cout);
@@ -148,10 +152,10 @@ int main(int argc, char** argv) try {
     } else {
       dse::PolicyTrainingOptions t = training;
       t.seed = options.seed * 1000 + i;
-      const auto config = dse::policyTrainingConfig(*datasets[i], *normalizer, *schedule, t);
+      const auto config = dse::policyTrainingConfig(*datasets[i], *normalizer, *basis, *schedule, t);
       prior_policies.push_back(model_cache.getOrTrain<Model>(name, config, [&] {
         std::cout << "training prior " << name << " on " << datasets[i]->count() << " trajectories\n";
-        return dse::trainPolicy(*datasets[i], *normalizer, *schedule, t, &std::cout);
+        return dse::trainPolicy(*datasets[i], *normalizer, *basis, *schedule, t, &std::cout);
       }));
     }
     priors.push_back({name, prior_policies.back()});
@@ -159,10 +163,10 @@ int main(int argc, char** argv) try {
   dse::PolicyTrainingOptions t = training;
   t.steps = few_shot_steps;
   t.seed = options.seed * 1000 + 999;
-  const auto config = dse::policyTrainingConfig(demos, *normalizer, *schedule, t);
+  const auto config = dse::policyTrainingConfig(demos, *normalizer, *basis, *schedule, t);
   const dse::PipelinePolicy few_shot = model_cache.getOrTrain<Model>("fewshot", config, [&] {
     std::cout << "training the few-shot policy on " << demos.count() << " demonstrations\n";
-    return dse::trainPolicy(demos, *normalizer, *schedule, t, &std::cout);
+    return dse::trainPolicy(demos, *normalizer, *basis, *schedule, t, &std::cout);
   });
   dse::savePolicy(few_shot, out / "fewshot.dsepol");
 

@@ -14,6 +14,7 @@
 // weights), paths-<skill>.png, composition.md (with --full or --composition).
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -80,6 +81,55 @@ dse::DemonstrationOptions demoOptions(bool noisy, std::uint64_t seed) {
   return o;
 }
 
+// Seeds of the generated sets, from disjoint ranges so that no two sets share a trajectory: the
+// priors' data use 1000 * 1 + i (dse/pipeline/prior_library.hpp), the demos 100 * seed + skill.
+constexpr std::uint64_t kReferenceSeed = 1'000'000, kFreshSeed = 2'000'000;
+constexpr std::uint64_t kPriorReferenceSeed = 3'000'000, kPriorFreshSeed = 4'000'000;
+
+struct PriorGate {
+  std::string name;
+  dse::PolicyQuality quality;
+  dse::Batch<double> data, rollouts;
+};
+
+// A prior's rollouts against 50 held-out trajectories of the prior, conditioned on the starts of
+// another 50, which also give the floor.
+PriorGate gatePrior(dse::PriorLibrary& library, const dse::SerialChain<double>& chain, const std::string& name,
+                    const dse::FewShotOptions& options) {
+  const auto& names = dse::PriorLibrary::names();
+  const auto i = static_cast<std::uint64_t>(std::find(names.begin(), names.end(), name) - names.begin());
+  dse::DemonstrationOptions demo = library.options().demonstrations;
+  demo.seed = kPriorReferenceSeed + i;
+  const dse::TrajectoryDataset reference =
+      dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(name), 50, demo);
+  demo.seed = kPriorFreshSeed + i;
+  const dse::TrajectoryDataset fresh =
+      dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(name), 50, demo);
+  const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
+  PriorGate gate{name, {}, library.data(name).trajectories(), {}};
+  experiment.composedMmd({library.policy(name)}, Eigen::VectorXd::Ones(1), reference,
+                         experiment.medianGamma(reference), 50, options.seed + 40, &gate.rollouts, &fresh);
+  gate.quality = dse::assessPolicyQuality(chain, gate.rollouts, reference.trajectories(), &fresh.trajectories());
+  return gate;
+}
+
+std::string priorTable(const std::vector<PriorGate>& gates) {
+  std::string md =
+      "| prior | roughness ratio | path error [mm] (floor) | MMD-FK (floor) | p-value (floor) | gate |\n"
+      "|---|---|---|---|---|---|\n";
+  char row[256];
+  for (const PriorGate& g : gates) {
+    const dse::PolicyQuality& q = g.quality;
+    std::snprintf(row, sizeof row, "| %s | %.2f | %.1f (%.1f) | %.4f (%.4f) | %.3f (%.3f) | %s |\n", g.name.c_str(),
+                  q.roughness_ratio, 1e3 * q.path_error, 1e3 * q.path_error_floor, q.mmd, q.mmd_floor, q.p_value,
+                  q.p_value_floor, q.passes() ? "passes" : "FAILS");
+    md += row;
+  }
+  return md + "\nEach prior's 50 rollouts (DDIM as the experiments) against 50 held-out trajectories of the prior, "
+              "conditioned on the starts of another 50 held-out trajectories, which scored the same way give the "
+              "floor. Gate: roughness ratio <= 3 and permutation p > 0.05 (1000 permutations).\n";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) try {
@@ -87,8 +137,11 @@ int main(int argc, char** argv) try {
   std::string skill = "SpiralX";
   std::vector<dse::Index> demo_counts{5};
   int seeds = 1;
-  bool full = false, composition = false;
+  bool full = false, composition = false, priors_only = false;
   int prior_steps = 3000, few_shot_steps = 1000;
+  std::string basis = "dct";
+  dse::PolicyTrainingOptions training_defaults;
+  dse::FewShotOptions options;
   std::filesystem::path out = "out/few_shot", cache = "out/cache";
   app.add_option("--skill", skill, "novel skill: SpiralX, Step, OscX+LineXZ, SMotion, Spring")->capture_default_str();
   app.add_option("--demos", demo_counts, "few-shot demonstration counts")->capture_default_str();
@@ -98,10 +151,22 @@ int main(int argc, char** argv) try {
   app.add_option("--prior-steps", prior_steps, "training steps per prior")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--few-shot-steps", few_shot_steps, "training steps of a few-shot policy")
       ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--priors", priors_only, "only the policy-quality gate of every prior (priors.md, priors.png)");
+  app.add_option("--basis", basis, "temporal basis of the actions: identity, dct, bspline")
+      ->capture_default_str()->check(CLI::IsMember({"identity", "dct", "bspline"}));
+  app.add_option("--coefficients", training_defaults.coefficients, "basis coefficients per joint")
+      ->capture_default_str()->check(CLI::Range(1, 1 << 16));
+  app.add_option("--width", training_defaults.width, "MLP width")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--depth", training_defaults.depth, "MLP hidden layers")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_option("--clip", options.clip, "x0 clipping bound in model units (0: off)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--out", out, "output directory")->capture_default_str();
   app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (full && app.count("--seeds") == 0) seeds = 3;
+  if (basis == "identity" && app.count("--clip") == 0) options.clip = 1.0;  // min-max normalised waypoints
   for (dse::Index n : demo_counts)
     if (n < 2) throw dse::InvalidArgument(dse::detail::message("few_shot: --demos ", n, " < 2 (MMD^2_u needs two)"));
 
@@ -123,6 +188,10 @@ int main(int argc, char** argv) try {
   }
 
   dse::PriorLibraryOptions library_options;
+  library_options.training = training_defaults;
+  library_options.training.basis = basis == "identity" ? dse::TemporalBasis::Kind::kIdentity
+                                   : basis == "bspline" ? dse::TemporalBasis::Kind::kBSpline
+                                                        : dse::TemporalBasis::Kind::kDct;
   library_options.training.steps = prior_steps;
   library_options.cache_directory = cache;
   library_options.log = &std::cout;
@@ -130,27 +199,61 @@ int main(int argc, char** argv) try {
   std::cout << "prior data: " << dse::PriorLibrary::names().size() << " sets of "
             << library_options.demos_per_prior << " trajectories (" << seconds(start) << " s)\n";
 
-  dse::FewShotOptions options;
   options.search.max_iterations = 20;
   options.log = &std::cout;
   dse::PolicyTrainingOptions few_shot_training = library_options.training;
   few_shot_training.steps = few_shot_steps;
 
-  std::string table = "| Trajectories | demos | Vanilla Composition | Fine-tuned Policy | Diffusion Score Equilibrium |\n"
-                      "|---|---|---|---|---|\n";
-  std::string table_csv = "skill,demos,seeds,method,mmd_fk_mean,mmd_fk_sd,mse_mean,mse_sd\n";
-  std::string runs_csv = "skill,demos,seed,gamma,method,mmd_fk,mse,search_cost,evaluations,search_seconds,weights\n";
+  if (priors_only) {
+    std::vector<PriorGate> gates;
+    std::vector<few_shot::PathPanel> panels;
+    for (const std::string& name : dse::PriorLibrary::names()) {
+      gates.push_back(gatePrior(library, chain, name, options));
+      std::cout << name << ": " << gates.back().quality << "\n";
+      panels.push_back({name + " data", gates.back().data});
+      panels.push_back({name + " rollouts", gates.back().rollouts});
+    }
+    const std::string md = priorTable(gates);
+    dse::writeFileAtomically(out / "priors.md", md);
+    few_shot::plotPaths(chain, horizon, panels, 5, out / "priors", 4);
+    std::cout << "\n" << md << "done in " << seconds(start) << " s\n";
+    return 0;
+  }
+
+  // The gate of every prior the run composes, first: the comparison means nothing if they fail.
+  std::vector<PriorGate> gates;
+  for (const NovelSkill& s : skills)
+    for (const std::string& name : s.priors)
+      if (std::none_of(gates.begin(), gates.end(), [&](const PriorGate& g) { return g.name == name; })) {
+        gates.push_back(gatePrior(library, chain, name, options));
+        std::cout << "prior " << name << ": " << gates.back().quality << "\n";
+      }
+
+  std::string table =
+      "| skill | demos | vanilla composition | fine-tuned policy | DSE | floor |\n|---|---|---|---|---|---|\n";
+  std::string table_csv = "skill,demos,seeds,method,mmd_fk_mean,mmd_fk_sd,mse_mean,mse_sd,p_median,rejected\n";
+  std::string runs_csv =
+      "skill,demos,seed,search_gamma,gamma,method,mmd_fk,p_value,roughness_ratio,path_error_m,mse,search_cost,"
+      "evaluations,search_seconds,floor_mmd_fk,floor_p_value,weights\n";
+  const auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v.empty() ? NAN : v[v.size() / 2];
+  };
   for (std::size_t si = 0; si < skills.size(); ++si) {
     const NovelSkill& s = skills[si];
     std::vector<dse::NamedPolicy> priors;
     for (const std::string& name : s.priors) priors.push_back({name, library.policy(name)});
-    // One held-out reference set per skill, from a seed no demonstration set uses.
+    // Held-out sets per skill, from seeds no other set uses: the reference scores, the fresh set's
+    // starts condition the scoring rollouts and, scored itself, give the floor.
     const dse::Index most = *std::max_element(s.demo_counts.begin(), s.demo_counts.end());
     const dse::TrajectoryDataset reference = dse::generateDemonstrations(
-        chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), 50, demoOptions(s.noisy, 900 + si));
+        chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), 50, demoOptions(s.noisy, kReferenceSeed + si));
+    const dse::TrajectoryDataset fresh = dse::generateDemonstrations(
+        chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), 50, demoOptions(s.noisy, kFreshSeed + si));
     std::vector<few_shot::PathPanel> panels;
     for (dse::Index count : s.demo_counts) {
-      std::vector<double> mmd[3], mse[3];
+      std::vector<double> mmd[3], mse[3], p[3], floor_mmd;
+      int rejected[3] = {0, 0, 0};
       for (int seed = 1; seed <= seeds; ++seed) {
         std::cout << "\n== " << s.name << ", " << count << " demos, seed " << seed << " (" << seconds(start)
                   << " s) ==\n";
@@ -162,27 +265,34 @@ int main(int argc, char** argv) try {
         const dse::TrajectoryDataset demos = pool.select(first);
         dse::PolicyTrainingOptions training = few_shot_training;
         training.seed = 7000 + 100 * seed + count;
-        const auto config = dse::policyTrainingConfig(demos, library.normalizer(), library.schedule(), training);
+        const auto config = dse::policyTrainingConfig(demos, library.normalizer(), library.basis(), library.schedule(), training);
         const std::string label = dse::detail::message("fewshot-", s.name, "-", count, "-seed", seed);
         const dse::PipelinePolicy policy = library.cache().getOrTrain<dse::MlpDenoiser<float>>(label, config, [&] {
           std::cout << "training the few-shot policy on " << count << " demos, " << training.steps << " steps\n";
-          return dse::trainPolicy(demos, library.normalizer(), library.schedule(), training, &std::cout);
+          return dse::trainPolicy(demos, library.normalizer(), library.basis(), library.schedule(), training, &std::cout);
         });
         options.seed = 10 * seed;
         options.search.seed = seed;
         const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
-        const dse::FewShotResult r = experiment.run(priors, {s.name + " demos", policy}, demos, &reference);
+        const dse::FewShotResult r = experiment.run(priors, {s.name + " demos", policy}, demos, &reference, &fresh);
+        floor_mmd.push_back(r.floor.mmd);
+        std::cout << "  floor (50 fresh trajectories of the skill): MMD-FK " << r.floor.mmd << ", p = " << r.floor.p_value
+                  << "\n";
         for (int m = 0; m < 3; ++m) {
           const dse::MethodResult& method = r.methods[static_cast<std::size_t>(m)];
           mmd[m].push_back(method.mmd_fk);
           mse[m].push_back(method.mse);
+          p[m].push_back(method.quality.p_value);
+          rejected[m] += method.quality.p_value <= 0.05;
           std::string w;
           for (dse::Index i = 0; i < method.weights.size(); ++i)
             w += dse::detail::message(i ? " " : "", method.members[static_cast<std::size_t>(i)], "=", method.weights[i]);
-          runs_csv += dse::detail::message(s.name, ",", count, ",", seed, ",", r.gamma, ",", method.name, ",",
-                                           method.mmd_fk, ",", method.mse, ",", method.search_cost, ",",
-                                           method.evaluations, ",", method.search_seconds, ",", w, "\n");
-          std::cout << "  " << method.name << ": MMD-FK " << method.mmd_fk << ", MSE " << method.mse << "\n";
+          runs_csv += dse::detail::message(s.name, ",", count, ",", seed, ",", r.search_gamma, ",", r.gamma, ",",
+                                           method.name, ",", method.mmd_fk, ",", method.quality.p_value, ",",
+                                           method.quality.roughness_ratio, ",", method.quality.path_error, ",",
+                                           method.mse, ",", method.search_cost, ",", method.evaluations, ",",
+                                           method.search_seconds, ",", r.floor.mmd, ",", r.floor.p_value, ",", w, "\n");
+          std::cout << "  " << method.name << ": " << method.quality << ", MSE " << method.mse << "\n";
         }
         dse::writeFileAtomically(out / "runs.csv", runs_csv);  // after every run: a long run keeps its results
         if (seed == 1 && (panels.empty() || count == 15)) {
@@ -190,22 +300,29 @@ int main(int argc, char** argv) try {
           for (const auto& method : r.methods) panels.push_back({method.name, method.rollouts});
         }
       }
-      table += dse::detail::message("| ", s.name, " | ", count, " | ", fmt(mmd[0], 3), " / ", fmt(mse[0], 4), " | ",
-                                    fmt(mmd[1], 3), " / ", fmt(mse[1], 4), " | ", fmt(mmd[2], 3), " / ",
-                                    fmt(mse[2], 4), " |\n");
+      const auto cell = [&](int m) {
+        return dse::detail::message(fmt(mmd[m], 4), " / ", fmt(mse[m], 4), " (p ", fmt({median(p[m])}, 2),
+                                    rejected[m] ? dse::detail::message(", ", rejected[m], " rejected") : "", ")");
+      };
+      table += dse::detail::message("| ", s.name, " | ", count, " | ", cell(0), " | ", cell(1), " | ", cell(2), " | ",
+                                    fmt(floor_mmd, 4), " |\n");
       const char* names[] = {"vanilla", "fine-tuned", "dse"};
       for (int m = 0; m < 3; ++m)
         table_csv += dse::detail::message(s.name, ",", count, ",", seeds, ",", names[m], ",", stats(mmd[m]).mean, ",",
-                                          stats(mmd[m]).sd, ",", stats(mse[m]).mean, ",", stats(mse[m]).sd, "\n");
+                                          stats(mmd[m]).sd, ",", stats(mse[m]).mean, ",", stats(mse[m]).sd, ",",
+                                          median(p[m]), ",", rejected[m], "\n");
     }
     std::string stem = s.name;
     for (char& c : stem)
       if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
     few_shot::plotPaths(chain, horizon, panels, 5, out / ("paths-" + stem));
   }
-  table += dse::detail::message("\nMMD^2_u-FK of 50 rollouts against 50 held-out trajectories of the skill / MSE to "
-                                "the demos [rad^2]; mean ± sample sd over ", seeds,
-                                " seed(s); gamma by the median heuristic on each skill's reference set (runs.csv)\n");
+  table += dse::detail::message(
+      "\nMMD^2_u-FK of 50 rollouts against 50 held-out trajectories of the skill / MSE to the demos [rad^2]; mean ± "
+      "sample sd over ", seeds, " seed(s); (median permutation p-value over the seeds, and how many seeds rejected at "
+      "0.05). Rollouts start from the starts of 50 other held-out trajectories, which scored the same way are the "
+      "floor. Search gamma: the median heuristic on the demos; score gamma: on the reference (runs.csv).\n\n"
+      "Priors composed:\n\n", priorTable(gates));
   dse::writeFileAtomically(out / "results.md", table);
   dse::writeFileAtomically(out / "results.csv", table_csv);
   dse::writeFileAtomically(out / "runs.csv", runs_csv);
@@ -214,15 +331,20 @@ int main(int argc, char** argv) try {
   if (full || composition) {
     // Table I: weights 1/2, 1/2; each set's rollouts from the target's initial configurations.
     dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
-    const auto firstRows = [](const dse::TrajectoryDataset& d, dse::Index n) {
-      std::vector<dse::Index> idx(static_cast<std::size_t>(n));
-      for (dse::Index i = 0; i < n; ++i) idx[static_cast<std::size_t>(i)] = i;
-      return d.select(idx);
+    // Held-out sets of each prior (as the gate's), and one fresh set whose starts condition every
+    // rollout: all skills start from the same distribution of poses.
+    const auto heldOut = [&](const std::string& name, std::uint64_t base) {
+      const auto& names = dse::PriorLibrary::names();
+      const auto i = static_cast<std::uint64_t>(std::find(names.begin(), names.end(), name) - names.begin());
+      dse::DemonstrationOptions demo = library.options().demonstrations;
+      demo.seed = base + i;
+      return dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(name), 50, demo);
     };
     const dse::TrajectoryDataset spiral = dse::generateDemonstrations(
-        chain, dse::fr3ReadyPose(), dse::mixtureByName("SpiralX"), 50, demoOptions(false, 900));
+        chain, dse::fr3ReadyPose(), dse::mixtureByName("SpiralX"), 50, demoOptions(false, kReferenceSeed));
+    const dse::TrajectoryDataset starts = heldOut("LineX", kPriorFreshSeed);
     std::map<std::string, dse::TrajectoryDataset> target;
-    for (const char* name : {"Line+X/+Y", "Line+X/-Y", "LineX", "CircleX"}) target.emplace(name, firstRows(library.data(name), 50));
+    for (const char* name : {"Line+X/+Y", "Line+X/-Y", "LineX", "CircleX"}) target.emplace(name, heldOut(name, kPriorReferenceSeed));
     target.emplace("SpiralX", spiral);
     dse::Batch<double> pooled(0, spiral.trajectories().cols());
     for (const auto& [name, set] : target) {
@@ -232,7 +354,7 @@ int main(int argc, char** argv) try {
     const double gamma = experiment.medianGamma(dse::TrajectoryDataset(pooled, horizon));
     const auto mmd = [&](std::vector<dse::AnyScoreModel<float>> members, const std::string& against) {
       const Eigen::VectorXd w = Eigen::VectorXd::Constant(static_cast<dse::Index>(members.size()), 1.0 / members.size());
-      return fmt({experiment.composedMmd(members, w, target.at(against), gamma, 50, 77)}, 3);
+      return fmt({experiment.composedMmd(members, w, target.at(against), gamma, 50, 77, nullptr, &starts)}, 3);
     };
     const auto A = library.policy("Line+X/+Y"), B = library.policy("Line+X/-Y");
     const auto L = library.policy("LineX"), C = library.policy("CircleX");
@@ -243,8 +365,9 @@ int main(int argc, char** argv) try {
         "| LineX ∘ CircleX (spiral) | | | ", mmd({L, C}, "LineX"), " | ", mmd({L, C}, "CircleX"), " | ",
         mmd({L, C}, "SpiralX"), " |\n", "| self-comparison | ", mmd({A}, "Line+X/+Y"), " | ", mmd({B}, "Line+X/-Y"),
         " | ", mmd({L}, "LineX"), " | ", mmd({C}, "CircleX"), " | |\n",
-        "\nMMD^2_u-FK of 50 rollouts against 50 trajectories of each set (the priors' own training data for "
-        "self-comparison); gamma = ", fmt({gamma}, 1), " 1/m^2, the median heuristic on the pooled sets\n");
+        "\nMMD^2_u-FK of 50 rollouts, from the starts of 50 fresh trajectories, against 50 held-out trajectories "
+        "of each set (self-comparison: a prior against its own held-out set); gamma = ", fmt({gamma}, 1),
+        " 1/m^2, the median heuristic on the pooled held-out sets\n");
     dse::writeFileAtomically(out / "composition.md", md);
     std::cout << "\n" << md;
   }

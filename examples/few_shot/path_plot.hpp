@@ -1,5 +1,6 @@
 #pragma once
 // End-effector paths of trajectory sets as gnuplot data and a PNG of side-by-side panels.
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -17,10 +18,10 @@ struct PathPanel {
 };
 
 // Writes <stem>.dat (one gnuplot index per panel, a blank line between paths), <stem>.gp, and
-// runs gnuplot for <stem>.png: x-z side views, `count` paths per panel. Returns whether the PNG was
-// drawn (false: gnuplot is missing; the data file is still there).
+// runs gnuplot for <stem>.png: x-z side views, `count` paths per panel, `columns` panels a row (0: all
+// in one row). Returns whether the PNG was drawn (false: gnuplot is missing; the data file is still there).
 inline bool plotPaths(const dse::SerialChain<double>& chain, dse::Index horizon, const std::vector<PathPanel>& panels,
-                      dse::Index count, const std::filesystem::path& stem) {
+                      dse::Index count, const std::filesystem::path& stem, std::size_t columns = 0) {
   const dse::Index dof = chain.dof();
   std::string data = "# x y z of the tip per waypoint; one index per panel, a blank line between paths\n";
   auto d = chain.makeData();
@@ -37,8 +38,10 @@ inline bool plotPaths(const dse::SerialChain<double>& chain, dse::Index horizon,
   }
   const std::string dat = stem.string() + ".dat", png = stem.string() + ".png", gp = stem.string() + ".gp";
   dse::writeFileAtomically(dat, data);
-  std::string script = dse::detail::message("set terminal pngcairo size ", 400 * panels.size(), ",420\nset output '",
-                                            png, "'\nset multiplot layout 1,", panels.size(),
+  const std::size_t cols = columns == 0 ? panels.size() : std::min(columns, panels.size());
+  const std::size_t rows = (panels.size() + cols - 1) / cols;
+  std::string script = dse::detail::message("set terminal pngcairo size ", 400 * cols, ",", 420 * rows,
+                                            "\nset output '", png, "'\nset multiplot layout ", rows, ",", cols,
                                             "\nset xlabel 'x [m]'\nset ylabel 'z [m]'\n");
   for (std::size_t i = 0; i < panels.size(); ++i)
     script += dse::detail::message("set title '", panels[i].title, "'\nplot '", dat, "' index ", i,

@@ -4,5 +4,6 @@
 #include "dse/pipeline/config_text.hpp"
 #include "dse/pipeline/few_shot_experiment.hpp"
 #include "dse/pipeline/model_cache.hpp"
+#include "dse/pipeline/policy_quality.hpp"
 #include "dse/pipeline/policy_training.hpp"
 #include "dse/pipeline/prior_library.hpp"

@@ -139,16 +139,16 @@ TEST(Jacobians, MixedArmWithPrismaticAndGeneralAxesAgree) {
 TEST(Jacobians, ColumnsOfJointsBeyondAPointAreZero) {
   const auto chain = fr3Chain();
   auto data = chain.makeData();
-  Eigen::MatrixXd J(18, 7);
+  Eigen::MatrixXd J(15, 7);
   chain.controlPointJacobians(data, fr3ReadyPose(), J);
-  // Point 0 is fr3_link1's origin, on joint 1's axis: it does not move at all.
-  EXPECT_EQ(J.topRows(3), Eigen::MatrixXd::Zero(3, 7));
-  // Point 2 (fr3_link4) is moved by joints 1-3: joint 4 turns about it, joints 5-7 come after it.
-  EXPECT_EQ(J.block(6, 3, 3, 4), Eigen::MatrixXd::Zero(3, 4));
-  EXPECT_GT(J.block(6, 0, 3, 3).cwiseAbs().colwise().maxCoeff().minCoeff(), 1e-3);
-  // The flange (point 5) lies on joint 7's axis; joints 1-6 move it.
-  EXPECT_LT(testing::maxAbs(J.block(15, 6, 3, 1)), 1e-15);
-  EXPECT_GT(J.block(15, 0, 3, 6).cwiseAbs().colwise().maxCoeff().minCoeff(), 1e-3);
+  // fr3_link1's origin, on joint 1's axis, never moves and is not a default control point.
+  EXPECT_EQ(chain.controlPointFrames().front(), 2);
+  // Point 1 (fr3_link4) is moved by joints 1-3: joint 4 turns about it, joints 5-7 come after it.
+  EXPECT_EQ(J.block(3, 3, 3, 4), Eigen::MatrixXd::Zero(3, 4));
+  EXPECT_GT(J.block(3, 0, 3, 3).cwiseAbs().colwise().maxCoeff().minCoeff(), 1e-3);
+  // The flange (point 4) lies on joint 7's axis; joints 1-6 move it.
+  EXPECT_LT(testing::maxAbs(J.block(12, 6, 3, 1)), 1e-15);
+  EXPECT_GT(J.block(12, 0, 3, 6).cwiseAbs().colwise().maxCoeff().minCoeff(), 1e-3);
 }
 
 }  // namespace

@@ -103,42 +103,46 @@ TEST(SerialChain, RightAngleOriginsAreStoredExactly) {
   EXPECT_NE(chain.parentFromJoint(0).linear()(1, 1), 0.0);
 }
 
-TEST(ControlPoints, Fr3DefaultIsTheSixDistinctOrigins) {
+// link1 (on joint 1's axis) never moves and is left out; link2 and link6 coincide with link1 and link5.
+TEST(ControlPoints, Fr3DefaultIsTheFiveDistinctMovingOrigins) {
   const auto chain = fr3Chain();
-  ASSERT_EQ(chain.numControlPoints(), 6);
-  EXPECT_EQ(chain.controlPointFrames(), (std::vector<Index>{0, 2, 3, 4, 6, 7}));
+  ASSERT_EQ(chain.numControlPoints(), 5);
+  EXPECT_EQ(chain.controlPointFrames(), (std::vector<Index>{2, 3, 4, 6, 7}));
   std::vector<std::string> names;
   for (const Index f : chain.controlPointFrames()) names.push_back(chain.linkNames()[std::size_t(f)]);
-  EXPECT_EQ(names, (std::vector<std::string>{"fr3_link1", "fr3_link3", "fr3_link4", "fr3_link5", "fr3_link7",
-                                              "fr3_link8"}));
-  EXPECT_EQ(chain.controlPointWeights(), Eigen::VectorXd::Constant(6, 1.0 / 6));
-  EXPECT_EQ(chain.controlPointOffsets(), Eigen::Matrix3Xd::Zero(3, 6));
+  EXPECT_EQ(names, (std::vector<std::string>{"fr3_link3", "fr3_link4", "fr3_link5", "fr3_link7", "fr3_link8"}));
+  EXPECT_EQ(chain.controlPointWeights(), Eigen::VectorXd::Constant(5, 1.0 / 5));
+  EXPECT_EQ(chain.controlPointOffsets(), Eigen::Matrix3Xd::Zero(3, 5));
 
   auto data = chain.makeData();
-  Eigen::Matrix3Xd points(3, 6);
+  Eigen::Matrix3Xd points(3, 5);
   chain.controlPointPositions(data, fr3ReadyPose(), points);
-  EXPECT_LT((points.col(1) - Eigen::Vector3d(-0.2234, 0, 0.5564)).norm(), 1e-4);
-  EXPECT_LT((points.col(5) - Eigen::Vector3d(0.3069, 0, 0.5903)).norm(), 1e-4);
-  for (Index m = 0; m < 6; ++m) EXPECT_EQ(points.col(m), data.frame_position.col(chain.controlPointFrames()[m]));
+  EXPECT_LT((points.col(0) - Eigen::Vector3d(-0.2234, 0, 0.5564)).norm(), 1e-4);
+  EXPECT_LT((points.col(4) - Eigen::Vector3d(0.3069, 0, 0.5903)).norm(), 1e-4);
+  for (Index m = 0; m < 5; ++m) EXPECT_EQ(points.col(m), data.frame_position.col(chain.controlPointFrames()[m]));
 }
 
 TEST(ControlPoints, OriginsThatAlwaysCoincideAreCountedOnce) {
-  // Planar two-link arm without a tool: the tip is link2 itself, so only two distinct origins.
+  // Planar two-link arm without a tool: the tip is link2 itself, so only two distinct origins, and
+  // link1's lies on the shoulder axis and never moves: one control point.
   JointSpec shoulder{"shoulder", JointType::kRevolute, "link1", originFromXyzRpy({0, 0, 0.1}, {0, 0, 0}),
                      Eigen::Vector3d::UnitZ(), -2.0, 2.0, 1.0};
   JointSpec elbow{"elbow", JointType::kContinuous, "link2", originFromXyzRpy({0.5, 0, 0}, {0, 0, 0}),
                   Eigen::Vector3d::UnitZ()};
   const auto planar = SerialChain<double>::fromJoints("base", {shoulder, elbow});
   EXPECT_EQ(planar.linkNames(), (std::vector<std::string>{"link1", "link2", "link2"}));
-  EXPECT_EQ(planar.controlPointFrames(), (std::vector<Index>{0, 1}));
+  EXPECT_EQ(planar.controlPointFrames(), (std::vector<Index>{1}));
   EXPECT_TRUE(std::isinf(planar.lowerLimits()[1]) && planar.lowerLimits()[1] < 0);
 
-  // A second joint at the origin of the first: one of the two coincident origins is dropped.
+  // A second joint at the origin of the first: the two coincident origins never move and are dropped.
   JointSpec wrist{"wrist", JointType::kRevolute, "link2", Eigen::Isometry3d::Identity(), Eigen::Vector3d::UnitY(),
                   -1.0, 1.0, 1.0};
   JointSpec tool{"tool_joint", JointType::kFixed, "tool", originFromXyzRpy({0, 0, 0.2}, {0, 0, 0})};
   const auto spherical = SerialChain<double>::fromJoints("base", {shoulder, wrist, tool});
-  EXPECT_EQ(spherical.controlPointFrames(), (std::vector<Index>{0, 2}));
+  EXPECT_EQ(spherical.controlPointFrames(), (std::vector<Index>{2}));
+  // A chain none of whose origins moves keeps the distinct ones rather than none.
+  const auto pivot = SerialChain<double>::fromJoints("base", {shoulder});
+  EXPECT_EQ(pivot.controlPointFrames(), (std::vector<Index>{0}));
 }
 
 TEST(ControlPoints, CustomPointsAndWeights) {
@@ -158,11 +162,11 @@ TEST(ControlPoints, CustomPointsAndWeights) {
   EXPECT_LT((points.col(2) - Eigen::Vector3d(0.2189, 0, 0.6973)).norm(), 1e-4);
 
   // Re-weighting keeps the points; the weights are normalised.
-  const auto reweighted = fr3.withControlPointWeights((Eigen::VectorXd(6) << 1, 1, 1, 1, 1, 5).finished());
+  const auto reweighted = fr3.withControlPointWeights((Eigen::VectorXd(5) << 1, 1, 1, 1, 4).finished());
   EXPECT_EQ(reweighted.controlPointFrames(), fr3.controlPointFrames());
-  EXPECT_DOUBLE_EQ(reweighted.controlPointWeights()[5], 0.5);
-  EXPECT_DOUBLE_EQ(reweighted.controlPointWeights()[0], 0.1);
-  EXPECT_EQ(fr3.controlPointWeights(), Eigen::VectorXd::Constant(6, 1.0 / 6)) << "the original is unchanged";
+  EXPECT_DOUBLE_EQ(reweighted.controlPointWeights()[4], 0.5);
+  EXPECT_DOUBLE_EQ(reweighted.controlPointWeights()[0], 0.125);
+  EXPECT_EQ(fr3.controlPointWeights(), Eigen::VectorXd::Constant(5, 1.0 / 5)) << "the original is unchanged";
 }
 
 TEST(ControlPoints, InvalidPointsAndWeightsAreRejected) {
@@ -179,7 +183,7 @@ TEST(ControlPoints, InvalidPointsAndWeightsAreRejected) {
   EXPECT_THROW((void)fr3.withControlPoints({{Index{8}, zero, 1.0}}), InvalidArgument);
   EXPECT_THROW((void)fr3.withControlPoints({{Index{-1}, zero, 1.0}}), InvalidArgument);
   EXPECT_THROW((void)fr3.withControlPoints({{Index{1}, Eigen::Vector3d(0, NAN, 0), 1.0}}), InvalidArgument);
-  EXPECT_THROW((void)fr3.withControlPointWeights(Eigen::VectorXd::Ones(5)), DimensionMismatch);
+  EXPECT_THROW((void)fr3.withControlPointWeights(Eigen::VectorXd::Ones(6)), DimensionMismatch);
   EXPECT_THROW((void)fr3.withControlPointWeights(Eigen::VectorXd::Zero(6)), InvalidArgument);
   try {
     (void)fr3.withControlPoints({{std::string("fr3_link8"), zero, 1.0}, {Index{2}, zero, -0.5}});
@@ -236,7 +240,7 @@ TEST(SerialChain, ArgumentsOfTheWrongSizeOrValueAreRejected) {
       "base", {{"j", JointType::kRevolute, "l", Eigen::Isometry3d::Identity(), Eigen::Vector3d::UnitZ(), -1, 1, 1}});
   auto other = planar.makeData();
   EXPECT_THROW(chain.forwardKinematics(other, fr3ReadyPose()), DimensionMismatch);
-  Eigen::Matrix3Xd points(3, 5);
+  Eigen::Matrix3Xd points(3, 6);
   EXPECT_THROW(chain.controlPointPositions(data, fr3ReadyPose(), points), DimensionMismatch);
   Eigen::MatrixXd J(6, 6);
   EXPECT_THROW(chain.tipJacobian(data, fr3ReadyPose(), J), DimensionMismatch);
@@ -259,15 +263,15 @@ TEST(SerialChainScalars, FloatDoubleAndJetAgree) {
   double worst_float = 0.0, worst_jet = 0.0;
   for (int trial = 0; trial < 100; ++trial) {
     const Eigen::VectorXd q = testing::randomConfiguration(chain, rng);
-    Eigen::Matrix3Xd points(3, 6);
-    Eigen::Matrix3Xf points_f(3, 6);
-    Eigen::Matrix<Jet, 3, Eigen::Dynamic> points_j(3, 6);
+    Eigen::Matrix3Xd points(3, 5);
+    Eigen::Matrix3Xf points_f(3, 5);
+    Eigen::Matrix<Jet, 3, Eigen::Dynamic> points_j(3, 5);
     Eigen::Matrix<Jet, Eigen::Dynamic, 1> q_j(7);
     for (Index i = 0; i < 7; ++i) q_j[i] = Jet(q[i], int(i));
     chain.controlPointPositions(data, q, points);
     chain_f.controlPointPositions(data_f, q.cast<float>(), points_f);
     chain_j.controlPointPositions(data_j, q_j, points_j);
-    for (Index m = 0; m < 6; ++m)
+    for (Index m = 0; m < 5; ++m)
       for (Index r = 0; r < 3; ++r) {
         worst_float = std::max(worst_float, std::abs(double(points_f(r, m)) - points(r, m)));
         worst_jet = std::max(worst_jet, std::abs(points_j(r, m).a - points(r, m)));
@@ -287,13 +291,13 @@ TEST(SerialChain, OneChainServesSeveralThreadsWithOwnData) {
   Rng rng(5);
   std::vector<Eigen::VectorXd> qs;
   for (Index k = 0; k < kConfigurations; ++k) qs.push_back(testing::randomConfiguration(chain, rng));
-  std::vector<Eigen::Matrix3Xd> serial(kConfigurations, Eigen::Matrix3Xd(3, 6));
+  std::vector<Eigen::Matrix3Xd> serial(kConfigurations, Eigen::Matrix3Xd(3, 5));
   auto data = chain.makeData();
   for (Index k = 0; k < kConfigurations; ++k) chain.controlPointPositions(data, qs[std::size_t(k)], serial[std::size_t(k)]);
 
   ThreadPool pool(2);
   std::vector<SerialChain<double>::Data> per_worker(2, chain.makeData());
-  std::vector<Eigen::Matrix3Xd> parallel(kConfigurations, Eigen::Matrix3Xd(3, 6));
+  std::vector<Eigen::Matrix3Xd> parallel(kConfigurations, Eigen::Matrix3Xd(3, 5));
   pool.parallelFor(kConfigurations, [&](Index k, int worker) {
     chain.controlPointPositions(per_worker[std::size_t(worker)], qs[std::size_t(k)], parallel[std::size_t(k)]);
   });

@@ -69,9 +69,9 @@ struct Tiny {
     for (const char* name : {"LineX", "CircleX"}) priors.push_back({name, library.policy(name)});
     dse::PolicyTrainingOptions t = library.options().training;
     t.seed = 3;
-    const auto config = dse::policyTrainingConfig(demos, library.normalizer(), library.schedule(), t);
+    const auto config = dse::policyTrainingConfig(demos, library.normalizer(), library.basis(), library.schedule(), t);
     const dse::PipelinePolicy few_shot = library.cache().getOrTrain<Model>("fewshot", config, [&] {
-      return dse::trainPolicy(demos, library.normalizer(), library.schedule(), t);
+      return dse::trainPolicy(demos, library.normalizer(), library.basis(), library.schedule(), t);
     });
     const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), tinyExperiment());
     return experiment.run(priors, {"SpiralX demos", few_shot}, demos, &reference);
@@ -148,8 +148,18 @@ TEST(FewShotPipeline, RejectsBadInput) {
   t.steps = 5;
   const dse::PipelinePolicy stranger =
       dse::trainPolicy(tiny.demos, dse::Normalizer::fit(dse::Normalizer::Kind::kGaussian, tiny.demos.trajectories(), 7),
-                       library.schedule(), t);
+                       library.basis(), library.schedule(), t);
   EXPECT_THROW(experiment.run({{"p", prior}}, {"f", stranger}, tiny.demos, nullptr), dse::InvalidArgument);
+  // So can a policy in another temporal basis, even with the same normaliser and shapes.
+  const dse::TemporalBasis other = library.basis().withStandardization({});
+  const dse::PipelinePolicy elsewhere = dse::trainPolicy(tiny.demos, library.normalizer(), other, library.schedule(), t);
+  try {
+    const std::vector<dse::AnyScoreModel<float>> members{prior, elsewhere};
+    (void)dse::DynamicComposition<float>(members, Eigen::Vector2d(0.5, 0.5));
+    ADD_FAILURE() << "a member in another basis was composed";
+  } catch (const dse::InvalidArgument& e) {
+    EXPECT_THAT(e.what(), testing::HasSubstr("temporal bases differ"));
+  }
   EXPECT_THROW(dse::mixtureByName("Line+X/+Z"), dse::InvalidArgument);
 }
 

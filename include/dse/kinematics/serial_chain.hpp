@@ -14,7 +14,9 @@
 // Control points. The points whose positions MMD-FK compares (paper Eq. 6) are points fixed on
 // frames. The default is the distinct frame origins in chain order, tip included: an origin that
 // coincides with an earlier one for every configuration (on the FR3 link2 with link1, link6 with
-// link5) is dropped, so no point is counted twice. Weights are 1/M each, or user-given and
+// link5) is dropped, so no point is counted twice, and so is an origin that never moves (on the FR3
+// link1, on joint 1's axis): the FR3 gets link3, link4, link5, link7 and the flange, the pinned
+// workload's 5 points (shared/bench/reference.json). Weights are 1/M each, or user-given and
 // normalised to sum to one (withControlPoints, withControlPointWeights).
 //
 // Scalar is float, double or ceres::Jet<double, N>; the same code runs for all of them, so a Jet
@@ -530,16 +532,26 @@ void SerialChain<Scalar>::setDefaultControlPoints() {
     forwardKinematics(data, q);
     origins.push_back(data.frame_position);
   }
-  std::vector<Index> frames;
-  for (Index f = 0; f < numFrames(); ++f) {
-    bool duplicate = false;
-    for (const Index kept : frames) {
-      double distance = 0.0;
-      for (const auto& o : origins) distance = std::max(distance, (o.col(f) - o.col(kept)).norm());
-      duplicate = duplicate || distance < kCoincident;
+  // An origin that never moves (the FR3's link1 lies on joint 1's axis) only adds a constant to
+  // the FK kernel and zeros to the median heuristic; it is kept only if no origin moves at all.
+  const auto select = [&](bool skip_fixed) {
+    std::vector<Index> frames;
+    for (Index f = 0; f < numFrames(); ++f) {
+      double travel = 0.0;
+      for (const auto& o : origins) travel = std::max(travel, (o.col(f) - origins.front().col(f)).norm());
+      if (skip_fixed && travel < kCoincident) continue;
+      bool duplicate = false;
+      for (const Index kept : frames) {
+        double distance = 0.0;
+        for (const auto& o : origins) distance = std::max(distance, (o.col(f) - o.col(kept)).norm());
+        duplicate = duplicate || distance < kCoincident;
+      }
+      if (!duplicate) frames.push_back(f);
     }
-    if (!duplicate) frames.push_back(f);
-  }
+    return frames;
+  };
+  std::vector<Index> frames = select(true);
+  if (frames.empty()) frames = select(false);
   const auto m = static_cast<Index>(frames.size());
   setControlPoints(std::move(frames), Matrix3X::Zero(3, m), Eigen::VectorXd::Ones(m), "fromJoints");
 }

@@ -5,14 +5,22 @@
 //   vanilla composition   the priors only, weights found by minimising MMD-FK to the demos
 //   fine-tuned policy     the demo policy alone
 //   DSE                   priors + the demo policy, weights found the same way
-// Each is scored by MMD^2_u-FK of `rollouts` samples, conditioned on the reference's initial
-// configurations (cycled), against the reference, and by the MSE [rad^2] to the demonstrations of
-// samples drawn from the demonstrations' own initial configurations. One gamma serves every
-// method and both the search and the scores: the median heuristic on the reference set (on the
-// demos when there is none), stated in the result.
+// Each is scored against a held-out reference set of the skill by the policy-quality gate
+// (dse/pipeline/policy_quality.hpp: MMD^2_u-FK with its permutation p-value, roughness ratio and
+// flange-path error) of `rollouts` samples, and by the MSE [rad^2] to the demonstrations of samples
+// drawn from the demonstrations' own initial configurations.
+//
+// What reaches which step, so that the held-out set never informs a fit:
+//   search gamma   the median heuristic over the distinct pairs of the demos; both searches use it
+//   score gamma    the median heuristic over the distinct pairs of the reference, one for all methods
+//   scoring starts the initial configurations of `fresh`, an independent set of the skill: rollouts
+//                  conditioned on the reference's own starts would correlate the two samples and
+//                  bias MMD^2_u low. `fresh` scored against the reference is the floor, what a
+//                  perfect learner scores. Without `fresh`, the reference's starts (cycled).
 //
 // Sampling is DDPM over every training step (fixed_small) or DDIM over fewer steps, with x0
-// clipped to +-clip in the normalised space: a few-shot policy must not throw samples far out of the data's range. Every
+// clipped to +-clip in the model's space: near T the x0 estimate divides the noise prediction's error
+// by sqrt(alphaBar) ~ 1e-3, and unclipped it throws samples far out of the data's range. Every
 // noise tape is seeded from options.seed, so a result is a deterministic function of its inputs.
 
 #include <chrono>
@@ -36,6 +44,7 @@
 #include "dse/mmd/median_heuristic.hpp"
 #include "dse/mmd/mmd.hpp"
 #include "dse/mmd/rational_quadratic_kernel.hpp"
+#include "dse/pipeline/policy_quality.hpp"
 #include "dse/search/composed_mmd_objective.hpp"
 
 namespace dse {
@@ -47,7 +56,10 @@ struct NamedPolicy {
 
 struct FewShotOptions {
   Index rollouts = 50;               // samples per method and score (the paper's 50)
-  double clip = 1.0;                 // x0 clipping bound in normalised units; 0 turns it off
+  // x0 clipping bound in the model's units (0 turns it off): standardised coefficients for the
+  // pipeline's DCT basis, where +-4 bounds the data and tames the first steps' x0 estimates
+  // (docs/reproduction.md); use 1 for the identity basis' min-max normalised waypoints.
+  double clip = 4.0;
   // 0: DDPM over every training step (fixed_small); n > 0: DDIM (eta = 0) over n trailing steps,
   // T/n times cheaper for the search (Diffusion Policy deploys 8-step DDIM). On the CircleX prior
   // 10 DDIM steps matched 100 DDPM steps in MMD-FK to the training data (0.032 vs 0.052).
@@ -65,13 +77,16 @@ struct MethodResult {
   long evaluations = 0;              // of the objective during the search
   double search_seconds = 0.0;
   double mmd_fk = std::numeric_limits<double>::quiet_NaN();       // against the reference; NaN without one
+  PolicyQuality quality;             // against the reference (score gamma); NaNs without one
   double mse = 0.0;                  // to the demos, from their initial configurations
-  Batch<double> rollouts;            // joint space: rollouts x horizon * dof (from the reference's starts)
+  Batch<double> rollouts;            // joint space: rollouts x horizon * dof (from the scoring starts)
   Batch<double> replays;             // joint space: one per demo, from its initial configuration
 };
 
 struct FewShotResult {
-  double gamma = 0.0;                // of the RQ kernel, 1/m^2
+  double search_gamma = 0.0;         // of the RQ kernel in the searches, 1/m^2 (from the demos)
+  double gamma = 0.0;                // of the scores, 1/m^2 (from the reference; the demos without one)
+  PolicyQuality floor;               // `fresh` against the reference; NaNs without them
   std::vector<MethodResult> methods; // vanilla, fine-tuned, DSE
   double seconds = 0.0;
 };
@@ -102,35 +117,40 @@ class FewShotExperiment {
   [[nodiscard]] const SamplingPlan& plan() const { return plan_; }
   [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
 
-  // The median-heuristic gamma of a set of trajectories.
+  // The median-heuristic gamma over the distinct pairs of a set of trajectories.
   [[nodiscard]] double medianGamma(const TrajectoryDataset& set) const {
     const FkFeatures f = computeFkFeatures(*chain_, set.trajectories(), set.horizon());
-    return medianHeuristicGamma(f, f);
+    return medianHeuristicGamma(f);
   }
 
   // MMD^2_u-FK against `target` of `count` samples of sum_i w_i members_i, conditioned on the
-  // target's initial configurations (cycled), drawn with the noise tape of `seed`; the samples
-  // (joint space) into *samples when given.
+  // initial configurations of `starts` (the target's when null; cycled), drawn with the noise tape
+  // of `seed`; the samples (joint space) into *samples when given.
   double composedMmd(const std::vector<AnyScoreModel<float>>& members, const Eigen::VectorXd& weights,
                      const TrajectoryDataset& target, double gamma, Index count, std::uint64_t seed,
-                     Batch<double>* samples = nullptr) const {
-    Objective f = objective(members, target, gamma, count, seed);
+                     Batch<double>* samples = nullptr, const TrajectoryDataset* starts = nullptr) const {
+    Objective f = objective(members, target, gamma, count, seed, starts ? *starts : target);
     const double value = f.value(weights);
     if (samples) *samples = f.lastSamples();
     return value;
   }
 
-  // The three methods on one skill; `reference` may be null (then mmd_fk stays NaN and gamma
-  // comes from the demos). Needs >= 2 demos.
+  // The three methods on one skill; `reference` may be null (then the scores stay NaN and gamma
+  // is the search gamma), and `fresh` too (see the header comment). Needs >= 2 demos.
   FewShotResult run(const std::vector<NamedPolicy>& priors, const NamedPolicy& few_shot,
-                    const TrajectoryDataset& demos, const TrajectoryDataset* reference) const {
+                    const TrajectoryDataset& demos, const TrajectoryDataset* reference,
+                    const TrajectoryDataset* fresh = nullptr) const {
     const auto start = std::chrono::steady_clock::now();
     if (demos.count() < 2)
       throw InvalidArgument(detail::message("FewShotExperiment::run: ", demos.count(),
                                             " demonstrations; MMD^2_u needs >= 2"));
     if (priors.empty()) throw InvalidArgument("FewShotExperiment::run: no prior policies");
     FewShotResult result;
-    result.gamma = medianGamma(reference ? *reference : demos);
+    result.search_gamma = medianGamma(demos);
+    result.gamma = reference ? medianGamma(*reference) : result.search_gamma;
+    const PolicyQualityOptions scoring{.gamma = result.gamma};
+    if (reference && fresh)
+      result.floor = assessPolicyQuality(*chain_, fresh->trajectories(), reference->trajectories(), nullptr, scoring);
     std::vector<AnyScoreModel<float>> prior_models;
     std::vector<std::string> prior_names;
     for (const auto& p : priors) prior_models.push_back(p.model), prior_names.push_back(p.name);
@@ -150,16 +170,19 @@ class FewShotExperiment {
     std::vector<AnyScoreModel<float>> dse_models = prior_models;
     dse_models.push_back(few_shot.model);
 
-    search(vanilla, prior_models, demos, result.gamma);
-    search(dse, dse_models, demos, result.gamma);
+    search(vanilla, prior_models, demos, result.search_gamma);
+    search(dse, dse_models, demos, result.search_gamma);
 
     const std::vector<AnyScoreModel<float>> tuned_models{few_shot.model};
     const std::vector<AnyScoreModel<float>>* models[] = {&prior_models, &tuned_models, &dse_models};
     for (int m = 0; m < 3; ++m) {
       MethodResult& r = result.methods[static_cast<std::size_t>(m)];
-      if (reference)
-        r.mmd_fk = composedMmd(*models[m], r.weights, *reference, result.gamma, options_.rollouts,
-                               options_.seed + 30, &r.rollouts);
+      if (reference) {
+        composedMmd(*models[m], r.weights, *reference, result.gamma, options_.rollouts, options_.seed + 30,
+                    &r.rollouts, fresh);
+        r.quality = assessPolicyQuality(*chain_, r.rollouts, reference->trajectories(), nullptr, scoring);
+        r.mmd_fk = r.quality.mmd;
+      }
       composedMmd(*models[m], r.weights, demos, result.gamma, demos.count(), options_.seed + 31, &r.replays);
       if (!reference) r.rollouts = r.replays;
       r.mse = (r.replays - demos.trajectories()).squaredNorm() / static_cast<double>(demos.trajectories().size());
@@ -170,7 +193,7 @@ class FewShotExperiment {
 
  private:
   Objective objective(const std::vector<AnyScoreModel<float>>& members, const TrajectoryDataset& target,
-                      double gamma, Index count, std::uint64_t seed) const {
+                      double gamma, Index count, std::uint64_t seed, const TrajectoryDataset& starts) const {
     if (target.dof() != chain_->dof())
       throw DimensionMismatch(detail::message("FewShotExperiment: the target set has ", target.dof(),
                                               " joints, the chain ", chain_->dof()));
@@ -181,8 +204,13 @@ class FewShotExperiment {
     setup.plan = plan_;
     setup.normalizer = normalizer_;
     setup.horizon = target.horizon();
+    for (const auto& m : members)  // the objective checks that every member declares the same one
+      if (const TemporalBasis* basis = m.declaredBasis()) {
+        setup.basis = *basis;
+        break;
+      }
     Batch<double> obs(count, chain_->dof());
-    for (Index i = 0; i < count; ++i) obs.row(i) = target.trajectories().row(i % target.count()).leftCols(chain_->dof());
+    for (Index i = 0; i < count; ++i) obs.row(i) = starts.trajectories().row(i % starts.count()).leftCols(chain_->dof());
     normalizer_.normalize<double>(obs);
     setup.observations = obs.cast<float>();
     setup.seed = seed;
@@ -191,7 +219,7 @@ class FewShotExperiment {
 
   void search(MethodResult& r, const std::vector<AnyScoreModel<float>>& members, const TrajectoryDataset& demos,
               double gamma) const {
-    Objective f = objective(members, demos, gamma, options_.rollouts, options_.seed + 20);
+    Objective f = objective(members, demos, gamma, options_.rollouts, options_.seed + 20, demos);
     const WeightSearchResult found = searchWeights(f, options_.search);
     r.weights = found.weights;
     r.search_cost = found.cost;

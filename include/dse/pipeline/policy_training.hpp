@@ -16,6 +16,7 @@
 #include <string_view>
 
 #include "dse/data/normalizer.hpp"
+#include "dse/data/temporal_basis.hpp"
 #include "dse/data/trajectory_dataset.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/error.hpp"
@@ -38,6 +39,10 @@ namespace dse {
 // bottleneck. The EMA of the parameters (decay 0.999, as Diffusion Policy) lowers the prior's
 // MMD-FK to its own data from 0.029 to 0.019 at no cost.
 struct PolicyTrainingOptions {
+  // The temporal basis of the actions (dse/data/temporal_basis.hpp) and its coefficients per joint
+  // (ignored for the identity, whose K is the horizon).
+  TemporalBasis::Kind basis = TemporalBasis::Kind::kDct;
+  Index coefficients = 12;
   Index width = 512, depth = 2, time_embedding = 64;
   int steps = 3000;
   Index batch_size = 256;
@@ -51,6 +56,18 @@ struct PolicyTrainingOptions {
 
 using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
 
+// The basis `o` asks for over `horizon` waypoints, its coefficients standardised (Gaussian) on
+// `trajectories` (joint space, normalised here by `normalizer`); the identity is left as it is, in the
+// normaliser's units. Every policy of one composition must get the same basis: fit it once, on all
+// prior data, as the normaliser. InvalidArgument as TemporalBasis::make.
+[[nodiscard]] inline TemporalBasis fitTrainingBasis(const PolicyTrainingOptions& o, const Normalizer& normalizer,
+                                                    const Batch<double>& trajectories, Index horizon) {
+  if (o.basis == TemporalBasis::Kind::kIdentity) return TemporalBasis::identity(horizon);
+  Batch<double> normalized = trajectories;
+  normalizer.normalize<double>(normalized);
+  return TemporalBasis::make(o.basis, horizon, o.coefficients).standardizedOn(Normalizer::Kind::kGaussian, normalized);
+}
+
 // CRC-32 of the trajectories' bytes and their shape: any change of the data changes the key.
 [[nodiscard]] inline std::string dataFingerprint(const TrajectoryDataset& data) {
   const Batch<double>& x = data.trajectories();
@@ -60,11 +77,16 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
 }
 
 [[nodiscard]] inline ConfigText policyTrainingConfig(const TrajectoryDataset& data, const Normalizer& normalizer,
-                                                     const BetaSchedule& schedule,
+                                                     const TemporalBasis& basis, const BetaSchedule& schedule,
                                                      const PolicyTrainingOptions& o) {
   ConfigText c;
   c.add("dse_version", kVersionString)
       .add("model", "mlp float32")
+      .add("basis", TemporalBasis::kindName(basis.kind()))
+      .add("coefficients", basis.numCoefficients())
+      .add("basis.standardisation.kind", static_cast<int>(basis.standardization().kind()))
+      .add("basis.standardisation.shift", basis.standardization().shift())
+      .add("basis.standardisation.scale", basis.standardization().scale())
       .add("width", o.width)
       .add("depth", o.depth)
       .add("time_embedding", o.time_embedding)
@@ -92,8 +114,8 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
 // to `progress` when given. InvalidArgument for bad options or an empty dataset; DimensionMismatch
 // if the normaliser is not per joint of the data.
 [[nodiscard]] inline PipelinePolicy trainPolicy(const TrajectoryDataset& data, const Normalizer& normalizer,
-                                                const BetaSchedule& schedule, const PolicyTrainingOptions& o,
-                                                std::ostream* progress = nullptr) {
+                                                const TemporalBasis& basis, const BetaSchedule& schedule,
+                                                const PolicyTrainingOptions& o, std::ostream* progress = nullptr) {
   if (o.steps < 1 || o.batch_size < 1 || !(o.warmup_fraction >= 0.0 && o.warmup_fraction <= 1.0))
     throw InvalidArgument(detail::message("trainPolicy: steps = ", o.steps, ", batch_size = ", o.batch_size,
                                           ", warmup_fraction = ", o.warmup_fraction,
@@ -102,11 +124,12 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
   if (normalizer.dim() != data.dof())
     throw DimensionMismatch(detail::message("trainPolicy: the normaliser has dimension ", normalizer.dim(),
                                             ", the data ", data.dof(), " joints"));
-  Batch<double> x = data.trajectories();
-  normalizer.normalize<double>(x);
-  const Batch<double> obs = x.leftCols(data.dof());
+  Batch<double> normalized = data.trajectories();
+  normalizer.normalize<double>(normalized);
+  const Batch<double> obs = normalized.leftCols(data.dof());
+  const Batch<double> x = basis.encode<double>(normalized);
   MlpArchitecture arch;
-  arch.action_dim = data.horizon() * data.dof();
+  arch.action_dim = x.cols();
   arch.observation_dim = data.dof();
   arch.width = o.width;
   arch.depth = o.depth;
@@ -129,7 +152,7 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
   DdpmTrainer<MlpDenoiser<float>> trainer(model, schedule, x, obs, t);
   trainer.train();
   if (trainer.hasEma()) model.setParameters(trainer.emaParameters());
-  return {std::move(model), schedule, normalizer, data.horizon(), data.dof()};
+  return {std::move(model), schedule, normalizer, data.horizon(), data.dof(), basis};
 }
 
 }  // namespace dse

@@ -5,7 +5,7 @@
 //
 // Construction generates every prior's dataset (cheap: ~0.15 s per 200 trajectories) and fits
 // the one min-max normaliser every policy of the pipeline shares, few-shot policies included, over
-// all of them; the normaliser therefore depends only on the library's options, never on which
+// all of them, and the temporal basis' coefficient standardisation likewise; both therefore depend only on the library's options, never on which
 // priors or which novel skill an experiment uses, and a cached prior serves every experiment.
 // Dataset i is generated with seed options.seed * 1000 + i; the policy of prior i trains with seed
 // options.seed * 1000 + 500 + i.
@@ -64,9 +64,12 @@ class PriorLibrary {
       data_.push_back(std::move(data));
     }
     normalizer_ = Normalizer::fit(Normalizer::Kind::kMinMax, all, chain.dof());
+    basis_ = fitTrainingBasis(options_.training, normalizer_, all, options_.demonstrations.horizon);
   }
 
   [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
+  // The temporal basis every policy shares, standardised on all priors' data (fitTrainingBasis).
+  [[nodiscard]] const TemporalBasis& basis() const { return basis_; }
   [[nodiscard]] const BetaSchedule& schedule() const { return schedule_; }
   [[nodiscard]] const PriorLibraryOptions& options() const { return options_; }
   [[nodiscard]] ModelCache& cache() { return cache_; }
@@ -80,12 +83,12 @@ class PriorLibrary {
     if (auto it = policies_.find(i); it != policies_.end()) return it->second;
     PolicyTrainingOptions training = options_.training;
     training.seed = options_.seed * 1000 + 500 + i;
-    const ConfigText config = policyTrainingConfig(data_[i], normalizer_, schedule_, training);
+    const ConfigText config = policyTrainingConfig(data_[i], normalizer_, basis_, schedule_, training);
     PipelinePolicy policy = cache_.getOrTrain<MlpDenoiser<float>>(name, config, [&] {
       if (options_.log)
         *options_.log << "training prior " << name << " on " << data_[i].count() << " trajectories, "
                       << training.steps << " steps\n";
-      return trainPolicy(data_[i], normalizer_, schedule_, training, options_.log);
+      return trainPolicy(data_[i], normalizer_, basis_, schedule_, training, options_.log);
     });
     return policies_.emplace(i, std::move(policy)).first->second;
   }
@@ -107,6 +110,7 @@ class PriorLibrary {
   ModelCache cache_;
   std::vector<TrajectoryDataset> data_;
   Normalizer normalizer_;
+  TemporalBasis basis_;
   std::map<std::size_t, PipelinePolicy> policies_;
 };
 
