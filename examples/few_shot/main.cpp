@@ -137,7 +137,7 @@ int main(int argc, char** argv) try {
   std::string skill = "SpiralX";
   std::vector<dse::Index> demo_counts{5};
   int seeds = 1;
-  bool full = false, composition = false, priors_only = false;
+  bool full = false, composition = false, priors_only = false, cross_fit = false;
   int prior_steps = 3000, few_shot_steps = 1000;
   std::string basis = "dct";
   dse::PolicyTrainingOptions training_defaults;
@@ -151,6 +151,9 @@ int main(int argc, char** argv) try {
   app.add_option("--prior-steps", prior_steps, "training steps per prior")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--few-shot-steps", few_shot_steps, "training steps of a few-shot policy")
       ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--cross-fit", cross_fit,
+               "cross-fit DSE's search: two few-shot policies, each trained on half the demos, scored on the other "
+               "half (default: the paper's search, on the demos the few-shot policy was trained on)");
   app.add_flag("--priors", priors_only, "only the policy-quality gate of every prior (priors.md, priors.png)");
   app.add_option("--basis", basis, "temporal basis of the actions: identity, dct, bspline")
       ->capture_default_str()->check(CLI::IsMember({"identity", "dct", "bspline"}));
@@ -271,10 +274,32 @@ int main(int argc, char** argv) try {
           std::cout << "training the few-shot policy on " << count << " demos, " << training.steps << " steps\n";
           return dse::trainPolicy(demos, library.normalizer(), library.basis(), library.schedule(), training, &std::cout);
         });
+        // Cross-fitting: fold f holds out one half of the demos and trains on the other.
+        std::vector<dse::CrossFitFold> folds;
+        if (cross_fit && count >= 4) {
+          const dse::Index half = count / 2;
+          for (int f = 0; f < 2; ++f) {
+            std::vector<dse::Index> held, kept;
+            for (dse::Index i = 0; i < count; ++i) ((i < half) == (f == 0) ? held : kept).push_back(i);
+            const dse::TrajectoryDataset fold_demos = demos.select(kept);
+            dse::PolicyTrainingOptions fold_training = training;
+            fold_training.seed = training.seed + 1 + static_cast<std::uint64_t>(f);
+            const auto fold_config = dse::policyTrainingConfig(fold_demos, library.normalizer(), library.basis(),
+                                                               library.schedule(), fold_training);
+            const dse::PipelinePolicy fold_policy = library.cache().getOrTrain<dse::MlpDenoiser<float>>(
+                dse::detail::message(label, "-fold", f), fold_config, [&] {
+                  std::cout << "training the fold-" << f << " policy on " << fold_demos.count() << " demos\n";
+                  return dse::trainPolicy(fold_demos, library.normalizer(), library.basis(), library.schedule(),
+                                          fold_training);
+                });
+            folds.push_back({fold_policy, demos.select(held)});
+          }
+        }
         options.seed = 10 * seed;
         options.search.seed = seed;
         const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
-        const dse::FewShotResult r = experiment.run(priors, {s.name + " demos", policy}, demos, &reference, &fresh);
+        const dse::FewShotResult r =
+            experiment.run(priors, {s.name + " demos", policy}, demos, &reference, &fresh, folds);
         floor_mmd.push_back(r.floor.mmd);
         std::cout << "  floor (50 fresh trajectories of the skill): MMD-FK " << r.floor.mmd << ", p = " << r.floor.p_value
                   << "\n";

@@ -122,6 +122,38 @@ TEST(FewShotPipeline, RunsEndToEndAndARerunReusesTheCache) {
   }
 }
 
+// The cross-fitted DSE search: its weights serve the full few-shot policy, and a fresh set gives
+// the floor and the scoring starts.
+TEST(FewShotPipeline, CrossFittedSearchAndFloor) {
+  Tiny tiny;
+  dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary({}));
+  std::vector<dse::NamedPolicy> priors;
+  for (const char* name : {"LineX", "CircleX"}) priors.push_back({name, library.policy(name)});
+  dse::PolicyTrainingOptions t = library.options().training;
+  const auto train = [&](const dse::TrajectoryDataset& d) {
+    return dse::trainPolicy(d, library.normalizer(), library.basis(), library.schedule(), t);
+  };
+  const std::vector<dse::Index> first{0, 1}, last{2, 3};
+  const std::vector<dse::CrossFitFold> folds{{train(tiny.demos.select(last)), tiny.demos.select(first)},
+                                             {train(tiny.demos.select(first)), tiny.demos.select(last)}};
+  const dse::TrajectoryDataset fresh = skillData(tiny.chain, "SpiralX", 10, 23);
+  const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), tinyExperiment());
+  const dse::FewShotResult r =
+      experiment.run(priors, {"SpiralX demos", train(tiny.demos)}, tiny.demos, &tiny.reference, &fresh, folds);
+  expectOnSimplex(r.methods[2].weights);
+  ASSERT_EQ(r.methods[2].weights.size(), 3);
+  EXPECT_GT(r.methods[2].evaluations, 0);
+  EXPECT_TRUE(std::isfinite(r.floor.mmd));
+  EXPECT_GT(r.floor.p_value, 0.0);
+  EXPECT_LE(r.floor.p_value, 1.0);
+  EXPECT_GT(r.search_gamma, 0.0);
+  EXPECT_NE(r.search_gamma, r.gamma);  // the demos' median, not the reference's
+  for (const auto& m : r.methods) {
+    EXPECT_TRUE(std::isfinite(m.quality.p_value)) << m.name;
+    EXPECT_EQ(m.quality.mmd, m.mmd_fk) << m.name;
+  }
+}
+
 TEST(FewShotPipeline, RejectsBadInput) {
   Tiny tiny;
   dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary({}));

@@ -12,6 +12,11 @@
 //
 // What reaches which step, so that the held-out set never informs a fit:
 //   search gamma   the median heuristic over the distinct pairs of the demos; both searches use it
+//   DSE's search   with `folds`, cross-fitted: the mean over the folds of MMD-FK between the priors
+//                  composed with the fold's few-shot policy and the demos that policy did not see
+//                  (dse/search/mean_objective.hpp); the weights then serve the policy trained on all
+//                  demos. Without folds, MMD-FK to the demos the few-shot member was trained on,
+//                  as the paper: a member that reproduces its training demos wins that objective.
 //   score gamma    the median heuristic over the distinct pairs of the reference, one for all methods
 //   scoring starts the initial configurations of `fresh`, an independent set of the skill: rollouts
 //                  conditioned on the reference's own starts would correlate the two samples and
@@ -46,12 +51,19 @@
 #include "dse/mmd/rational_quadratic_kernel.hpp"
 #include "dse/pipeline/policy_quality.hpp"
 #include "dse/search/composed_mmd_objective.hpp"
+#include "dse/search/mean_objective.hpp"
 
 namespace dse {
 
 struct NamedPolicy {
   std::string name;
   AnyScoreModel<float> model;
+};
+
+// One fold of DSE's cross-fitted search: a few-shot policy trained on the demos less `held_out`.
+struct CrossFitFold {
+  AnyScoreModel<float> few_shot;
+  TrajectoryDataset held_out;  // >= 2 demos
 };
 
 struct FewShotOptions {
@@ -139,7 +151,7 @@ class FewShotExperiment {
   // is the search gamma), and `fresh` too (see the header comment). Needs >= 2 demos.
   FewShotResult run(const std::vector<NamedPolicy>& priors, const NamedPolicy& few_shot,
                     const TrajectoryDataset& demos, const TrajectoryDataset* reference,
-                    const TrajectoryDataset* fresh = nullptr) const {
+                    const TrajectoryDataset* fresh = nullptr, const std::vector<CrossFitFold>& folds = {}) const {
     const auto start = std::chrono::steady_clock::now();
     if (demos.count() < 2)
       throw InvalidArgument(detail::message("FewShotExperiment::run: ", demos.count(),
@@ -170,8 +182,24 @@ class FewShotExperiment {
     std::vector<AnyScoreModel<float>> dse_models = prior_models;
     dse_models.push_back(few_shot.model);
 
-    search(vanilla, prior_models, demos, result.search_gamma);
-    search(dse, dse_models, demos, result.search_gamma);
+    {
+      Objective f = objective(prior_models, demos, result.search_gamma, options_.rollouts, options_.seed + 20, demos);
+      search(vanilla, f);
+    }
+    if (folds.empty()) {
+      Objective f = objective(dse_models, demos, result.search_gamma, options_.rollouts, options_.seed + 20, demos);
+      search(dse, f);
+    } else {
+      std::vector<Objective> parts;
+      for (std::size_t k = 0; k < folds.size(); ++k) {
+        std::vector<AnyScoreModel<float>> members = prior_models;
+        members.push_back(folds[k].few_shot);
+        parts.push_back(objective(members, folds[k].held_out, result.search_gamma, options_.rollouts,
+                                  options_.seed + 20 + k, folds[k].held_out));
+      }
+      MeanObjective<Objective> f(std::move(parts));
+      search(dse, f);
+    }
 
     const std::vector<AnyScoreModel<float>> tuned_models{few_shot.model};
     const std::vector<AnyScoreModel<float>>* models[] = {&prior_models, &tuned_models, &dse_models};
@@ -217,9 +245,8 @@ class FewShotExperiment {
     return Objective(std::move(setup), *chain_, MmdFkObjective<Kernel>(kernel, target_features.positions));
   }
 
-  void search(MethodResult& r, const std::vector<AnyScoreModel<float>>& members, const TrajectoryDataset& demos,
-              double gamma) const {
-    Objective f = objective(members, demos, gamma, options_.rollouts, options_.seed + 20, demos);
+  template <WeightObjective O>
+  void search(MethodResult& r, O& f) const {
     const WeightSearchResult found = searchWeights(f, options_.search);
     r.weights = found.weights;
     r.search_cost = found.cost;
