@@ -42,6 +42,7 @@
 #include "dse/io/npz.hpp"
 
 #include "dse/io/policy_file.hpp"
+#include "dse/models/conv_unet_denoiser.hpp"
 #include "dse/models/diffusion_policy.hpp"
 #include "dse/models/dit_denoiser.hpp"
 #include "dse/models/mlp_denoiser.hpp"

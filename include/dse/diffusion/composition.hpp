@@ -150,23 +150,11 @@ class Composition {
   // The members' common normaliser, nullptr if none declares one. Looked up, not stored: members
   // are held by value, so a pointer would dangle in a copy.
   [[nodiscard]] const Normalizer* declaredNormalizer() const {
-    return std::apply(
-        [](const auto&... m) {
-          const Normalizer* found = nullptr;
-          ((found = found ? found : dse::declaredNormalizer(m)), ...);
-          return found;
-        },
-        members_);
+    return firstDeclared([](const auto& m) { return dse::declaredNormalizer(m); });
   }
   // Likewise the members' common temporal basis.
   [[nodiscard]] const TemporalBasis* declaredBasis() const {
-    return std::apply(
-        [](const auto&... m) {
-          const TemporalBasis* found = nullptr;
-          ((found = found ? found : dse::declaredBasis(m)), ...);
-          return found;
-        },
-        members_);
+    return firstDeclared([](const auto& m) { return dse::declaredBasis(m); });
   }
   [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
   [[nodiscard]] const std::tuple<Ms...>& members() const { return members_; }
@@ -232,6 +220,18 @@ class Composition {
       (void)((static_cast<Index>(I) == i ? (f(std::get<I>(members_), std::get<I>(ws.members)), true) : false) ||
              ...);
     }(std::index_sequence_for<Ms...>{});
+  }
+
+  // The first non-null get(member), in member order.
+  template <class Get>
+  auto firstDeclared(Get get) const {
+    return std::apply(
+        [&](const auto&... m) {
+          decltype(get(std::get<0>(members_))) found = nullptr;
+          ((found = found ? found : get(m)), ...);
+          return found;
+        },
+        members_);
   }
 
   std::tuple<Ms...> members_;
