@@ -188,15 +188,20 @@ int main(int argc, char** argv) try {
   dse::saveComposedPolicy(compose(r.methods[0], false), out / "vanilla.composed");
   dse::saveComposedPolicy(compose(r.methods[2], true), out / "dse.composed");
   std::string weights = "method,member,weight\n";
-  std::string report = dse::detail::message("| method | MMD-FK vs reference | MSE to the demos [rad^2] |\n|---|---|---|\n");
+  std::string report = dse::detail::message(
+      "| method | MMD-FK vs reference | p-value | roughness ratio | path error [mm] | MSE to the demos [rad^2] |\n"
+      "|---|---|---|---|---|---|\n");
   const char* files[] = {"rollouts-vanilla.npy", "rollouts-fine-tuned.npy", "rollouts-dse.npy"};
   for (int m = 0; m < 3; ++m) {
     const dse::MethodResult& method = r.methods[static_cast<std::size_t>(m)];
     for (dse::Index i = 0; i < method.weights.size(); ++i)
       weights += dse::detail::message(method.name, ",", method.members[static_cast<std::size_t>(i)], ",",
                                       method.weights[i], "\n");
+    const dse::PolicyQuality& q = method.quality;
     report += dse::detail::message("| ", method.name, " | ", reference ? fixed(method.mmd_fk, 4) : "—", " | ",
-                                   fixed(method.mse, 5), " |\n");
+                                   reference ? fixed(q.p_value, 3) : "—", " | ",
+                                   reference ? fixed(q.roughness_ratio, 2) : "—", " | ",
+                                   reference ? fixed(1e3 * q.path_error, 1) : "—", " | ", fixed(method.mse, 5), " |\n");
     writeRollouts(method.rollouts, horizon, out / files[m]);
   }
   report += dse::detail::message("\nMMD^2_u-FK, RQ kernel gamma = ", fixed(r.gamma, 1), " 1/m^2 (median heuristic on the ",

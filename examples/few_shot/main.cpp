@@ -154,11 +154,18 @@ int main(int argc, char** argv) try {
   app.add_flag("--cross-fit", cross_fit,
                "cross-fit DSE's search: two few-shot policies, each trained on half the demos, scored on the other "
                "half (default: the paper's search, on the demos the few-shot policy was trained on)");
+  std::filesystem::path export_dir;
+  app.add_option("--export", export_dir,
+                 "write --skill's demos (the largest --demos count, seed 1) and its 50-trajectory reference as .npy "
+                 "into this directory, for dse-fewshot, and exit");
   app.add_flag("--priors", priors_only, "only the policy-quality gate of every prior (priors.md, priors.png)");
   app.add_option("--basis", basis, "temporal basis of the actions: identity, dct, bspline")
       ->capture_default_str()->check(CLI::IsMember({"identity", "dct", "bspline"}));
   app.add_option("--coefficients", training_defaults.coefficients, "basis coefficients per joint")
       ->capture_default_str()->check(CLI::Range(1, 1 << 16));
+  app.add_option("--coefficient-floor", training_defaults.coefficient_floor,
+                 "floor under each basis coefficient's standardisation scale (0: none)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--width", training_defaults.width, "MLP width")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--depth", training_defaults.depth, "MLP hidden layers")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
@@ -188,6 +195,20 @@ int main(int argc, char** argv) try {
       (void)dse::skillByName(skill);  // InvalidArgument naming the known skills
       skills.push_back({skill, dse::PriorLibrary::baseNames(), demo_counts, false});
     }
+  }
+
+  if (!export_dir.empty()) {
+    const NovelSkill& s = skills.front();
+    const dse::Index most = *std::max_element(s.demo_counts.begin(), s.demo_counts.end());
+    std::filesystem::create_directories(export_dir);
+    dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), most, demoOptions(s.noisy, 100))
+        .save(export_dir / "demos.npy");
+    dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), 50,
+                                demoOptions(s.noisy, kReferenceSeed))
+        .save(export_dir / "reference.npy");
+    std::cout << "wrote " << most << " demos and 50 reference trajectories of " << s.name << " to "
+              << export_dir.string() << "\n";
+    return 0;
   }
 
   dse::PriorLibraryOptions library_options;

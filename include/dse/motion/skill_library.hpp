@@ -111,10 +111,18 @@ inline Skill springSkill() {
   return makeSkill("Spring", Line::along(Axis::kX) + Circle{Axis::kX, 0.03, 3.0});
 }
 
+// Two skills that are not in the paper, made from the same primitives, for checking the pipeline on
+// movements nobody tuned it on: a helix rising along Z, and a line along Y with a fast small loop.
+inline Skill helixZSkill() { return makeSkill("HelixZ", Line::along(Axis::kZ) + Circle{Axis::kZ}); }
+inline Skill loopLineYSkill() {
+  return makeSkill("LoopLineY", Line::along(Axis::kY) + Circle{Axis::kY, 0.025, 2.0});
+}
+
 // Every named skill, base and novel, by name ("LineX", "SpiralX", ...); InvalidArgument otherwise.
 inline Skill skillByName(const std::string& name) {
   std::vector<Skill> all = baseSkills();
-  for (auto make : {spiralXSkill, stepSkill, oscXLineXZSkill, sMotionSkill, springSkill}) all.push_back(make());
+  for (auto make : {spiralXSkill, stepSkill, oscXLineXZSkill, sMotionSkill, springSkill, helixZSkill, loopLineYSkill})
+    all.push_back(make());
   std::string known;
   for (auto& skill : all) {
     if (skill.name == name) return skill;

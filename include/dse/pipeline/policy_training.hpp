@@ -43,6 +43,12 @@ struct PolicyTrainingOptions {
   // (ignored for the identity, whose K is the horizon).
   TemporalBasis::Kind basis = TemporalBasis::Kind::kDct;
   Index coefficients = 12;
+  // A floor under each coefficient's standardisation scale (normalised units; 0: none). The priors'
+  // high-frequency coefficients spread ~0.007, so a novel skill with more cycles than any prior lies
+  // far out in those units, where x0-clipping and a unit-variance diffusion cannot follow it
+  // (measured on LoopLineY, 15 demos: the fine-tuned policy's MMD-FK 0.30 without the floor, 0.037
+  // with 0.05; the priors' gate is unchanged, docs/reproduction.md).
+  double coefficient_floor = 0.05;
   Index width = 512, depth = 2, time_embedding = 64;
   int steps = 3000;
   Index batch_size = 256;
@@ -65,7 +71,11 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
   if (o.basis == TemporalBasis::Kind::kIdentity) return TemporalBasis::identity(horizon);
   Batch<double> normalized = trajectories;
   normalizer.normalize<double>(normalized);
-  return TemporalBasis::make(o.basis, horizon, o.coefficients).standardizedOn(Normalizer::Kind::kGaussian, normalized);
+  const TemporalBasis fitted =
+      TemporalBasis::make(o.basis, horizon, o.coefficients).standardizedOn(Normalizer::Kind::kGaussian, normalized);
+  if (!(o.coefficient_floor > 0.0)) return fitted;
+  const Normalizer& n = fitted.standardization();
+  return fitted.withStandardization(Normalizer(n.kind(), n.shift(), n.scale().cwiseMax(o.coefficient_floor)));
 }
 
 // CRC-32 of the trajectories' bytes and their shape: any change of the data changes the key.
