@@ -53,7 +53,7 @@ class TemporalBasis {
  public:
   enum class Kind : int { kIdentity = 0, kDct = 1, kBSpline = 2 };
 
-  // The empty basis (horizon 0): a placeholder that a policy replaces by the identity.
+  // The empty basis (horizon 0): "none given"; a policy takes the identity of its horizon instead.
   TemporalBasis() = default;
 
   // InvalidArgument unless horizon >= 1 and K is in [1, horizon] (identity: K = horizon; B-spline:
