@@ -12,6 +12,7 @@
 #include "dse/thread_pool.hpp"
 #include "models/gradient_check.hpp"
 #include "models/trainable_model_contract.hpp"
+#include "models/naive_reference.hpp"
 
 namespace {
 
@@ -236,13 +237,7 @@ TEST(DitDenoiser, PredictNoiseEqualsTheNaiveReferenceInDouble) {
     DitDenoiser<double>::Workspace ws;
     NaiveDit naive(arch, model.parameters());
     for (const int t : {0, 13, 99}) {
-      model.predictNoise(a, t, o, eps, ws);
-      double worst = 0.0;
-      for (Index i = 0; i < rows; i += 7) {
-        const std::vector<double> ref = naive(a.row(i).data(), t, o.row(i).data());
-        for (Index j = 0; j < arch.actionDim(); ++j)
-          worst = std::max(worst, std::abs(eps(i, j) - ref[static_cast<std::size_t>(j)]));
-      }
+      const double worst = dse::test::worstAgainstNaive(model, naive, a, t, o, eps, ws, 7);
       EXPECT_LT(worst, 1e-12) << arch << " t = " << t;
       EXPECT_GT(maxAbs(eps), 0.1);  // the comparison is not between zeros
     }
