@@ -11,10 +11,14 @@
 // Nested calls from inside a task run inline (no oversubscription, no deadlock).
 //
 // The default pool has DSE_NUM_THREADS threads if that environment variable is a positive integer,
-// otherwise std::thread::hardware_concurrency().
+// otherwise std::thread::hardware_concurrency(). Library code runs on currentThreadPool(): the pool
+// of the innermost ThreadPoolScope on this thread, else the default. Every entry point that accepts
+// a pool (SamplerOptions::pool, ComposedMmdObjective::setPool, DdpmTrainerOptions::pool, ...) opens
+// a scope, so the pool reaches everything the call does (models, FK, MMD), not only its own loop.
 
 #include <atomic>
 #include <condition_variable>
+#include <cstdint>
 #include <cstdlib>
 #include <exception>
 #include <functional>
@@ -50,6 +54,9 @@ class ThreadPool {
   }
 
   [[nodiscard]] int numThreads() const { return static_cast<int>(workers_.size()) + 1; }
+  // parallelFor calls handed to the workers so far (inline runs are not counted): lets a test
+  // prove which pool a computation ran on.
+  [[nodiscard]] std::uint64_t numDispatches() const { return dispatches_.load(std::memory_order_relaxed); }
 
   template <class Task>
   void parallelFor(Index n, Task&& task) {
@@ -59,6 +66,7 @@ class ThreadPool {
       return;
     }
     std::lock_guard run_lock(run_mutex_);  // one parallelFor at a time per pool
+    dispatches_.fetch_add(1, std::memory_order_relaxed);
     std::function<void(Index, int)> body = std::ref(task);
     {
       std::lock_guard lock(mutex_);
@@ -132,6 +140,7 @@ class ThreadPool {
   std::uint64_t generation_ = 0;
   bool stopping_ = false;
   std::exception_ptr error_;
+  std::atomic<std::uint64_t> dispatches_{0};
 };
 
 namespace detail {
@@ -152,6 +161,34 @@ inline std::unique_ptr<ThreadPool>& defaultPoolSlot() {
 
 // The process-wide pool used by dse when no pool is passed explicitly.
 inline ThreadPool& defaultThreadPool() { return *detail::defaultPoolSlot(); }
+
+namespace detail {
+inline ThreadPool*& scopedPoolSlot() {
+  thread_local ThreadPool* pool = nullptr;
+  return pool;
+}
+}  // namespace detail
+
+// The pool dse computations started on this thread run on.
+inline ThreadPool& currentThreadPool() {
+  ThreadPool* scoped = detail::scopedPoolSlot();
+  return scoped ? *scoped : defaultThreadPool();
+}
+
+// Makes `pool` the current pool of this thread until the scope ends (nullptr: keeps the current
+// one). Scopes nest; the pool must outlive the scope.
+class ThreadPoolScope {
+ public:
+  explicit ThreadPoolScope(ThreadPool* pool) : previous_(detail::scopedPoolSlot()) {
+    if (pool) detail::scopedPoolSlot() = pool;
+  }
+  ThreadPoolScope(const ThreadPoolScope&) = delete;
+  ThreadPoolScope& operator=(const ThreadPoolScope&) = delete;
+  ~ThreadPoolScope() { detail::scopedPoolSlot() = previous_; }
+
+ private:
+  ThreadPool* previous_;
+};
 
 // Replaces the default pool with one of `num_threads` threads. Not thread-safe: call it while no
 // dse computation is running (at start-up, or between runs in a test).

@@ -16,6 +16,7 @@
 #include "dse/rng.hpp"
 #include "dse/thread_pool.hpp"
 #include "planar_arm.hpp"
+#include "pool_runs.hpp"
 
 namespace {
 
@@ -27,11 +28,6 @@ using Jet = ceres::Jet<double, 1>;
 static_assert(dse::Kernel<dse::RationalQuadraticKernel<float>>);
 static_assert(dse::Kernel<dse::RationalQuadraticKernel<Jet>>);
 static_assert(dse::Kernel<dse::GaussianKernel<Jet>>);
-
-// Restores the default pool's size when a test that changes it ends.
-struct ThreadCountGuard {
-  ~ThreadCountGuard() { dse::setNumThreads(dse::detail::defaultThreadCount()); }
-};
 
 TEST(RationalQuadraticKernel, ValuesAtKnownDistances) {
   const dse::RationalQuadraticKernel<> k(8.0);
@@ -151,20 +147,22 @@ TEST(FkFeatures, FloatChainGivesDoubleFeatures) {
 }
 
 TEST(FkFeatures, ThreadCountDoesNotChangeTheBits) {
-  ThreadCountGuard guard;
   dse::Rng rng(11);
   const Batch<double> q = dse::testing::armTrajectories(rng, 37, 16, -0.2);
   const PlanarArm<double> arm;
-  dse::setNumThreads(1);
-  const dse::FkFeatures one = dse::computeFkFeatures(arm, q, 16);
+  const dse::FkFeatures one = dse::test::onPool(1, [&] { return dse::computeFkFeatures(arm, q, 16); });
   for (const int threads : {2, 3}) {
-    dse::setNumThreads(threads);
-    dse::FkFeatureWorkspace<PlanarArm<double>> workspace(arm);
-    dse::FkFeatures many;
-    for (int repeat = 0; repeat < 2; ++repeat) {  // the second pass reuses workspace and output
-      dse::computeFkFeatures(arm, q, 16, many, workspace);
-      EXPECT_TRUE(many.positions == one.positions) << threads << " threads";
-    }
+    bool dispatched = false;
+    dse::test::onPool(threads, [&] {
+      dse::FkFeatureWorkspace<PlanarArm<double>> workspace(arm);
+      dse::FkFeatures many;
+      for (int repeat = 0; repeat < 2; ++repeat) {  // the second pass reuses workspace and output
+        dse::computeFkFeatures(arm, q, 16, many, workspace);
+        EXPECT_TRUE(many.positions == one.positions) << threads << " threads";
+      }
+      return 0;
+    }, &dispatched);
+    EXPECT_TRUE(dispatched) << threads << " threads: the pool ran nothing";
   }
 }
 

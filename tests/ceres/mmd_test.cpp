@@ -17,6 +17,7 @@
 #include "dse/rng.hpp"
 #include "dse/thread_pool.hpp"
 #include "planar_arm.hpp"
+#include "pool_runs.hpp"
 
 namespace {
 
@@ -25,10 +26,6 @@ using dse::Index;
 using dse::testing::armTrajectories;
 using dse::testing::PlanarArm;
 using Rq = dse::RationalQuadraticKernel<>;
-
-struct ThreadCountGuard {
-  ~ThreadCountGuard() { dse::setNumThreads(dse::detail::defaultThreadCount()); }
-};
 
 // MMD-FK written out from its definition, independently of the library's feature layout and
 // Gram algebra: forward kinematics straight from the chain for every pair, the RQ kernel per
@@ -178,23 +175,25 @@ Batch<double> randomFeatures(dse::Rng& rng, Index count, double shift) {
 }
 
 TEST(MmdFkObjective, BitIdenticalForAnyThreadCountAndWorkspace) {
-  ThreadCountGuard guard;
   dse::Rng rng(17);
   const Batch<double> x = randomFeatures(rng, 50, 0.0), y = randomFeatures(rng, 15, 0.01);
   const dse::MmdFkObjective objective(dse::FkKernel(Rq(500.0), Eigen::VectorXd::Ones(6), 32), y);
-  dse::setNumThreads(1);
   Batch<double> g1(50, x.cols()), g2(50, x.cols());
-  const double v1 = objective.valueAndGradient(x, g1);
+  const double v1 = dse::test::onPool(1, [&] { return objective.valueAndGradient(x, g1); });
   EXPECT_NEAR(v1, dse::mmdSquaredUnbiased(objective.kernel(), x, y), 1e-13);
   for (const int threads : {2, 3}) {
-    dse::setNumThreads(threads);
-    decltype(objective)::Workspace ws;
-    for (int repeat = 0; repeat < 2; ++repeat) {
-      const double v2 = objective.valueAndGradient(x, g2, ws);
-      EXPECT_EQ(v1, v2) << threads;
-      EXPECT_TRUE(g1 == g2) << threads;
-      EXPECT_EQ(objective.value(x, ws), v1) << threads;
-    }
+    bool dispatched = false;
+    dse::test::onPool(threads, [&] {
+      decltype(objective)::Workspace ws;
+      for (int repeat = 0; repeat < 2; ++repeat) {
+        const double v2 = objective.valueAndGradient(x, g2, ws);
+        EXPECT_EQ(v1, v2) << threads;
+        EXPECT_TRUE(g1 == g2) << threads;
+        EXPECT_EQ(objective.value(x, ws), v1) << threads;
+      }
+      return 0;
+    }, &dispatched);
+    EXPECT_TRUE(dispatched) << threads << " threads: the pool ran nothing";
   }
 }
 
@@ -277,16 +276,15 @@ TEST(PermutationTest, RelabellingsAreUniformSubsets) {
 }
 
 TEST(PermutationTest, DeterministicBySeedForAnyThreadCount) {
-  ThreadCountGuard guard;
   const PlanarArm<double> arm;
   dse::Rng rng(5);
   const auto fx = dse::computeFkFeatures(arm, armTrajectories(rng, 8, 6, 0.0), 6);
   const auto fy = dse::computeFkFeatures(arm, armTrajectories(rng, 8, 6, 0.05), 6);
   const dse::FkKernel kernel(Rq(10.0), fx);
-  dse::setNumThreads(1);
-  const auto one = dse::permutationTest(kernel, fx.positions, fy.positions, 1000, 3);
-  dse::setNumThreads(2);
-  const auto two = dse::permutationTest(kernel, fx.positions, fy.positions, 1000, 3);
+  const auto test = [&] { return dse::permutationTest(kernel, fx.positions, fy.positions, 1000, 3); };
+  bool dispatched = false;
+  const auto one = dse::test::onPool(1, test), two = dse::test::onPool(2, test, &dispatched);
+  EXPECT_TRUE(dispatched) << "the two-thread pool ran nothing";
   EXPECT_EQ(one.num_at_least, two.num_at_least);
   EXPECT_NE(one.num_at_least, dse::permutationTest(kernel, fx.positions, fy.positions, 1000, 4).num_at_least);
 }

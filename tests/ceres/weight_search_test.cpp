@@ -166,10 +166,20 @@ TEST(ComposedMmdObjective, ValueIsDeterministicAndIndependentOfThreads) {
   Objective a = fx.objective(demos, 40, 5, fx.members), b = fx.objective(demos, 40, 5, fx.members);
   a.setPool(&one);
   b.setPool(&three);
+  // The set pool runs the whole evaluation, FK and MMD included: the default pool runs nothing.
+  const std::uint64_t default_before = dse::defaultThreadPool().numDispatches();
   Eigen::VectorXd ga, gb;
-  EXPECT_EQ(a.valueAndGradient(w, ga), b.valueAndGradient(w, gb));
+  const double fa = a.valueAndGradient(w, ga), fb = b.valueAndGradient(w, gb);
+  EXPECT_EQ(fa, fb);
   EXPECT_TRUE(ga == gb);
-  EXPECT_EQ(a.value(w), a.value(w));
+  EXPECT_EQ(a.value(w), b.value(w));
+  EXPECT_EQ(a.value(w), fa);  // a value after a gradient: the same sampling
+  EXPECT_EQ(dse::defaultThreadPool().numDispatches(), default_before);
+  EXPECT_GT(three.numDispatches(), 0u);
+  // The comparisons can fail: another seed or other weights give other values.
+  Objective c = fx.objective(demos, 40, 6, fx.members);
+  EXPECT_NE(c.value(w), fa);
+  EXPECT_NE(a.value(Eigen::Vector4d(0.1, 0.2, 0.3, 0.4)), fa);
 }
 
 TEST(ComposedMmdObjective, SamplesOfAWeightVectorAreThoseOfTheSampler) {

@@ -12,6 +12,7 @@
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampling_plan.hpp"
 #include "dse/thread_pool.hpp"
+#include "pool_runs.hpp"
 
 namespace {
 
@@ -241,13 +242,10 @@ TEST(Sampler, SameSeedSameBitsForAnyThreadCount) {
     EXPECT_EQ(run(composition, plan, tape, &three), reference) << rows << " rows";
     EXPECT_EQ(run(composition, plan, dse::NoiseTape<double>(plan, rows, 4, 11), &two), reference);  // a fresh tape
     EXPECT_NE(run(composition, plan, dse::NoiseTape<double>(plan, rows, 4, 12), &two), reference);  // another seed
-    // The default pool, resized.
-    dse::setNumThreads(3);
-    EXPECT_EQ(run(composition, plan, tape), reference);
-    dse::setNumThreads(1);
-    EXPECT_EQ(run(composition, plan, tape), reference);
+    // No pool in the options: the current one.
+    EXPECT_EQ(dse::test::onPool(3, [&] { return run(composition, plan, tape); }), reference);
   }
-  dse::setNumThreads(2);
+  EXPECT_GT(three.numDispatches(), 0u);  // the comparisons above ran on three threads
 }
 
 // Chunked and threaded, the sampler equals the loop written out on the whole batch, observations

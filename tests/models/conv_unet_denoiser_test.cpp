@@ -27,6 +27,7 @@
 #include "models/gradient_check.hpp"
 #include "models/trainable_model_contract.hpp"
 #include "models/naive_reference.hpp"
+#include "pool_runs.hpp"
 
 namespace {
 
@@ -645,13 +646,17 @@ TEST(ConvUnetDenoiser, BitIdenticalForAnyThreadCount) {
   const Batch<float> o = randomBatch<float>(rows, 7, 2);
   Batch<float> eps1(rows, kDefault.actionDim()), eps2 = eps1, vjp1 = eps1, vjp2 = eps1;
   ConvUnetDenoiser<float>::Workspace ws;
-  dse::setNumThreads(1);
-  model.predictNoise(a, 9, o, eps1, ws);
-  model.noiseVjp(a, 9, o, a, vjp1, ws);
-  dse::setNumThreads(2);
-  model.predictNoise(a, 9, o, eps2, ws);
-  model.noiseVjp(a, 9, o, a, vjp2, ws);
-  dse::setNumThreads(dse::detail::defaultThreadCount());
+  const auto run = [&](Batch<float>& eps, Batch<float>& vjp) {
+    return [&] {
+      model.predictNoise(a, 9, o, eps, ws);
+      model.noiseVjp(a, 9, o, a, vjp, ws);
+      return 0;
+    };
+  };
+  bool dispatched = false;
+  dse::test::onPool(1, run(eps1, vjp1));
+  dse::test::onPool(2, run(eps2, vjp2), &dispatched);
+  EXPECT_TRUE(dispatched) << "the two-thread pool ran nothing";
   EXPECT_EQ(std::memcmp(eps1.data(), eps2.data(), sizeof(float) * eps1.size()), 0);
   EXPECT_EQ(std::memcmp(vjp1.data(), vjp2.data(), sizeof(float) * vjp1.size()), 0);
   EXPECT_GT(maxAbs(eps1), 0.1f);
@@ -660,8 +665,7 @@ TEST(ConvUnetDenoiser, BitIdenticalForAnyThreadCount) {
 
 TEST(ConvUnetDenoiser, OneAndTwoThreadsTrainIdenticalBits) {
   Batch<double> trajectories = randomBatch<double>(300, kSmall.actionDim(), 1), observations = trajectories.leftCols(2);
-  const auto train = [&](int threads) {
-    dse::setNumThreads(threads);
+  const auto train = [&] {
     Rng init(2);
     ConvUnetDenoiser<float> model(kSmall, init);
     dse::DdpmTrainerOptions options;
@@ -672,8 +676,9 @@ TEST(ConvUnetDenoiser, OneAndTwoThreadsTrainIdenticalBits) {
     trainer.train();
     return model.parameters();
   };
-  const Vector<float> one = train(1), two = train(2);
-  dse::setNumThreads(dse::detail::defaultThreadCount());
+  bool dispatched = false;
+  const Vector<float> one = dse::test::onPool(1, train), two = dse::test::onPool(2, train, &dispatched);
+  EXPECT_TRUE(dispatched) << "the two-thread pool ran nothing";
   ASSERT_EQ(one.size(), two.size());
   EXPECT_EQ(std::memcmp(one.data(), two.data(), sizeof(float) * static_cast<std::size_t>(one.size())), 0);
   Rng init(2);

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <regex>
 #include <sstream>
+#include <string>
 #include <vector>
 
 #include "dse/data/normalizer.hpp"
@@ -108,10 +109,12 @@ DdpmTrainerOptions quickOptions(std::uint64_t seed) {
   return o;
 }
 
-Vector<float> trainedParameters(std::uint64_t seed, const Dataset& data) {
+Vector<float> trainedParameters(std::uint64_t seed, const Dataset& data, dse::ThreadPool* pool = nullptr) {
   Rng init(5);
   MlpDenoiser<float> model(kSmall, init);
-  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, quickOptions(seed));
+  DdpmTrainerOptions options = quickOptions(seed);
+  options.pool = pool;
+  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, options);
   trainer.train();
   return model.parameters();
 }
@@ -125,12 +128,39 @@ TEST(DdpmTrainer, SameSeedSameParameters) {
 
 TEST(DdpmTrainer, OneAndTwoThreadsGiveIdenticalBits) {
   const Dataset data = smallDataset(300, 8);
-  dse::setNumThreads(1);
-  const Vector<float> one = trainedParameters(3, data);
-  dse::setNumThreads(2);
-  const Vector<float> two = trainedParameters(3, data);
-  dse::setNumThreads(dse::detail::defaultThreadCount());
+  // The pool passed in the options runs every step, the model's passes included; the default pool
+  // runs nothing.
+  dse::ThreadPool one_thread(1), two_threads(2);
+  const std::uint64_t default_before = dse::defaultThreadPool().numDispatches();
+  const Vector<float> one = trainedParameters(3, data, &one_thread);
+  const Vector<float> two = trainedParameters(3, data, &two_threads);
+  EXPECT_EQ(dse::defaultThreadPool().numDispatches(), default_before);
+  EXPECT_GT(two_threads.numDispatches(), 0u);
   EXPECT_EQ(std::memcmp(one.data(), two.data(), sizeof(float) * one.size()), 0);
+  // The comparison can fail: another seed trains other bits.
+  const Vector<float> other = trainedParameters(4, data, &two_threads);
+  EXPECT_NE(std::memcmp(one.data(), other.data(), sizeof(float) * one.size()), 0);
+}
+
+TEST(DdpmTrainer, StopsWithNumericalErrorOnANonFiniteLoss) {
+  // A learning rate of 1e30 sends the parameters to infinity in the first step; the next loss is
+  // not finite. The trainer names the step and keeps the previous (already broken) parameters out
+  // of any file: nothing saves on the way.
+  const Dataset data = smallDataset(300, 8);
+  Rng init(5);
+  MlpDenoiser<float> model(kSmall, init);
+  DdpmTrainerOptions o = quickOptions(1);
+  o.learning_rate = 1e30;
+  o.warmup_steps = 0;
+  o.clip_norm = 0.0;
+  DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  try {
+    trainer.train();
+    ADD_FAILURE() << "trained " << trainer.stepsTaken() << " steps without an error";
+  } catch (const dse::NumericalError& e) {
+    EXPECT_NE(std::string(e.what()).find("DdpmTrainer: the"), std::string::npos) << e.what();
+    EXPECT_LT(trainer.stepsTaken(), o.steps);
+  }
 }
 
 TEST(DdpmTrainer, LossFallsAndEmaTrailsTheParameters) {

@@ -13,6 +13,7 @@
 #include "models/gradient_check.hpp"
 #include "models/trainable_model_contract.hpp"
 #include "models/naive_reference.hpp"
+#include "pool_runs.hpp"
 
 namespace {
 
@@ -367,13 +368,17 @@ TEST(DitDenoiser, BitIdenticalForAnyThreadCount) {
   const Batch<float> o = randomBatch<float>(rows, 7, 2);
   Batch<float> eps1(rows, kDefault.actionDim()), eps2 = eps1, vjp1 = eps1, vjp2 = eps1;
   DitDenoiser<float>::Workspace ws;
-  dse::setNumThreads(1);
-  model.predictNoise(a, 9, o, eps1, ws);
-  model.noiseVjp(a, 9, o, a, vjp1, ws);
-  dse::setNumThreads(2);
-  model.predictNoise(a, 9, o, eps2, ws);
-  model.noiseVjp(a, 9, o, a, vjp2, ws);
-  dse::setNumThreads(dse::detail::defaultThreadCount());
+  const auto run = [&](Batch<float>& eps, Batch<float>& vjp) {
+    return [&] {
+      model.predictNoise(a, 9, o, eps, ws);
+      model.noiseVjp(a, 9, o, a, vjp, ws);
+      return 0;
+    };
+  };
+  bool dispatched = false;
+  dse::test::onPool(1, run(eps1, vjp1));
+  dse::test::onPool(2, run(eps2, vjp2), &dispatched);
+  EXPECT_TRUE(dispatched) << "the two-thread pool ran nothing";
   EXPECT_EQ(std::memcmp(eps1.data(), eps2.data(), sizeof(float) * eps1.size()), 0);
   EXPECT_EQ(std::memcmp(vjp1.data(), vjp2.data(), sizeof(float) * vjp1.size()), 0);
   EXPECT_GT(maxAbs(eps1), 0.1f);

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include "pool_runs.hpp"
 #include "random_batch.hpp"
 
 #include <unistd.h>
@@ -203,8 +204,7 @@ TEST(DitPolicy, TheModelsHorizonMustBeThePolicys) {
 TEST(DitTraining, OneAndTwoThreadsTrainIdenticalBits) {
   const DitArchitecture arch{4, 2, 2, 16, 2, 2, 2, 8};
   Batch<double> trajectories = randomBatch<double>(300, 8, 1), observations = trajectories.leftCols(2);
-  const auto train = [&](int threads) {
-    dse::setNumThreads(threads);
+  const auto train = [&] {
     Rng init(2);
     DitDenoiser<float> model(arch, init);
     dse::DdpmTrainerOptions o;
@@ -215,8 +215,9 @@ TEST(DitTraining, OneAndTwoThreadsTrainIdenticalBits) {
     trainer.train();
     return model.parameters();
   };
-  const Vector<float> one = train(1), two = train(2);
-  dse::setNumThreads(dse::detail::defaultThreadCount());
+  bool dispatched = false;
+  const Vector<float> one = dse::test::onPool(1, train), two = dse::test::onPool(2, train, &dispatched);
+  EXPECT_TRUE(dispatched) << "the two-thread pool ran nothing";
   ASSERT_EQ(one.size(), two.size());
   EXPECT_EQ(std::memcmp(one.data(), two.data(), sizeof(float) * static_cast<std::size_t>(one.size())), 0);
   Rng init(2);

@@ -29,7 +29,7 @@ class NoiseTape {
   // A tape of `rows` samples of `cols` entries for `plan` (validated; InvalidArgument if invalid).
   // Throws InvalidArgument unless rows >= 1 and cols >= 1.
   NoiseTape(const SamplingPlan& plan, Index rows, Index cols, std::uint64_t seed,
-            ThreadPool& pool = defaultThreadPool())
+            ThreadPool& pool = currentThreadPool())
       : initial_(checkedRows(rows), checkedCols(cols)) {
     validatePlan(plan);
     stochastic_.reserve(plan.steps.size());
@@ -42,7 +42,7 @@ class NoiseTape {
   }
 
   // Draws new numbers from `seed` into the same buffers (no allocation).
-  void redraw(std::uint64_t seed, ThreadPool& pool = defaultThreadPool()) {
+  void redraw(std::uint64_t seed, ThreadPool& pool = currentThreadPool()) {
     seed_ = seed;
     const Index n = rows();
     const Index tasks = (n + kRowsPerTask - 1) / kRowsPerTask;

@@ -50,7 +50,7 @@ struct SamplerOptions {
   // differ by at most one row).
   Index rows_per_chunk = 32;
   Index max_chunks = 64;
-  ThreadPool* pool = nullptr;  // nullptr: dse::defaultThreadPool() at each call
+  ThreadPool* pool = nullptr;  // nullptr: dse::currentThreadPool() at each call; the models run on it too
 
   [[nodiscard]] Index numChunks(Index rows) const {
     const Index per_chunk = std::max<Index>(1, rows_per_chunk);
@@ -90,7 +90,8 @@ class Sampler {
       for (auto& s : trace->states) s.resize(rows, cols);
       for (auto& e : trace->noise) e.resize(rows, cols);
     }
-    ThreadPool& pool = options_.pool ? *options_.pool : defaultThreadPool();
+    const ThreadPoolScope scope(options_.pool);
+    ThreadPool& pool = currentThreadPool();
     pool.parallelFor(num_chunks, [&](Index c, int) {
       const Index begin = options_.chunkBegin(rows, c), end = options_.chunkBegin(rows, c + 1);
       const ConstBatchRef<Scalar> chunk_obs =

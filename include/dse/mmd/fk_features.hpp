@@ -111,7 +111,7 @@ void computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar>
   out.weights = weights.template cast<double>();
   out.horizon = horizon;
 
-  ThreadPool& pool = defaultThreadPool();
+  ThreadPool& pool = currentThreadPool();
   workspace.reserveWorkers(pool.numThreads());
   pool.parallelFor(count, [&](Index i, int w) {
     auto& worker = workspace.worker(w);

@@ -195,7 +195,7 @@ class MmdFkObjective {
 
     // Multiply-adds per control point: X X^T (half), X Y^T, and with the gradient two products more.
     const double work = md * (0.5 * md + nd) * static_cast<double>(block) * (gradient ? 2.0 : 1.0);
-    ThreadPool& pool = defaultThreadPool();
+    ThreadPool& pool = currentThreadPool();
     const bool parallel = work * static_cast<double>(num_points) >= kParallelMinMultiplyAdds;
     const auto num_workers = static_cast<std::size_t>(parallel ? pool.numThreads() : 1);
     ws.centred_.resize(m, kernel_.featureDim());

@@ -83,7 +83,7 @@ inline double splitStatistic(const Eigen::MatrixXd& gram, const std::vector<char
   // Chunks of a fixed size keep the split a function of B alone.
   constexpr Index kChunk = 32;
   const Index num_chunks = (num_permutations + kChunk - 1) / kChunk;
-  ThreadPool& pool = defaultThreadPool();
+  ThreadPool& pool = currentThreadPool();
   std::vector<Index> at_least(static_cast<std::size_t>(num_chunks), 0);
   struct Scratch {
     std::vector<Index> order;

@@ -49,7 +49,7 @@
 // convolution is an im2col ((samples positions) x (k cin), scratch in the workspace) times W^T. In
 // predictNoise / noiseVjp the time MLP, common to all rows, runs once per call, and the samples are
 // split into ceil(B / max(1, kPositionsPerChunk / horizon)) near-equal chunks, bounds that depend
-// only on B, run on dse::defaultThreadPool(): results are bit-identical for any number of threads.
+// only on B, run on dse::currentThreadPool(): results are bit-identical for any number of threads.
 //
 // Models dse::ScoreModel, dse::DifferentiableScoreModel, dse::TrainableModel and (with
 // dse/io/policy_file.hpp) dse::PersistentModel; declares horizon(). The model is immutable during
@@ -600,7 +600,7 @@ class ConvUnetDenoiser {
       body(Index{0}, samples);
       return;
     }
-    defaultThreadPool().parallelFor(chunks, [&](Index c, int) {
+    currentThreadPool().parallelFor(chunks, [&](Index c, int) {
       const Index begin = c * samples / chunks, end = (c + 1) * samples / chunks;
       body(begin, end - begin);
     });

@@ -44,7 +44,7 @@
 // (horizon x C / heads) products per sample and head. In predictNoise / noiseVjp the time
 // embedding MLP, common to all rows, runs once per call, and samples are split into chunks of
 // max(1, kTokensPerChunk / horizon) samples, bounds that depend only on B, run on
-// dse::defaultThreadPool(): results are bit-identical for any number of threads.
+// dse::currentThreadPool(): results are bit-identical for any number of threads.
 //
 // Models dse::ScoreModel, dse::DifferentiableScoreModel and dse::TrainableModel. The model is
 // immutable during evaluation; every method taking a Workspace is const and may be called from
@@ -510,7 +510,7 @@ class DitDenoiser {
       body(Index{0}, samples);
       return;
     }
-    defaultThreadPool().parallelFor(chunks, [&](Index k, int) {
+    currentThreadPool().parallelFor(chunks, [&](Index k, int) {
       const Index begin = k * per_chunk;
       body(begin, std::min(per_chunk, samples - begin));
     });

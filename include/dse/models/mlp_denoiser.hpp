@@ -19,7 +19,7 @@
 // layer is split by input block, (B x actionDim)(actionDim x width) + (B x obsDim)(obsDim x width),
 // and in predictNoise / noiseVjp the embedding term, common to all rows, is folded into the bias
 // once per call. Rows are split into ceil(B / kRowsPerChunk) chunks whose bounds depend only on B
-// and run on dse::defaultThreadPool(): results are bit-identical for any number of threads.
+// and run on dse::currentThreadPool(): results are bit-identical for any number of threads.
 //
 // Models dse::ScoreModel, dse::DifferentiableScoreModel and dse::TrainableModel. The model is
 // immutable during evaluation; every method taking a Workspace is const and may be called from
@@ -361,7 +361,7 @@ class MlpDenoiser {
       body(Index{0}, rows);
       return;
     }
-    defaultThreadPool().parallelFor(chunks, [&](Index c, int) {
+    currentThreadPool().parallelFor(chunks, [&](Index c, int) {
       const Index begin = c * rows / chunks, end = (c + 1) * rows / chunks;
       body(begin, end - begin);
     });

@@ -212,7 +212,8 @@ inline TrajectoryDataset generateDemonstrations(const SerialChain<double>& chain
                                             " entries, the chain has ", chain.dof(), " joints"));
   if ((home.array() < chain.lowerLimits().array()).any() || (home.array() > chain.upperLimits().array()).any())
     throw InvalidArgument("generateDemonstrations: home is outside the joint limits");
-  ThreadPool& threads = pool ? *pool : defaultThreadPool();
+  const ThreadPoolScope scope(pool);
+  ThreadPool& threads = currentThreadPool();
   const Index max_attempts = options.max_attempts > 0 ? options.max_attempts : 4 * count + 16;
 
   std::vector<SerialChain<double>::Data> data;

@@ -92,7 +92,8 @@ class ComposedMmdObjective {
   [[nodiscard]] Index numSamples() const { return tape_.rows(); }
   [[nodiscard]] bool hasExactGradient() const { return exact_gradient_; }
   [[nodiscard]] const ComposedSamplingSetup<Scalar>& setup() const { return setup_; }
-  // The pool evaluations run on (nullptr: the default pool); results do not depend on it.
+  // The pool evaluations run on, members, FK and MMD included (nullptr: dse::currentThreadPool()
+  // at each call); results do not depend on it.
   void setPool(ThreadPool* pool) { setup_.sampler.pool = pool; }
   // Evaluations of f so far (a gradient counts as one, a central difference as 2(N+1)).
   [[nodiscard]] long numEvaluations() const { return evaluations_; }
@@ -279,7 +280,7 @@ class ComposedMmdObjective {
     const double f = mmd_.valueAndGradient(features_.positions, grad_features_, mmd_workspace_);
     if constexpr (DifferentiableKinematicChain<Chain>) {
       // Features -> joints through the control points' Jacobians, then joints -> model space.
-      ThreadPool& pool = setup_.sampler.pool ? *setup_.sampler.pool : defaultThreadPool();
+      ThreadPool& pool = currentThreadPool();
       const Index M = chain_->numControlPoints();
       if (static_cast<int>(jacobian_workers_.size()) < pool.numThreads())
         for (int i = static_cast<int>(jacobian_workers_.size()); i < pool.numThreads(); ++i)
@@ -312,7 +313,8 @@ class ComposedMmdObjective {
                                                               ") are not finite"));
     const bool trace = gradient != nullptr;
     prepare(trace);
-    ThreadPool& pool = setup_.sampler.pool ? *setup_.sampler.pool : defaultThreadPool();
+    const ThreadPoolScope scope(setup_.sampler.pool);  // the members, FK and MMD run on it too
+    ThreadPool& pool = currentThreadPool();
     pool.parallelFor(static_cast<Index>(chunks_.size()),
                      [&](Index c, int) { forward(chunks_[static_cast<std::size_t>(c)], w, trace); });
     if (!samples_.allFinite())

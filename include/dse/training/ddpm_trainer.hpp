@@ -12,7 +12,7 @@
 // Determinism: the minibatch is split into ceil(B / kRowsPerChunk) row chunks with bounds that
 // depend only on B. Chunk c of step k draws its rows, steps and noise from its own stream
 // Rng(seed, k * chunks + c) and computes its gradient into its own vector with its own workspace;
-// the chunks run on dse::defaultThreadPool() and their gradients are summed in chunk order. The
+// the chunks run on dse::currentThreadPool() (DdpmTrainerOptions::pool) and their gradients are summed in chunk order. The
 // same seed therefore gives the same parameters bit for bit, whatever the number of threads.
 //
 // The trainer holds a reference to the model, which must outlive it, and writes the parameters
@@ -67,6 +67,7 @@ struct DdpmTrainerOptions {
   double loss_smoothing = 0.98;    // smoothed <- s smoothed + (1 - s) loss, started at the first loss
   int progress_every = 0;          // report every k steps (and at the end); 0 for none
   ProgressCallback progress;       // e.g. dse::progressPrinter(); empty for none
+  ThreadPool* pool = nullptr;      // the steps (the model's passes too) run on it; nullptr: currentThreadPool()
 };
 
 struct TrainingSummary {
@@ -154,7 +155,8 @@ class DdpmTrainer {
     const double weight = 1.0 / (static_cast<double>(options_.batch_size) *
                                  static_cast<double>(model_.actionDim()));
     const auto stream0 = static_cast<std::uint64_t>(steps_) * static_cast<std::uint64_t>(chunks);
-    defaultThreadPool().parallelFor(chunks, [&](Index c, int) {
+    const ThreadPoolScope scope(options_.pool);
+    currentThreadPool().parallelFor(chunks, [&](Index c, int) {
       Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
       Rng rng(options_.seed, stream0 + static_cast<std::uint64_t>(c));
       drawMinibatch(chunk, rng);
@@ -332,7 +334,7 @@ class DdpmTrainer {
     constexpr Index kSegment = Index{1} << 14;
     const Index size = grad_.size();
     const Index segments = (size + kSegment - 1) / kSegment;
-    defaultThreadPool().parallelFor(segments, [&](Index s, int) {
+    currentThreadPool().parallelFor(segments, [&](Index s, int) {
       const Index begin = s * kSegment, length = std::min(kSegment, size - begin);
       auto out = grad_.segment(begin, length);
       out = chunks_[0].grad.segment(begin, length);
