@@ -45,6 +45,15 @@ if(TARGET dse_pipeline_tests AND DSE_BUILD_EXAMPLES)
   target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>")
 endif()
 
+# The crash-safety tests' child process (tests/pipeline/crash_safety_test.cpp).
+if(TARGET dse_pipeline_tests)
+  add_executable(dse_fault_writer fault_writer/fault_writer.cpp)
+  target_link_libraries(dse_fault_writer PRIVATE dse::dse)
+  target_include_directories(dse_fault_writer PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/fault_writer")
+  add_dependencies(dse_tests dse_fault_writer)
+  target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FAULT_WRITER="$<TARGET_FILE:dse_fault_writer>")
+endif()
+
 # The package as a user gets it: installed into a prefix and found with find_package, and the
 # same consumer through add_subdirectory.
 add_test(NAME consumer.installed_package
