@@ -138,7 +138,7 @@ int main(int argc, char** argv) try {
   std::vector<dse::Index> demo_counts{5};
   int seeds = 1;
   bool full = false, composition = false, priors_only = false, cross_fit = false;
-  int prior_steps = 3000, few_shot_steps = 1000;
+  int prior_steps = 6000, few_shot_steps = 1000;
   std::string basis = "dct";
   dse::PolicyTrainingOptions training_defaults;
   dse::FewShotOptions options;

@@ -50,7 +50,10 @@ struct PolicyTrainingOptions {
   // with 0.05; the priors' gate is unchanged, docs/reproduction.md).
   double coefficient_floor = 0.05;
   Index width = 512, depth = 2, time_embedding = 64;
-  int steps = 3000;
+  // 6000 steps: with 3000, 10 of the 11 FR3 priors passed the quality gate (Line +X/-Y, two modes,
+  // p = 0.014); with 6000 all 11 pass and the flange-path errors fall by a quarter
+  // (docs/reproduction.md). A few-shot policy on a handful of demos is given fewer by its caller.
+  int steps = 6000;
   Index batch_size = 256;
   double learning_rate = 3e-3;       // peak, after a linear warm-up over warmup_fraction * steps
   double min_learning_rate = 3e-4;   // the cosine decay's floor
