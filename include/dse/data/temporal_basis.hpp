@@ -57,7 +57,8 @@ class TemporalBasis {
   TemporalBasis() = default;
 
   // InvalidArgument unless horizon >= 1 and K is in [1, horizon] (identity: K = horizon; B-spline:
-  // K in [4, horizon]).
+  // K in [4, horizon]) and horizon x K is at most kMaxEntries: the basis holds six H x K matrices
+  // (a B-spline's also costs K^2 H to build), and a policy file's few bytes must not ask for more.
   static TemporalBasis make(Kind kind, Index horizon, Index coefficients) {
     const char* name = kindName(kind);
     if (horizon < 1 || horizon > kMaxHorizon)
@@ -68,6 +69,10 @@ class TemporalBasis {
       throw InvalidArgument(detail::message("TemporalBasis(", name, "): ", coefficients, " coefficients for horizon ",
                                             horizon, " (need ", kind == Kind::kIdentity ? "exactly the horizon" : "",
                                             kind == Kind::kIdentity ? "" : detail::message(lowest, " .. horizon"), ")"));
+    if (horizon * coefficients > kMaxEntries)
+      throw InvalidArgument(detail::message("TemporalBasis(", name, "): horizon ", horizon, " x ", coefficients,
+                                            " coefficients = ", horizon * coefficients, " entries, more than ",
+                                            kMaxEntries));
     TemporalBasis b;
     b.kind_ = kind;
     b.synthesis_.resize(horizon, coefficients);
@@ -204,6 +209,8 @@ class TemporalBasis {
   }
 
   static constexpr Index kMaxHorizon = Index{1} << 16;
+  // The most entries horizon x K of a basis: 8 MiB per double matrix (the identity up to horizon 1024).
+  static constexpr Index kMaxEntries = Index{1} << 20;
 
  private:
   using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;

@@ -27,6 +27,7 @@
 #include <filesystem>
 #include <span>
 #include <string>
+#include <string_view>
 #include <unordered_set>
 #include <utility>
 #include <vector>
@@ -38,6 +39,7 @@
 #include "dse/io/csv.hpp"
 #include "dse/io/npy.hpp"
 #include "dse/io/npz.hpp"
+#include "dse/io/read_file.hpp"
 #include "dse/rng.hpp"
 
 namespace dse {
@@ -79,6 +81,10 @@ class TrajectoryDataset {
   // Throws InvalidArgument for another extension or inconsistent options, IoError if the file
   // cannot be read, ParseError for anything wrong with its contents.
   [[nodiscard]] static TrajectoryDataset load(const std::filesystem::path& path, const DatasetLoadOptions& options = {});
+  // The same for the file's contents already in memory: `bytes` are read as the format of path's
+  // extension, and `path` names them in messages. Errors as load, without IoError.
+  [[nodiscard]] static TrajectoryDataset parse(std::string_view bytes, const std::filesystem::path& path,
+                                               const DatasetLoadOptions& options = {});
 
   // Writes the dataset atomically as .npy (float64, no metadata), .npz (float64 and all metadata)
   // or .csv (float64 bit for bit and joint names), after the extension. Throws InvalidArgument for
@@ -202,6 +208,10 @@ class TrajectoryDataset {
 
   static TrajectoryDataset fromFile(Batch<double> trajectories, Index horizon, TrajectoryMetadata metadata,
                                     const std::filesystem::path& path, const DatasetLoadOptions& options);
+  // load and parse: read_bytes() gives the file's contents, only once the options and the extension are valid.
+  template <class ReadBytes>
+  static TrajectoryDataset decode(const std::filesystem::path& path, const DatasetLoadOptions& options,
+                                  ReadBytes&& read_bytes);
 
   Batch<double> trajectories_;
   Index horizon_;
@@ -304,6 +314,17 @@ inline TrajectoryDataset TrajectoryDataset::fromFile(Batch<double> trajectories,
 }
 
 inline TrajectoryDataset TrajectoryDataset::load(const std::filesystem::path& path, const DatasetLoadOptions& options) {
+  return decode(path, options, [&] { return readFile(path); });
+}
+
+inline TrajectoryDataset TrajectoryDataset::parse(std::string_view bytes, const std::filesystem::path& path,
+                                                  const DatasetLoadOptions& options) {
+  return decode(path, options, [&] { return bytes; });
+}
+
+template <class ReadBytes>
+TrajectoryDataset TrajectoryDataset::decode(const std::filesystem::path& path, const DatasetLoadOptions& options,
+                                            ReadBytes&& read_bytes) {
   const std::string file = path.string();
   const Eigen::VectorXd& lo = options.lower_limits;
   const Eigen::VectorXd& hi = options.upper_limits;
@@ -333,12 +354,12 @@ inline TrajectoryDataset TrajectoryDataset::load(const std::filesystem::path& pa
   };
 
   if (extension == ".npy") {
-    const NpyArray array = readNpy(path);
+    const NpyArray array = parseNpy(read_bytes(), file);
     Batch<double> batch = trajectoryArray(array, file);
     return fromFile(std::move(batch), array.shape()[1], std::move(metadata), path, options);
   }
   if (extension == ".npz") {
-    const NpzArchive archive = readNpz(path);
+    const NpzArchive archive = parseNpz(read_bytes(), file);
     const NpyArray* array = archive.find("trajectories");
     if (array == nullptr)
       throw ParseError(detail::message(file, ": no 'trajectories' member (members: ", archive.keyList(), ")"));
@@ -360,7 +381,7 @@ inline TrajectoryDataset TrajectoryDataset::load(const std::filesystem::path& pa
     return fromFile(std::move(batch), array->shape()[1], std::move(metadata), path, options);
   }
   if (extension == ".csv") {
-    TrajectoryCsv table = readTrajectoryCsv(path);
+    TrajectoryCsv table = parseTrajectoryCsv(read_bytes(), file);
     if (!table.joint_names.empty()) metadata.joint_names = std::move(table.joint_names);
     return fromFile(std::move(table.trajectories), table.horizon, std::move(metadata), path, options);
   }

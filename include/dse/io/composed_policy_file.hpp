@@ -12,10 +12,14 @@
 // line, the weights and every member (ParseError naming the file, line and field; member files
 // report their own errors), and that all members share one normaliser.
 
+#include <cmath>
+#include <concepts>
 #include <cstdio>
 #include <filesystem>
 #include <sstream>
 #include <string>
+#include <string_view>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -65,11 +69,16 @@ void saveComposedPolicy(const ComposedPolicy<M>& policy, const std::filesystem::
   writeFileAtomically(path, manifest);
 }
 
-template <PersistentModel M>
-[[nodiscard]] ComposedPolicy<M> loadComposedPolicy(const std::filesystem::path& path) {
-  std::istringstream in(readFile(path));
+// The composition in the manifest text `manifest`; `source` names it in messages (the manifest's
+// path). Each member's file name goes to load_member(file) -> DiffusionPolicy<M>, whose errors
+// propagate. ParseError as described in the header comment.
+template <PersistentModel M, class LoadMember>
+  requires std::same_as<std::invoke_result_t<LoadMember&, const std::string&>, DiffusionPolicy<M>>
+[[nodiscard]] ComposedPolicy<M> parseComposedPolicy(std::string_view manifest, std::string_view source,
+                                                    LoadMember&& load_member) {
+  std::istringstream in{std::string(manifest)};
   const auto fail = [&](int line, const std::string& what) {
-    return ParseError(detail::message(path.string(), ": line ", line, ": ", what));
+    return ParseError(detail::message(source, ": line ", line, ": ", what));
   };
   std::string line;
   if (!std::getline(in, line) || line != kComposedPolicyHeader)
@@ -94,7 +103,7 @@ template <PersistentModel M>
     }
     if (used != weight_text.size() || !std::isfinite(w))
       throw fail(number, detail::message("weight '", weight_text, "' is not a finite number"));
-    policy.members.push_back(loadPolicy<M>(path.parent_path() / file));
+    policy.members.push_back(load_member(file));
     policy.names.push_back(name);
     weights.push_back(w);
   }
@@ -103,9 +112,17 @@ template <PersistentModel M>
   try {
     (void)policy.composition();
   } catch (const InvalidArgument& e) {
-    throw ParseError(detail::message(path.string(), ": ", e.what()));
+    throw ParseError(detail::message(source, ": ", e.what()));
   }
   return policy;
+}
+
+// Reads the manifest at `path` and its members beside it (loadPolicy). IoError if a file cannot be
+// read, ParseError otherwise.
+template <PersistentModel M>
+[[nodiscard]] ComposedPolicy<M> loadComposedPolicy(const std::filesystem::path& path) {
+  return parseComposedPolicy<M>(readFile(path), path.string(),
+                                [&](const std::string& file) { return loadPolicy<M>(path.parent_path() / file); });
 }
 
 }  // namespace dse

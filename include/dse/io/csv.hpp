@@ -120,10 +120,14 @@ namespace detail {
   if (!default_names) table.joint_names = std::move(names);
   const std::size_t fields = static_cast<std::size_t>(dof) + 2;
 
-  // One row per remaining line, bounded by the bytes present.
+  // One row per remaining line. The values grow as rows are read: reserving rows x dof up front
+  // would let a wide header over many empty lines ask for a quadratic allocation, while every value
+  // read has consumed at least two bytes ("0,"), so the values never need more than bytes / 2.
   const auto rows = static_cast<Index>(std::count(text.begin() + static_cast<std::ptrdiff_t>(pos), text.end(), '\n'));
   if (rows == 0) fail(2, "no waypoints after the header");
-  Batch<double> values(rows, dof);
+  std::vector<double> values;
+  values.reserve(std::min(static_cast<std::size_t>(rows), (text.size() - pos) / 2 / static_cast<std::size_t>(dof)) *
+                 static_cast<std::size_t>(dof));
   const auto columnName = [&](std::size_t column) {
     return column == 1 ? std::string("trajectory")
            : column == 2 ? std::string("waypoint")
@@ -181,7 +185,7 @@ namespace detail {
         fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is not a number");
       if (!std::isfinite(x))
         fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is not finite (NaN or Inf)");
-      values(r, j) = x;
+      values.push_back(x);
     }
   }
   if (horizon == 0) horizon = waypoint + 1;

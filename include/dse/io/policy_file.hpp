@@ -270,6 +270,13 @@ template <PersistentModel M>
   const Index expected_params = architecture.numParameters();
   if (static_cast<Index>(num_params) != expected_params)
     throw fail("parameters.count", num_params, ", but the architecture has ", expected_params, " parameters");
+  // The model (its parameters fit in the file) fixes the coefficients x dof, which bound the basis
+  // built below: the basis is H x K, and the horizon alone is not bounded by the bytes.
+  M model(architecture);
+  if (model.actionDim() != coefficients * dof || model.observationDim() != obs_dim)
+    throw fail("shapes", "basis coefficients ", coefficients, " x dof ", dof, " and observation dim ", obs_dim,
+               " do not match the architecture's actionDim ", model.actionDim(), " and observationDim ",
+               model.observationDim());
 
   Eigen::VectorXd shift(static_cast<Index>(dim)), scale(static_cast<Index>(dim));
   for (std::size_t i = 0; i < dim; ++i) {
@@ -304,11 +311,6 @@ template <PersistentModel M>
                                                   vectorAt(standard_shift, standard_dim),
                                                   vectorAt(standard_scale, standard_dim)));
     });
-  M model(architecture);
-  if (model.actionDim() != coefficients * dof || model.observationDim() != obs_dim)
-    throw fail("shapes", "basis coefficients ", coefficients, " x dof ", dof, " and observation dim ", obs_dim,
-               " do not match the architecture's actionDim ", model.actionDim(), " and observationDim ",
-               model.observationDim());
   build("parameters.values", [&] {
     model.setParameters(params);
     return 0;

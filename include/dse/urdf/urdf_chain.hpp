@@ -9,7 +9,9 @@
 // given source name) and the element: XML or URDF that urdfdom rejects (its console_bridge
 // messages are captured into the exception, never printed), an unreadable file, a base or tip link
 // that does not exist or is not above / below the other, a branching tree with no tip given, a
-// floating or planar joint on the path, a zero or non-finite axis, non-finite origins, limits with
+// floating or planar joint on the path, a zero or non-finite axis, non-finite origins or origins
+// beyond 1e9 m, a cycle of joints or a link with two parent joints on the way, elements nested more
+// than 256 deep (which would overflow the XML parser's stack), limits with
 // lower > upper or a negative velocity, and (when UrdfChainOptions::require_limits) a revolute or
 // prismatic joint without a position range or velocity limit.
 //
@@ -23,12 +25,15 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <map>
 #include <mutex>
 #include <string>
 #include <string_view>
+#include <unordered_set>
 #include <vector>
 
 #include <console_bridge/console.h>
+#include <tinyxml.h>
 #include <urdf_parser/urdf_parser.h>
 
 #include <Eigen/Geometry>
@@ -119,10 +124,139 @@ inline const char* urdfJointTypeName(int type) {
   }
 }
 
-inline void collectLeaves(const urdf::Link& link, std::vector<std::string>& leaves) {
-  if (link.child_links.empty()) leaves.push_back(link.name);
-  for (const auto& child : link.child_links) collectLeaves(*child, leaves);
+// The leaves below `root`, depth first without recursion (a long chain cannot exhaust the stack).
+// urdfdom gives a link the parent of its last joint as child and keeps it as a child of every
+// parent, so a link with two parents can close a cycle below the root: that is a ParseError.
+inline std::vector<std::string> collectLeaves(const urdf::Link& root, std::string_view source) {
+  std::vector<std::string> leaves;
+  std::vector<const urdf::Link*> stack{&root};
+  std::unordered_set<const urdf::Link*> visited;
+  while (!stack.empty()) {
+    const urdf::Link* link = stack.back();
+    stack.pop_back();
+    if (!visited.insert(link).second)
+      throw ParseError(message(source, ": link '", link->name, "' is reached twice below link '", root.name,
+                               "': a link with two parent joints, or a cycle"));
+    if (link->child_links.empty()) leaves.push_back(link->name);
+    for (auto it = link->child_links.rbegin(); it != link->child_links.rend(); ++it) stack.push_back(it->get());
+  }
+  return leaves;
 }
+
+// urdfdom's links own their children through shared_ptr, so the cycle of links urdfdom accepts
+// when it does not hold the root would never be freed. Clears every link's children when it goes
+// out of scope, so the model is freed whatever its shape.
+class UrdfModelGuard {
+ public:
+  explicit UrdfModelGuard(urdf::ModelInterfaceSharedPtr model) : model_(std::move(model)) {}
+  ~UrdfModelGuard() {
+    if (!model_) return;
+    for (auto& entry : model_->links_) {
+      entry.second->child_links.clear();
+      entry.second->child_joints.clear();
+    }
+  }
+  UrdfModelGuard(const UrdfModelGuard&) = delete;
+  UrdfModelGuard& operator=(const UrdfModelGuard&) = delete;
+
+ private:
+  urdf::ModelInterfaceSharedPtr model_;
+};
+
+// TinyXML, urdfdom's XML parser, parses and frees nested elements recursively, so a deep enough
+// nesting overflows the stack; no URDF nests more than a few levels. The deepest nesting of `xml`,
+// counted over start and end tags the way TinyXML reads them (comments, CDATA, declarations and
+// quoted attribute values skipped; an end tag closes one level whatever its name).
+inline constexpr std::size_t kMaxUrdfNesting = 256;
+inline std::size_t xmlNestingDepth(std::string_view xml) {
+  std::size_t depth = 0, deepest = 0;
+  std::size_t i = xml.find('<');
+  const auto skipPast = [&](std::string_view end) {
+    const std::size_t at = xml.find(end, i + 1);
+    i = at == std::string_view::npos ? xml.size() : at + end.size();
+  };
+  while (i < xml.size()) {
+    const std::string_view rest = xml.substr(i);
+    if (rest.starts_with("<!--")) {
+      skipPast("-->");
+    } else if (rest.starts_with("<![CDATA[")) {
+      skipPast("]]>");
+    } else if (rest.starts_with("<?")) {
+      skipPast("?>");
+    } else if (rest.starts_with("<!")) {
+      skipPast(">");
+    } else if (rest.starts_with("</")) {
+      depth -= depth > 0;
+      skipPast(">");
+    } else {  // a start tag, to its '>'; a quote opens a value only after '='
+      std::size_t j = i + 1;
+      bool after_equals = false;
+      for (; j < xml.size() && xml[j] != '>'; ++j) {
+        const char c = xml[j];
+        if (after_equals && (c == '"' || c == '\'')) {
+          const std::size_t close = xml.find(c, j + 1);
+          j = close == std::string_view::npos ? xml.size() - 1 : close;
+          after_equals = false;
+        } else if (c == '=') {
+          after_equals = true;
+        } else if (c != ' ' && c != '\t' && c != '\n' && c != '\r') {
+          after_equals = false;
+        }
+      }
+      if (!(j < xml.size() && xml[j - 1] == '/')) deepest = std::max(deepest, ++depth);
+      i = j + 1;
+    }
+    i = std::min(xml.find('<', std::min(i, xml.size())), xml.size());
+  }
+  return deepest;
+}
+
+// urdfdom links every joint's parent to its child (through shared_ptr) before it checks the tree,
+// so a cycle of joints leaks its links when it then rejects the file, or shows a cycle to the walks
+// below when it does not. The parent -> child edges, read as urdfdom reads them (with the same
+// TinyXML), are checked for a cycle first; malformed XML is left to urdfdom to report.
+inline void rejectJointCycles(const std::string& xml, std::string_view source) {
+  TiXmlDocument doc;
+  doc.Parse(xml.c_str());
+  const TiXmlElement* robot = doc.Error() ? nullptr : doc.FirstChildElement("robot");
+  if (robot == nullptr) return;
+  std::map<std::string, std::vector<std::string>, std::less<>> children;
+  for (const TiXmlElement* joint = robot->FirstChildElement("joint"); joint; joint = joint->NextSiblingElement("joint")) {
+    const TiXmlElement* parent = joint->FirstChildElement("parent");
+    const TiXmlElement* child = joint->FirstChildElement("child");
+    const char* parent_link = parent ? parent->Attribute("link") : nullptr;
+    const char* child_link = child ? child->Attribute("link") : nullptr;
+    if (parent_link && child_link) children[parent_link].emplace_back(child_link);
+  }
+  // Depth first from every link, without recursion: 1 = on the current path, 2 = done.
+  std::map<std::string_view, int, std::less<>> state;
+  for (const auto& entry : children) {
+    if (state[entry.first] != 0) continue;
+    std::vector<std::pair<std::string_view, std::size_t>> path{{entry.first, 0}};
+    state[entry.first] = 1;
+    while (!path.empty()) {
+      const std::string_view link = path.back().first;
+      const auto it = children.find(link);
+      if (it == children.end() || path.back().second == it->second.size()) {
+        state[link] = 2;
+        path.pop_back();
+        continue;
+      }
+      const std::string_view child = it->second[path.back().second++];
+      int& seen = state[child];
+      if (seen == 1)
+        throw ParseError(message(source, ": the joints form a cycle: link '", child, "' is its own ancestor (through '",
+                                 link, "')"));
+      if (seen == 0) {
+        seen = 1;
+        path.emplace_back(child, 0);
+      }
+    }
+  }
+}
+
+// Origins beyond this many metres are rejected: chained, they would overflow the link positions.
+inline constexpr double kMaxUrdfOriginMetres = 1e9;
 
 inline JointSpec jointSpecFromUrdf(const urdf::Joint& joint, const UrdfChainOptions& options, std::string_view source) {
   const auto fail = [&](auto&&... args) {
@@ -146,6 +280,9 @@ inline JointSpec jointSpecFromUrdf(const urdf::Joint& joint, const UrdfChainOpti
   if (!finite3(origin.position) || !std::isfinite(r.x) || !std::isfinite(r.y) || !std::isfinite(r.z) ||
       !std::isfinite(r.w))
     throw fail("<origin> is not finite");
+  const urdf::Vector3& xyz = origin.position;
+  if (std::max({std::abs(xyz.x), std::abs(xyz.y), std::abs(xyz.z)}) > kMaxUrdfOriginMetres)
+    throw fail("<origin xyz=\"", xyz.x, " ", xyz.y, " ", xyz.z, "\"> is beyond ", kMaxUrdfOriginMetres, " m");
   Eigen::Quaterniond rotation(r.w, r.x, r.y, r.z);  // Eigen is w-first, urdf::Rotation x, y, z, w
   if (!(std::abs(rotation.norm() - 1.0) < 1e-9)) throw fail("<origin> rotation is not a unit quaternion");
   spec.parent_from_joint = Eigen::Isometry3d::Identity();
@@ -190,6 +327,10 @@ inline SerialChain<double> parseUrdfChain(const std::string& xml, const UrdfChai
   const auto fail = [&](auto&&... args) {
     return ParseError(detail::message(source_name, ": ", std::forward<decltype(args)>(args)...));
   };
+  if (const std::size_t depth = detail::xmlNestingDepth(xml); depth > detail::kMaxUrdfNesting)
+    throw fail("elements nested ", depth, " deep, more than ", detail::kMaxUrdfNesting,
+               " (the XML parser recurses once per level)");
+  detail::rejectJointCycles(xml, source_name);
   urdf::ModelInterfaceSharedPtr model;
   {
     detail::UrdfdomLog::Capture capture;
@@ -199,14 +340,14 @@ inline SerialChain<double> parseUrdfChain(const std::string& xml, const UrdfChai
       throw fail("not a valid URDF (urdfdom: ", why.empty() ? std::string("no message") : why, ")");
     }
   }
+  const detail::UrdfModelGuard free_links(model);
 
   urdf::LinkConstSharedPtr base = options.base_link.empty() ? model->getRoot() : model->getLink(options.base_link);
   if (!base) throw fail("no link '", options.base_link, "' (UrdfChainOptions::base_link)");
 
   urdf::LinkConstSharedPtr tip;
   if (options.tip_link.empty()) {
-    std::vector<std::string> leaves;
-    detail::collectLeaves(*base, leaves);
+    std::vector<std::string> leaves = detail::collectLeaves(*base, source_name);
     if (leaves.size() != 1) {
       std::sort(leaves.begin(), leaves.end());
       std::string names;
@@ -226,6 +367,8 @@ inline SerialChain<double> parseUrdfChain(const std::string& xml, const UrdfChai
     const urdf::JointSharedPtr& joint = link->parent_joint;
     if (!joint)
       throw fail("link '", tip->name, "' (tip) is not below link '", base->name, "' (base) in the kinematic tree");
+    if (path.size() == model->links_.size())  // urdfdom accepts a cycle of links that does not hold the root
+      throw fail("the parent joints above link '", tip->name, "' (tip) form a cycle through link '", link->name, "'");
     path.push_back(joint.get());
     const urdf::LinkConstSharedPtr parent = model->getLink(joint->parent_link_name);
     if (!parent) throw fail("joint '", joint->name, "': no parent link '", joint->parent_link_name, "'");

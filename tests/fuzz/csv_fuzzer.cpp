@@ -1,0 +1,5 @@
+// libFuzzer target: trajectory CSV (dse::parseTrajectoryCsv), then the bytes as a trajectory dataset file.
+#include "data_readers.hpp"
+#include "fuzz_target.hpp"
+
+DSE_FUZZ_TARGET(dse::fuzz::readCsv)
