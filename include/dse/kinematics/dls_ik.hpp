@@ -75,8 +75,17 @@ struct alignas(kWorkspaceAlignment) IkWorkspace {
   using Matrix6 = Eigen::Matrix<Scalar, 6, 6>;
   using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
 
+  // The factorisations start from the identity: Eigen's default-constructed LLT leaves its status
+  // uninitialised, and copying one (a std::vector of workspaces growing) reads it, which UBSan
+  // reports as an invalid enum value.
   explicit IkWorkspace(const SerialChain<Scalar>& chain)
-      : jacobian(6, chain.dof()), masked(6, chain.dof()), step(chain.dof()), pull(chain.dof()), active(chain.dof()) {}
+      : jacobian(6, chain.dof()),
+        masked(6, chain.dof()),
+        step(chain.dof()),
+        pull(chain.dof()),
+        active(chain.dof()),
+        llt6(Matrix6::Identity()),
+        llt3(Matrix3::Identity()) {}
 
   Eigen::Matrix<Scalar, 6, Eigen::Dynamic> jacobian;
   Eigen::Matrix<Scalar, 6, Eigen::Dynamic> masked;  // jacobian without the joints blocked at a limit
