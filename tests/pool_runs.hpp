@@ -18,4 +18,15 @@ auto onPool(int threads, F&& f, bool* dispatched = nullptr) {
   return result;
 }
 
+// A denoiser's predictNoise and noiseVjp (cotangent a) of one batch, on a fresh pool of `threads`.
+template <class Model, class B>
+void noiseAndVjpOnPool(int threads, const Model& model, const B& a, int t, const B& obs, B& eps, B& vjp,
+                       typename Model::Workspace& ws, bool* dispatched = nullptr) {
+  onPool(threads, [&] {
+    model.predictNoise(a, t, obs, eps, ws);
+    model.noiseVjp(a, t, obs, a, vjp, ws);
+    return 0;
+  }, dispatched);
+}
+
 }  // namespace dse::test

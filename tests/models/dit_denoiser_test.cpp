@@ -368,16 +368,9 @@ TEST(DitDenoiser, BitIdenticalForAnyThreadCount) {
   const Batch<float> o = randomBatch<float>(rows, 7, 2);
   Batch<float> eps1(rows, kDefault.actionDim()), eps2 = eps1, vjp1 = eps1, vjp2 = eps1;
   DitDenoiser<float>::Workspace ws;
-  const auto run = [&](Batch<float>& eps, Batch<float>& vjp) {
-    return [&] {
-      model.predictNoise(a, 9, o, eps, ws);
-      model.noiseVjp(a, 9, o, a, vjp, ws);
-      return 0;
-    };
-  };
   bool dispatched = false;
-  dse::test::onPool(1, run(eps1, vjp1));
-  dse::test::onPool(2, run(eps2, vjp2), &dispatched);
+  dse::test::noiseAndVjpOnPool(1, model, a, 9, o, eps1, vjp1, ws);
+  dse::test::noiseAndVjpOnPool(2, model, a, 9, o, eps2, vjp2, ws, &dispatched);
   EXPECT_TRUE(dispatched) << "the two-thread pool ran nothing";
   EXPECT_EQ(std::memcmp(eps1.data(), eps2.data(), sizeof(float) * eps1.size()), 0);
   EXPECT_EQ(std::memcmp(vjp1.data(), vjp2.data(), sizeof(float) * vjp1.size()), 0);
