@@ -83,7 +83,7 @@ void runSampler(benchmark::State& state, dse::SamplerOptions options) {
   }
   state.counters["samples/s"] = benchmark::Counter(static_cast<double>(state.iterations() * w.batch),
                                                    benchmark::Counter::kIsRate);
-  state.counters["chunks"] = static_cast<double>(options.numChunks(w.batch));
+  state.counters["chunks"] = static_cast<double>(options.rowChunks(w.batch).count);
   state.counters["threads"] = options.pool ? options.pool->numThreads() : dse::defaultThreadPool().numThreads();
 }
 

@@ -6,6 +6,7 @@
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
 #include "dse/rng.hpp"
+#include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
 #include "dse/version.hpp"
 

@@ -182,14 +182,35 @@ TEST(ComposedMmdObjective, ValueIsDeterministicAndIndependentOfThreads) {
   EXPECT_NE(a.value(Eigen::Vector4d(0.1, 0.2, 0.3, 0.4)), fa);
 }
 
-TEST(ComposedMmdObjective, SamplesOfAWeightVectorAreThoseOfTheSampler) {
-  // The objective's own sampling loop and the Sampler with a DynamicComposition agree.
+TEST(ComposedMmdObjective, SamplesOfAWeightVectorAreThoseOfTheSamplerBitForBit) {
+  // The objective samples through dse::Sampler: its samples are the Sampler's on a
+  // DynamicComposition, to the bit, with and without the gradient's trace (which evaluates every
+  // member and sums the composition itself) and with a member at weight 0.
   Fixture fx;
-  const Eigen::Vector4d w(0.2, 0.3, 0.5, 0.0);
-  Objective f = fx.objective(fx.composedSamples(w, 20, 1), 32, 99, fx.members);
-  f.value(w);
-  const dse::Batch<double> expected = fx.composedSamples(w, 32, 99);
-  EXPECT_LT((f.lastSamples() - expected).cwiseAbs().maxCoeff(), 1e-14);
+  dse::ThreadPool three(3);
+  for (const Eigen::Vector4d& w : {Eigen::Vector4d(0.2, 0.3, 0.5, 0.0), Eigen::Vector4d(0.1, 0.2, 0.3, 0.4),
+                                  Eigen::Vector4d(0.0, 1.0, 0.0, 0.0)}) {
+    Objective f = fx.objective(fx.composedSamples(w, 20, 1), 70, 99, fx.members);
+    const dse::Batch<double> expected = fx.composedSamples(w, 70, 99);
+    f.value(w);
+    EXPECT_TRUE(f.lastSamples() == expected) << w.transpose();
+    Eigen::VectorXd gradient;
+    f.setPool(&three);
+    f.valueAndGradient(w, gradient);
+    EXPECT_TRUE(f.lastSamples() == expected) << w.transpose();
+    // The comparison can fail: another seed samples other points.
+    EXPECT_FALSE(fx.composedSamples(w, 70, 98) == expected);
+  }
+}
+
+TEST(ComposedMmdObjective, IsDefinedOffTheSimplex) {
+  // Central differences probe w +- h e_i, off the simplex; w = 0 composes to eps = 0.
+  Fixture fx;
+  Objective f = fx.objective(fx.composedSamples(Eigen::Vector4d(0.25, 0.25, 0.25, 0.25), 20, 1), 10, 4, fx.members);
+  EXPECT_TRUE(std::isfinite(f.value(Eigen::Vector4d(0.7, 0.7, -0.2, 0.0))));
+  EXPECT_TRUE(std::isfinite(f.value(Eigen::Vector4d::Zero())));
+  EXPECT_THROW(f.value(Eigen::Vector4d(0.5, NAN, 0.5, 0.0)), dse::InvalidArgument);
+  EXPECT_THROW(f.value(Eigen::Vector3d(0.5, 0.5, 0.0)), dse::DimensionMismatch);
 }
 
 TEST(WeightSearch, RecoversAKnownComposition) {

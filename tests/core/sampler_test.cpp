@@ -279,26 +279,6 @@ TEST(Sampler, ChunksMatchTheWholeBatchLoop) {
   }
 }
 
-TEST(Sampler, ChunkLayoutDependsOnlyOnTheBatch) {
-  const dse::SamplerOptions options;  // 32 rows per chunk, at most 64 chunks
-  EXPECT_EQ(options.numChunks(1), 1);
-  EXPECT_EQ(options.numChunks(32), 1);
-  EXPECT_EQ(options.numChunks(33), 2);
-  EXPECT_EQ(options.numChunks(50), 2);
-  EXPECT_EQ(options.numChunks(10000), 64);
-  for (const dse::Index rows : {1, 33, 50, 513, 10000}) {
-    const dse::Index chunks = options.numChunks(rows);
-    EXPECT_EQ(options.chunkBegin(rows, 0), 0);
-    EXPECT_EQ(options.chunkBegin(rows, chunks), rows);
-    for (dse::Index c = 0; c < chunks; ++c) {
-      const dse::Index size = options.chunkBegin(rows, c + 1) - options.chunkBegin(rows, c);
-      EXPECT_GE(size, rows / chunks);
-      EXPECT_LE(size, rows / chunks + 1);
-    }
-  }
-  EXPECT_EQ(dse::SamplerOptions{.rows_per_chunk = 8}.numChunks(50), 7);
-}
-
 TEST(Sampler, ReusableSamplerGivesTheSameSamples) {
   const auto plan = dse::makeDdimPlan(cosine(), {.num_inference_steps = 10, .eta = 1.0});
   const Gaussian model = unitGaussian(2.0);

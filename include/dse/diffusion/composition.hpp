@@ -15,7 +15,9 @@
 // same one (InvalidArgument naming both), and so must members that declare a temporal basis; the
 // composition declares both in turn.
 // The weight search reads each member separately through predictMemberNoise / memberNoiseVjp,
-// which take the composition's Workspace.
+// which take the composition's Workspace (the ComposedScoreModel concept below). Its probes leave
+// the simplex (f(w) is defined for any real weights): DynamicComposition::setAnyWeights takes
+// finite weights without the simplex check.
 //
 // Thread-safety: const calls are safe from several threads with distinct Workspaces; setWeights
 // must not run concurrently with any call.
@@ -86,6 +88,10 @@ inline void checkMemberDims(const char* who, std::size_t i, Index action_dim, In
 // out = sum_{i: w_i != 0} w_i f_i, where eval(i, dst) writes f_i into dst; buffer is scratch.
 template <class Scalar, class Eval>
 void weightedSum(const Eigen::VectorXd& w, BatchRef<Scalar> out, Batch<Scalar>& buffer, Eval&& eval) {
+  if ((w.array() == 0.0).all()) {
+    out.setZero();
+    return;
+  }
   bool first = true;
   for (Index i = 0; i < w.size(); ++i) {
     if (w[i] == 0.0) continue;
@@ -105,7 +111,25 @@ inline void checkMemberIndex(const char* who, Index i, Index n) {
   if (i < 0 || i >= n) throw InvalidArgument(message(who, ": member ", i, " is outside [0, ", n, ")"));
 }
 
+// Throws DimensionMismatch unless w has n entries, InvalidArgument unless each is finite.
+inline void checkFiniteWeights(const char* who, const Eigen::VectorXd& w, Index n) {
+  if (w.size() != n)
+    throw DimensionMismatch(message(who, ": ", w.size(), " weights ", describeWeights(w), " for ", n, " members"));
+  if (!w.allFinite()) throw InvalidArgument(message(who, ": weights ", describeWeights(w), " are not finite"));
+}
+
 }  // namespace detail
+
+// A composition whose members can be evaluated one by one, with the composition's workspace.
+template <class M>
+concept ComposedScoreModel =
+    ScoreModel<M> && requires(const M& m, Index i, ConstBatchRef<typename M::Scalar> a_t, int t,
+                              ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> eps,
+                              WorkspaceOf<M>& ws) {
+      { m.numMembers() } -> std::convertible_to<Index>;
+      { m.weights() } -> std::convertible_to<const Eigen::VectorXd&>;
+      m.predictMemberNoise(i, a_t, t, obs, eps, ws);
+    };
 
 template <ScoreModel... Ms>
   requires(sizeof...(Ms) >= 1)
@@ -291,6 +315,12 @@ class DynamicComposition {
   // Throws as in the header comment; the weights are unchanged on error.
   void setWeights(const Eigen::VectorXd& weights) {
     detail::checkSimplexWeights("DynamicComposition::setWeights", weights, numMembers());
+    weights_ = weights;
+  }
+  // Any finite weights, on the simplex or not (DimensionMismatch / InvalidArgument otherwise): the
+  // weight search's objective is defined, and probed, off the simplex too.
+  void setAnyWeights(const Eigen::VectorXd& weights) {
+    detail::checkFiniteWeights("DynamicComposition::setAnyWeights", weights, numMembers());
     weights_ = weights;
   }
 

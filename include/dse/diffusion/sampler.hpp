@@ -14,7 +14,9 @@
 //
 // With a SamplerTrace the sampler also records every state x entering a step and the model's eps
 // there: what a reverse-mode (adjoint) pass through the plan needs (denoisingStepVjp in
-// dse/diffusion/sampling_plan.hpp).
+// dse/diffusion/sampling_plan.hpp). For a composition (ComposedScoreModel) the trace can also keep
+// every member's eps at every step, weight 0 or not: what d/dw of the composed samples needs. The
+// weight search (dse/search/composed_mmd_objective.hpp) samples through this one loop.
 //
 // Errors: DimensionMismatch for shapes (tape B x D, out B x D, obs B x observationDim or empty
 // when observationDim is 0); InvalidArgument for a plan that fails validatePlan, a tape drawn for
@@ -30,11 +32,13 @@
 #include <vector>
 
 #include "dse/batch.hpp"
+#include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampling_plan.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
+#include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
 
 namespace dse {
@@ -43,21 +47,19 @@ template <class Scalar>
 struct SamplerTrace {
   std::vector<Batch<Scalar>> states;  // K + 1 of B x D: states[k] enters step k, states[K] is the output
   std::vector<Batch<Scalar>> noise;   // K of B x D: the model's eps at step k
+  // Set before sampling a ComposedScoreModel to also fill member_noise[k * N + i], K * N of B x D:
+  // member i's eps at step k. Every member is then evaluated, whatever its weight.
+  bool record_member_noise = false;
+  std::vector<Batch<Scalar>> member_noise;
 };
 
 struct SamplerOptions {
-  // numChunks(B) = clamp(ceil(B / rows_per_chunk), 1, max_chunks) chunks of near-equal size (they
-  // differ by at most one row).
+  // RowChunks::of(B, rows_per_chunk, max_chunks): near-equal chunks (dse/row_chunks.hpp).
   Index rows_per_chunk = 32;
   Index max_chunks = 64;
   ThreadPool* pool = nullptr;  // nullptr: dse::currentThreadPool() at each call; the models run on it too
 
-  [[nodiscard]] Index numChunks(Index rows) const {
-    const Index per_chunk = std::max<Index>(1, rows_per_chunk);
-    return std::clamp<Index>((rows + per_chunk - 1) / per_chunk, 1, std::max<Index>(1, max_chunks));
-  }
-  // Chunk c of numChunks(rows) covers rows [chunkBegin(rows, c), chunkBegin(rows, c + 1)).
-  [[nodiscard]] Index chunkBegin(Index rows, Index c) const { return c * rows / numChunks(rows); }
+  [[nodiscard]] RowChunks rowChunks(Index rows) const { return RowChunks::of(rows, rows_per_chunk, max_chunks); }
 };
 
 template <ScoreModel M>
@@ -77,30 +79,29 @@ class Sampler {
   // out(i, :) = the sample of row i (see the header comment); records into *trace when given.
   void sample(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, BatchRef<Scalar> out,
               SamplerTrace<Scalar>* trace = nullptr) {
-    check(model, tape, obs, out);
+    check(model, tape, obs, out, trace);
     const Index rows = out.rows(), cols = out.cols(), steps = plan_.numSteps();
-    const Index num_chunks = options_.numChunks(rows);
-    chunks_.resize(static_cast<std::size_t>(num_chunks));
-    bad_rows_.assign(static_cast<std::size_t>(num_chunks), -1);
+    const RowChunks row_chunks = options_.rowChunks(rows);
+    chunks_.resize(static_cast<std::size_t>(row_chunks.count));
+    bad_rows_.assign(static_cast<std::size_t>(row_chunks.count), -1);
     const bool empty_obs = obs.rows() != rows;
     if (empty_obs) no_obs_.resize(rows, 0);
     if (trace) {
       trace->states.resize(static_cast<std::size_t>(steps + 1));
       trace->noise.resize(static_cast<std::size_t>(steps));
+      trace->member_noise.resize(trace->record_member_noise ? static_cast<std::size_t>(steps * numMembers(model)) : 0);
       for (auto& s : trace->states) s.resize(rows, cols);
       for (auto& e : trace->noise) e.resize(rows, cols);
+      for (auto& e : trace->member_noise) e.resize(rows, cols);
     }
     const ThreadPoolScope scope(options_.pool);
-    ThreadPool& pool = currentThreadPool();
-    pool.parallelFor(num_chunks, [&](Index c, int) {
-      const Index begin = options_.chunkBegin(rows, c), end = options_.chunkBegin(rows, c + 1);
-      const ConstBatchRef<Scalar> chunk_obs =
-          empty_obs ? ConstBatchRef<Scalar>(no_obs_.middleRows(begin, end - begin))
-                    : ConstBatchRef<Scalar>(obs.middleRows(begin, end - begin));
-      run(model, tape, chunk_obs, begin, end, chunks_[static_cast<std::size_t>(c)], trace);
-      const Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
-      out.middleRows(begin, end - begin) = chunk.x;
-      for (Index i = 0; i < chunk.x.rows(); ++i)
+    forEachRowChunk(row_chunks, [&](Index c, Index begin, Index n, int) {
+      const ConstBatchRef<Scalar> chunk_obs = empty_obs ? ConstBatchRef<Scalar>(no_obs_.middleRows(begin, n))
+                                                        : ConstBatchRef<Scalar>(obs.middleRows(begin, n));
+      Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
+      run(model, tape, chunk_obs, begin, n, chunk, trace);
+      out.middleRows(begin, n) = chunk.x;
+      for (Index i = 0; i < n; ++i)
         if (!chunk.x.row(i).allFinite()) {
           bad_rows_[static_cast<std::size_t>(c)] = begin + i;
           break;
@@ -117,11 +118,21 @@ class Sampler {
     WorkspaceOf<M> workspace;
     Batch<Scalar> x;    // the chunk's state, in the sampler's own (aligned) storage
     Batch<Scalar> eps;  // the model's prediction
+    Batch<Scalar> buffer;  // the composed sum's scratch, when member noise is recorded
   };
 
-  void check(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs,
-             ConstBatchRef<Scalar> out) const {
+  static Index numMembers(const M& model) {
+    if constexpr (ComposedScoreModel<M>)
+      return model.numMembers();
+    else
+      return (void)model, 0;
+  }
+
+  void check(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> out,
+             const SamplerTrace<Scalar>* trace) const {
     constexpr const char* kWho = "Sampler::sample";
+    if (trace && trace->record_member_noise && !ComposedScoreModel<M>)
+      throw InvalidArgument(detail::message(kWho, ": the trace asks for member noise, the model is not a composition"));
     detail::checkBatch(kWho, "out", out.rows(), out.cols(), tape.rows(), model.actionDim());
     detail::checkBatch(kWho, "tape", tape.rows(), tape.cols(), out.rows(), model.actionDim());
     detail::checkObservations(kWho, out.rows(), model.observationDim(), obs.rows(), obs.cols());
@@ -139,15 +150,17 @@ class Sampler {
                                               " stochastic in the plan (a tape drawn for another plan)"));
   }
 
-  void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index begin, Index end,
+  void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index begin, Index n,
            Chunk& chunk, SamplerTrace<Scalar>* trace) const {
-    const Index n = end - begin;
     chunk.x = tape.initial().middleRows(begin, n);
     chunk.eps.resize(n, tape.cols());
     for (std::size_t k = 0; k < plan_.steps.size(); ++k) {
       const DenoisingStep& step = plan_.steps[k];
       if (trace) trace->states[k].middleRows(begin, n) = chunk.x;
-      dse::predictNoise(model, chunk.x, step.t, obs, chunk.eps, chunk.workspace);
+      if (trace && trace->record_member_noise)
+        predictRecordingMembers(model, chunk, step.t, obs, trace->member_noise, k, begin, n);
+      else
+        dse::predictNoise(model, chunk.x, step.t, obs, chunk.eps, chunk.workspace);
       if (trace) trace->noise[k].middleRows(begin, n) = chunk.eps;
       const Batch<Scalar>& noise = tape.stepNoise(static_cast<Index>(k));  // empty for deterministic steps
       const ConstBatchRef<Scalar> z =
@@ -155,6 +168,21 @@ class Sampler {
       applyDenoisingStep<Scalar>(step, plan_.clip, chunk.x, chunk.eps, z, chunk.x);
     }
     if (trace) trace->states.back().middleRows(begin, n) = chunk.x;
+  }
+
+  // chunk.eps = the composition's eps, summed as the composition sums it (bit for bit), from every
+  // member's eps written to member_noise[k * N + i].
+  static void predictRecordingMembers(const M& model, Chunk& chunk, int t, ConstBatchRef<Scalar> obs,
+                                      std::vector<Batch<Scalar>>& member_noise, std::size_t k, Index begin, Index n) {
+    if constexpr (ComposedScoreModel<M>) {
+      const auto N = static_cast<std::size_t>(model.numMembers());
+      for (std::size_t i = 0; i < N; ++i)
+        model.predictMemberNoise(static_cast<Index>(i), chunk.x, t, obs, member_noise[k * N + i].middleRows(begin, n),
+                                 chunk.workspace);
+      detail::weightedSum<Scalar>(model.weights(), chunk.eps, chunk.buffer, [&](Index i, BatchRef<Scalar> dst) {
+        dst = member_noise[k * N + static_cast<std::size_t>(i)].middleRows(begin, n);
+      });
+    }
   }
 
   SamplingPlan plan_;

@@ -24,11 +24,13 @@
 // (AnyScoreModel::isDifferentiable) and the chain to give Jacobians; otherwise
 // centralDifferenceGradient costs 2(N+1) evaluations of f.
 //
-// Rows (samples) are independent through the whole chain, so the batch is split into the
-// sampler's row chunks (SamplerOptions), each run forward and backward by one worker with its own
-// member workspaces and trace; per-chunk weight gradients are summed in chunk order. Values and
-// gradients are bit-identical for any thread count. Buffers are sized on the first evaluation and
-// reused; the trace holds (K + 1) states and K * (N + 1) member noises per row.
+// The forward pass is dse::Sampler on a DynamicComposition of the members (one sampling loop in
+// the library), with a trace that keeps every state and every member's eps. Rows (samples) are
+// independent through the whole chain, so the backward pass runs on the sampler's row chunks
+// (SamplerOptions), each with its own member workspaces; per-chunk weight gradients are summed in
+// chunk order. Values and gradients are bit-identical for any thread count. Buffers are sized on
+// the first evaluation and reused; the trace holds (K + 1) states and K * (N + 1) member noises
+// per row.
 //
 // Thread-safety: evaluation mutates the objective's buffers: one objective per thread.
 
@@ -44,6 +46,7 @@
 #include "dse/data/normalizer.hpp"
 #include "dse/data/temporal_basis.hpp"
 #include "dse/diffusion/any_score_model.hpp"
+#include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampler.hpp"
 #include "dse/diffusion/sampling_plan.hpp"
@@ -52,6 +55,7 @@
 #include "dse/mmd/fk_features.hpp"
 #include "dse/mmd/kernel.hpp"
 #include "dse/mmd/mmd.hpp"
+#include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
 
 namespace dse {
@@ -82,10 +86,12 @@ class ComposedMmdObjective {
       : setup_(std::move(setup)),
         chain_(&chain),
         mmd_(std::move(mmd)),
-        tape_(checkedPlan(setup_.plan), checkedRows(setup_.observations), checkedCols(setup_, chain), setup_.seed),
+        composition_(checkedComposition(setup_)),
+        tape_(setup_.plan, checkedRows(setup_.observations), checkedCols(setup_, composition_, chain), setup_.seed),
+        sampler_(setup_.plan, SamplerOptions{setup_.sampler.rows_per_chunk, setup_.sampler.max_chunks, nullptr}),
         fk_workspace_(chain) {
-    exact_gradient_ = DifferentiableKinematicChain<Chain>;
-    for (const auto& m : setup_.members) exact_gradient_ = exact_gradient_ && m.isDifferentiable();
+    exact_gradient_ = DifferentiableKinematicChain<Chain> && composition_.isDifferentiable();
+    trace_.record_member_noise = exact_gradient_;
   }
 
   [[nodiscard]] Index numWeights() const { return static_cast<Index>(setup_.members.size()); }
@@ -135,18 +141,16 @@ class ComposedMmdObjective {
 
  private:
   struct Chunk {
-    Index begin = 0, rows = 0;
-    std::vector<typename AnyScoreModel<Scalar>::Workspace> workspaces;  // one per member
-    std::vector<Batch<Scalar>> states;       // K + 1 of rows x D (only the first two without a trace)
-    std::vector<Batch<Scalar>> member_eps;   // K * (N + 1) of rows x D (trace only)
-    std::vector<Batch<Scalar>> composed_eps; // K of rows x D (trace only; one buffer without)
+    typename DynamicComposition<Scalar>::Workspace workspace;
     Batch<Scalar> g, g_x, g_eps, vjp;
     Eigen::VectorXd weight_gradient;
   };
 
-  static const SamplingPlan& checkedPlan(const SamplingPlan& plan) {
-    validatePlan(plan);
-    return plan;
+  static DynamicComposition<Scalar> checkedComposition(const ComposedSamplingSetup<Scalar>& s) {
+    validatePlan(s.plan);
+    if (s.members.empty()) throw InvalidArgument("ComposedMmdObjective: no members");
+    const auto n = static_cast<Index>(s.members.size());
+    return DynamicComposition<Scalar>(s.members, Eigen::VectorXd::Constant(n, 1.0 / static_cast<double>(n)));
   }
   static Index checkedRows(const Batch<Scalar>& observations) {
     if (observations.rows() < 2)
@@ -154,14 +158,10 @@ class ComposedMmdObjective {
                                             observations.rows(), " rows"));
     return observations.rows();
   }
-  static Index checkedCols(ComposedSamplingSetup<Scalar>& s, const Chain& chain) {
+  static Index checkedCols(ComposedSamplingSetup<Scalar>& s, const DynamicComposition<Scalar>& members,
+                           const Chain& chain) {
     const char* who = "ComposedMmdObjective";
-    if (s.members.empty()) throw InvalidArgument(detail::message(who, ": no members"));
-    const Index action = s.members.front().actionDim(), obs = s.members.front().observationDim();
-    for (std::size_t i = 0; i < s.members.size(); ++i)
-      if (s.members[i].actionDim() != action || s.members[i].observationDim() != obs)
-        throw DimensionMismatch(detail::message(who, ": member ", i, " is ", s.members[i].actionDim(), " -> ",
-                                                s.members[i].observationDim(), ", member 0 is ", action, " -> ", obs));
+    const Index action = members.actionDim(), obs = members.observationDim();
     if (s.horizon < 1)
       throw DimensionMismatch(detail::message(who, ": horizon = ", s.horizon, " must be >= 1"));
     if (s.basis.empty()) s.basis = TemporalBasis::identity(s.horizon);
@@ -176,92 +176,38 @@ class ComposedMmdObjective {
                                               ", the chain ", chain.dof(), " joints"));
     // The samples are denormalised with s.normalizer: a member trained in other units would be
     // composed and read wrongly.
-    for (std::size_t i = 0; i < s.members.size(); ++i)
-      if (const Normalizer* declared = s.members[i].declaredNormalizer())
+    for (Index i = 0; i < members.numMembers(); ++i) {
+      if (const Normalizer* declared = members.member(i).declaredNormalizer())
         s.normalizer.requireSame(*declared, detail::message(who, ": the setup and member ", i));
-    for (std::size_t i = 0; i < s.members.size(); ++i)
-      if (const TemporalBasis* declared = s.members[i].declaredBasis())
+      if (const TemporalBasis* declared = members.member(i).declaredBasis())
         s.basis.requireSame(*declared, detail::message(who, ": the setup and member ", i));
+    }
     if (s.observations.cols() != obs)
       throw DimensionMismatch(detail::message(who, ": observations have ", s.observations.cols(),
                                               " columns, the members take ", obs));
     return action;
   }
 
-  void prepare(bool trace) {
-    const Index B = tape_.rows(), D = tape_.cols(), K = setup_.plan.numSteps();
-    const auto N = static_cast<std::size_t>(numWeights());
-    const Index num_chunks = setup_.sampler.numChunks(B);
-    if (static_cast<Index>(chunks_.size()) != num_chunks) {
-      chunks_.clear();
-      chunks_.resize(static_cast<std::size_t>(num_chunks));
-    }
-    for (Index c = 0; c < num_chunks; ++c) {
-      Chunk& ch = chunks_[static_cast<std::size_t>(c)];
-      ch.begin = setup_.sampler.chunkBegin(B, c);
-      ch.rows = setup_.sampler.chunkBegin(B, c + 1) - ch.begin;
-      ch.workspaces.resize(N);
-      const std::size_t states = trace ? static_cast<std::size_t>(K + 1) : 2;
-      if (ch.states.size() < states) ch.states.resize(states);
-      for (auto& s : ch.states) s.resize(ch.rows, D);
-      if (trace) {
-        ch.member_eps.resize(static_cast<std::size_t>(K) * N);
-        ch.composed_eps.resize(static_cast<std::size_t>(K));
-        for (auto& e : ch.member_eps) e.resize(ch.rows, D);
-      } else if (ch.composed_eps.empty()) {
-        ch.composed_eps.resize(1);
-      }
-      if (ch.member_eps.size() < N) ch.member_eps.resize(N);
-      for (std::size_t i = 0; i < N; ++i) ch.member_eps[i].resize(ch.rows, D);
-      for (auto& e : ch.composed_eps) e.resize(ch.rows, D);
-      ch.g.resize(ch.rows, D), ch.g_x.resize(ch.rows, D), ch.g_eps.resize(ch.rows, D), ch.vjp.resize(ch.rows, D);
-    }
-    samples_.resize(B, D);
-  }
-
-  void forward(Chunk& ch, const Eigen::VectorXd& w, bool trace) {
-    const auto N = static_cast<std::size_t>(numWeights());
-    const auto obs = setup_.observations.middleRows(ch.begin, ch.rows);
-    const Batch<Scalar> no_noise;
-    ch.states[0] = tape_.initial().middleRows(ch.begin, ch.rows);
-    for (Index k = 0; k < setup_.plan.numSteps(); ++k) {
-      const DenoisingStep& step = setup_.plan.steps[static_cast<std::size_t>(k)];
-      Batch<Scalar>& x = ch.states[trace ? static_cast<std::size_t>(k) : 0];
-      Batch<Scalar>& x_next = ch.states[trace ? static_cast<std::size_t>(k + 1) : 1];
-      Batch<Scalar>& eps = ch.composed_eps[trace ? static_cast<std::size_t>(k) : 0];
-      eps.setZero();
-      for (std::size_t i = 0; i < N; ++i) {
-        if (w[static_cast<Index>(i)] == 0.0 && !trace) continue;  // a weight-0 member only matters to df/dw
-        Batch<Scalar>& e = ch.member_eps[trace ? static_cast<std::size_t>(k) * N + i : i];
-        setup_.members[i].predictNoise(x, step.t, obs, e, ch.workspaces[i]);
-        if (w[static_cast<Index>(i)] != 0.0) eps += static_cast<Scalar>(w[static_cast<Index>(i)]) * e;
-      }
-      if (tape_.hasStepNoise(k))
-        applyDenoisingStep<Scalar>(step, setup_.plan.clip, x, eps, tape_.stepNoise(k).middleRows(ch.begin, ch.rows),
-                                   x_next);
-      else
-        applyDenoisingStep<Scalar>(step, setup_.plan.clip, x, eps, no_noise, x_next);
-      if (!trace) std::swap(ch.states[0], ch.states[1]);
-    }
-    samples_.middleRows(ch.begin, ch.rows) = ch.states[trace ? static_cast<std::size_t>(setup_.plan.numSteps()) : 0];
-  }
-
-  void backward(Chunk& ch, const Eigen::VectorXd& w) {
-    const auto N = static_cast<std::size_t>(numWeights());
-    const auto obs = setup_.observations.middleRows(ch.begin, ch.rows);
-    ch.weight_gradient.setZero(numWeights());
-    ch.g = grad_samples_.middleRows(ch.begin, ch.rows);
+  // The reverse pass through the trace for rows [begin, begin + n), seeded by grad_samples_.
+  void backward(Chunk& ch, Index begin, Index n, const Eigen::VectorXd& w) {
+    const Index N = numWeights(), D = tape_.cols();
+    const auto obs = setup_.observations.middleRows(begin, n);
+    ch.g.resize(n, D), ch.g_x.resize(n, D), ch.g_eps.resize(n, D), ch.vjp.resize(n, D);
+    ch.weight_gradient.setZero(N);
+    ch.g = grad_samples_.middleRows(begin, n);
     for (Index k = setup_.plan.numSteps() - 1; k >= 0; --k) {
       const auto ks = static_cast<std::size_t>(k);
       const DenoisingStep& step = setup_.plan.steps[ks];
-      denoisingStepVjp<Scalar>(step, setup_.plan.clip, ch.states[ks], ch.composed_eps[ks], ch.g, ch.g_x, ch.g_eps);
-      for (std::size_t i = 0; i < N; ++i) {
-        const auto wi = static_cast<Index>(i);
-        ch.weight_gradient[wi] +=
-            (ch.g_eps.template cast<double>().cwiseProduct(ch.member_eps[ks * N + i].template cast<double>())).sum();
-        if (w[wi] == 0.0) continue;
-        setup_.members[i].noiseVjp(ch.states[ks], step.t, obs, ch.g_eps, ch.vjp, ch.workspaces[i]);
-        ch.g_x += static_cast<Scalar>(w[wi]) * ch.vjp;
+      const auto x = trace_.states[ks].middleRows(begin, n);
+      denoisingStepVjp<Scalar>(step, setup_.plan.clip, x, trace_.noise[ks].middleRows(begin, n), ch.g, ch.g_x,
+                               ch.g_eps);
+      for (Index i = 0; i < N; ++i) {
+        const auto& eps_i = trace_.member_noise[ks * static_cast<std::size_t>(N) + static_cast<std::size_t>(i)];
+        ch.weight_gradient[i] +=
+            (ch.g_eps.template cast<double>().cwiseProduct(eps_i.middleRows(begin, n).template cast<double>())).sum();
+        if (w[i] == 0.0) continue;
+        composition_.memberNoiseVjp(i, x, step.t, obs, ch.g_eps, ch.vjp, ch.workspace);
+        ch.g_x += static_cast<Scalar>(w[i]) * ch.vjp;
       }
       std::swap(ch.g, ch.g_x);
     }
@@ -311,20 +257,24 @@ class ComposedMmdObjective {
                                               " members"));
     if (!w.allFinite()) throw InvalidArgument(detail::message("ComposedMmdObjective: weights (", w.transpose(),
                                                               ") are not finite"));
-    const bool trace = gradient != nullptr;
-    prepare(trace);
+    composition_.setAnyWeights(w);
+    const bool with_gradient = gradient != nullptr;
+    samples_.resize(tape_.rows(), tape_.cols());
     const ThreadPoolScope scope(setup_.sampler.pool);  // the members, FK and MMD run on it too
-    ThreadPool& pool = currentThreadPool();
-    pool.parallelFor(static_cast<Index>(chunks_.size()),
-                     [&](Index c, int) { forward(chunks_[static_cast<std::size_t>(c)], w, trace); });
-    if (!samples_.allFinite())
+    try {
+      sampler_.sample(composition_, tape_, setup_.observations, samples_, with_gradient ? &trace_ : nullptr);
+    } catch (const NumericalError& e) {
       throw NumericalError(detail::message("ComposedMmdObjective: composed samples are not finite at weights (",
-                                           w.transpose(), ")"));
+                                           w.transpose(), "): ", e.what()));
+    }
     ++evaluations_;
-    const double f = metric(trace);
-    if (!trace) return f;
-    pool.parallelFor(static_cast<Index>(chunks_.size()),
-                     [&](Index c, int) { backward(chunks_[static_cast<std::size_t>(c)], w); });
+    const double f = metric(with_gradient);
+    if (!with_gradient) return f;
+    const RowChunks row_chunks = setup_.sampler.rowChunks(tape_.rows());
+    chunks_.resize(static_cast<std::size_t>(row_chunks.count));
+    forEachRowChunk(row_chunks, [&](Index c, Index begin, Index n, int) {
+      backward(chunks_[static_cast<std::size_t>(c)], begin, n, w);
+    });
     gradient->setZero();
     for (const Chunk& ch : chunks_) *gradient += ch.weight_gradient;
     return f;
@@ -339,7 +289,10 @@ class ComposedMmdObjective {
   ComposedSamplingSetup<Scalar> setup_;
   const Chain* chain_;
   MmdFkObjective<Kern> mmd_;
+  DynamicComposition<Scalar> composition_;  // the members at the weights of the evaluation
   NoiseTape<Scalar> tape_;
+  Sampler<DynamicComposition<Scalar>> sampler_;  // runs on the pool of evaluate()'s scope
+  SamplerTrace<Scalar> trace_;  // with the gradient: every state and every member's eps
   FkFeatureWorkspace<Chain> fk_workspace_;
   typename MmdFkObjective<Kern>::Workspace mmd_workspace_;
   bool exact_gradient_ = false;
