@@ -16,13 +16,13 @@
 #include <vector>
 
 #include "denoiser_benchmarks.hpp"
-#include "reference_workload.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/models/conv_unet_denoiser.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/rng.hpp"
 #include "dse/training/ddpm_trainer.hpp"
+#include "reference_workload.hpp"
 
 namespace {
 
@@ -66,8 +66,7 @@ struct SmoothData : dse_bench::DenoiserData {
     dse::DdpmTrainer trainer(model, schedule, trajectories, observations, options);
     const dse::TrainingSummary summary = trainer.train();
     std::fprintf(stderr, "setup: %s, %lld parameters, %lld training steps in %.1f s, smoothed loss %.4f\n", name,
-                 static_cast<long long>(model.numParameters()), summary.steps, summary.seconds,
-                 summary.smoothed_loss);
+                 static_cast<long long>(model.numParameters()), summary.steps, summary.seconds, summary.smoothed_loss);
   }
 };
 

@@ -101,8 +101,8 @@ void trainingStepBenchmark(benchmark::State& state, Workload& w) {
   dse::DdpmTrainer trainer(model, w.schedule, w.trajectories, w.observations, options);
   trainer.step();
   for (auto _ : state) benchmark::DoNotOptimize(trainer.step());
-  state.counters["GFLOP/s"] = benchmark::Counter(w.trainingFlops(state.range(0)) * 1e-9,
-                                                 benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(w.trainingFlops(state.range(0)) * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
   state.counters["MFLOP"] = w.trainingFlops(state.range(0)) * 1e-6;
 }
 

@@ -64,8 +64,8 @@ struct Workload : dse_bench::DenoiserData {
       options.seed = 3;
       dse::DdpmTrainer trainer(m, schedule, trajectories, observations, options);
       const dse::TrainingSummary summary = trainer.train();
-      std::fprintf(stderr, "setup: %lld training steps in %.1f s, last loss %.4f (%lld parameters)\n",
-                   summary.steps, summary.seconds, summary.final_loss, static_cast<long long>(m.numParameters()));
+      std::fprintf(stderr, "setup: %lld training steps in %.1f s, last loss %.4f (%lld parameters)\n", summary.steps,
+                   summary.seconds, summary.final_loss, static_cast<long long>(m.numParameters()));
       return m;
     }();
     return model;

@@ -12,12 +12,12 @@
 #include <numbers>
 
 #include "denoiser_benchmarks.hpp"
-#include "reference_workload.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/rng.hpp"
 #include "dse/training/ddpm_trainer.hpp"
+#include "reference_workload.hpp"
 
 namespace {
 
@@ -65,8 +65,8 @@ struct Workload : dse_bench::DenoiserData {
       options.seed = 3;
       dse::DdpmTrainer trainer(m, schedule, trajectories, observations, options);
       const dse::TrainingSummary summary = trainer.train();
-      std::fprintf(stderr, "setup: %lld training steps in %.1f s, smoothed loss %.4f\n", summary.steps,
-                   summary.seconds, summary.smoothed_loss);
+      std::fprintf(stderr, "setup: %lld training steps in %.1f s, smoothed loss %.4f\n", summary.steps, summary.seconds,
+                   summary.smoothed_loss);
       return m;
     }();
     return model;

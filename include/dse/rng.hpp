@@ -10,8 +10,37 @@
 #include <cstdint>
 #include <limits>
 #include <numbers>
+#include <utility>
 
 namespace dse {
+
+namespace detail {
+template <class T>
+struct BoxMullerReal {
+  using type = typename T::Scalar;  // an Eigen array
+};
+template <>
+struct BoxMullerReal<double> {
+  using type = double;
+};
+template <>
+struct BoxMullerReal<float> {
+  using type = float;
+};
+}  // namespace detail
+
+// The Box-Muller transform, in place: u1 in (0, 1] becomes the radius sqrt(-2 log u1) and u2 in
+// [0, 1) the angle 2 pi u2; radius cos(angle) and radius sin(angle) are then independent standard
+// normals. T is a floating-point number or an Eigen array (evaluated with Eigen's vectorised log
+// and sqrt): the one formula behind Rng::normal() and the arrays of noise a trainer draws.
+template <class T>
+void boxMullerPolar(T& u1, T& u2) {
+  using std::log;
+  using std::sqrt;
+  using Real = typename detail::BoxMullerReal<T>::type;
+  u1 = sqrt(Real(-2) * log(u1));
+  u2 = Real(2.0 * std::numbers::pi) * u2;
+}
 
 class Rng {
  public:
@@ -60,16 +89,21 @@ class Rng {
     }
   }
 
+  // The two uniforms of one Box-Muller pair, in this order: u1 in (0, 1] (its log is finite) and
+  // u2 in [0, 1).
+  std::pair<double, double> boxMullerUniforms() {
+    const double u1 = 1.0 - uniform();
+    return {u1, uniform()};
+  }
+
   // Standard normal by the Box-Muller transform; the second variate of each pair is kept.
   double normal() {
     if (has_spare_normal_) {
       has_spare_normal_ = false;
       return spare_normal_;
     }
-    const double u1 = 1.0 - uniform();  // (0, 1]: log(u1) is finite
-    const double u2 = uniform();
-    const double radius = std::sqrt(-2.0 * std::log(u1));
-    const double angle = 2.0 * std::numbers::pi * u2;
+    auto [radius, angle] = boxMullerUniforms();
+    boxMullerPolar(radius, angle);
     spare_normal_ = radius * std::sin(angle);
     has_spare_normal_ = true;
     return radius * std::cos(angle);

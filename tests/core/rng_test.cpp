@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/Core>
+
 #include <cmath>
+#include <tuple>
 #include <vector>
 
 namespace {
@@ -52,6 +55,32 @@ TEST(Rng, NormalMoments) {
   EXPECT_NEAR(m2, 1.0, 4 * std::sqrt(2.0 / n));
   EXPECT_NEAR(m3, 0.0, 4 * std::sqrt(15.0 / n));
   EXPECT_NEAR(m4, 3.0, 4 * std::sqrt(96.0 / n));
+}
+
+TEST(Rng, NormalIsTheBoxMullerTransformOfItsUniforms) {
+  dse::Rng a(11), b(11);
+  for (int i = 0; i < 100; ++i) {
+    auto [radius, angle] = b.boxMullerUniforms();
+    EXPECT_GT(radius, 0.0);
+    dse::boxMullerPolar(radius, angle);
+    EXPECT_EQ(a.normal(), radius * std::cos(angle));
+    EXPECT_EQ(a.normal(), radius * std::sin(angle));
+  }
+}
+
+TEST(Rng, BoxMullerOnArraysMatchesTheScalarForm) {
+  dse::Rng rng(5);
+  Eigen::ArrayXd u1(64), u2(64);
+  for (Eigen::Index k = 0; k < 64; ++k) std::tie(u1[k], u2[k]) = rng.boxMullerUniforms();
+  Eigen::ArrayXd radius = u1, angle = u2;
+  auto r = radius.head(64), a = angle.head(64);  // the block expressions a trainer passes
+  dse::boxMullerPolar(r, a);
+  for (Eigen::Index k = 0; k < 64; ++k) {
+    double rk = u1[k], ak = u2[k];
+    dse::boxMullerPolar(rk, ak);
+    EXPECT_NEAR(radius[k], rk, 1e-14 * rk);
+    EXPECT_NEAR(angle[k], ak, 1e-15 * ak + 1e-300);
+  }
 }
 
 TEST(Rng, BelowIsUnbiasedOverSmallRange) {

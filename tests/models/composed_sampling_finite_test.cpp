@@ -25,13 +25,13 @@ using dse::BetaSchedule;
 
 std::vector<Eigen::VectorXd> simplexPoints(dse::Rng& rng) {
   std::vector<Eigen::VectorXd> points;
-  for (int i = 0; i < 3; ++i) points.push_back(Eigen::Vector3d::Unit(i));      // vertices
-  points.push_back(Eigen::Vector3d(0.5, 0.5, 0.0));                           // edges
+  for (int i = 0; i < 3; ++i) points.push_back(Eigen::Vector3d::Unit(i));  // vertices
+  points.push_back(Eigen::Vector3d(0.5, 0.5, 0.0));                        // edges
   points.push_back(Eigen::Vector3d(0.0, 1.0 - 1e-12, 1e-12));
-  points.push_back(Eigen::Vector3d::Constant(1.0 / 3.0));                     // the centre
-  for (int k = 0; k < 4; ++k) {                                               // random interior
+  points.push_back(Eigen::Vector3d::Constant(1.0 / 3.0));  // the centre
+  for (int k = 0; k < 4; ++k) {                            // random interior
     Eigen::Vector3d w;
-    for (int i = 0; i < 3; ++i) w[i] = -std::log(1.0 - rng.uniform());       // Dirichlet(1, 1, 1)
+    for (int i = 0; i < 3; ++i) w[i] = -std::log(1.0 - rng.uniform());  // Dirichlet(1, 1, 1)
     points.push_back(w / w.sum());
   }
   return points;
@@ -61,8 +61,7 @@ TEST(ComposedSampling, StaysFiniteOnTheWholeSimplexForEveryScheduleLength) {
           const dse::DynamicComposition<float> composition(members, w);
           Batch<float> out(obs.rows(), arch.action_dim);
           dse::sample(composition, plan, tape, obs, out);
-          ASSERT_TRUE(out.allFinite()) << "T = " << T << ", " << plan.numSteps() << " steps, weights "
-                                       << w.transpose();
+          ASSERT_TRUE(out.allFinite()) << "T = " << T << ", " << plan.numSteps() << " steps, weights " << w.transpose();
           // With x0 clipped to +-4 the last step returns (nearly) the clipped estimate.
           if (plan.clip.enabled)
             EXPECT_LE(out.cwiseAbs().maxCoeff(), 5.0f) << "T = " << T << ", weights " << w.transpose();

@@ -15,18 +15,18 @@
 
 #include "dse/io/crc32.hpp"
 #include "dse/io/little_endian.hpp"
-#include "dse/io/policy_file.hpp"
 #include "dse/models/conv1d.hpp"
 #include "dse/models/group_norm.hpp"
 #include "dse/models/mish.hpp"
 #include "dse/models/mlp_denoiser.hpp"
+#include "dse/persistence/policy_file.hpp"
 #include "dse/testing/score_model_properties.hpp"
 #include "dse/thread_pool.hpp"
 #include "dse/training/ddpm_loss.hpp"
 #include "dse/training/ddpm_trainer.hpp"
 #include "models/gradient_check.hpp"
-#include "models/trainable_model_contract.hpp"
 #include "models/naive_reference.hpp"
+#include "models/trainable_model_contract.hpp"
 #include "pool_runs.hpp"
 
 namespace {
@@ -199,10 +199,14 @@ class NaiveUnet {
     const auto length = static_cast<Index>(x.size());
     const auto w = [&](Index i, Index o, Index j) {
       switch (j) {
-        case 3: return u[o * 2 * c + i];
-        case 1: return u[o * 2 * c + c + i];
-        case 2: return u[(c + o) * 2 * c + i];
-        default: return u[(c + o) * 2 * c + c + i];
+        case 3:
+          return u[o * 2 * c + i];
+        case 1:
+          return u[o * 2 * c + c + i];
+        case 2:
+          return u[(c + o) * 2 * c + i];
+        default:
+          return u[(c + o) * 2 * c + c + i];
       }
     };
     Signal y(static_cast<std::size_t>(2 * length), Vec(static_cast<std::size_t>(c)));
@@ -287,12 +291,12 @@ TEST(ConvUnetArchitecture, ParameterCountOfTheDefault) {
   };
   EXPECT_EQ(block(7, 64), 32832);
   EXPECT_EQ(block(128, 128), 183040);
-  const Index expected = 256 * 65 + 64 * 257                          // time MLP
-                         + block(7, 64) + block(64, 64) + 64 * 193    // level 0 and Down
-                         + block(64, 128) + block(128, 128)           // level 1
-                         + 2 * block(128, 128)                        // mid
+  const Index expected = 256 * 65 + 64 * 257                               // time MLP
+                         + block(7, 64) + block(64, 64) + 64 * 193         // level 0 and Down
+                         + block(64, 128) + block(128, 128)                // level 1
+                         + 2 * block(128, 128)                             // mid
                          + block(256, 64) + block(64, 64) + 64 * 256 + 64  // up stage and Up
-                         + 64 * 321 + 128 + 7 * 65;                   // final conv, norm, output
+                         + 64 * 321 + 128 + 7 * 65;                        // final conv, norm, output
   EXPECT_EQ(expected, 1044935);
   EXPECT_EQ(kDefault.numParameters(), expected);
   EXPECT_EQ(ConvUnetDenoiser<float>(kDefault).numParameters(), expected);
@@ -315,7 +319,12 @@ TEST(ConvUnetArchitecture, RejectsInvalidHyperParametersNamingTheField) {
     const std::string error = errorOf(change);
     EXPECT_NE(error.find(text), std::string::npos) << error;
   };
-  expectError([](auto& a) { a.levels = 3; a.horizon = 30; }, "horizon = 30 is not divisible by 2^(levels - 1) = 4");
+  expectError(
+      [](auto& a) {
+        a.levels = 3;
+        a.horizon = 30;
+      },
+      "horizon = 30 is not divisible by 2^(levels - 1) = 4");
   expectError([](auto& a) { a.levels = 7; }, "horizon = 32 is not divisible by 2^(levels - 1) = 64");
   EXPECT_NO_THROW((ConvUnetArchitecture{32, 7, 7, 64, 6}.validate()));  // the deepest level has 1 position
   expectError([](auto& a) { a.kernel_size = 4; }, "kernel_size = 4 is not odd");
@@ -328,7 +337,14 @@ TEST(ConvUnetArchitecture, RejectsInvalidHyperParametersNamingTheField) {
   expectError([](auto& a) { a.observation_dim = -1; }, "observation_dim = -1 is outside");
   expectError([](auto& a) { a.channels = 0; }, "channels = 0 is outside");
   expectError([](auto& a) { a.time_embedding = 9; }, "time_embedding = 9 is not even");
-  expectError([](auto& a) { a.channels = 1 << 19; a.horizon = 4; a.levels = 3; a.groups = 1; }, "channels = 524288");
+  expectError(
+      [](auto& a) {
+        a.channels = 1 << 19;
+        a.horizon = 4;
+        a.levels = 3;
+        a.groups = 1;
+      },
+      "channels = 524288");
   EXPECT_EQ(errorOf([](auto&) {}), "(no InvalidArgument)");
   EXPECT_NO_THROW((ConvUnetArchitecture{5, 1, 0, 1, 1, 1, 1, 2}.validate()));  // the smallest sizes
   ConvUnetArchitecture bad = kDefault;
@@ -345,8 +361,9 @@ TEST(ConvUnetArchitecture, RejectsInvalidHyperParametersNamingTheField) {
   EXPECT_THROW(ConvUnetArchitecture::fromHyperParameters(odd_kernel), dse::InvalidArgument);
   std::ostringstream text;
   text << kSmall;
-  EXPECT_EQ(text.str(), "conv_unet1d(horizon 8, dof 2, observation_dim 2, channels 4, levels 2, kernel_size 3, "
-                        "groups 2, time_embedding 4)");
+  EXPECT_EQ(text.str(),
+            "conv_unet1d(horizon 8, dof 2, observation_dim 2, channels 4, levels 2, kernel_size 3, "
+            "groups 2, time_embedding 4)");
 }
 
 // A hand-computed convolution: 2 samples of 4 positions x 2 channels, x_1 = -x_0, one output
@@ -600,10 +617,10 @@ void expectParameterGradientExact(const ConvUnetArchitecture& arch, std::uint64_
   const Vector<double> grad = dse::test::parameterGradient(model, a, t, o, c, d_eps, ws);
   const Vector<double> fd = dse::test::parameterGradientByCentralDifferences(model, a, t, o, c, 1e-6);
   const double relative = (grad - fd).norm() / fd.norm();
-  std::printf("parameter gradient vs central differences, %s, %lld parameters: relative error %.2e, "
-              "max abs error %.2e (max |fd| %.2f)\n",
-              describe(arch).c_str(), static_cast<long long>(model.numParameters()), relative,
-              maxAbs(grad - fd), maxAbs(fd));
+  std::printf(
+      "parameter gradient vs central differences, %s, %lld parameters: relative error %.2e, "
+      "max abs error %.2e (max |fd| %.2f)\n",
+      describe(arch).c_str(), static_cast<long long>(model.numParameters()), relative, maxAbs(grad - fd), maxAbs(fd));
   EXPECT_LT(relative, 1e-6) << arch;
   EXPECT_LT(maxAbs(grad - fd), 1e-6 * maxAbs(fd)) << arch;
   EXPECT_GT(maxAbs(fd), 0.1);
@@ -687,8 +704,8 @@ TEST(ConvUnetDenoiser, WorkspaceIsReusedWithoutReallocation) {
   ConvUnetDenoiser<float>::Workspace ws;
   model.noiseVjp(a, 1, none, a, grad, ws);
   const auto storage = [&] {
-    std::vector<const float*> p{ws.input.data(), ws.output.data(), ws.columns.data(), ws.d_columns.data(),
-                                ws.final_act.data(), ws.condition.data()};
+    std::vector<const float*> p{ws.input.data(),     ws.output.data(),    ws.columns.data(),
+                                ws.d_columns.data(), ws.final_act.data(), ws.condition.data()};
     for (const auto& g : ws.gradients) p.push_back(g.data());
     for (const auto& b : ws.blocks)
       p.insert(p.end(), {b.normed1.data(), b.act1.data(), b.modulated.data(), b.out.data()});
@@ -913,9 +930,10 @@ TEST(ConvUnetTraining, DdpmTrainerLowersTheLossOnSmoothTrajectories) {
   const double first = trainer.step();
   const dse::TrainingSummary summary = trainer.train();
   const double after = heldOutLoss();
-  std::printf("conv U-Net training: held-out loss %.4f before, %.4f after %lld steps (first minibatch %.4f, "
-              "smoothed %.4f, %.1f s)\n",
-              before, after, summary.steps, first, summary.smoothed_loss, summary.seconds);
+  std::printf(
+      "conv U-Net training: held-out loss %.4f before, %.4f after %lld steps (first minibatch %.4f, "
+      "smoothed %.4f, %.1f s)\n",
+      before, after, summary.steps, first, summary.smoothed_loss, summary.seconds);
   EXPECT_GT(before, 0.5);
   EXPECT_LT(after, 0.3 * before);
   EXPECT_LT(summary.smoothed_loss, 0.4 * first);

@@ -11,8 +11,8 @@
 #include "dse/testing/score_model_properties.hpp"
 #include "dse/thread_pool.hpp"
 #include "models/gradient_check.hpp"
-#include "models/trainable_model_contract.hpp"
 #include "models/naive_reference.hpp"
+#include "models/trainable_model_contract.hpp"
 #include "pool_runs.hpp"
 
 namespace {
@@ -121,7 +121,8 @@ class NaiveDit {
       // MLP.
       for (Vec& xk : x) {
         Vec hidden = affine(w1, b1, modulate(norm(xk), mod, 3 * c), r);
-        for (double& v : hidden) v = 0.5 * v * (1.0 + std::tanh(std::sqrt(2.0 / std::numbers::pi) * (v + 0.044715 * v * v * v)));
+        for (double& v : hidden)
+          v = 0.5 * v * (1.0 + std::tanh(std::sqrt(2.0 / std::numbers::pi) * (v + 0.044715 * v * v * v)));
         const Vec y = affine(w2, b2, hidden, c);
         for (Index j = 0; j < c; ++j) xk[j] += mod[5 * c + j] * y[j];
       }
@@ -161,7 +162,8 @@ class NaiveDit {
     Vec y(static_cast<std::size_t>(out));
     for (Index i = 0; i < out; ++i) {
       double z = b ? b[i] : 0.0;
-      for (std::size_t j = 0; j < x.size(); ++j) z += w[i * static_cast<Index>(x.size()) + static_cast<Index>(j)] * x[j];
+      for (std::size_t j = 0; j < x.size(); ++j)
+        z += w[i * static_cast<Index>(x.size()) + static_cast<Index>(j)] * x[j];
       y[i] = z;
     }
     return y;
@@ -206,14 +208,19 @@ TEST(DitArchitecture, ParameterCountAndValidation) {
   };
   EXPECT_THROW(with([](auto& a) { a.heads = 3; }).validate(), dse::InvalidArgument);  // 3 does not divide 16
   EXPECT_THROW(with([](auto& a) { a.heads = 0; }).validate(), dse::InvalidArgument);
-  EXPECT_THROW(with([](auto& a) { a.hidden = 15; a.heads = 5; }).validate(), dse::InvalidArgument);  // odd
+  EXPECT_THROW(with([](auto& a) {
+                 a.hidden = 15;
+                 a.heads = 5;
+               }).validate(),
+               dse::InvalidArgument);  // odd
   EXPECT_THROW(with([](auto& a) { a.horizon = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.dof = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.observation_dim = -1; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.depth = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.mlp_ratio = 0; }).validate(), dse::InvalidArgument);
   EXPECT_THROW(with([](auto& a) { a.time_embedding = 9; }).validate(), dse::InvalidArgument);
-  EXPECT_THROW(static_cast<void>(with([](auto& a) { a.hidden = Index{1} << 40; }).numParameters()), dse::InvalidArgument);
+  EXPECT_THROW(static_cast<void>(with([](auto& a) { a.hidden = Index{1} << 40; }).numParameters()),
+               dse::InvalidArgument);
   EXPECT_THROW(DitDenoiser<double>(with([](auto& a) { a.heads = 7; })), dse::InvalidArgument);
   try {
     with([](auto& a) { a.heads = 3; }).validate();
@@ -333,8 +340,8 @@ void expectParameterGradientExact(const DitArchitecture& arch, std::uint64_t see
   // Softmax is invariant to a shift of a row's scores, so the key bias b_qkv[C .. 2C) of block 0
   // has no gradient. Offset: x, t and o embedders, then W_qkv.
   const Index w = arch.hidden;
-  const Index b_key = w * (arch.dof + 1) + w * (arch.time_embedding + 1) + w * (w + 1) + w * arch.observation_dim +
-                      3 * w * w + w;
+  const Index b_key =
+      w * (arch.dof + 1) + w * (arch.time_embedding + 1) + w * (w + 1) + w * arch.observation_dim + 3 * w * w + w;
   EXPECT_LT(maxAbs(grad.segment(b_key, w)), 1e-12 * maxAbs(grad)) << arch;
   EXPECT_GT(maxAbs(grad.segment(b_key - w, w)), 1e-6 * maxAbs(grad)) << arch;  // the query bias has one
 
@@ -386,8 +393,8 @@ TEST(DitDenoiser, WorkspaceIsReusedWithoutReallocation) {
   DitDenoiser<float>::Workspace ws;
   model.noiseVjp(a, 1, o, a, grad, ws);
   const auto storage = [&] {
-    std::vector<const float*> p{ws.tokens.data(), ws.stream.data(), ws.modulated.data(), ws.activated.data(),
-                                ws.output.data(), ws.d_stream.data(), ws.d_qkv.data(), ws.d_expanded.data()};
+    std::vector<const float*> p{ws.tokens.data(), ws.stream.data(),   ws.modulated.data(), ws.activated.data(),
+                                ws.output.data(), ws.d_stream.data(), ws.d_qkv.data(),     ws.d_expanded.data()};
     for (const auto& b : ws.blocks) p.insert(p.end(), {b.qkv.data(), b.probabilities.data(), b.expanded.data()});
     return p;
   };
@@ -412,7 +419,8 @@ TEST(DitDenoiser, InitialisationIsDitsAndSeeded) {
   const Index C = 128, R = 512, D = 7;
   std::vector<Layer> layers{{C, D, true, 1}, {C, 64, true, 2}, {C, C, true, 2}, {C, 7, false, 2}};
   for (int l = 0; l < 4; ++l)
-    layers.insert(layers.end(), {{3 * C, C, true, 1}, {C, C, true, 1}, {R, C, true, 1}, {C, R, true, 1}, {6 * C, C, true, 0}});
+    layers.insert(layers.end(),
+                  {{3 * C, C, true, 1}, {C, C, true, 1}, {R, C, true, 1}, {C, R, true, 1}, {6 * C, C, true, 0}});
   layers.insert(layers.end(), {{D, C, true, 0}, {2 * C, C, true, 0}});
   const Vector<double>& p = a.parameters();
   Index at = 0;

@@ -1,4 +1,4 @@
-// The layers of the DiT denoiser: layer norm, tanh-GELU and multi-head attention, against
+// The layers of the DiT denoiser: layer norm, tanh-GELU, SiLU and multi-head attention, against
 // analytic values, PyTorch's numbers and central differences.
 
 #include <gtest/gtest.h>
@@ -12,6 +12,7 @@
 #include "dse/models/gelu.hpp"
 #include "dse/models/layer_norm.hpp"
 #include "dse/models/multi_head_attention.hpp"
+#include "dse/models/silu.hpp"
 #include "dse/rng.hpp"
 
 namespace {
@@ -41,7 +42,7 @@ Batch<double> numericGradient(const Batch<double>& x, const Batch<double>& weigh
 
 TEST(LayerNorm, NormalisesEveryRow) {
   Batch<double> x(3, 4), y(3, 4);
-  x << 1, 2, 3, 4,  //
+  x << 1, 2, 3, 4,     //
       -2, -2, -2, -2,  //
       1e8, 1e8 + 1, 1e8 + 2, 1e8 + 3;
   Vector<double> rstd(3);
@@ -134,6 +135,42 @@ TEST(Gelu, SaturatesWithoutOverflow) {
   EXPECT_EQ(d, slope);
   Batch<float> wrong(2, 6);
   EXPECT_THROW(dse::gelu<float>(z, wrong), dse::DimensionMismatch);
+}
+
+TEST(Silu, MatchesItsDefinitionAndHoldsTheFloor) {
+  Batch<double> z(1, 5), y(1, 5), s(1, 5);
+  z << 1.0, -1.0, 0.0, -800.0, 30.0;
+  dse::silu<double>(z, y);
+  for (Index j = 0; j < 3; ++j) EXPECT_NEAR(y(0, j), z(0, j) / (1.0 + std::exp(-z(0, j))), 1e-16);
+  // Below the floor the value is the one at the floor: a tiny normal number, not a subnormal.
+  const double at_floor = dse::kSiluFloor<double> / (1.0 + std::exp(-dse::kSiluFloor<double>));
+  EXPECT_DOUBLE_EQ(y(0, 3), at_floor);
+  EXPECT_TRUE(std::isnormal(y(0, 3)));
+  EXPECT_DOUBLE_EQ(y(0, 4), 30.0 / (1.0 + std::exp(-30.0)));
+  Batch<double> y2(1, 5);
+  dse::silu<double>(z, y2, s);
+  EXPECT_LT(maxAbs(y2 - y), 1e-15);
+  Batch<float> zf(1, 1), yf(1, 1);
+  zf << -1e30f;
+  dse::silu<float>(zf, yf);
+  EXPECT_TRUE(std::isnormal(yf(0, 0)));
+  Batch<double> wrong(2, 5);
+  EXPECT_THROW(dse::silu<double>(z, wrong), dse::DimensionMismatch);
+}
+
+TEST(Silu, BothBackwardFormsMatchCentralDifferences) {
+  const Batch<double> z = randomBatch(3, 40, 3, 4.0), w = randomBatch(3, 40, 4);
+  Batch<double> from_z = w, from_forward = w, y(3, 40), s(3, 40);
+  dse::siluBackward<double>(z, from_z);
+  dse::silu<double>(z, y, s);
+  dse::siluBackward<double>(s, y, from_forward);
+  const Batch<double> fd = numericGradient(z, w, [](const Batch<double>& v) {
+    Batch<double> out(v.rows(), v.cols());
+    dse::silu<double>(v, out);
+    return out;
+  });
+  EXPECT_LT(maxAbs(from_z - fd), 1e-8 * maxAbs(fd));
+  EXPECT_LT(maxAbs(from_forward - from_z), 1e-14 * maxAbs(fd));
 }
 
 TEST(MultiHeadAttention, UniformAndOneHotLimits) {

@@ -19,9 +19,9 @@
 #include "dse/diffusion/composition.hpp"
 #include "dse/io/crc32.hpp"
 #include "dse/io/little_endian.hpp"
-#include "dse/io/policy_file.hpp"
 #include "dse/models/dit_denoiser.hpp"
 #include "dse/models/mlp_denoiser.hpp"
+#include "dse/persistence/policy_file.hpp"
 #include "dse/thread_pool.hpp"
 #include "dse/training/ddpm_loss.hpp"
 #include "dse/training/ddpm_trainer.hpp"
@@ -122,7 +122,8 @@ TEST(DitPolicyFile, SavesAndLoadsThroughTheFileSystem) {
 
 TEST(DitPolicyFile, ADitFileIsNotAnMlpAndViceVersa) {
   const std::string dit = dse::encodePolicy(makePolicy<float>());
-  const std::string as_mlp = parseErrorOf([&] { static_cast<void>(dse::decodePolicy<dse::MlpDenoiser<float>>(dit, "dit.bin")); });
+  const std::string as_mlp =
+      parseErrorOf([&] { static_cast<void>(dse::decodePolicy<dse::MlpDenoiser<float>>(dit, "dit.bin")); });
   EXPECT_NE(as_mlp.find("dit.bin"), std::string::npos) << as_mlp;
   EXPECT_NE(as_mlp.find("architecture.tag"), std::string::npos) << as_mlp;
   EXPECT_NE(as_mlp.find("'dit'"), std::string::npos) << as_mlp;
@@ -131,7 +132,8 @@ TEST(DitPolicyFile, ADitFileIsNotAnMlpAndViceVersa) {
   const DiffusionPolicy<dse::MlpDenoiser<float>> mlp(dse::MlpDenoiser<float>(dse::MlpArchitecture{6, 2, 8, 2, 4}, rng),
                                                      BetaSchedule::cosine(10), Normalizer::identity(2), 3, 2);
   const std::string mlp_bytes = dse::encodePolicy(mlp);
-  const std::string as_dit = parseErrorOf([&] { static_cast<void>(dse::decodePolicy<DitDenoiser<float>>(mlp_bytes, "mlp.bin")); });
+  const std::string as_dit =
+      parseErrorOf([&] { static_cast<void>(dse::decodePolicy<DitDenoiser<float>>(mlp_bytes, "mlp.bin")); });
   EXPECT_NE(as_dit.find("'mlp', but the requested model type is 'dit'"), std::string::npos) << as_dit;
 }
 
@@ -146,7 +148,8 @@ TEST(DitPolicyFile, InvalidHyperParametersAreAParseError) {
   le.clear();
   dse::appendLittleEndian<std::uint32_t>(le, dse::crc32(std::string_view(bytes).substr(0, bytes.size() - 4)));
   bytes.replace(bytes.size() - 4, 4, le);
-  const std::string error = parseErrorOf([&] { static_cast<void>(dse::decodePolicy<DitDenoiser<float>>(bytes, "p.bin")); });
+  const std::string error =
+      parseErrorOf([&] { static_cast<void>(dse::decodePolicy<DitDenoiser<float>>(bytes, "p.bin")); });
   EXPECT_NE(error.find("architecture.hyper-parameters"), std::string::npos) << error;
   EXPECT_NE(error.find("heads = 3"), std::string::npos) << error;
 }
@@ -159,7 +162,8 @@ TEST(DitComposition, ComposesWithAnMlpUnchanged) {
   const Mlp mlp(dse::MlpDenoiser<double>(dse::MlpArchitecture{6, 2, 16, 2, 4}, rng), BetaSchedule::cosine(10),
                 dit.normalizer(), 3, 2);
   const dse::Composition<Dit, Mlp> composed(Eigen::Vector2d(0.25, 0.75), dit, mlp);
-  const Batch<double> x = randomBatch<double>(6, 6, 1), o = randomBatch<double>(6, 2, 2), cot = randomBatch<double>(6, 6, 3);
+  const Batch<double> x = randomBatch<double>(6, 6, 1), o = randomBatch<double>(6, 2, 2),
+                      cot = randomBatch<double>(6, 6, 3);
   Batch<double> e_dit(6, 6), e_mlp(6, 6), e(6, 6), g_dit(6, 6), g_mlp(6, 6), g(6, 6);
   Dit::Workspace ws_dit;
   Mlp::Workspace ws_mlp;
@@ -283,7 +287,8 @@ TEST(DitTraining, DdpmTrainerLearnsCorrelatedWaypointsToNearTheBayesOptimum) {
     for (int k = 0; k < 4; ++k) eps(i, k) = rng.normal();
   }
   dse::DdpmLossWorkspace<Model> ws;
-  const double trained = dse::ddpmLoss(model, schedule, a0.cast<float>(), Batch<float>(rows, 0), t, eps.cast<float>(), ws);
+  const double trained =
+      dse::ddpmLoss(model, schedule, a0.cast<float>(), Batch<float>(rows, 0), t, eps.cast<float>(), ws);
   const Eigen::Matrix4d sigma = data.a * data.a.transpose();
   double oracle = 0.0;
   for (Index i = 0; i < rows; ++i) {

@@ -49,9 +49,10 @@ dse::TrajectoryDataset lineX(const dse::SerialChain<double>& chain, Index count,
 
 // One rollout from each of `starts`' initial configurations, in radians.
 Batch<double> rollouts(const Policy& policy, const dse::TrajectoryDataset& starts, double clip) {
-  const dse::SamplingPlan plan = dse::makeDdimPlan(
-      policy.schedule(), {.num_inference_steps = 10, .spacing = dse::TimestepSpacing::kTrailing,
-                          .clip = {.enabled = true, .lower = -clip, .upper = clip}});
+  const dse::SamplingPlan plan =
+      dse::makeDdimPlan(policy.schedule(), {.num_inference_steps = 10,
+                                            .spacing = dse::TimestepSpacing::kTrailing,
+                                            .clip = {.enabled = true, .lower = -clip, .upper = clip}});
   const dse::NoiseTape<float> tape(plan, starts.count(), policy.actionDim(), 41);
   Batch<float> obs = starts.observations().cast<float>();
   policy.normalize(obs);
@@ -76,7 +77,8 @@ TEST(Fr3Learning, LineXPolicyPassesTheQualityGateAndNoiseFailsIt) {
   const Policy untrained(Model(trained.model().architecture(), init), schedule, normalizer, kHorizon, kDof, dct);
   dse::PolicyTrainingOptions flat_options = options;
   flat_options.basis = dse::TemporalBasis::Kind::kIdentity;
-  const Policy flat = dse::trainPolicy(train, normalizer, dse::TemporalBasis::identity(kHorizon), schedule, flat_options);
+  const Policy flat =
+      dse::trainPolicy(train, normalizer, dse::TemporalBasis::identity(kHorizon), schedule, flat_options);
 
   const Batch<double> floor = fresh.trajectories();
   const dse::PolicyQuality good =

@@ -25,8 +25,7 @@ TEST(Adam, FirstTwoStepsFollowTheFormula) {
   const Vector<double> theta0 = theta;
   adam.step(theta, g1);
   // Step 1: m_hat = g, v_hat = g^2, so each coordinate moves lr * g / (|g| + eps).
-  for (Index i = 0; i < 3; ++i)
-    EXPECT_NEAR(theta[i], theta0[i] - 0.01 * g1[i] / (std::abs(g1[i]) + 1e-8), 1e-15) << i;
+  for (Index i = 0; i < 3; ++i) EXPECT_NEAR(theta[i], theta0[i] - 0.01 * g1[i] / (std::abs(g1[i]) + 1e-8), 1e-15) << i;
   const Vector<double> theta1 = theta;
   adam.step(theta, g2);
   for (Index i = 0; i < 3; ++i) {

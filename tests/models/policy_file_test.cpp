@@ -1,4 +1,4 @@
-#include "dse/io/policy_file.hpp"
+#include "dse/persistence/policy_file.hpp"
 
 #include <gtest/gtest.h>
 
@@ -127,7 +127,9 @@ TEST(PolicyFile, RoundTripIsExact) {
 
 TEST(PolicyFile, FieldsSitWhereTheFormatSaysTheyDo) {
   const std::string bytes = dse::encodePolicy(makePolicy<float>());
-  EXPECT_EQ(bytes.substr(0, 8), std::string("\x89" "DSEPOL\n", 8));
+  EXPECT_EQ(bytes.substr(0, 8), std::string("\x89"
+                                            "DSEPOL\n",
+                                            8));
   EXPECT_EQ(dse::loadLittleEndian<std::uint32_t>(bytes.data() + kLayout.version), 2u);
   EXPECT_EQ(dse::loadLittleEndian<std::uint32_t>(bytes.data() + kLayout.basis_kind), 0u);  // identity
   EXPECT_EQ(dse::loadLittleEndian<std::int64_t>(bytes.data() + kLayout.basis_coefficients), 3);
@@ -188,8 +190,7 @@ TEST(PolicyFile, SaveAndLoadThroughTheFileSystem) {
   const auto loaded = dse::loadPolicy<MlpDenoiser<float>>(path);
   EXPECT_EQ(loaded.model().parameters(), policy.model().parameters());
   dse::savePolicy(makePolicy<float>(5), path);  // overwrites atomically
-  EXPECT_EQ(dse::loadPolicy<MlpDenoiser<float>>(path).model().parameters(),
-            makePolicy<float>(5).model().parameters());
+  EXPECT_EQ(dse::loadPolicy<MlpDenoiser<float>>(path).model().parameters(), makePolicy<float>(5).model().parameters());
   EXPECT_THROW(static_cast<void>(dse::loadPolicy<MlpDenoiser<float>>(dir / "missing.dsepolicy")), dse::IoError);
   EXPECT_THROW(dse::savePolicy(policy, dir / "no" / "such" / "dir.dsepolicy"), dse::IoError);
   std::filesystem::remove_all(dir);

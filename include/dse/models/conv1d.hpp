@@ -41,10 +41,9 @@ struct Conv1dGeometry {
   // Lout; DimensionMismatch unless kernel, stride >= 1, padding in [0, kernel) and the padded
   // signal holds at least one kernel.
   [[nodiscard]] Index outputLength(Index length) const {
-    if (kernel < 1 || stride < 1 || padding < 0 || padding >= kernel || length < 1 ||
-        length + 2 * padding < kernel)
-      throw DimensionMismatch(detail::message("Conv1dGeometry: kernel ", kernel, ", stride ", stride, ", padding ",
-                                              padding, " do not fit a signal of length ", length));
+    if (kernel < 1 || stride < 1 || padding < 0 || padding >= kernel || length < 1 || length + 2 * padding < kernel)
+      throw DimensionMismatch(formatMessage("Conv1dGeometry: kernel ", kernel, ", stride ", stride, ", padding ",
+                                            padding, " do not fit a signal of length ", length));
     return (length + 2 * padding - kernel) / stride + 1;
   }
 };
@@ -55,11 +54,11 @@ inline Index checkConv1d(const char* who, Index x_rows, Index x_cols, Index samp
                          const Conv1dGeometry& g, Index cols_rows, Index cols_cols) {
   const Index out_length = g.outputLength(length);
   if (samples < 0 || x_rows != samples * length)
-    throw DimensionMismatch(message(who, ": the input has ", x_rows, " rows, expected ", samples, " samples x ",
-                                    length, " positions"));
+    throw DimensionMismatch(formatMessage(who, ": the input has ", x_rows, " rows, expected ", samples, " samples x ",
+                                          length, " positions"));
   if (cols_rows != samples * out_length || cols_cols != g.kernel * x_cols)
-    throw DimensionMismatch(message(who, ": the im2col matrix is ", cols_rows, " x ", cols_cols, ", expected ",
-                                    samples * out_length, " x ", g.kernel * x_cols));
+    throw DimensionMismatch(formatMessage(who, ": the im2col matrix is ", cols_rows, " x ", cols_cols, ", expected ",
+                                          samples * out_length, " x ", g.kernel * x_cols));
   return out_length;
 }
 
@@ -120,15 +119,14 @@ void col2imAdd(ConstBatchRef<Scalar> d_cols, Index samples, Index length, const 
 // bias: Cout; cols: scratch (samples Lout) x (kernel Cin); y: (samples Lout) x Cout, aliasing
 // neither x nor cols. DimensionMismatch on other sizes.
 template <class Scalar>
-void conv1d(ConstBatchRef<Scalar> x, Index samples, Index length, const Conv1dGeometry& g,
-            ConstBatchRef<Scalar> weight, Eigen::Ref<const Eigen::Matrix<Scalar, 1, Dynamic>> bias,
-            BatchRef<Scalar> cols, BatchRef<Scalar> y) {
+void conv1d(ConstBatchRef<Scalar> x, Index samples, Index length, const Conv1dGeometry& g, ConstBatchRef<Scalar> weight,
+            Eigen::Ref<const Eigen::Matrix<Scalar, 1, Dynamic>> bias, BatchRef<Scalar> cols, BatchRef<Scalar> y) {
   im2col<Scalar>(x, samples, length, g, cols);
   if (weight.cols() != cols.cols() || bias.size() != weight.rows() || y.rows() != cols.rows() ||
       y.cols() != weight.rows())
-    throw DimensionMismatch(detail::message("conv1d: weight is ", weight.rows(), " x ", weight.cols(), ", bias has ",
-                                            bias.size(), " entries, y is ", y.rows(), " x ", y.cols(),
-                                            "; expected Cout x ", cols.cols(), ", Cout and ", cols.rows(), " x Cout"));
+    throw DimensionMismatch(formatMessage("conv1d: weight is ", weight.rows(), " x ", weight.cols(), ", bias has ",
+                                          bias.size(), " entries, y is ", y.rows(), " x ", y.cols(),
+                                          "; expected Cout x ", cols.cols(), ", Cout and ", cols.rows(), " x Cout"));
   y.rowwise() = bias;  // then accumulate: Eigen would otherwise zero y before the product
   y.noalias() += cols * weight.transpose();
 }
@@ -139,9 +137,9 @@ template <class Scalar>
 void conv1dInputGradient(ConstBatchRef<Scalar> dy, Index samples, Index length, const Conv1dGeometry& g,
                          ConstBatchRef<Scalar> weight, BatchRef<Scalar> d_cols, BatchRef<Scalar> dx) {
   if (dy.cols() != weight.rows() || d_cols.rows() != dy.rows() || d_cols.cols() != weight.cols())
-    throw DimensionMismatch(detail::message("conv1dInputGradient: dy is ", dy.rows(), " x ", dy.cols(),
-                                            ", weight ", weight.rows(), " x ", weight.cols(), ", d_cols ",
-                                            d_cols.rows(), " x ", d_cols.cols()));
+    throw DimensionMismatch(formatMessage("conv1dInputGradient: dy is ", dy.rows(), " x ", dy.cols(), ", weight ",
+                                          weight.rows(), " x ", weight.cols(), ", d_cols ", d_cols.rows(), " x ",
+                                          d_cols.cols()));
   d_cols.noalias() = dy * weight;
   col2imAdd<Scalar>(d_cols, samples, length, g, dx);
 }
@@ -155,9 +153,9 @@ void conv1dParameterGradient(ConstBatchRef<Scalar> x, Index samples, Index lengt
   im2col<Scalar>(x, samples, length, g, cols);
   if (dy.rows() != cols.rows() || d_weight.rows() != dy.cols() || d_weight.cols() != cols.cols() ||
       d_bias.size() != dy.cols())
-    throw DimensionMismatch(detail::message("conv1dParameterGradient: dy is ", dy.rows(), " x ", dy.cols(),
-                                            ", d_weight ", d_weight.rows(), " x ", d_weight.cols(), ", d_bias has ",
-                                            d_bias.size(), " entries; im2col is ", cols.rows(), " x ", cols.cols()));
+    throw DimensionMismatch(formatMessage("conv1dParameterGradient: dy is ", dy.rows(), " x ", dy.cols(), ", d_weight ",
+                                          d_weight.rows(), " x ", d_weight.cols(), ", d_bias has ", d_bias.size(),
+                                          " entries; im2col is ", cols.rows(), " x ", cols.cols()));
   d_weight.noalias() += dy.transpose() * cols;
   d_bias += dy.colwise().sum();
 }

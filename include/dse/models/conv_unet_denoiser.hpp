@@ -29,7 +29,7 @@
 // i.e. both phases are products with one kernel-3 im2col of x. As in DP, skip_0 is not used: the
 // up path concatenates at the lower resolution before upsampling, so L levels use L - 1 skips.
 //
-// Parameters live in ONE contiguous vector (for the optimiser and the file), in forward order:
+// Parameters live in ONE contiguous vector (dse/models/linear_layout.hpp), in forward order:
 //   time           W_t1 (4E x E), b_t1, W_t2 (E x 4E), b_t2
 //   block          conv1 W (cout x k cin), b; norm1 gamma, beta; conv2 W (cout x k cout), b;
 //                  norm2 gamma, beta; film W (2 cout x (E + obs)), b; residual W (cout x cin), b
@@ -48,26 +48,23 @@
 // A batch of B samples is evaluated as dense matrix products over all of its positions: every
 // convolution is an im2col ((samples positions) x (k cin), scratch in the workspace) times W^T. In
 // predictNoise / noiseVjp the time MLP, common to all rows, runs once per call, and the samples are
-// split into ceil(B / max(1, kPositionsPerChunk / horizon)) near-equal chunks, bounds that depend
-// only on B, run on dse::currentThreadPool(): results are bit-identical for any number of threads.
+// split into ceil(B / max(1, kPositionsPerChunk / horizon)) near-equal chunks (dse/row_chunks.hpp)
+// run on dse::currentThreadPool(): results are bit-identical for any number of threads.
 //
 // Models dse::ScoreModel, dse::DifferentiableScoreModel, dse::TrainableModel and (with
-// dse/io/policy_file.hpp) dse::PersistentModel; declares horizon(). The model is immutable during
+// dse/persistence/policy_file.hpp) dse::PersistentModel; declares horizon(). The model is immutable during
 // evaluation; every method taking a Workspace is const and may be called from several threads at
 // once with distinct workspaces. A workspace grows to the largest batch seen and is reused
 // afterwards: dse allocates nothing per call (Eigen's matrix product may still take a packing
 // buffer from the heap for large operands, as it does for every dynamic-size product). Every call
-// keeps all activations, seven signals of a block's output size per block: 23 MB in float for 50
-// samples at the default size, plus 8 MB of reverse-mode scratch for noiseVjp.
+// keeps all activations, seven signals of a block's output size per block.
 
 #include <algorithm>
 #include <array>
-#include <cmath>
 #include <cstdint>
 #include <ostream>
 #include <span>
 #include <string_view>
-#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -78,135 +75,27 @@
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
 #include "dse/models/conv1d.hpp"
+#include "dse/models/conv_unet_architecture.hpp"
+#include "dse/models/denoiser_base.hpp"
 #include "dse/models/group_norm.hpp"
+#include "dse/models/linear_layout.hpp"
 #include "dse/models/mish.hpp"
 #include "dse/models/time_embedding.hpp"
+#include "dse/models/time_mlp.hpp"
 #include "dse/rng.hpp"
-#include "dse/thread_pool.hpp"
+#include "dse/row_chunks.hpp"
 #include "dse/training/trainable_model.hpp"
 
 namespace dse {
 
-// The hyper-parameters of a ConvUnetDenoiser. The defaults (64 channels, 2 levels, kernel 5, 8
-// groups; about 1.04 M parameters at horizon 32 x dof 7 x observation 7) are a small Diffusion
-// Policy U-Net; the data sizes have no default.
-struct ConvUnetArchitecture {
-  Index horizon = 0;           // H, positions of the signal: the trajectory's waypoints
-  Index dof = 0;               // channels of the signal: the robot's joints
-  Index observation_dim = 0;   // columns of an observation batch; 0 for an unconditional model
-  Index channels = 64;         // C_0; level l has C_0 2^l channels
-  Index levels = 2;            // L resolutions H, H / 2, ..., H / 2^(L-1); H divisible by 2^(L-1)
-  Index kernel_size = 5;       // k, odd: the blocks' convolutions keep the length
-  Index groups = 8;            // GroupNorm groups; divides channels
-  Index time_embedding = 64;   // E, the size of the sinusoidal step embedding and time feature, even
-
-  // Bounds that keep every size product inside 64 bits.
-  static constexpr Index kMaxSize = Index{1} << 20;
-  static constexpr Index kMaxLevels = 16;
-  static constexpr Index kMaxKernel = 255;
-  // Field names, in the order of hyperParameters(), for messages and the policy file.
-  static constexpr std::array<std::string_view, 8> kFieldNames{
-      "horizon", "dof", "observation_dim", "channels", "levels", "kernel_size", "groups", "time_embedding"};
-
-  [[nodiscard]] Index actionDim() const { return horizon * dof; }
-  [[nodiscard]] Index conditionDim() const { return time_embedding + observation_dim; }
-  [[nodiscard]] Index timeHidden() const { return 4 * time_embedding; }
-  [[nodiscard]] Index levelChannels(Index level) const { return channels << level; }
-  [[nodiscard]] Index levelLength(Index level) const { return horizon >> level; }
-
-  // Throws InvalidArgument naming the first field outside its domain: horizon, dof in [1,
-  // kMaxSize], observation_dim in [0, kMaxSize], channels in [1, kMaxSize], levels in [1,
-  // kMaxLevels] with channels 2^(levels-1) <= kMaxSize and horizon divisible by 2^(levels-1),
-  // kernel_size odd in [1, kMaxKernel], groups in [1, channels] dividing channels, time_embedding
-  // even in [2, kMaxSize].
-  void validate() const {
-    const auto check = [](std::string_view name, Index value, Index lo, Index hi) {
-      if (value < lo || value > hi)
-        throw InvalidArgument(detail::message("ConvUnetArchitecture: ", name, " = ", value, " is outside [", lo,
-                                              ", ", hi, "]"));
-    };
-    check("horizon", horizon, 1, kMaxSize);
-    check("dof", dof, 1, kMaxSize);
-    check("observation_dim", observation_dim, 0, kMaxSize);
-    check("channels", channels, 1, kMaxSize);
-    check("levels", levels, 1, kMaxLevels);
-    const Index factor = Index{1} << (levels - 1);
-    if (channels > kMaxSize / factor)
-      throw InvalidArgument(detail::message("ConvUnetArchitecture: channels = ", channels, " at levels = ", levels,
-                                            " gives ", channels, " * 2^", levels - 1, " channels, above ", kMaxSize));
-    if (horizon % factor != 0)
-      throw InvalidArgument(detail::message("ConvUnetArchitecture: horizon = ", horizon,
-                                            " is not divisible by 2^(levels - 1) = ", factor, " (levels = ", levels,
-                                            ")"));
-    check("kernel_size", kernel_size, 1, kMaxKernel);
-    if (kernel_size % 2 == 0)
-      throw InvalidArgument(detail::message("ConvUnetArchitecture: kernel_size = ", kernel_size, " is not odd"));
-    check("groups", groups, 1, channels);
-    if (channels % groups != 0)
-      throw InvalidArgument(
-          detail::message("ConvUnetArchitecture: groups = ", groups, " does not divide channels = ", channels));
-    check("time_embedding", time_embedding, 2, kMaxSize);
-    if (time_embedding % 2 != 0)
-      throw InvalidArgument(
-          detail::message("ConvUnetArchitecture: time_embedding = ", time_embedding, " is not even"));
-  }
-
-  // P = time MLP + the blocks, Down and Up layers of every level + the final layers, as laid out
-  // in the header comment. Validates first.
-  [[nodiscard]] Index numParameters() const {
-    validate();
-    const Index k = kernel_size, e = time_embedding, g = conditionDim();
-    const auto block = [&](Index cin, Index cout) {
-      return cout * (k * cin + 1) + 2 * cout + cout * (k * cout + 1) + 2 * cout + 2 * cout * (g + 1) +
-             (cin != cout ? cout * (cin + 1) : 0);
-    };
-    Index total = 4 * e * (e + 1) + e * (4 * e + 1);
-    for (Index l = 0; l < levels; ++l) {
-      const Index c = levelChannels(l);
-      total += block(l == 0 ? dof : levelChannels(l - 1), c) + block(c, c);
-      if (l + 1 < levels) total += c * (3 * c + 1);
-    }
-    total += 2 * block(levelChannels(levels - 1), levelChannels(levels - 1));
-    for (Index l = levels - 1; l >= 1; --l) {
-      const Index c = levelChannels(l - 1);
-      total += block(2 * levelChannels(l), c) + block(c, c) + 4 * c * c + c;
-    }
-    return total + channels * (k * channels + 1) + 2 * channels + dof * (channels + 1);
-  }
-
-  [[nodiscard]] std::vector<std::int64_t> hyperParameters() const {
-    return {horizon, dof, observation_dim, channels, levels, kernel_size, groups, time_embedding};
-  }
-
-  // The inverse of hyperParameters(); InvalidArgument for a wrong count or an invalid value.
-  static ConvUnetArchitecture fromHyperParameters(std::span<const std::int64_t> values) {
-    if (values.size() != kFieldNames.size())
-      throw InvalidArgument(detail::message("ConvUnetArchitecture: expected ", kFieldNames.size(),
-                                            " hyper-parameters, got ", values.size()));
-    ConvUnetArchitecture a{values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7]};
-    a.validate();
-    return a;
-  }
-
-  friend bool operator==(const ConvUnetArchitecture&, const ConvUnetArchitecture&) = default;
-
-  friend std::ostream& operator<<(std::ostream& os, const ConvUnetArchitecture& a) {
-    return os << "conv_unet1d(horizon " << a.horizon << ", dof " << a.dof << ", observation_dim "
-              << a.observation_dim << ", channels " << a.channels << ", levels " << a.levels << ", kernel_size "
-              << a.kernel_size << ", groups " << a.groups << ", time_embedding " << a.time_embedding << ")";
-  }
-};
-
-template <class ScalarT>
-class ConvUnetDenoiser {
-  static_assert(std::is_floating_point_v<ScalarT>, "ConvUnetDenoiser: Scalar must be float or double");
+template <class Scalar>
+class ConvUnetDenoiser : public DenoiserBase<ConvUnetDenoiser, ConvUnetArchitecture, Scalar> {
+  using Base = DenoiserBase<ConvUnetDenoiser, ConvUnetArchitecture, Scalar>;
 
  public:
-  using Scalar = ScalarT;
-  using Architecture = ConvUnetArchitecture;
+  using Base::actionDim, Base::observationDim;
 
-  // The architecture tag of the policy file (dse/io/policy_file.hpp).
-  static constexpr std::string_view kArchitectureTag = "conv_unet1d";
+  static constexpr std::string_view kName = "ConvUnetDenoiser";
   static constexpr Index kPositionsPerChunk = 512;
 
   // Scratch of one evaluation, owned by the caller (Pinocchio's Data). Contents are unspecified
@@ -221,7 +110,7 @@ class ConvUnetDenoiser {
       Batch<Scalar> act1;       // Mish(pre1)
       Batch<Scalar> modulated;  // s act1 + f: conv2's input
       Batch<Scalar> normed2, pre2;
-      Batch<Scalar> out;        // Mish(pre2) + R(x): the block's output
+      Batch<Scalar> out;           // Mish(pre2) + R(x): the block's output
       Batch<Scalar> rstd1, rstd2;  // samples x groups
     };
     std::vector<Block> blocks;
@@ -230,14 +119,14 @@ class ConvUnetDenoiser {
     std::vector<Batch<Scalar>> upsampled;     // up stage u: (samples H_{l-1}) x C_{l-1}
     Batch<Scalar> input;                      // (samples H) x dof: a_t as a signal
     Batch<Scalar> final_normed, final_pre, final_act, final_rstd;
-    Batch<Scalar> output;                     // (samples H) x dof: eps as a signal
-    Batch<Scalar> embedding;                  // rows x E: emb(t); one row unless training
-    Batch<Scalar> time_pre;                   // rows x 4E: W_t1 emb + b_t1
-    Batch<Scalar> time_hidden;                // rows x 4E: Mish(time_pre)
-    Batch<Scalar> time_feature;               // rows x E: W_t2 time_hidden + b_t2
-    Batch<Scalar> global;                     // samples x (E + obs): g
-    Batch<Scalar> condition;                  // samples x (E + obs): m = Mish(g)
-    Vector<Scalar> columns;                   // im2col scratch, a fixed stretch per sample
+    Batch<Scalar> output;        // (samples H) x dof: eps as a signal
+    Batch<Scalar> embedding;     // rows x E: emb(t); one row unless training
+    Batch<Scalar> time_pre;      // rows x 4E: W_t1 emb + b_t1
+    Batch<Scalar> time_hidden;   // rows x 4E: Mish(time_pre)
+    Batch<Scalar> time_feature;  // rows x E: W_t2 time_hidden + b_t2
+    Batch<Scalar> global;        // samples x (E + obs): g
+    Batch<Scalar> condition;     // samples x (E + obs): m = Mish(g)
+    Vector<Scalar> columns;      // im2col scratch, a fixed stretch per sample
     // Reverse mode.
     Vector<Scalar> d_columns;                 // as columns
     std::array<Vector<Scalar>, 4> gradients;  // signal gradients, a fixed stretch per sample each
@@ -250,20 +139,18 @@ class ConvUnetDenoiser {
   using TrainingWorkspace = Workspace;
 
   // A model with every parameter zero. InvalidArgument for an invalid architecture.
-  explicit ConvUnetDenoiser(const ConvUnetArchitecture& architecture)
-      : architecture_(architecture), params_(Vector<Scalar>::Zero(architecture.numParameters())) {
+  explicit ConvUnetDenoiser(const ConvUnetArchitecture& architecture) : Base(architecture) {
     const ConvUnetArchitecture& a = architecture_;
     const Index k = a.kernel_size, e = a.time_embedding, levels = a.levels;
-    Index offset = 0;
+    LinearLayout layout;
     const auto linear = [&](Index in, Index out, Index fan_in) {
-      const Linear l{in, out, offset, offset + out * in};
-      uniform_.push_back({offset, offset + out * (in + 1), fan_in});
-      offset += out * (in + 1);
+      const LinearLayer l = layout.linear(in, out);
+      uniform_.push_back({l.weight, l.end(), fan_in});
       return l;
     };
     const auto norm = [&](Index c) {
-      const Norm n{c, offset, offset + c};
-      offset += 2 * c;
+      const Index gamma = layout.span(2 * c);
+      const Norm n{c, gamma, gamma + c};
       norms_.push_back(n);
       return n;
     };
@@ -299,16 +186,16 @@ class ConvUnetDenoiser {
       current = {Source::kConcatenated, u};
       block(2 * a.levelChannels(l), c, a.levelLength(l));
       block(c, c, a.levelLength(l));
-      up_.push_back({c, a.levelLength(l), offset, offset + 4 * c * c, current, left});
-      uniform_.push_back({offset, offset + 4 * c * c + c, 4 * c});
-      offset += 4 * c * c + c;
+      const Index weight = layout.span(4 * c * c + c);
+      up_.push_back({c, a.levelLength(l), weight, weight + 4 * c * c, current, left});
+      uniform_.push_back({weight, layout.size(), 4 * c});
       current = {Source::kUpsampled, u};
     }
     final_input_ = current;
     final_conv_ = linear(k * a.channels, a.channels, k * a.channels);
     final_norm_ = norm(a.channels);
     output_ = linear(a.channels, a.dof, a.channels);
-    DSE_ASSERT(offset == params_.size());
+    DSE_ASSERT(layout.size() == params_.size());
 
     // Scratch stretches per sample: the largest im2col and the largest signal (gradient).
     const auto signal = [&](Index length, Index c) { signal_per_sample_ = std::max(signal_per_sample_, length * c); };
@@ -328,34 +215,12 @@ class ConvUnetDenoiser {
   // PyTorch's default initialisation (see the header comment), drawn through `rng` in parameter
   // order.
   ConvUnetDenoiser(const ConvUnetArchitecture& architecture, Rng& rng) : ConvUnetDenoiser(architecture) {
-    for (const UniformRange& r : uniform_) {
-      const double bound = 1.0 / std::sqrt(static_cast<double>(r.fan_in));
-      for (Index i = r.begin; i < r.end; ++i) params_[i] = static_cast<Scalar>(rng.uniform(-bound, bound));
-    }
+    for (const UniformRange& r : uniform_) initPyTorchDefault(params_, r.begin, r.end, r.fan_in, rng);
     for (const Norm& n : norms_) params_.segment(n.gamma, n.channels).setOnes();
   }
 
-  [[nodiscard]] const ConvUnetArchitecture& architecture() const { return architecture_; }
-  [[nodiscard]] Index actionDim() const { return architecture_.actionDim(); }
-  [[nodiscard]] Index observationDim() const { return architecture_.observation_dim; }
   [[nodiscard]] Index horizon() const { return architecture_.horizon; }
   [[nodiscard]] Index dof() const { return architecture_.dof; }
-  [[nodiscard]] Index numParameters() const { return params_.size(); }
-  [[nodiscard]] const Vector<Scalar>& parameters() const { return params_; }
-
-  // Throws DimensionMismatch unless p has numParameters() entries, InvalidArgument if one is not
-  // finite (the model is then unchanged).
-  void setParameters(const Eigen::Ref<const Vector<Scalar>>& p) {
-    if (p.size() != params_.size())
-      throw DimensionMismatch(detail::message("ConvUnetDenoiser::setParameters: got ", p.size(),
-                                              " parameters, expected ", params_.size()));
-    if (!p.allFinite())
-      for (Index i = 0; i < p.size(); ++i)
-        if (!std::isfinite(p[i]))
-          throw InvalidArgument(detail::message("ConvUnetDenoiser::setParameters: parameter ", i, " = ", p[i],
-                                                " is not finite"));
-    params_ = p;
-  }
 
   // eps(i, :) = eps_theta(a_t(i, :), t, obs(i, :)) with t >= 0. a_t, eps: B x actionDim; obs:
   // B x observationDim (or 0 x 0 when observationDim is 0); eps must not alias a_t or obs.
@@ -363,15 +228,8 @@ class ConvUnetDenoiser {
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                     Workspace& ws) const {
     detail::checkNoiseCall("ConvUnetDenoiser::predictNoise", actionDim(), observationDim(), t, 0, a_t, obs, eps);
-    const Index samples = a_t.rows();
-    if (samples == 0) return;
-    prepare(ws, samples, 1, false);
-    sharedCondition(t, obs, samples, ws);
-    forEachChunk(samples, [&](Index s0, Index n) {
-      toSignal(a_t, s0, n, ws.input.data() + s0 * actionDim());
-      forward(s0, n, ws);
-      fromSignal(ws.output.data() + s0 * actionDim(), s0, n, eps);
-    });
+    this->forEachForwardChunk(a_t, t, obs, false, ws,
+                              [&](Index s0, Index n) { fromSignal(ws.output.data() + s0 * actionDim(), s0, n, eps); });
   }
 
   // grad(i, :) = cotangent(i, :) * d eps(i, :) / d a_t(i, :) by exact reverse mode (hand-written
@@ -379,15 +237,8 @@ class ConvUnetDenoiser {
   // grad must not alias the inputs.
   void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
                 BatchRef<Scalar> grad, Workspace& ws) const {
-    detail::checkVjpCall("ConvUnetDenoiser::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent,
-                         grad);
-    const Index samples = a_t.rows();
-    if (samples == 0) return;
-    prepare(ws, samples, 1, true);
-    sharedCondition(t, obs, samples, ws);
-    forEachChunk(samples, [&](Index s0, Index n) {
-      toSignal(a_t, s0, n, ws.input.data() + s0 * actionDim());
-      forward(s0, n, ws);
+    detail::checkVjpCall("ConvUnetDenoiser::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent, grad);
+    this->forEachForwardChunk(a_t, t, obs, true, ws, [&](Index s0, Index n) {
       toSignal(cotangent, s0, n, gradientSlot(ws, 0, s0));
       fromSignal(backward(s0, n, nullptr, ws), s0, n, grad);
     });
@@ -398,15 +249,8 @@ class ConvUnetDenoiser {
   // parallelises over minibatch chunks).
   void trainingForward(ConstBatchRef<Scalar> a_t, std::span<const int> t, ConstBatchRef<Scalar> obs,
                        BatchRef<Scalar> eps, Workspace& ws) const {
-    constexpr const char* kWho = "ConvUnetDenoiser::trainingForward";
+    this->checkTrainingForward("ConvUnetDenoiser::trainingForward", a_t, t, obs, eps);
     const Index samples = a_t.rows();
-    detail::checkBatch(kWho, "a_t", samples, a_t.cols(), samples, actionDim());
-    detail::checkObservations(kWho, samples, observationDim(), obs.rows(), obs.cols());
-    detail::checkBatch(kWho, "eps", eps.rows(), eps.cols(), samples, actionDim());
-    if (static_cast<Index>(t.size()) != samples)
-      throw DimensionMismatch(detail::message(kWho, ": ", t.size(), " steps for ", samples, " rows"));
-    for (std::size_t i = 0; i < t.size(); ++i)
-      if (t[i] < 0) throw InvalidArgument(detail::message(kWho, ": t[", i, "] = ", t[i], " < 0"));
     ws.training_rows = -1;
     if (samples > 0) {
       prepare(ws, samples, samples, true);
@@ -429,14 +273,7 @@ class ConvUnetDenoiser {
   // grad has numParameters() entries. DimensionMismatch on wrong sizes, InvalidArgument if ws holds
   // no training forward.
   void trainingBackward(ConstBatchRef<Scalar> d_eps, Eigen::Ref<Vector<Scalar>> grad, Workspace& ws) const {
-    const Index samples = ws.training_rows;
-    if (samples < 0)
-      throw InvalidArgument("ConvUnetDenoiser::trainingBackward: the workspace holds no trainingForward");
-    detail::checkBatch("ConvUnetDenoiser::trainingBackward", "d_eps", d_eps.rows(), d_eps.cols(), samples,
-                       actionDim());
-    if (grad.size() != numParameters())
-      throw DimensionMismatch(detail::message("ConvUnetDenoiser::trainingBackward: grad has ", grad.size(),
-                                              " entries, expected ", numParameters()));
+    const Index samples = this->checkTrainingBackward("ConvUnetDenoiser::trainingBackward", d_eps, grad, ws);
     if (samples == 0) return;
     Scalar* g = grad.data();
     auto d_condition = ws.d_condition.topRows(samples);
@@ -445,31 +282,16 @@ class ConvUnetDenoiser {
     backward(0, samples, g, ws);
     // m = Mish(g), g = [W_t2 Mish(pre) + b_t2, o], pre = W_t1 emb + b_t1.
     mishBackward<Scalar>(ws.global.topRows(samples), d_condition);
-    const auto d_feature = d_condition.leftCols(architecture_.time_embedding);
-    gradWeight(g, time2_).noalias() += d_feature.transpose() * ws.time_hidden.topRows(samples);
-    gradBias(g, time2_) += d_feature.colwise().sum();
-    auto d_time = ws.d_time.topRows(samples);
-    d_time.noalias() = d_feature * weight(time2_);
-    mishBackward<Scalar>(ws.time_pre.topRows(samples), d_time);
-    gradWeight(g, time1_).noalias() += d_time.transpose() * ws.embedding.topRows(samples);
-    gradBias(g, time1_) += d_time.colwise().sum();
-  }
-
-  // The same network in another scalar type (parameters rounded once). InvalidArgument if a
-  // parameter does not fit the new type.
-  template <class NewScalar>
-  [[nodiscard]] ConvUnetDenoiser<NewScalar> cast() const {
-    ConvUnetDenoiser<NewScalar> out(architecture_);
-    out.setParameters(params_.template cast<NewScalar>());
-    return out;
+    timeMlpBackward<Scalar>(params_.data(), time1_, time2_, ws.embedding.topRows(samples), ws.time_pre.topRows(samples),
+                            ws.time_hidden.topRows(samples), d_condition.leftCols(architecture_.time_embedding),
+                            ws.d_time.topRows(samples), g, &mishBackward<Scalar>);
   }
 
  private:
-  // A dense layer's or convolution's place in the parameter vector: W (out x in, row-major) at
-  // `weight`, b (out) at `bias`; weight < 0 for an absent layer (an identity residual).
-  struct Linear {
-    Index in = 0, out = 0, weight = -1, bias = -1;
-  };
+  using Base::architecture_, Base::params_, Base::weight, Base::bias, Base::gradWeight, Base::gradBias, Base::grow;
+  friend Base;
+  // A dense layer or convolution (in = k cin); an identity residual is absent (dse/models/linear_layout.hpp).
+  using Linear = LinearLayer;
   struct Norm {
     Index channels = 0, gamma = -1, beta = -1;
   };
@@ -498,29 +320,16 @@ class ConvUnetDenoiser {
   struct UniformRange {
     Index begin, end, fan_in;
   };
-  using WeightMap = Eigen::Map<const Eigen::Matrix<Scalar, Dynamic, Dynamic, Eigen::RowMajor>>;
-  using MutableWeightMap = Eigen::Map<Eigen::Matrix<Scalar, Dynamic, Dynamic, Eigen::RowMajor>>;
-  using RowMap = Eigen::Map<const Eigen::Matrix<Scalar, 1, Dynamic>>;
-  using MutableRowMap = Eigen::Map<Eigen::Matrix<Scalar, 1, Dynamic>>;
+  using WeightMap = dse::WeightMap<Scalar>;
+  using MutableWeightMap = dse::MutableWeightMap<Scalar>;
+  using RowMap = BiasMap<Scalar>;
+  using MutableRowMap = MutableBiasMap<Scalar>;
   using SignalMap = Eigen::Map<Batch<Scalar>>;
 
-  WeightMap weight(const Linear& l) const { return WeightMap(params_.data() + l.weight, l.out, l.in); }
-  RowMap bias(const Linear& l) const { return RowMap(params_.data() + l.bias, l.out); }
   RowMap gamma(const Norm& n) const { return RowMap(params_.data() + n.gamma, n.channels); }
   RowMap beta(const Norm& n) const { return RowMap(params_.data() + n.beta, n.channels); }
-  static MutableWeightMap gradWeight(Scalar* grad, const Linear& l) {
-    return MutableWeightMap(grad + l.weight, l.out, l.in);
-  }
-  static MutableRowMap gradBias(Scalar* grad, const Linear& l) { return MutableRowMap(grad + l.bias, l.out); }
   static MutableRowMap gradGamma(Scalar* grad, const Norm& n) { return MutableRowMap(grad + n.gamma, n.channels); }
   static MutableRowMap gradBeta(Scalar* grad, const Norm& n) { return MutableRowMap(grad + n.beta, n.channels); }
-
-  static void grow(Batch<Scalar>& m, Index rows, Index cols) {
-    if (m.rows() < rows || m.cols() != cols) m.resize(std::max(rows, m.rows()), cols);
-  }
-  static void grow(Vector<Scalar>& v, Index size) {
-    if (v.size() < size) v.resize(size);
-  }
 
   // Samples s0 .. s0+n of a signal buffer with `length` rows per sample.
   static auto signalRows(Batch<Scalar>& m, Index s0, Index n, Index length) {
@@ -590,20 +399,12 @@ class ConvUnetDenoiser {
     }
   }
 
-  // Samples split into ceil(B / m) near-equal chunks, m = max(1, kPositionsPerChunk / horizon):
-  // bounds depend only on B and the architecture.
-  template <class Body>
-  void forEachChunk(Index samples, Body&& body) const {
-    const Index per_chunk = std::max<Index>(1, kPositionsPerChunk / horizon());
-    const Index chunks = (samples + per_chunk - 1) / per_chunk;
-    if (chunks == 1) {
-      body(Index{0}, samples);
-      return;
-    }
-    currentThreadPool().parallelFor(chunks, [&](Index c, int) {
-      const Index begin = c * samples / chunks, end = (c + 1) * samples / chunks;
-      body(begin, end - begin);
-    });
+  // The hooks of DenoiserBase::forEachForwardChunk: chunks of max(1, kPositionsPerChunk / horizon)
+  // samples, each a_t's signal through the forward pass.
+  Index samplesPerChunk() const { return std::max<Index>(1, kPositionsPerChunk / horizon()); }
+  void forwardChunk(const ConstBatchRef<Scalar>& a_t, Index s0, Index n, bool, Workspace& ws) const {
+    toSignal(a_t, s0, n, ws.input.data() + s0 * actionDim());
+    forward(s0, n, ws);
   }
 
   // Rows s0 .. s0+n of `rows` (B x horizon*dof) as their signals, written contiguously at `chunk`.
@@ -622,13 +423,8 @@ class ConvUnetDenoiser {
 
   // time_feature rows = W_t2 Mish(W_t1 emb + b_t1) + b_t2 for the first `rows` embeddings.
   void timeFeature(Index rows, Workspace& ws) const {
-    auto pre = ws.time_pre.topRows(rows);
-    pre.noalias() = ws.embedding.topRows(rows) * weight(time1_).transpose();
-    pre.rowwise() += bias(time1_);
-    mish<Scalar>(pre, ws.time_hidden.topRows(rows));
-    auto feature = ws.time_feature.topRows(rows);
-    feature.noalias() = ws.time_hidden.topRows(rows) * weight(time2_).transpose();
-    feature.rowwise() += bias(time2_);
+    timeMlpForward<Scalar>(params_.data(), time1_, time2_, ws.embedding.topRows(rows), ws.time_pre.topRows(rows),
+                           ws.time_hidden.topRows(rows), ws.time_feature.topRows(rows), &mish<Scalar>);
   }
 
   // g = [time feature, o] and m = Mish(g) for every row, the time MLP evaluated once.
@@ -644,11 +440,16 @@ class ConvUnetDenoiser {
   // The buffer holding a source signal.
   static Batch<Scalar>& buffer(Workspace& ws, const Source& source) {
     switch (source.kind) {
-      case Source::kBlock: return ws.blocks[source.index].out;
-      case Source::kDownsampled: return ws.downsampled[source.index];
-      case Source::kConcatenated: return ws.concatenated[source.index];
-      case Source::kUpsampled: return ws.upsampled[source.index];
-      case Source::kActions: break;
+      case Source::kBlock:
+        return ws.blocks[source.index].out;
+      case Source::kDownsampled:
+        return ws.downsampled[source.index];
+      case Source::kConcatenated:
+        return ws.concatenated[source.index];
+      case Source::kUpsampled:
+        return ws.upsampled[source.index];
+      case Source::kActions:
+        break;
     }
     return ws.input;
   }
@@ -735,7 +536,7 @@ class ConvUnetDenoiser {
                       signalRows(w.pre2, s0, n, length), w.rstd2.middleRows(s0, n));
     auto out = signalRows(w.out, s0, n, length);
     mish<Scalar>(signalRows(w.pre2, s0, n, length), out);
-    if (rb.residual.weight < 0) {
+    if (!rb.residual.present()) {
       out += x;
     } else {
       out.noalias() += x * weight(rb.residual).transpose();
@@ -776,8 +577,7 @@ class ConvUnetDenoiser {
       }
       d_act.noalias() = d_eps * weight(output_);
       mishBackward<Scalar>(signalRows(ws.final_pre, s0, n, h), d_act);
-      normBackward(final_norm_, signalRows(ws.final_normed, s0, n, h), ws.final_rstd.middleRows(s0, n), h, grad,
-                   d_act);
+      normBackward(final_norm_, signalRows(ws.final_normed, s0, n, h), ws.final_rstd.middleRows(s0, n), h, grad, d_act);
       const auto geometry = Conv1dGeometry::same(k);
       if (grad)
         conv1dParameterGradient<Scalar>(sourceRows(ws, final_input_, s0, n, h), n, h, geometry, d_act,
@@ -785,8 +585,8 @@ class ConvUnetDenoiser {
                                         gradBias(grad, final_conv_));
       auto d_x = gradientSignal(ws, 0, s0, n, h, c0);
       d_x.setZero();
-      conv1dInputGradient<Scalar>(d_act, n, h, geometry, weight(final_conv_),
-                                  columnsOf(ws.d_columns, s0, n, h, k * c0), d_x);
+      conv1dInputGradient<Scalar>(d_act, n, h, geometry, weight(final_conv_), columnsOf(ws.d_columns, s0, n, h, k * c0),
+                                  d_x);
     }
     int cur = 0;  // the gradient slot holding dL/d(the current signal)
     std::size_t b = blocks_.size();
@@ -864,8 +664,7 @@ class ConvUnetDenoiser {
       auto d_film = ws.d_film.middleRows(s0, n).leftCols(2 * c);
       for (Index j = 0; j < n; ++j) {
         const auto dj = d2.middleRows(j * length, length);
-        d_film.row(j).head(c) =
-            (dj.array() * signalRows(w.act1, s0 + j, 1, length).array()).matrix().colwise().sum();
+        d_film.row(j).head(c) = (dj.array() * signalRows(w.act1, s0 + j, 1, length).array()).matrix().colwise().sum();
         d_film.row(j).tail(c) = dj.colwise().sum();
       }
       gradWeight(grad, rb.film).noalias() += d_film.transpose() * ws.condition.middleRows(s0, n);
@@ -883,7 +682,7 @@ class ConvUnetDenoiser {
     conv1dInputGradient<Scalar>(d2, n, length, geometry, weight(rb.conv1),
                                 columnsOf(ws.d_columns, s0, n, length, k * cin), d_in);
     // The residual.
-    if (rb.residual.weight < 0) {
+    if (!rb.residual.present()) {
       d_in += d_out;
     } else {
       d_in.noalias() += d_out * weight(rb.residual);
@@ -932,8 +731,6 @@ class ConvUnetDenoiser {
 
   static constexpr Conv1dGeometry kDownsample{3, 2, 1};
 
-  ConvUnetArchitecture architecture_;
-  Vector<Scalar> params_;
   Linear time1_, time2_, final_conv_, output_;
   Norm final_norm_;
   Source final_input_;

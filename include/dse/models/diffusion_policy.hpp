@@ -64,27 +64,27 @@ class DiffusionPolicy {
         horizon_(horizon),
         dof_(dof) {
     if (horizon < 1 || dof < 1)
-      throw DimensionMismatch(detail::message("DiffusionPolicy: horizon = ", horizon, " and dof = ", dof,
-                                              " must both be >= 1"));
+      throw DimensionMismatch(
+          formatMessage("DiffusionPolicy: horizon = ", horizon, " and dof = ", dof, " must both be >= 1"));
     if (basis_.empty()) basis_ = TemporalBasis::identity(horizon);
     if (basis_.horizon() != horizon)
-      throw DimensionMismatch(detail::message("DiffusionPolicy: the basis (", basis_.describe(),
-                                              ") is not of the policy's horizon ", horizon));
+      throw DimensionMismatch(formatMessage("DiffusionPolicy: the basis (", basis_.describe(),
+                                            ") is not of the policy's horizon ", horizon));
     const Index K = basis_.numCoefficients();
     if (model_.actionDim() != K * dof)
-      throw DimensionMismatch(detail::message("DiffusionPolicy: the model's actionDim is ", model_.actionDim(),
-                                              ", expected coefficients * dof = ", K, " * ", dof, " (basis ",
-                                              basis_.describe(), ")"));
+      throw DimensionMismatch(formatMessage("DiffusionPolicy: the model's actionDim is ", model_.actionDim(),
+                                            ", expected coefficients * dof = ", K, " * ", dof, " (basis ",
+                                            basis_.describe(), ")"));
     if (const Index declared = declaredHorizon(model_); declared != 0 && declared != K)
-      throw DimensionMismatch(detail::message("DiffusionPolicy: the model's horizon is ", declared,
-                                              ", the policy's horizon is ", horizon, " with ", K, " basis steps (",
-                                              basis_.describe(), ")"));
+      throw DimensionMismatch(formatMessage("DiffusionPolicy: the model's horizon is ", declared,
+                                            ", the policy's horizon is ", horizon, " with ", K, " basis steps (",
+                                            basis_.describe(), ")"));
     if (normalizer_.dim() != dof)
-      throw DimensionMismatch(detail::message("DiffusionPolicy: the normaliser has dimension ", normalizer_.dim(),
-                                              ", expected dof = ", dof));
+      throw DimensionMismatch(
+          formatMessage("DiffusionPolicy: the normaliser has dimension ", normalizer_.dim(), ", expected dof = ", dof));
     if (model_.observationDim() != 0 && model_.observationDim() != dof)
-      throw DimensionMismatch(detail::message("DiffusionPolicy: the model's observationDim is ",
-                                              model_.observationDim(), ", expected 0 or dof = ", dof));
+      throw DimensionMismatch(formatMessage("DiffusionPolicy: the model's observationDim is ", model_.observationDim(),
+                                            ", expected 0 or dof = ", dof));
   }
 
   [[nodiscard]] const Model& model() const { return model_; }
@@ -121,9 +121,7 @@ class DiffusionPolicy {
   }
 
   void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
-                BatchRef<Scalar> grad, Workspace& ws) const
-    requires DifferentiableScoreModel<Model>
-  {
+                BatchRef<Scalar> grad, Workspace& ws) const requires DifferentiableScoreModel<Model> {
     detail::checkTrainStep("DiffusionPolicy::noiseVjp", t, numTrainSteps());
     dse::noiseVjp(model_, a_t, t, obs, cotangent, grad, ws);
   }

@@ -16,6 +16,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/models/elementwise_arguments.hpp"
 
 namespace dse {
 
@@ -24,12 +25,6 @@ inline constexpr double kGeluSaturation = 10.0;
 namespace detail {
 inline constexpr double kGeluSqrt2OverPi = 0.79788456080286535588;  // sqrt(2 / pi)
 inline constexpr double kGeluCubic = 0.044715;
-
-inline void checkGeluSizes(const char* who, Index rows, Index cols, Index out_rows, Index out_cols) {
-  if (rows != out_rows || cols != out_cols)
-    throw DimensionMismatch(message(who, ": the input is ", rows, " x ", cols, ", the output ", out_rows, " x ",
-                                    out_cols));
-}
 
 // tanh(u(z)) for the clamped z, as an expression.
 template <class Scalar, class Z>
@@ -42,7 +37,7 @@ auto geluTanh(const Z& z) {
 // out = gelu(z), element-wise; out may be z. DimensionMismatch unless the sizes agree.
 template <class Scalar>
 void gelu(ConstBatchRef<Scalar> z, BatchRef<Scalar> out) {
-  detail::checkGeluSizes("gelu", z.rows(), z.cols(), out.rows(), out.cols());
+  detail::checkElementwiseSizes("gelu", z.rows(), z.cols(), out.rows(), out.cols());
   for (Index i = 0; i < z.rows(); ++i) {
     const auto zi = z.row(i).array();
     out.row(i).array() = Scalar(0.5) * zi * (Scalar(1) + detail::geluTanh<Scalar>(zi));
@@ -53,7 +48,7 @@ void gelu(ConstBatchRef<Scalar> z, BatchRef<Scalar> out) {
 // DimensionMismatch unless the sizes agree.
 template <class Scalar>
 void geluBackward(ConstBatchRef<Scalar> z, BatchRef<Scalar> d) {
-  detail::checkGeluSizes("geluBackward", z.rows(), z.cols(), d.rows(), d.cols());
+  detail::checkElementwiseSizes("geluBackward", z.rows(), z.cols(), d.rows(), d.cols());
   // tanh(u) is needed twice: evaluate it once per segment into a small stack array.
   constexpr Index kSegment = 256;
   Eigen::Array<Scalar, kSegment, 1> t;

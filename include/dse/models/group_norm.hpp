@@ -35,17 +35,30 @@ using RowVectorRef = Eigen::Ref<Eigen::Matrix<Scalar, 1, Dynamic>>;
 
 namespace detail {
 
-inline void checkGroupNorm(const char* who, Index rows, Index channels, Index length, Index groups) {
-  if (length < 1 || rows % length != 0 || groups < 1 || channels % groups != 0)
-    throw DimensionMismatch(message(who, ": ", rows, " x ", channels, " is not whole samples of length ", length,
-                                    " in ", groups, " groups of channels"));
-}
-
 inline void checkSameShape(const char* who, const char* name, Index rows, Index cols, Index expected_rows,
                            Index expected_cols) {
   if (rows != expected_rows || cols != expected_cols)
-    throw DimensionMismatch(message(who, ": ", name, " is ", rows, " x ", cols, ", expected ", expected_rows, " x ",
-                                    expected_cols));
+    throw DimensionMismatch(
+        formatMessage(who, ": ", name, " is ", rows, " x ", cols, ", expected ", expected_rows, " x ", expected_cols));
+}
+
+// The samples and group width of a (samples length) x C signal in `groups` groups, after checking
+// it and the sizes of d (its xhat, y or gradient), rstd and gamma that every pass shares.
+struct GroupNormShape {
+  Index samples, width;
+};
+template <class Scalar>
+GroupNormShape checkGroupNorm(const char* who, const ConstBatchRef<Scalar>& x, Index length, Index groups,
+                              const char* d_name, const BatchRef<Scalar>& d, const ConstBatchRef<Scalar>& rstd,
+                              const ConstRowVectorRef<Scalar>& gamma) {
+  const Index rows = x.rows(), c = x.cols();
+  if (length < 1 || rows % length != 0 || groups < 1 || c % groups != 0)
+    throw DimensionMismatch(formatMessage(who, ": ", rows, " x ", c, " is not whole samples of length ", length, " in ",
+                                          groups, " groups of channels"));
+  checkSameShape(who, d_name, d.rows(), d.cols(), rows, c);
+  checkSameShape(who, "rstd", rstd.rows(), rstd.cols(), rows / length, groups);
+  checkSameShape(who, "gamma", 1, gamma.size(), 1, c);
+  return {rows / length, c / groups};
 }
 
 // Narrow groups (Diffusion Policy's 8 groups of a few dozen channels) are too narrow for the
@@ -73,16 +86,13 @@ void groupNorm(ConstBatchRef<Scalar> x, Index length, Index groups, ConstRowVect
                ConstRowVectorRef<Scalar> beta, BatchRef<Scalar> xhat, BatchRef<Scalar> y, BatchRef<Scalar> rstd,
                double eps = kGroupNormEpsilon) {
   constexpr const char* kWho = "groupNorm";
-  const Index rows = x.rows(), c = x.cols();
-  detail::checkGroupNorm(kWho, rows, c, length, groups);
-  const Index samples = rows / length, width = c / groups;
-  detail::checkSameShape(kWho, "xhat", xhat.rows(), xhat.cols(), rows, c);
-  detail::checkSameShape(kWho, "y", y.rows(), y.cols(), rows, c);
-  detail::checkSameShape(kWho, "rstd", rstd.rows(), rstd.cols(), samples, groups);
-  detail::checkSameShape(kWho, "gamma", 1, gamma.size(), 1, c);
+  const Index c = x.cols();
+  const auto shape = detail::checkGroupNorm<Scalar>(kWho, x, length, groups, "xhat", xhat, rstd, gamma);
+  const Index samples = shape.samples, width = shape.width;
+  detail::checkSameShape(kWho, "y", y.rows(), y.cols(), x.rows(), c);
   detail::checkSameShape(kWho, "beta", 1, beta.size(), 1, c);
   if (!(eps > 0.0) || !std::isfinite(eps))
-    throw InvalidArgument(detail::message(kWho, ": eps = ", eps, " is not finite and > 0"));
+    throw InvalidArgument(formatMessage(kWho, ": eps = ", eps, " is not finite and > 0"));
   const auto epsilon = static_cast<Scalar>(eps);
   const Scalar inv_n = Scalar(1) / static_cast<Scalar>(length * width);
   if (width > detail::kGroupNormSpan) {
@@ -140,13 +150,9 @@ void groupNormAffineGradient(ConstBatchRef<Scalar> xhat, ConstBatchRef<Scalar> d
 template <class Scalar>
 void groupNormBackward(ConstBatchRef<Scalar> xhat, ConstBatchRef<Scalar> rstd, Index length, Index groups,
                        ConstRowVectorRef<Scalar> gamma, BatchRef<Scalar> d) {
-  constexpr const char* kWho = "groupNormBackward";
-  const Index rows = xhat.rows(), c = xhat.cols();
-  detail::checkGroupNorm(kWho, rows, c, length, groups);
-  const Index samples = rows / length, width = c / groups;
-  detail::checkSameShape(kWho, "d", d.rows(), d.cols(), rows, c);
-  detail::checkSameShape(kWho, "rstd", rstd.rows(), rstd.cols(), samples, groups);
-  detail::checkSameShape(kWho, "gamma", 1, gamma.size(), 1, c);
+  const Index c = xhat.cols();
+  const auto shape = detail::checkGroupNorm<Scalar>("groupNormBackward", xhat, length, groups, "d", d, rstd, gamma);
+  const Index samples = shape.samples, width = shape.width;
   const Scalar inv_n = Scalar(1) / static_cast<Scalar>(length * width);
   if (width > detail::kGroupNormSpan) {
     for (Index b = 0; b < samples; ++b)
@@ -166,7 +172,7 @@ void groupNormBackward(ConstBatchRef<Scalar> xhat, ConstBatchRef<Scalar> rstd, I
       auto ds = d.block(b * length, c0, length, w);
       const auto normed = xhat.block(b * length, c0, length, w);
       ds.array().rowwise() *= gamma.segment(c0, w).array();  // dxhat
-      mean.resize(w);  // within the fixed capacity: no allocation
+      mean.resize(w);                                        // within the fixed capacity: no allocation
       mean_x.resize(w);
       r.resize(w);
       sum = ds.colwise().sum();

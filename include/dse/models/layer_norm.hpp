@@ -29,11 +29,11 @@ template <class Scalar>
 void layerNorm(ConstBatchRef<Scalar> x, BatchRef<Scalar> y, Eigen::Ref<Vector<Scalar>> rstd,
                double eps = kLayerNormEpsilon) {
   if (y.rows() != x.rows() || y.cols() != x.cols() || rstd.size() != x.rows() || x.cols() == 0)
-    throw DimensionMismatch(detail::message("layerNorm: x is ", x.rows(), " x ", x.cols(), ", y ", y.rows(),
-                                            " x ", y.cols(), ", rstd has ", rstd.size(),
-                                            " entries; expected n x C twice (C >= 1) and n"));
+    throw DimensionMismatch(formatMessage("layerNorm: x is ", x.rows(), " x ", x.cols(), ", y ", y.rows(), " x ",
+                                          y.cols(), ", rstd has ", rstd.size(),
+                                          " entries; expected n x C twice (C >= 1) and n"));
   if (!(eps > 0.0) || !std::isfinite(eps))
-    throw InvalidArgument(detail::message("layerNorm: eps = ", eps, " is not finite and > 0"));
+    throw InvalidArgument(formatMessage("layerNorm: eps = ", eps, " is not finite and > 0"));
   const auto epsilon = static_cast<Scalar>(eps);
   for (Index i = 0; i < x.rows(); ++i) {
     const Scalar mean = x.row(i).mean();
@@ -51,9 +51,9 @@ void layerNormBackward(ConstBatchRef<Scalar> y, Eigen::Ref<const Vector<Scalar>>
                        BatchRef<Scalar> dx) {
   if (dy.rows() != y.rows() || dy.cols() != y.cols() || dx.rows() != y.rows() || dx.cols() != y.cols() ||
       rstd.size() != y.rows() || y.cols() == 0)
-    throw DimensionMismatch(detail::message("layerNormBackward: y is ", y.rows(), " x ", y.cols(), ", dy ",
-                                            dy.rows(), " x ", dy.cols(), ", dx ", dx.rows(), " x ", dx.cols(),
-                                            ", rstd has ", rstd.size(), " entries; expected n x C and n"));
+    throw DimensionMismatch(formatMessage("layerNormBackward: y is ", y.rows(), " x ", y.cols(), ", dy ", dy.rows(),
+                                          " x ", dy.cols(), ", dx ", dx.rows(), " x ", dx.cols(), ", rstd has ",
+                                          rstd.size(), " entries; expected n x C and n"));
   const Scalar inv_c = Scalar(1) / static_cast<Scalar>(y.cols());
   for (Index i = 0; i < y.rows(); ++i) {
     const Scalar mean_dy = dy.row(i).sum() * inv_c;

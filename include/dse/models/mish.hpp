@@ -20,20 +20,16 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/models/elementwise_arguments.hpp"
+#include "dse/models/subnormal_floor.hpp"
 
 namespace dse {
 
 inline constexpr double kMishCeiling = 20.0;
 template <class Scalar>
-inline constexpr Scalar kMishFloor = std::is_same_v<Scalar, float> ? Scalar(-80) : Scalar(-700);
+inline constexpr Scalar kMishFloor = kSubnormalFloor<Scalar>;
 
 namespace detail {
-
-inline void checkMishSizes(const char* who, Index rows, Index cols, Index out_rows, Index out_cols) {
-  if (rows != out_rows || cols != out_cols)
-    throw DimensionMismatch(message(who, ": the input is ", rows, " x ", cols, ", the output ", out_rows, " x ",
-                                    out_cols));
-}
 
 // e^z is needed several times: it is evaluated once per segment into a small stack array.
 inline constexpr Index kMishSegment = 256;
@@ -58,7 +54,7 @@ void forEachMishSegment(const ConstBatchRef<Scalar>& z, Body&& body) {
 // out = mish(z), element-wise; out may be z. DimensionMismatch unless the sizes agree.
 template <class Scalar>
 void mish(ConstBatchRef<Scalar> z, BatchRef<Scalar> out) {
-  detail::checkMishSizes("mish", z.rows(), z.cols(), out.rows(), out.cols());
+  detail::checkElementwiseSizes("mish", z.rows(), z.cols(), out.rows(), out.cols());
   detail::forEachMishSegment<Scalar>(z, [&](const auto& zl, const auto& e, Index i, Index j, Index n) {
     const auto nn = e * (e + Scalar(2));
     out.row(i).segment(j, n).transpose().array() = zl * nn / (nn + Scalar(2));
@@ -69,14 +65,13 @@ void mish(ConstBatchRef<Scalar> z, BatchRef<Scalar> out) {
 // DimensionMismatch unless the sizes agree.
 template <class Scalar>
 void mishBackward(ConstBatchRef<Scalar> z, BatchRef<Scalar> d) {
-  detail::checkMishSizes("mishBackward", z.rows(), z.cols(), d.rows(), d.cols());
+  detail::checkElementwiseSizes("mishBackward", z.rows(), z.cols(), d.rows(), d.cols());
   Eigen::Array<Scalar, detail::kMishSegment, 1> r;
   detail::forEachMishSegment<Scalar>(z, [&](const auto& zl, const auto& e, Index i, Index j, Index n) {
     auto rn = r.head(n);
     const auto nn = e * (e + Scalar(2));
     rn = nn / (nn + Scalar(2));
-    d.row(i).segment(j, n).transpose().array() *=
-        rn + zl * (Scalar(1) - rn) * (Scalar(1) + rn) * (e / (Scalar(1) + e));
+    d.row(i).segment(j, n).transpose().array() *= rn + zl * (Scalar(1) - rn) * (Scalar(1) + rn) * (e / (Scalar(1) + e));
   });
 }
 

@@ -26,23 +26,24 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/models/subnormal_floor.hpp"
 
 namespace dse {
 
 template <class Scalar>
-inline constexpr Scalar kAttentionScoreFloor = std::is_same_v<Scalar, float> ? Scalar(-80) : Scalar(-700);
+inline constexpr Scalar kAttentionScoreFloor = kSubnormalFloor<Scalar>;
 
 namespace detail {
 inline void checkAttentionSizes(const char* who, Index tokens, Index qkv_cols, Index heads, Index probs_rows,
                                 Index probs_cols, Index out_rows, Index out_cols) {
   if (heads < 1 || qkv_cols % 3 != 0 || (qkv_cols / 3) % heads != 0 || qkv_cols == 0)
-    throw DimensionMismatch(message(who, ": qkv has ", qkv_cols, " columns, not 3 C with C a positive multiple of ",
-                                    "heads = ", heads));
+    throw DimensionMismatch(formatMessage(who, ": qkv has ", qkv_cols,
+                                          " columns, not 3 C with C a positive multiple of ", "heads = ", heads));
   if (probs_rows != heads * tokens || probs_cols != tokens || out_rows != tokens || out_cols != qkv_cols / 3)
-    throw DimensionMismatch(message(who, ": for ", tokens, " tokens, ", heads, " heads and C = ", qkv_cols / 3,
-                                    " the probabilities must be ", heads * tokens, " x ", tokens, " (are ",
-                                    probs_rows, " x ", probs_cols, ") and the output ", tokens, " x ",
-                                    qkv_cols / 3, " (is ", out_rows, " x ", out_cols, ")"));
+    throw DimensionMismatch(formatMessage(who, ": for ", tokens, " tokens, ", heads, " heads and C = ", qkv_cols / 3,
+                                          " the probabilities must be ", heads * tokens, " x ", tokens, " (are ",
+                                          probs_rows, " x ", probs_cols, ") and the output ", tokens, " x ",
+                                          qkv_cols / 3, " (is ", out_rows, " x ", out_cols, ")"));
 }
 }  // namespace detail
 
@@ -52,8 +53,8 @@ inline void checkAttentionSizes(const char* who, Index tokens, Index qkv_cols, I
 template <class Scalar>
 void multiHeadAttention(ConstBatchRef<Scalar> qkv, Index heads, BatchRef<Scalar> probs, BatchRef<Scalar> out) {
   const Index tokens = qkv.rows();
-  detail::checkAttentionSizes("multiHeadAttention", tokens, qkv.cols(), heads, probs.rows(), probs.cols(),
-                              out.rows(), out.cols());
+  detail::checkAttentionSizes("multiHeadAttention", tokens, qkv.cols(), heads, probs.rows(), probs.cols(), out.rows(),
+                              out.cols());
   const Index c = qkv.cols() / 3, d = c / heads;
   const auto scale = static_cast<Scalar>(1.0 / std::sqrt(static_cast<double>(d)));
   for (Index h = 0; h < heads; ++h) {
@@ -78,9 +79,9 @@ void multiHeadAttentionBackward(ConstBatchRef<Scalar> qkv, Index heads, ConstBat
   detail::checkAttentionSizes("multiHeadAttentionBackward", tokens, qkv.cols(), heads, probs.rows(), probs.cols(),
                               d_out.rows(), d_out.cols());
   if (d_qkv.rows() != tokens || d_qkv.cols() != qkv.cols() || scratch.rows() != tokens || scratch.cols() != tokens)
-    throw DimensionMismatch(detail::message("multiHeadAttentionBackward: d_qkv is ", d_qkv.rows(), " x ",
-                                            d_qkv.cols(), " and scratch ", scratch.rows(), " x ", scratch.cols(),
-                                            ", expected ", tokens, " x ", qkv.cols(), " and ", tokens, " x ", tokens));
+    throw DimensionMismatch(formatMessage("multiHeadAttentionBackward: d_qkv is ", d_qkv.rows(), " x ", d_qkv.cols(),
+                                          " and scratch ", scratch.rows(), " x ", scratch.cols(), ", expected ", tokens,
+                                          " x ", qkv.cols(), " and ", tokens, " x ", tokens));
   const Index c = qkv.cols() / 3, d = c / heads;
   const auto scale = static_cast<Scalar>(1.0 / std::sqrt(static_cast<double>(d)));
   for (Index h = 0; h < heads; ++h) {

@@ -1,6 +1,6 @@
 #pragma once
-// The sinusoidal embedding of a diffusion step, as in the reference denoiser
-// (shared/bench/reference.json) and Diffusion Policy's SinusoidalPosEmb, sine half first:
+// The sinusoidal embedding of a diffusion step, as in the reference denoiser (MlpDenoiser) and
+// Diffusion Policy's SinusoidalPosEmb, sine half first:
 //
 //   half = size / 2,   f_k = exp(-ln(10000) * k / half),   k = 0 .. half-1
 //   emb(t) = [sin(t f_0), ..., sin(t f_{half-1}), cos(t f_0), ..., cos(t f_{half-1})]
@@ -23,8 +23,7 @@ void sinusoidalTimeEmbedding(double t, Eigen::DenseBase<Derived>& out) {
   using Scalar = typename Derived::Scalar;
   const Index size = out.size();
   if (size <= 0 || size % 2 != 0)
-    throw DimensionMismatch(
-        detail::message("sinusoidalTimeEmbedding: size must be even and positive, got ", size));
+    throw DimensionMismatch(formatMessage("sinusoidalTimeEmbedding: size must be even and positive, got ", size));
   const Index half = size / 2;
   const double log_base = std::log(10000.0) / static_cast<double>(half);
   for (Index k = 0; k < half; ++k) {

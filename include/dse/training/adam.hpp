@@ -34,17 +34,16 @@ class Adam {
   // weight_decay >= 0 (all finite) and num_parameters >= 0.
   explicit Adam(Index num_parameters, const AdamOptions& options = {}) : options_(options) {
     const auto finite = [](double x) { return std::isfinite(x); };
-    if (num_parameters < 0)
-      throw InvalidArgument(detail::message("Adam: num_parameters = ", num_parameters, " < 0"));
+    if (num_parameters < 0) throw InvalidArgument(formatMessage("Adam: num_parameters = ", num_parameters, " < 0"));
     checkRate(options.learning_rate);
     if (!finite(options.beta1) || options.beta1 < 0.0 || options.beta1 >= 1.0)
-      throw InvalidArgument(detail::message("Adam: beta1 = ", options.beta1, " is outside [0, 1)"));
+      throw InvalidArgument(formatMessage("Adam: beta1 = ", options.beta1, " is outside [0, 1)"));
     if (!finite(options.beta2) || options.beta2 < 0.0 || options.beta2 >= 1.0)
-      throw InvalidArgument(detail::message("Adam: beta2 = ", options.beta2, " is outside [0, 1)"));
+      throw InvalidArgument(formatMessage("Adam: beta2 = ", options.beta2, " is outside [0, 1)"));
     if (!finite(options.epsilon) || options.epsilon <= 0.0)
-      throw InvalidArgument(detail::message("Adam: epsilon = ", options.epsilon, " is not positive"));
+      throw InvalidArgument(formatMessage("Adam: epsilon = ", options.epsilon, " is not positive"));
     if (!finite(options.weight_decay) || options.weight_decay < 0.0)
-      throw InvalidArgument(detail::message("Adam: weight_decay = ", options.weight_decay, " is negative"));
+      throw InvalidArgument(formatMessage("Adam: weight_decay = ", options.weight_decay, " is negative"));
     m_.setZero(num_parameters);
     v_.setZero(num_parameters);
   }
@@ -55,14 +54,13 @@ class Adam {
 
   // One step at `learning_rate` (e.g. a schedule's value). DimensionMismatch unless params and grad
   // have numParameters() entries; NumericalError if grad is not finite (state unchanged).
-  void step(Eigen::Ref<Vector<Scalar>> params, const Eigen::Ref<const Vector<Scalar>>& grad,
-            double learning_rate) {
+  void step(Eigen::Ref<Vector<Scalar>> params, const Eigen::Ref<const Vector<Scalar>>& grad, double learning_rate) {
     if (params.size() != m_.size() || grad.size() != m_.size())
-      throw DimensionMismatch(detail::message("Adam::step: params has ", params.size(), " and grad ",
-                                              grad.size(), " entries, expected ", m_.size()));
+      throw DimensionMismatch(formatMessage("Adam::step: params has ", params.size(), " and grad ", grad.size(),
+                                            " entries, expected ", m_.size()));
     checkRate(learning_rate);
     if (!grad.allFinite())
-      throw NumericalError(detail::message("Adam::step: the gradient of step ", steps_ + 1, " is not finite"));
+      throw NumericalError(formatMessage("Adam::step: the gradient of step ", steps_ + 1, " is not finite"));
     ++steps_;
     const double k = static_cast<double>(steps_);
     const auto b1 = static_cast<Scalar>(options_.beta1), b2 = static_cast<Scalar>(options_.beta2);
@@ -103,7 +101,7 @@ class Adam {
 
   static void checkRate(double rate) {
     if (!std::isfinite(rate) || rate < 0.0)
-      throw InvalidArgument(detail::message("Adam: learning rate = ", rate, " is not a finite number >= 0"));
+      throw InvalidArgument(formatMessage("Adam: learning rate = ", rate, " is not a finite number >= 0"));
   }
 
   AdamOptions options_;

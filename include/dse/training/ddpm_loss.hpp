@@ -35,19 +35,17 @@ struct DdpmLossWorkspace {
 // used from several threads at once.
 template <TrainableModel M, NoiseSchedule S>
 double ddpmLoss(const M& model, const S& schedule, ConstBatchRef<typename M::Scalar> a0,
-                ConstBatchRef<typename M::Scalar> obs, std::span<const int> t,
-                ConstBatchRef<typename M::Scalar> eps, DdpmLossWorkspace<M>& ws,
-                Vector<typename M::Scalar>* grad = nullptr, double weight = 0.0) {
+                ConstBatchRef<typename M::Scalar> obs, std::span<const int> t, ConstBatchRef<typename M::Scalar> eps,
+                DdpmLossWorkspace<M>& ws, Vector<typename M::Scalar>* grad = nullptr, double weight = 0.0) {
   using Scalar = typename M::Scalar;
   const Index rows = a0.rows(), cols = model.actionDim();
-  if (a0.cols() != cols || eps.rows() != rows || eps.cols() != cols ||
-      static_cast<Index>(t.size()) != rows)
-    throw DimensionMismatch(detail::message("ddpmLoss: a0 is ", a0.rows(), " x ", a0.cols(), ", eps ",
-                                            eps.rows(), " x ", eps.cols(), ", t has ", t.size(),
-                                            " entries; expected B x ", cols, " twice and B steps"));
+  if (a0.cols() != cols || eps.rows() != rows || eps.cols() != cols || static_cast<Index>(t.size()) != rows)
+    throw DimensionMismatch(formatMessage("ddpmLoss: a0 is ", a0.rows(), " x ", a0.cols(), ", eps ", eps.rows(), " x ",
+                                          eps.cols(), ", t has ", t.size(), " entries; expected B x ", cols,
+                                          " twice and B steps"));
   if (grad && grad->size() != model.numParameters())
-    throw DimensionMismatch(detail::message("ddpmLoss: grad has ", grad->size(), " entries, expected ",
-                                            model.numParameters()));
+    throw DimensionMismatch(
+        formatMessage("ddpmLoss: grad has ", grad->size(), " entries, expected ", model.numParameters()));
   if (rows == 0) return 0.0;
   if (weight <= 0.0) weight = 1.0 / (static_cast<double>(rows) * static_cast<double>(cols));
   const int num_steps = schedule.numTrainSteps();
@@ -56,7 +54,7 @@ double ddpmLoss(const M& model, const S& schedule, ConstBatchRef<typename M::Sca
   for (Index i = 0; i < rows; ++i) {
     const int step = t[static_cast<std::size_t>(i)];
     if (step < 0 || step >= num_steps)
-      throw InvalidArgument(detail::message("ddpmLoss: t[", i, "] = ", step, " is outside [0, ", num_steps, ")"));
+      throw InvalidArgument(formatMessage("ddpmLoss: t[", i, "] = ", step, " is outside [0, ", num_steps, ")"));
     const double alpha_bar = schedule.alphaBar(step);
     ws.noisy.row(i) = static_cast<Scalar>(std::sqrt(alpha_bar)) * a0.row(i) +
                       static_cast<Scalar>(std::sqrt(1.0 - alpha_bar)) * eps.row(i);

@@ -25,20 +25,19 @@ class ParameterEma {
   ParameterEma(const Eigen::Ref<const Vector<Scalar>>& initial, double decay, bool warm_up = true)
       : average_(initial), decay_(decay), warm_up_(warm_up) {
     if (!std::isfinite(decay) || decay < 0.0 || decay >= 1.0)
-      throw InvalidArgument(detail::message("ParameterEma: decay = ", decay, " is outside [0, 1)"));
+      throw InvalidArgument(formatMessage("ParameterEma: decay = ", decay, " is outside [0, 1)"));
   }
 
   // The decay used by update number n (0-based).
   [[nodiscard]] double decayAt(long long n) const {
-    return warm_up_ ? std::min(decay_, (1.0 + static_cast<double>(n)) / (10.0 + static_cast<double>(n)))
-                    : decay_;
+    return warm_up_ ? std::min(decay_, (1.0 + static_cast<double>(n)) / (10.0 + static_cast<double>(n))) : decay_;
   }
 
   // DimensionMismatch unless params has as many entries as the average.
   void update(const Eigen::Ref<const Vector<Scalar>>& params) {
     if (params.size() != average_.size())
-      throw DimensionMismatch(detail::message("ParameterEma::update: got ", params.size(),
-                                              " parameters, expected ", average_.size()));
+      throw DimensionMismatch(
+          formatMessage("ParameterEma::update: got ", params.size(), " parameters, expected ", average_.size()));
     const auto d = static_cast<Scalar>(decayAt(updates_));
     average_ = d * average_ + (Scalar(1) - d) * params;
     ++updates_;

@@ -17,10 +17,9 @@ template <class Derived>
 double clipGradientNorm(Eigen::MatrixBase<Derived>& grad, double max_norm) {
   using Scalar = typename Derived::Scalar;
   if (!std::isfinite(max_norm) || max_norm <= 0.0)
-    throw InvalidArgument(detail::message("clipGradientNorm: max_norm = ", max_norm, " is not positive"));
+    throw InvalidArgument(formatMessage("clipGradientNorm: max_norm = ", max_norm, " is not positive"));
   const double norm = std::sqrt(grad.template cast<double>().squaredNorm());
-  if (!std::isfinite(norm))
-    throw NumericalError(detail::message("clipGradientNorm: the gradient norm is ", norm));
+  if (!std::isfinite(norm)) throw NumericalError(formatMessage("clipGradientNorm: the gradient norm is ", norm));
   if (norm > max_norm) grad *= static_cast<Scalar>(max_norm / norm);
   return norm;
 }

@@ -22,20 +22,20 @@ class WarmupCosineSchedule {
   WarmupCosineSchedule(double peak, int warmup_steps, int total_steps, double floor = 0.0)
       : peak_(peak), floor_(floor), warmup_(warmup_steps), total_(total_steps) {
     if (!std::isfinite(peak) || peak <= 0.0)
-      throw InvalidArgument(detail::message("WarmupCosineSchedule: peak = ", peak, " is not positive"));
+      throw InvalidArgument(formatMessage("WarmupCosineSchedule: peak = ", peak, " is not positive"));
     if (!std::isfinite(floor) || floor < 0.0 || floor > peak)
-      throw InvalidArgument(detail::message("WarmupCosineSchedule: floor = ", floor, " is outside [0, peak = ",
-                                            peak, "]"));
+      throw InvalidArgument(
+          formatMessage("WarmupCosineSchedule: floor = ", floor, " is outside [0, peak = ", peak, "]"));
     if (total_steps < 1)
-      throw InvalidArgument(detail::message("WarmupCosineSchedule: total_steps = ", total_steps, " < 1"));
+      throw InvalidArgument(formatMessage("WarmupCosineSchedule: total_steps = ", total_steps, " < 1"));
     if (warmup_steps < 0 || warmup_steps > total_steps)
-      throw InvalidArgument(detail::message("WarmupCosineSchedule: warmup_steps = ", warmup_steps,
-                                            " is outside [0, total_steps = ", total_steps, "]"));
+      throw InvalidArgument(formatMessage("WarmupCosineSchedule: warmup_steps = ", warmup_steps,
+                                          " is outside [0, total_steps = ", total_steps, "]"));
   }
 
   // InvalidArgument for a negative step.
   [[nodiscard]] double operator()(long long step) const {
-    if (step < 0) throw InvalidArgument(detail::message("WarmupCosineSchedule: step = ", step, " < 0"));
+    if (step < 0) throw InvalidArgument(formatMessage("WarmupCosineSchedule: step = ", step, " < 0"));
     if (step < warmup_) return peak_ * static_cast<double>(step + 1) / warmup_;
     if (step >= total_) return floor_;
     const double progress = static_cast<double>(step - warmup_) / (total_ - warmup_);

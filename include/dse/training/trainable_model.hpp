@@ -34,21 +34,18 @@
 namespace dse {
 
 template <class M>
-concept TrainableModel =
-    ScoreModel<M> && std::copy_constructible<M> &&
-    std::default_initializable<typename M::TrainingWorkspace> &&
-    std::equality_comparable<typename M::Architecture> &&
-    requires(M& m, const M& cm, typename M::TrainingWorkspace& ws,
-             const Vector<typename M::Scalar>& p, ConstBatchRef<typename M::Scalar> a_t,
-             std::span<const int> t, ConstBatchRef<typename M::Scalar> obs,
+concept TrainableModel = ScoreModel<M> && std::copy_constructible<M> &&
+    std::default_initializable<typename M::TrainingWorkspace> && std::equality_comparable<typename M::Architecture> &&
+    requires(M& m, const M& cm, typename M::TrainingWorkspace& ws, const Vector<typename M::Scalar>& p,
+             ConstBatchRef<typename M::Scalar> a_t, std::span<const int> t, ConstBatchRef<typename M::Scalar> obs,
              BatchRef<typename M::Scalar> eps, ConstBatchRef<typename M::Scalar> d_eps,
              Eigen::Ref<Vector<typename M::Scalar>> grad) {
-      { cm.architecture() } -> std::convertible_to<const typename M::Architecture&>;
-      { cm.numParameters() } -> std::convertible_to<Index>;
-      { cm.parameters() } -> std::convertible_to<const Vector<typename M::Scalar>&>;
-      m.setParameters(p);
-      cm.trainingForward(a_t, t, obs, eps, ws);
-      cm.trainingBackward(d_eps, grad, ws);
-    };
+  { cm.architecture() } -> std::convertible_to<const typename M::Architecture&>;
+  { cm.numParameters() } -> std::convertible_to<Index>;
+  { cm.parameters() } -> std::convertible_to<const Vector<typename M::Scalar>&>;
+  m.setParameters(p);
+  cm.trainingForward(a_t, t, obs, eps, ws);
+  cm.trainingBackward(d_eps, grad, ws);
+};
 
 }  // namespace dse

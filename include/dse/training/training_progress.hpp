@@ -10,14 +10,14 @@
 namespace dse {
 
 struct TrainingProgress {
-  long long step = 0;            // optimiser steps taken so far
-  long long total_steps = 0;     // steps the run is set up for
-  double loss = 0.0;             // of the last minibatch
-  double smoothed_loss = 0.0;    // exponentially smoothed, the plateau test's input
-  double learning_rate = 0.0;    // of the last step
-  double gradient_norm = 0.0;    // global norm before clipping
-  double steps_per_second = 0.0; // over the current run so far
-  double eta_seconds = 0.0;      // to total_steps at that rate
+  long long step = 0;             // optimiser steps taken so far
+  long long total_steps = 0;      // steps the run is set up for
+  double loss = 0.0;              // of the last minibatch
+  double smoothed_loss = 0.0;     // exponentially smoothed, the plateau test's input
+  double learning_rate = 0.0;     // of the last step
+  double gradient_norm = 0.0;     // global norm before clipping
+  double steps_per_second = 0.0;  // over the current run so far
+  double eta_seconds = 0.0;       // to total_steps at that rate
 };
 
 using ProgressCallback = std::function<void(const TrainingProgress&)>;
@@ -43,9 +43,9 @@ inline ProgressCallback progressPrinter(std::ostream& out = std::cerr) {
   return [&out](const TrainingProgress& p) {
     char line[200];
     std::snprintf(line, sizeof line,
-                  "step %6lld/%lld  loss %.5f  smoothed %.5f  lr %.2e  |g| %.3g  %.1f steps/s  ETA %s\n",
-                  p.step, p.total_steps, p.loss, p.smoothed_loss, p.learning_rate, p.gradient_norm,
-                  p.steps_per_second, formatDuration(p.eta_seconds).c_str());
+                  "step %6lld/%lld  loss %.5f  smoothed %.5f  lr %.2e  |g| %.3g  %.1f steps/s  ETA %s\n", p.step,
+                  p.total_steps, p.loss, p.smoothed_loss, p.learning_rate, p.gradient_norm, p.steps_per_second,
+                  formatDuration(p.eta_seconds).c_str());
     out << line << std::flush;
   };
 }
