@@ -30,20 +30,21 @@
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
 #include "dse/rng.hpp"
+#include "dse/testing/property_check.hpp"
 
 namespace dse::testing {
 
 struct ScoreModelCheckOptions {
-  Index batch = 6;                // rows of the random inputs
-  std::uint64_t seed = 0;         // of the random inputs, a_t ~ N(0, input_scale^2), obs ~ N(0, 1)
+  Index batch = 6;         // rows of the random inputs
+  std::uint64_t seed = 0;  // of the random inputs, a_t ~ N(0, input_scale^2), obs ~ N(0, 1)
   double input_scale = 1.0;
-  std::vector<int> steps{};       // diffusion steps to check; empty: {0, T / 2, T - 1} for a model
-                                  // that declares T, else {0, 1, 10}
+  std::vector<int> steps{};  // diffusion steps to check; empty: {0, T / 2, T - 1} for a model
+                             // that declares T, else {0, 1, 10}
   // batchMatchesRows; unset: 1000 epsilon of the model's Scalar. Dense matrix products take other
   // kernel paths (and summation orders) for other batch sizes, so exact equality is too strict.
   std::optional<double> batch_tolerance{};
-  bool check_vjp = true;          // for DifferentiableScoreModels
-  double vjp_step = 1e-6;         // central-difference step
+  bool check_vjp = true;   // for DifferentiableScoreModels
+  double vjp_step = 1e-6;  // central-difference step
   double vjp_tolerance = 1e-6;
 };
 
@@ -92,16 +93,6 @@ Batch<typename M::Scalar> noise(const M& model, ConstBatchRef<typename M::Scalar
                                 ConstBatchRef<typename M::Scalar> obs) {
   WorkspaceOf<M> ws;
   return noise(model, a_t, t, obs, ws);
-}
-
-// A model call that throws is a failed property, not a crashed test.
-template <class F>
-::testing::AssertionResult guarded(const char* what, F&& f) {
-  try {
-    return f();
-  } catch (const std::exception& e) {
-    return ::testing::AssertionFailure() << what << ": threw " << e.what();
-  }
 }
 
 }  // namespace detail
@@ -171,8 +162,7 @@ template <ScoreModel M>
     WorkspaceOf<M> ws;
     detail::noise(model, doubled, t, doubled_obs, ws);
     const Batch<S> reused = detail::noise(model, a_t, t, obs, ws);
-    return detail::compareBatches(("workspaceReuseMatches at t = " + std::to_string(t)).c_str(), reused, expected,
-                                  0.0);
+    return detail::compareBatches(("workspaceReuseMatches at t = " + std::to_string(t)).c_str(), reused, expected, 0.0);
   });
 }
 
@@ -199,8 +189,8 @@ template <DifferentiableScoreModel M>
       shifted.col(j) = a_t.col(j);
       numeric.col(j) = ((cotangent.array() * (plus - minus).array()).rowwise().sum() / S(2 * step)).matrix();
     }
-    return detail::compareBatches(("vjpMatchesCentralDifferences at t = " + std::to_string(t)).c_str(), grad,
-                                  numeric, tolerance);
+    return detail::compareBatches(("vjpMatchesCentralDifferences at t = " + std::to_string(t)).c_str(), grad, numeric,
+                                  tolerance);
   });
 }
 
@@ -229,8 +219,8 @@ template <ScoreModel M>
       bool differentiable = true;
       if constexpr (requires { model.isDifferentiable(); }) differentiable = model.isDifferentiable();
       if (options.check_vjp && differentiable) {
-        if (auto r = vjpMatchesCentralDifferences(model, a_t, t, obs, cotangent, options.vjp_step,
-                                                  options.vjp_tolerance);
+        if (auto r =
+                vjpMatchesCentralDifferences(model, a_t, t, obs, cotangent, options.vjp_step, options.vjp_tolerance);
             !r)
           return r;
       }
