@@ -23,6 +23,7 @@ option(DSE_BUILD_BENCHMARKS "Build dse's benchmarks" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_INSTALL "Generate dse's install rules" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_LONG_TESTS "Also register the long-running tests (minutes each)" OFF)
 option(DSE_BUILD_FUZZERS "Build the libFuzzer targets in tests/fuzz (Clang only; scripts/fuzz.sh)" OFF)
+option(DSE_BUILD_PYTHON "Build the Python package dse (pybind11; python/) and its tests" OFF)
 
 if(PROJECT_IS_TOP_LEVEL)
   set(CMAKE_CXX_EXTENSIONS OFF)
@@ -34,12 +35,17 @@ endif()
 include(GNUInstallDirs)
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(dseDependencies)
+foreach(_component core urdf ceres pipeline)
+  dse_find_component_dependencies(${_component} _found)
+endforeach()
+find_package(GTest QUIET)  # only for dse::testing
 
-# ---- Targets, split along dependency lines --------------------------------------------------
-# dse::core   the diffusion core, kinematics, MMD, models, training, data (Eigen only)
-# dse::ceres  + the simplex manifold, the MMD-FK cost and the weight search (Ceres)
-# dse::urdf   + kinematic chains from URDF (urdfdom)
-# dse::dse    everything
+# ---- Targets, one per component, split along dependency lines ---------------------------------
+# dse::core      the diffusion core, kinematics, MMD, models, training, data, persistence (Eigen only)
+# dse::urdf      + kinematic chains from URDF (urdfdom)
+# dse::ceres     + the simplex manifold, the MMD-FK cost and the weight search (Ceres)
+# dse::pipeline  + the prior library, the model cache and the few-shot experiment (Ceres)
+# dse::dse       everything
 
 add_library(dse_core INTERFACE)
 add_library(dse::core ALIAS dse_core)
@@ -63,21 +69,46 @@ add_library(dse::urdf ALIAS dse_urdf)
 set_target_properties(dse_urdf PROPERTIES EXPORT_NAME urdf)
 target_link_libraries(dse_urdf INTERFACE dse_core urdfdom::urdfdom_model console_bridge::console_bridge)
 
+add_library(dse_pipeline INTERFACE)
+add_library(dse::pipeline ALIAS dse_pipeline)
+set_target_properties(dse_pipeline PROPERTIES EXPORT_NAME pipeline)
+target_link_libraries(dse_pipeline INTERFACE dse_ceres)
+
+# dse::testing: the property suites of dse/testing, for users' own models, kernels and chains.
+if(TARGET GTest::gtest)
+  add_library(dse_testing INTERFACE)
+  add_library(dse::testing ALIAS dse_testing)
+  set_target_properties(dse_testing PROPERTIES EXPORT_NAME testing)
+  target_link_libraries(dse_testing INTERFACE dse_core GTest::gtest)
+endif()
+
 add_library(dse INTERFACE)
 add_library(dse::dse ALIAS dse)
 set_target_properties(dse PROPERTIES EXPORT_NAME dse)
-target_link_libraries(dse INTERFACE dse_core dse_ceres dse_urdf)
+target_link_libraries(dse INTERFACE dse_core dse_ceres dse_urdf dse_pipeline)
 
-# ---- Install and export ----------------------------------------------------------------------
+# ---- Install and export: one export set per component, so find_package(dse COMPONENTS core)
+# loads no target that needs Ceres or urdfdom ----------------------------------------------------
 if(DSE_INSTALL)
   include(CMakePackageConfigHelpers)
   set(DSE_CMAKE_INSTALL_DIR "${CMAKE_INSTALL_DATADIR}/dse/cmake")
   set(DSE_DATA_INSTALL_DIR "${CMAKE_INSTALL_DATADIR}/dse")
 
-  install(DIRECTORY include/dse DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-  install(DIRECTORY data/ DESTINATION ${DSE_DATA_INSTALL_DIR})
-  install(TARGETS dse_core dse_ceres dse_urdf dse EXPORT dseTargets)
-  install(EXPORT dseTargets NAMESPACE dse:: DESTINATION ${DSE_CMAKE_INSTALL_DIR})
+  # The C++ package is the install component "cxx" (the Python package is "python").
+  install(DIRECTORY include/dse DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT cxx)
+  install(DIRECTORY data/ DESTINATION ${DSE_DATA_INSTALL_DIR} COMPONENT cxx)
+  set(_components core urdf ceres pipeline)
+  if(TARGET dse_testing)
+    list(APPEND _components testing)
+  endif()
+  foreach(_component IN LISTS _components)
+    install(TARGETS dse_${_component} EXPORT dse-${_component} COMPONENT cxx)
+    install(EXPORT dse-${_component} NAMESPACE dse:: FILE dse-${_component}-targets.cmake
+            DESTINATION ${DSE_CMAKE_INSTALL_DIR} COMPONENT cxx)
+  endforeach()
+  install(TARGETS dse EXPORT dse-all COMPONENT cxx)
+  install(EXPORT dse-all NAMESPACE dse:: FILE dse-all-targets.cmake DESTINATION ${DSE_CMAKE_INSTALL_DIR}
+          COMPONENT cxx)
 
   configure_package_config_file(cmake/dseConfig.cmake.in
     "${CMAKE_CURRENT_BINARY_DIR}/dseConfig.cmake"
@@ -89,13 +120,16 @@ if(DSE_INSTALL)
     "${CMAKE_CURRENT_BINARY_DIR}/dseConfig.cmake"
     "${CMAKE_CURRENT_BINARY_DIR}/dseConfigVersion.cmake"
     cmake/dseDependencies.cmake
-    DESTINATION ${DSE_CMAKE_INSTALL_DIR})
+    DESTINATION ${DSE_CMAKE_INSTALL_DIR} COMPONENT cxx)
 endif()
 
-# ---- Tests, examples, benchmarks -------------------------------------------------------------
+# ---- Tests, Python package, examples, benchmarks ---------------------------------------------
 if(DSE_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(DSE_BUILD_PYTHON)
+  add_subdirectory(python)  # after tests: its pytest runs join dse_tests and ctest
 endif()
 if(DSE_BUILD_EXAMPLES)
   add_subdirectory(examples)

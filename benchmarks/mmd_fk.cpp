@@ -17,11 +17,11 @@
 
 namespace {
 
-constexpr dse::Index kSamples = 50;         // composition.batch
-constexpr dse::Index kDemos = 15;           // mmd_fk.demos
-constexpr dse::Index kControlPoints = 6;    // mmd_fk.control_points
-constexpr dse::Index kHorizon = 32;         // horizon
-constexpr double kGamma = 500.0;            // mmd_fk.gamma
+constexpr dse::Index kSamples = 50;       // composition.batch
+constexpr dse::Index kDemos = 15;         // mmd_fk.demos
+constexpr dse::Index kControlPoints = 6;  // mmd_fk.control_points
+constexpr dse::Index kHorizon = 32;       // horizon
+constexpr double kGamma = 500.0;          // mmd_fk.gamma
 
 // Positions around the FR3's workspace (metres); timing does not depend on the values.
 dse::Batch<double> features(dse::Index count, std::uint64_t seed) {

@@ -16,10 +16,10 @@ inline long long workloadValue(std::string_view section, std::string_view key) {
   if (!section.empty()) {
     from = text.find("\"" + std::string(section) + "\":");
     if (from == std::string::npos)
-      throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no section '", section, "'"));
+      throw dse::ParseError(dse::formatMessage(DSE_REFERENCE_WORKLOAD, ": no section '", section, "'"));
   }
   const std::size_t at = text.find("\"" + std::string(key) + "\":", from);
   if (at == std::string::npos)
-    throw dse::ParseError(dse::detail::message(DSE_REFERENCE_WORKLOAD, ": no field '", section, ".", key, "'"));
+    throw dse::ParseError(dse::formatMessage(DSE_REFERENCE_WORKLOAD, ": no field '", section, ".", key, "'"));
   return std::stoll(text.substr(at + key.size() + 3));
 }

@@ -16,7 +16,6 @@
 #include <string_view>
 #include <vector>
 
-#include "reference_workload.hpp"
 #include "dse/batch.hpp"
 #include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/gaussian_score_model.hpp"
@@ -27,12 +26,12 @@
 #include "dse/io/read_file.hpp"
 #include "dse/rng.hpp"
 #include "dse/thread_pool.hpp"
+#include "reference_workload.hpp"
 
 namespace {
 
 using dse::Batch;
 using dse::Index;
-
 
 constexpr Index kComponents = 3;
 
@@ -81,8 +80,8 @@ void runSampler(benchmark::State& state, dse::SamplerOptions options) {
     benchmark::DoNotOptimize(out.data());
     benchmark::ClobberMemory();
   }
-  state.counters["samples/s"] = benchmark::Counter(static_cast<double>(state.iterations() * w.batch),
-                                                   benchmark::Counter::kIsRate);
+  state.counters["samples/s"] =
+      benchmark::Counter(static_cast<double>(state.iterations() * w.batch), benchmark::Counter::kIsRate);
   state.counters["chunks"] = static_cast<double>(options.rowChunks(w.batch).count);
   state.counters["threads"] = options.pool ? options.pool->numThreads() : dse::defaultThreadPool().numThreads();
 }

@@ -185,7 +185,7 @@ void exportWorkload(const std::filesystem::path& dir) {
   npz.add("joint_axes", dse::NpyArray::fromMatrix(axes));
   npz.add("joint_types", dse::NpyArray::fromMatrix(types, {n}));
   npz.add("tip_origin", dse::NpyArray::fromMatrix(Eigen::MatrixXd(tip)));
-  npz.add("control_point_frames", dse::NpyArray::fromMatrix(frames, {M}));  // frame n is the tip
+  npz.add("control_point_frames", dse::NpyArray::fromMatrix(frames, {M}));    // frame n is the tip
   const Eigen::MatrixXd offsets = w.chain.controlPointOffsets().transpose();  // (M, 3)
   npz.add("control_point_offsets", dse::NpyArray::fromMatrix(offsets));
   npz.add("control_point_weights", column(w.chain.controlPointWeights()));

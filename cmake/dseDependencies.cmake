@@ -1,29 +1,50 @@
-# The public dependencies of dse, found the same way in the source tree and in the installed
-# package (dseConfig.cmake includes this file). Each is skipped when its target already exists, so
-# a parent project may provide its own. In the source tree a missing dependency is a hard error;
-# in the installed package it makes find_package(dse) report "not found" with the reason.
-include(CMakeFindDependencyMacro)
+# The public dependencies of dse, by component, found the same way in the source tree and in the
+# installed package (dseConfig.cmake includes this file):
+#   core      Eigen 3.4, Threads
+#   urdf      + urdfdom, console_bridge
+#   ceres     + Ceres 2.1
+#   pipeline  + Ceres (the weight search)
+#   testing   + GoogleTest (the concepts' property suites in dse/testing)
+# Each is skipped when its target already exists, so a parent project may provide its own.
+#
+# dse_find_component_dependencies(<component> <result-variable>): finds what <component> needs;
+# the variable is TRUE when all were found, else the missing packages' names. In the source tree
+# (not from dseConfig.cmake) a missing dependency is a hard error.
 
-macro(_dse_find_dependency)
-  if(CMAKE_FIND_PACKAGE_NAME STREQUAL "dse")
-    find_dependency(${ARGN})
+function(dse_find_component_dependencies component result)
+  set(missing "")
+  if(component STREQUAL "core")
+    set(packages "Eigen3 3.4 NO_MODULE|Eigen3::Eigen" "Threads|Threads::Threads")
+  elseif(component STREQUAL "urdf")
+    # urdfdom installs no version file: no version here.
+    set(packages "urdfdom|urdfdom::urdfdom_model" "console_bridge|console_bridge::console_bridge")
+  elseif(component STREQUAL "ceres" OR component STREQUAL "pipeline")
+    set(packages "Ceres 2.1|Ceres::ceres")
+  elseif(component STREQUAL "testing")
+    set(packages "GTest|GTest::gtest")
   else()
-    find_package(${ARGN} REQUIRED)
+    message(FATAL_ERROR "dse: unknown component '${component}' (core, urdf, ceres, pipeline, testing)")
   endif()
-endmacro()
-
-if(NOT TARGET Eigen3::Eigen)
-  _dse_find_dependency(Eigen3 3.4 NO_MODULE)
-endif()
-if(NOT TARGET Threads::Threads)
-  _dse_find_dependency(Threads)
-endif()
-if(NOT TARGET Ceres::ceres)
-  _dse_find_dependency(Ceres 2.1)
-endif()
-if(NOT TARGET urdfdom::urdfdom_model)
-  _dse_find_dependency(urdfdom)  # urdfdom installs no version file: no version here
-endif()
-if(NOT TARGET console_bridge::console_bridge)
-  _dse_find_dependency(console_bridge)
-endif()
+  foreach(entry IN LISTS packages)
+    string(REGEX REPLACE "\\|.*$" "" arguments "${entry}")
+    string(REGEX REPLACE "^.*\\|" "" target "${entry}")
+    if(TARGET ${target})
+      continue()
+    endif()
+    separate_arguments(arguments)
+    list(GET arguments 0 package)
+    if(CMAKE_FIND_PACKAGE_NAME STREQUAL "dse")
+      find_package(${arguments} QUIET)
+      if(NOT ${package}_FOUND OR NOT TARGET ${target})
+        list(APPEND missing ${package})
+      endif()
+    else()
+      find_package(${arguments} REQUIRED)
+    endif()
+  endforeach()
+  if(missing)
+    set(${result} "${missing}" PARENT_SCOPE)
+  else()
+    set(${result} TRUE PARENT_SCOPE)
+  endif()
+endfunction()

@@ -54,6 +54,25 @@ if(TARGET dse_pipeline_tests)
   target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FAULT_WRITER="$<TARGET_FILE:dse_fault_writer>")
 endif()
 
+# The layering of include/dse (tests/layering/check_layering.cmake), and the check failing on a
+# tree that breaks it.
+add_test(NAME layering.include_rules
+  COMMAND ${CMAKE_COMMAND} -DDSE_INCLUDE_DIR=${PROJECT_SOURCE_DIR}/include
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layering.cmake)
+add_test(NAME layering.fails_on_a_broken_tree
+  COMMAND ${CMAKE_COMMAND} -DDSE_INCLUDE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/layering/broken
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layering.cmake)
+set_tests_properties(layering.fails_on_a_broken_tree PROPERTIES PASS_REGULAR_EXPRESSION
+  "dse/data/unlisted.hpp: not included by dse/core.hpp.*dse/data/upward.hpp: includes dse/models/mlp_denoiser.hpp")
+
+# The sources match .clang-format (when clang-format is installed: Debian's clang-format).
+find_program(DSE_CLANG_FORMAT NAMES clang-format clang-format-14)
+if(DSE_CLANG_FORMAT)
+  add_test(NAME format.clang_format
+    COMMAND ${CMAKE_COMMAND} -DCLANG_FORMAT=${DSE_CLANG_FORMAT} -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+            -P ${CMAKE_CURRENT_SOURCE_DIR}/format/check_format.cmake)
+endif()
+
 # The package as a user gets it: installed into a prefix and found with find_package, and the
 # same consumer through add_subdirectory.
 add_test(NAME consumer.installed_package
@@ -70,4 +89,12 @@ add_test(NAME consumer.add_subdirectory
     -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdirectory
     -DMODE=subdirectory
     -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-set_tests_properties(consumer.installed_package consumer.add_subdirectory PROPERTIES TIMEOUT 600)
+add_test(NAME consumer.core_component_alone
+  COMMAND ${CMAKE_COMMAND}
+    -DDSE_BINARY_DIR=${PROJECT_BINARY_DIR}
+    -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-core
+    -DMODE=core
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+set_tests_properties(consumer.installed_package consumer.add_subdirectory consumer.core_component_alone
+  PROPERTIES TIMEOUT 600)

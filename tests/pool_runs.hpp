@@ -22,11 +22,14 @@ auto onPool(int threads, F&& f, bool* dispatched = nullptr) {
 template <class Model, class B>
 void noiseAndVjpOnPool(int threads, const Model& model, const B& a, int t, const B& obs, B& eps, B& vjp,
                        typename Model::Workspace& ws, bool* dispatched = nullptr) {
-  onPool(threads, [&] {
-    model.predictNoise(a, t, obs, eps, ws);
-    model.noiseVjp(a, t, obs, a, vjp, ws);
-    return 0;
-  }, dispatched);
+  onPool(
+      threads,
+      [&] {
+        model.predictNoise(a, t, obs, eps, ws);
+        model.noiseVjp(a, t, obs, a, vjp, ws);
+        return 0;
+      },
+      dispatched);
 }
 
 }  // namespace dse::test

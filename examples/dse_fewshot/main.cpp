@@ -18,13 +18,13 @@
 
 #include <cstdio>
 #include <filesystem>
-#include <optional>
 #include <iostream>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "dse/dse.hpp"
-#include "dse/io/composed_policy_file.hpp"
+#include "dse/persistence/composed_policy_file.hpp"
 
 namespace {
 
@@ -38,10 +38,10 @@ dse::TrajectoryDataset loadTrajectories(const std::filesystem::path& path, const
   o.expected_dof = chain.dof();
   o.lower_limits = chain.lowerLimits();
   o.upper_limits = chain.upperLimits();
-  dse::TrajectoryDataset d = dse::TrajectoryDataset::load(path, o);
+  dse::TrajectoryDataset d = dse::loadTrajectoryDataset(path, o);
   if (horizon > 0 && d.horizon() != horizon)
-    throw dse::InvalidArgument(dse::detail::message(path.string(), ": horizon ", d.horizon(),
-                                                    ", the other inputs have ", horizon));
+    throw dse::InvalidArgument(
+        dse::formatMessage(path.string(), ": horizon ", d.horizon(), ", the other inputs have ", horizon));
   return d;
 }
 
@@ -52,7 +52,7 @@ std::string fixed(double x, int digits) {
 }
 
 void writeRollouts(const dse::Batch<double>& rollouts, dse::Index horizon, const std::filesystem::path& path) {
-  dse::TrajectoryDataset(rollouts, horizon).save(path);
+  dse::saveTrajectoryDataset(dse::TrajectoryDataset(rollouts, horizon), path);
 }
 
 }  // namespace
@@ -69,7 +69,9 @@ int main(int argc, char** argv) try {
   app.add_option("--urdf", urdf, "robot description (default: the bundled FR3)")->check(CLI::ExistingFile);
   app.add_option("--base-link", base_link, "first link of the chain (default: the URDF's root)");
   app.add_option("--tip-link", tip_link, "last link of the chain (default: the single leaf)");
-  app.add_option("--demos", demos_path, "few-shot demonstrations (.npy/.npz/.csv)")->required()->check(CLI::ExistingFile);
+  app.add_option("--demos", demos_path, "few-shot demonstrations (.npy/.npz/.csv)")
+      ->required()
+      ->check(CLI::ExistingFile);
   app.add_option("--prior", prior_paths, "a prior: a dataset (.npy/.npz/.csv) or a policy (.dsepol); repeatable")
       ->check(CLI::ExistingFile);
   app.add_option("--reference", reference_path, "held-out trajectories of the skill to score against")
@@ -78,13 +80,20 @@ int main(int argc, char** argv) try {
       ->check(CLI::ExistingFile);
   app.add_option("--out", out, "output directory")->capture_default_str();
   app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
-  app.add_option("--steps", training.steps, "training steps per prior dataset")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--steps", training.steps, "training steps per prior dataset")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_option("--few-shot-steps", few_shot_steps, "training steps of the few-shot policy")
-      ->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--rollouts", options.rollouts, "rollouts per method")->capture_default_str()->check(CLI::Range(2, 100000));
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--rollouts", options.rollouts, "rollouts per method")
+      ->capture_default_str()
+      ->check(CLI::Range(2, 100000));
   app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
       ->capture_default_str();
-  app.add_option("--clip", options.clip, "x0 clipping bound in the model's units, standardised basis coefficients (0: off)")->capture_default_str();
+  app.add_option("--clip", options.clip,
+                 "x0 clipping bound in the model's units, standardised basis coefficients (0: off)")
+      ->capture_default_str();
   app.add_option("--seed", options.seed, "seed of training, search and sampling")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   std::filesystem::create_directories(out);
@@ -122,9 +131,9 @@ int main(int argc, char** argv) try {
       loaded.push_back(dse::loadPolicy<Model>(p));
       const dse::PipelinePolicy& policy = *loaded.back();
       if (policy.horizon() != horizon || policy.dof() != chain.dof())
-        throw dse::InvalidArgument(dse::detail::message(p.string(), ": the policy is for horizon ", policy.horizon(),
-                                                        " x ", policy.dof(), " joints, the demos are ", horizon,
-                                                        " x ", chain.dof()));
+        throw dse::InvalidArgument(dse::formatMessage(p.string(), ": the policy is for horizon ", policy.horizon(),
+                                                      " x ", policy.dof(), " joints, the demos are ", horizon, " x ",
+                                                      chain.dof()));
       if (normalizer) normalizer->requireSame(policy.normalizer(), p.string() + " and an earlier prior policy");
       if (basis) basis->requireSame(policy.basis(), p.string() + " and an earlier prior policy");
       normalizer = policy.normalizer();
@@ -188,27 +197,29 @@ int main(int argc, char** argv) try {
   dse::saveComposedPolicy(compose(r.methods[0], false), out / "vanilla.composed");
   dse::saveComposedPolicy(compose(r.methods[2], true), out / "dse.composed");
   std::string weights = "method,member,weight\n";
-  std::string report = dse::detail::message(
+  std::string report = dse::formatMessage(
       "| method | MMD-FK vs reference | p-value | roughness ratio | path error [mm] | MSE to the demos [rad^2] |\n"
       "|---|---|---|---|---|---|\n");
   const char* files[] = {"rollouts-vanilla.npy", "rollouts-fine-tuned.npy", "rollouts-dse.npy"};
   for (int m = 0; m < 3; ++m) {
     const dse::MethodResult& method = r.methods[static_cast<std::size_t>(m)];
     for (dse::Index i = 0; i < method.weights.size(); ++i)
-      weights += dse::detail::message(method.name, ",", method.members[static_cast<std::size_t>(i)], ",",
-                                      method.weights[i], "\n");
+      weights += dse::formatMessage(method.name, ",", method.members[static_cast<std::size_t>(i)], ",",
+                                    method.weights[i], "\n");
     const dse::PolicyQuality& q = method.quality;
-    report += dse::detail::message("| ", method.name, " | ", reference ? fixed(method.mmd_fk, 4) : "—", " | ",
-                                   reference ? fixed(q.p_value, 3) : "—", " | ",
-                                   reference ? fixed(q.roughness_ratio, 2) : "—", " | ",
-                                   reference ? fixed(1e3 * q.path_error, 1) : "—", " | ", fixed(method.mse, 5), " |\n");
+    report +=
+        dse::formatMessage("| ", method.name, " | ", reference ? fixed(method.mmd_fk, 4) : "—", " | ",
+                           reference ? fixed(q.p_value, 3) : "—", " | ", reference ? fixed(q.roughness_ratio, 2) : "—",
+                           " | ", reference ? fixed(1e3 * q.path_error, 1) : "—", " | ", fixed(method.mse, 5), " |\n");
     writeRollouts(method.rollouts, horizon, out / files[m]);
   }
-  report += dse::detail::message("\nMMD^2_u-FK, RQ kernel gamma = ", fixed(r.gamma, 1), " 1/m^2 (median heuristic on the ",
-                                 reference ? "reference" : "demos", "); ", fixed(r.seconds, 1), " s\n");
+  report +=
+      dse::formatMessage("\nMMD^2_u-FK, RQ kernel gamma = ", fixed(r.gamma, 1), " 1/m^2 (median heuristic on the ",
+                         reference ? "reference" : "demos", "); ", fixed(r.seconds, 1), " s\n");
   dse::writeFileAtomically(out / "weights.csv", weights);
   dse::writeFileAtomically(out / "report.md", report);
-  std::cout << "\n" << report << "wrote " << out.string() << "/{fewshot.dsepol, dse.composed, vanilla.composed, "
+  std::cout << "\n"
+            << report << "wrote " << out.string() << "/{fewshot.dsepol, dse.composed, vanilla.composed, "
             << "weights.csv, rollouts-*.npy, report.md}\n";
   return 0;
 } catch (const dse::Error& e) {

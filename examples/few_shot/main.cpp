@@ -107,8 +107,8 @@ PriorGate gatePrior(dse::PriorLibrary& library, const dse::SerialChain<double>& 
       dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(name), 50, demo);
   const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
   PriorGate gate{name, {}, library.data(name).trajectories(), {}};
-  experiment.composedMmd({library.policy(name)}, Eigen::VectorXd::Ones(1), reference,
-                         experiment.medianGamma(reference), 50, options.seed + 40, &gate.rollouts, &fresh);
+  experiment.composedMmd({library.policy(name)}, Eigen::VectorXd::Ones(1), reference, experiment.medianGamma(reference),
+                         50, options.seed + 40, &gate.rollouts, &fresh);
   gate.quality = dse::assessPolicyQuality(chain, gate.rollouts, reference.trajectories(), &fresh.trajectories());
   return gate;
 }
@@ -125,9 +125,10 @@ std::string priorTable(const std::vector<PriorGate>& gates) {
                   q.p_value_floor, q.passes() ? "passes" : "FAILS");
     md += row;
   }
-  return md + "\nEach prior's 50 rollouts (DDIM as the experiments) against 50 held-out trajectories of the prior, "
-              "conditioned on the starts of another 50 held-out trajectories, which scored the same way give the "
-              "floor. Gate: roughness ratio <= 3 and permutation p > 0.05 (1000 permutations).\n";
+  return md +
+         "\nEach prior's 50 rollouts (DDIM as the experiments) against 50 held-out trajectories of the prior, "
+         "conditioned on the starts of another 50 held-out trajectories, which scored the same way give the "
+         "floor. Gate: roughness ratio <= 3 and permutation p > 0.05 (1000 permutations).\n";
 }
 
 }  // namespace
@@ -148,9 +149,12 @@ int main(int argc, char** argv) try {
   app.add_option("--seeds", seeds, "seeds per cell (1..N); --full defaults to 3")->check(CLI::Range(1, 100));
   app.add_flag("--full", full, "every skill and demo count of the paper's Tables II-III, and Table I");
   app.add_flag("--composition", composition, "the composition table (Table I)");
-  app.add_option("--prior-steps", prior_steps, "training steps per prior")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--prior-steps", prior_steps, "training steps per prior")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_option("--few-shot-steps", few_shot_steps, "training steps of a few-shot policy")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_flag("--cross-fit", cross_fit,
                "cross-fit DSE's search: two few-shot policies, each trained on half the demos, scored on the other "
                "half (default: the paper's search, on the demos the few-shot policy was trained on)");
@@ -160,25 +164,32 @@ int main(int argc, char** argv) try {
                  "into this directory, for dse-fewshot, and exit");
   app.add_flag("--priors", priors_only, "only the policy-quality gate of every prior (priors.md, priors.png)");
   app.add_option("--basis", basis, "temporal basis of the actions: identity, dct, bspline")
-      ->capture_default_str()->check(CLI::IsMember({"identity", "dct", "bspline"}));
+      ->capture_default_str()
+      ->check(CLI::IsMember({"identity", "dct", "bspline"}));
   app.add_option("--coefficients", training_defaults.coefficients, "basis coefficients per joint")
-      ->capture_default_str()->check(CLI::Range(1, 1 << 16));
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1 << 16));
   app.add_option("--coefficient-floor", training_defaults.coefficient_floor,
                  "floor under each basis coefficient's standardisation scale (0: none)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--width", training_defaults.width, "MLP width")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--depth", training_defaults.depth, "MLP hidden layers")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--depth", training_defaults.depth, "MLP hidden layers")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--clip", options.clip, "x0 clipping bound in model units (0: off)")
-      ->capture_default_str()->check(CLI::NonNegativeNumber);
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--out", out, "output directory")->capture_default_str();
   app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (full && app.count("--seeds") == 0) seeds = 3;
   if (basis == "identity" && app.count("--clip") == 0) options.clip = 1.0;  // min-max normalised waypoints
   for (dse::Index n : demo_counts)
-    if (n < 2) throw dse::InvalidArgument(dse::detail::message("few_shot: --demos ", n, " < 2 (MMD^2_u needs two)"));
+    if (n < 2) throw dse::InvalidArgument(dse::formatMessage("few_shot: --demos ", n, " < 2 (MMD^2_u needs two)"));
 
   const auto start = std::chrono::steady_clock::now();
   std::filesystem::create_directories(out);
@@ -201,11 +212,12 @@ int main(int argc, char** argv) try {
     const NovelSkill& s = skills.front();
     const dse::Index most = *std::max_element(s.demo_counts.begin(), s.demo_counts.end());
     std::filesystem::create_directories(export_dir);
-    dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), most, demoOptions(s.noisy, 100))
-        .save(export_dir / "demos.npy");
-    dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), 50,
-                                demoOptions(s.noisy, kReferenceSeed))
-        .save(export_dir / "reference.npy");
+    dse::saveTrajectoryDataset(dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), most,
+                                                           demoOptions(s.noisy, 100)),
+                               export_dir / "demos.npy");
+    dse::saveTrajectoryDataset(dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(s.name), 50,
+                                                           demoOptions(s.noisy, kReferenceSeed)),
+                               export_dir / "reference.npy");
     std::cout << "wrote " << most << " demos and 50 reference trajectories of " << s.name << " to "
               << export_dir.string() << "\n";
     return 0;
@@ -213,15 +225,15 @@ int main(int argc, char** argv) try {
 
   dse::PriorLibraryOptions library_options;
   library_options.training = training_defaults;
-  library_options.training.basis = basis == "identity" ? dse::TemporalBasis::Kind::kIdentity
+  library_options.training.basis = basis == "identity"  ? dse::TemporalBasis::Kind::kIdentity
                                    : basis == "bspline" ? dse::TemporalBasis::Kind::kBSpline
                                                         : dse::TemporalBasis::Kind::kDct;
   library_options.training.steps = prior_steps;
   library_options.cache_directory = cache;
   library_options.log = &std::cout;
   dse::PriorLibrary library(chain, dse::fr3ReadyPose(), library_options);
-  std::cout << "prior data: " << dse::PriorLibrary::names().size() << " sets of "
-            << library_options.demos_per_prior << " trajectories (" << seconds(start) << " s)\n";
+  std::cout << "prior data: " << dse::PriorLibrary::names().size() << " sets of " << library_options.demos_per_prior
+            << " trajectories (" << seconds(start) << " s)\n";
 
   options.search.max_iterations = 20;
   options.log = &std::cout;
@@ -289,11 +301,13 @@ int main(int argc, char** argv) try {
         const dse::TrajectoryDataset demos = pool.select(first);
         dse::PolicyTrainingOptions training = few_shot_training;
         training.seed = 7000 + 100 * seed + count;
-        const auto config = dse::policyTrainingConfig(demos, library.normalizer(), library.basis(), library.schedule(), training);
-        const std::string label = dse::detail::message("fewshot-", s.name, "-", count, "-seed", seed);
+        const auto config =
+            dse::policyTrainingConfig(demos, library.normalizer(), library.basis(), library.schedule(), training);
+        const std::string label = dse::formatMessage("fewshot-", s.name, "-", count, "-seed", seed);
         const dse::PipelinePolicy policy = library.cache().getOrTrain<dse::MlpDenoiser<float>>(label, config, [&] {
           std::cout << "training the few-shot policy on " << count << " demos, " << training.steps << " steps\n";
-          return dse::trainPolicy(demos, library.normalizer(), library.basis(), library.schedule(), training, &std::cout);
+          return dse::trainPolicy(demos, library.normalizer(), library.basis(), library.schedule(), training,
+                                  &std::cout);
         });
         // Cross-fitting: fold f holds out one half of the demos and trains on the other.
         std::vector<dse::CrossFitFold> folds;
@@ -308,7 +322,7 @@ int main(int argc, char** argv) try {
             const auto fold_config = dse::policyTrainingConfig(fold_demos, library.normalizer(), library.basis(),
                                                                library.schedule(), fold_training);
             const dse::PipelinePolicy fold_policy = library.cache().getOrTrain<dse::MlpDenoiser<float>>(
-                dse::detail::message(label, "-fold", f), fold_config, [&] {
+                dse::formatMessage(label, "-fold", f), fold_config, [&] {
                   std::cout << "training the fold-" << f << " policy on " << fold_demos.count() << " demos\n";
                   return dse::trainPolicy(fold_demos, library.normalizer(), library.basis(), library.schedule(),
                                           fold_training);
@@ -322,8 +336,8 @@ int main(int argc, char** argv) try {
         const dse::FewShotResult r =
             experiment.run(priors, {s.name + " demos", policy}, demos, &reference, &fresh, folds);
         floor_mmd.push_back(r.floor.mmd);
-        std::cout << "  floor (50 fresh trajectories of the skill): MMD-FK " << r.floor.mmd << ", p = " << r.floor.p_value
-                  << "\n";
+        std::cout << "  floor (50 fresh trajectories of the skill): MMD-FK " << r.floor.mmd
+                  << ", p = " << r.floor.p_value << "\n";
         for (int m = 0; m < 3; ++m) {
           const dse::MethodResult& method = r.methods[static_cast<std::size_t>(m)];
           mmd[m].push_back(method.mmd_fk);
@@ -332,43 +346,46 @@ int main(int argc, char** argv) try {
           rejected[m] += method.quality.p_value <= 0.05;
           std::string w;
           for (dse::Index i = 0; i < method.weights.size(); ++i)
-            w += dse::detail::message(i ? " " : "", method.members[static_cast<std::size_t>(i)], "=", method.weights[i]);
-          runs_csv += dse::detail::message(s.name, ",", count, ",", seed, ",", r.search_gamma, ",", r.gamma, ",",
-                                           method.name, ",", method.mmd_fk, ",", method.quality.p_value, ",",
-                                           method.quality.roughness_ratio, ",", method.quality.path_error, ",",
-                                           method.mse, ",", method.search_cost, ",", method.evaluations, ",",
-                                           method.search_seconds, ",", r.floor.mmd, ",", r.floor.p_value, ",", w, "\n");
+            w += dse::formatMessage(i ? " " : "", method.members[static_cast<std::size_t>(i)], "=", method.weights[i]);
+          runs_csv += dse::formatMessage(s.name, ",", count, ",", seed, ",", r.search_gamma, ",", r.gamma, ",",
+                                         method.name, ",", method.mmd_fk, ",", method.quality.p_value, ",",
+                                         method.quality.roughness_ratio, ",", method.quality.path_error, ",",
+                                         method.mse, ",", method.search_cost, ",", method.evaluations, ",",
+                                         method.search_seconds, ",", r.floor.mmd, ",", r.floor.p_value, ",", w, "\n");
           std::cout << "  " << method.name << ": " << method.quality << ", MSE " << method.mse << "\n";
         }
         dse::writeFileAtomically(out / "runs.csv", runs_csv);  // after every run: a long run keeps its results
         if (seed == 1 && (panels.empty() || count == 15)) {
-          panels = {{s.name + dse::detail::message(" demos (", count, ")"), demos.trajectories()}};
+          panels = {{s.name + dse::formatMessage(" demos (", count, ")"), demos.trajectories()}};
           for (const auto& method : r.methods) panels.push_back({method.name, method.rollouts});
         }
       }
       const auto cell = [&](int m) {
-        return dse::detail::message(fmt(mmd[m], 4), " / ", fmt(mse[m], 4), " (p ", fmt({median(p[m])}, 2),
-                                    rejected[m] ? dse::detail::message(", ", rejected[m], " rejected") : "", ")");
+        return dse::formatMessage(fmt(mmd[m], 4), " / ", fmt(mse[m], 4), " (p ", fmt({median(p[m])}, 2),
+                                  rejected[m] ? dse::formatMessage(", ", rejected[m], " rejected") : "", ")");
       };
-      table += dse::detail::message("| ", s.name, " | ", count, " | ", cell(0), " | ", cell(1), " | ", cell(2), " | ",
-                                    fmt(floor_mmd, 4), " |\n");
+      table += dse::formatMessage("| ", s.name, " | ", count, " | ", cell(0), " | ", cell(1), " | ", cell(2), " | ",
+                                  fmt(floor_mmd, 4), " |\n");
       const char* names[] = {"vanilla", "fine-tuned", "dse"};
       for (int m = 0; m < 3; ++m)
-        table_csv += dse::detail::message(s.name, ",", count, ",", seeds, ",", names[m], ",", stats(mmd[m]).mean, ",",
-                                          stats(mmd[m]).sd, ",", stats(mse[m]).mean, ",", stats(mse[m]).sd, ",",
-                                          median(p[m]), ",", rejected[m], "\n");
+        table_csv += dse::formatMessage(s.name, ",", count, ",", seeds, ",", names[m], ",", stats(mmd[m]).mean, ",",
+                                        stats(mmd[m]).sd, ",", stats(mse[m]).mean, ",", stats(mse[m]).sd, ",",
+                                        median(p[m]), ",", rejected[m], "\n");
     }
     std::string stem = s.name;
     for (char& c : stem)
       if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
     few_shot::plotPaths(chain, horizon, panels, 5, out / ("paths-" + stem));
   }
-  table += dse::detail::message(
+  table += dse::formatMessage(
       "\nMMD^2_u-FK of 50 rollouts against 50 held-out trajectories of the skill / MSE to the demos [rad^2]; mean ± "
-      "sample sd over ", seeds, " seed(s); (median permutation p-value over the seeds, and how many seeds rejected at "
+      "sample sd over ",
+      seeds,
+      " seed(s); (median permutation p-value over the seeds, and how many seeds rejected at "
       "0.05). Rollouts start from the starts of 50 other held-out trajectories, which scored the same way are the "
       "floor. Search gamma: the median heuristic on the demos; score gamma: on the reference (runs.csv).\n\n"
-      "Priors composed:\n\n", priorTable(gates));
+      "Priors composed:\n\n",
+      priorTable(gates));
   dse::writeFileAtomically(out / "results.md", table);
   dse::writeFileAtomically(out / "results.csv", table_csv);
   dse::writeFileAtomically(out / "runs.csv", runs_csv);
@@ -390,7 +407,8 @@ int main(int argc, char** argv) try {
         chain, dse::fr3ReadyPose(), dse::mixtureByName("SpiralX"), 50, demoOptions(false, kReferenceSeed));
     const dse::TrajectoryDataset starts = heldOut("LineX", kPriorFreshSeed);
     std::map<std::string, dse::TrajectoryDataset> target;
-    for (const char* name : {"Line+X/+Y", "Line+X/-Y", "LineX", "CircleX"}) target.emplace(name, heldOut(name, kPriorReferenceSeed));
+    for (const char* name : {"Line+X/+Y", "Line+X/-Y", "LineX", "CircleX"})
+      target.emplace(name, heldOut(name, kPriorReferenceSeed));
     target.emplace("SpiralX", spiral);
     dse::Batch<double> pooled(0, spiral.trajectories().cols());
     for (const auto& [name, set] : target) {
@@ -399,21 +417,23 @@ int main(int argc, char** argv) try {
     }
     const double gamma = experiment.medianGamma(dse::TrajectoryDataset(pooled, horizon));
     const auto mmd = [&](std::vector<dse::AnyScoreModel<float>> members, const std::string& against) {
-      const Eigen::VectorXd w = Eigen::VectorXd::Constant(static_cast<dse::Index>(members.size()), 1.0 / members.size());
+      const Eigen::VectorXd w =
+          Eigen::VectorXd::Constant(static_cast<dse::Index>(members.size()), 1.0 / members.size());
       return fmt({experiment.composedMmd(members, w, target.at(against), gamma, 50, 77, nullptr, &starts)}, 3);
     };
     const auto A = library.policy("Line+X/+Y"), B = library.policy("Line+X/-Y");
     const auto L = library.policy("LineX"), C = library.policy("CircleX");
-    std::string md = dse::detail::message(
-        "| composed (w = 1/2, 1/2) | vs +X/+Y data | vs +X/-Y data | vs LineX (+X) data | vs CircleX data | vs SpiralX |\n"
+    std::string md = dse::formatMessage(
+        "| composed (w = 1/2, 1/2) | vs +X/+Y data | vs +X/-Y data | vs LineX (+X) data | vs CircleX data | vs SpiralX "
+        "|\n"
         "|---|---|---|---|---|---|\n| Line+X/+Y ∘ Line+X/-Y | ",
         mmd({A, B}, "Line+X/+Y"), " | ", mmd({A, B}, "Line+X/-Y"), " | ", mmd({A, B}, "LineX"), " | | |\n",
         "| LineX ∘ CircleX (spiral) | | | ", mmd({L, C}, "LineX"), " | ", mmd({L, C}, "CircleX"), " | ",
         mmd({L, C}, "SpiralX"), " |\n", "| self-comparison | ", mmd({A}, "Line+X/+Y"), " | ", mmd({B}, "Line+X/-Y"),
         " | ", mmd({L}, "LineX"), " | ", mmd({C}, "CircleX"), " | |\n",
         "\nMMD^2_u-FK of 50 rollouts, from the starts of 50 fresh trajectories, against 50 held-out trajectories "
-        "of each set (self-comparison: a prior against its own held-out set); gamma = ", fmt({gamma}, 1),
-        " 1/m^2, the median heuristic on the pooled held-out sets\n");
+        "of each set (self-comparison: a prior against its own held-out set); gamma = ",
+        fmt({gamma}, 1), " 1/m^2, the median heuristic on the pooled held-out sets\n");
     dse::writeFileAtomically(out / "composition.md", md);
     std::cout << "\n" << md;
   }

@@ -30,7 +30,7 @@ inline bool plotPaths(const dse::SerialChain<double>& chain, dse::Index horizon,
       for (dse::Index k = 0; k < horizon; ++k) {
         const Eigen::VectorXd q = panel.trajectories.row(i).segment(k * dof, dof).transpose();
         const Eigen::Vector3d p = chain.tipPose(d, q).translation();
-        data += dse::detail::message(p.x(), " ", p.y(), " ", p.z(), "\n");
+        data += dse::formatMessage(p.x(), " ", p.y(), " ", p.z(), "\n");
       }
       data += "\n";
     }
@@ -40,12 +40,12 @@ inline bool plotPaths(const dse::SerialChain<double>& chain, dse::Index horizon,
   dse::writeFileAtomically(dat, data);
   const std::size_t cols = columns == 0 ? panels.size() : std::min(columns, panels.size());
   const std::size_t rows = (panels.size() + cols - 1) / cols;
-  std::string script = dse::detail::message("set terminal pngcairo size ", 400 * cols, ",", 420 * rows,
-                                            "\nset output '", png, "'\nset multiplot layout ", rows, ",", cols,
-                                            "\nset xlabel 'x [m]'\nset ylabel 'z [m]'\n");
+  std::string script =
+      dse::formatMessage("set terminal pngcairo size ", 400 * cols, ",", 420 * rows, "\nset output '", png,
+                         "'\nset multiplot layout ", rows, ",", cols, "\nset xlabel 'x [m]'\nset ylabel 'z [m]'\n");
   for (std::size_t i = 0; i < panels.size(); ++i)
-    script += dse::detail::message("set title '", panels[i].title, "'\nplot '", dat, "' index ", i,
-                                   " u 1:3 w l lw 1.5 notitle\n");
+    script += dse::formatMessage("set title '", panels[i].title, "'\nplot '", dat, "' index ", i,
+                                 " u 1:3 w l lw 1.5 notitle\n");
   script += "unset multiplot\n";
   dse::writeFileAtomically(gp, script);
   return std::system(("gnuplot '" + gp + "' 2>/dev/null").c_str()) == 0;

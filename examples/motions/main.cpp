@@ -28,7 +28,7 @@ std::string flangePaths(const dse::SerialChain<double>& chain, const dse::Trajec
       const Eigen::VectorXd q = demos.trajectories().row(i).segment(k * n, n).transpose();
       const Eigen::Isometry3d flange = chain.tipPose(data, q);
       const Eigen::Vector3d p = flange * Eigen::Vector3d(0, 0, kToolLength);
-      out += dse::detail::message(p.x(), " ", p.y(), " ", p.z(), "\n");
+      out += dse::formatMessage(p.x(), " ", p.y(), " ", p.z(), "\n");
     }
     out += "\n\n";  // two blank lines: every path is its own gnuplot data set, drawn as its own curve
   }
@@ -48,12 +48,12 @@ void drawPanel(const std::filesystem::path& dir, const std::string& name, const 
   }
   const std::filesystem::path dat = dir / (name + ".dat"), png = dir / (name + ".png"), gp = dir / (name + ".gp");
   dse::writeFileAtomically(dat, paths);
-  std::string script = dse::detail::message("set terminal pngcairo size ", 420 * cols, ",", 380 * rows, "\nset output '",
-                                            png.string(), "'\nset multiplot layout ", rows, ",", cols,
-                                            "\nset view 65,35\nset ticslevel 0\nset format '%.2f'\n");
+  std::string script = dse::formatMessage("set terminal pngcairo size ", 420 * cols, ",", 380 * rows, "\nset output '",
+                                          png.string(), "'\nset multiplot layout ", rows, ",", cols,
+                                          "\nset view 65,35\nset ticslevel 0\nset format '%.2f'\n");
   for (std::size_t s = 0; s < skills.size(); ++s)
-    script += dse::detail::message("set title '", skills[s].name, "'\nsplot '", dat.string(), "' index ",
-                                   s * count, ":", (s + 1) * count - 1, " u 1:2:3 w l lw 1.2 notitle\n");
+    script += dse::formatMessage("set title '", skills[s].name, "'\nsplot '", dat.string(), "' index ", s * count, ":",
+                                 (s + 1) * count - 1, " u 1:2:3 w l lw 1.2 notitle\n");
   script += "unset multiplot\n";
   dse::writeFileAtomically(gp, script);
   if (std::system(("gnuplot '" + gp.string() + "' 2>/dev/null").c_str()) == 0)

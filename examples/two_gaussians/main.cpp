@@ -69,7 +69,8 @@ std::string csv(const std::vector<Series>& series) {
 // Reads the CSV by file name: gnuplot runs in the output directory.
 std::string gnuplotScript(const std::string& png) {
   return R"gp(set terminal pngcairo size 1000,1000 font 'Sans,11'
-set output ')gp" + png + R"gp('
+set output ')gp" +
+         png + R"gp('
 set datafile separator ','
 set key autotitle columnhead
 title = "Composing the scores of N((5,5), I) and N((-5,-5), I): DDPM, cosine T = 100, 100 samples"
@@ -105,7 +106,7 @@ std::string quoteForShell(const std::string& s) {
 
 std::string readFile(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw dse::IoError(dse::detail::message(path.string(), ": cannot read the file gnuplot wrote"));
+  if (!in) throw dse::IoError(dse::formatMessage(path.string(), ": cannot read the file gnuplot wrote"));
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
@@ -117,7 +118,7 @@ bool plot(const fs::path& dir) {
   const std::string command = "cd " + quoteForShell(dir.string()) + " && gnuplot two_gaussians.gp";
   if (std::system(command.c_str()) != 0) {
     fs::remove(tmp);
-    throw dse::IoError(dse::detail::message("gnuplot failed on ", (dir / "two_gaussians.gp").string()));
+    throw dse::IoError(dse::formatMessage("gnuplot failed on ", (dir / "two_gaussians.gp").string()));
   }
   const std::string png = readFile(tmp);
   fs::remove(tmp);
@@ -132,7 +133,7 @@ int main(int argc, char** argv) {
     const fs::path dir = argc > 1 ? fs::path(argv[1]) : fs::path("out/two_gaussians");
     std::error_code ec;
     fs::create_directories(dir, ec);
-    if (ec) throw dse::IoError(dse::detail::message(dir.string(), ": cannot create the directory: ", ec.message()));
+    if (ec) throw dse::IoError(dse::formatMessage(dir.string(), ": cannot create the directory: ", ec.message()));
 
     const auto schedule = dse::BetaSchedule::cosine(100);
     const Gaussian first(schedule, Eigen::Vector2d(5, 5), Eigen::Vector2d(1, 1));

@@ -7,9 +7,9 @@
 #else
 #include <cstdio>
 #include <cstdlib>
-#define DSE_ASSERT(condition)                                                            \
-  ((condition) ? static_cast<void>(0)                                                    \
-               : (std::fprintf(stderr, "%s:%d: dse internal invariant violated: %s\n", \
-                               __FILE__, __LINE__, #condition),                         \
-                  std::abort()))
+#define DSE_ASSERT(condition)                                                                                   \
+  ((condition)                                                                                                  \
+       ? static_cast<void>(0)                                                                                   \
+       : (std::fprintf(stderr, "%s:%d: dse internal invariant violated: %s\n", __FILE__, __LINE__, #condition), \
+          std::abort()))
 #endif

@@ -4,7 +4,8 @@
 // A batch is a row-major matrix with one sample per row. A trajectory of `horizon` waypoints of a
 // `dof`-joint robot is one row of horizon * dof entries, waypoint-major: entry (k * dof + j) is joint
 // j at waypoint k. This is exactly NumPy's C order for an array shaped (count, horizon, dof), so a
-// batch maps to and from .npy files without a copy.
+// batch and a .npy file share one memory layout: reading or writing one is a single contiguous
+// copy, with no reordering.
 
 #include <cstddef>
 

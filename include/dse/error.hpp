@@ -48,15 +48,15 @@ class NumericalError : public Error {
   using Error::Error;
 };
 
-namespace detail {
-// Streams every argument into one string: message("expected ", n, " rows, got ", m).
+// Streams every argument into one string, numbers with 17 significant digits (doubles
+// round-trip): formatMessage("expected ", n, " rows, got ", m). For messages of dse::Error and of
+// users' own errors alike.
 template <class... Args>
-[[nodiscard]] std::string message(Args&&... args) {
+[[nodiscard]] std::string formatMessage(Args&&... args) {
   std::ostringstream out;
   out.precision(17);
   (out << ... << std::forward<Args>(args));
   return out.str();
 }
-}  // namespace detail
 
 }  // namespace dse

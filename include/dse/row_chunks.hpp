@@ -33,9 +33,8 @@ struct RowChunks {
 // body(chunk, begin, size, worker) for every chunk, on currentThreadPool() (one chunk runs inline).
 template <class Body>
 void forEachRowChunk(const RowChunks& chunks, Body&& body) {
-  currentThreadPool().parallelFor(chunks.count, [&](Index c, int worker) {
-    body(c, chunks.begin(c), chunks.size(c), worker);
-  });
+  currentThreadPool().parallelFor(chunks.count,
+                                  [&](Index c, int worker) { body(c, chunks.begin(c), chunks.size(c), worker); });
 }
 
 }  // namespace dse

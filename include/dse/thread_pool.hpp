@@ -36,7 +36,7 @@ class ThreadPool {
  public:
   explicit ThreadPool(int num_threads) {
     if (num_threads < 1)
-      throw InvalidArgument(detail::message("ThreadPool: num_threads must be >= 1, got ", num_threads));
+      throw InvalidArgument(formatMessage("ThreadPool: num_threads must be >= 1, got ", num_threads));
     workers_.reserve(static_cast<std::size_t>(num_threads - 1));
     for (int w = 1; w < num_threads; ++w) workers_.emplace_back([this, w] { workerLoop(w); });
   }
@@ -192,8 +192,6 @@ class ThreadPoolScope {
 
 // Replaces the default pool with one of `num_threads` threads. Not thread-safe: call it while no
 // dse computation is running (at start-up, or between runs in a test).
-inline void setNumThreads(int num_threads) {
-  detail::defaultPoolSlot() = std::make_unique<ThreadPool>(num_threads);
-}
+inline void setNumThreads(int num_threads) { detail::defaultPoolSlot() = std::make_unique<ThreadPool>(num_threads); }
 
 }  // namespace dse

@@ -35,8 +35,8 @@ TEST(RationalQuadraticKernel, ValuesAtKnownDistances) {
   EXPECT_EQ(k.value(0.0), 1.0);
   EXPECT_DOUBLE_EQ(k.value(2.0 / 8.0), 0.25);        // (1 + 1)^-2
   EXPECT_DOUBLE_EQ(k.value(6.0 / 8.0), 1.0 / 16.0);  // (1 + 3)^-2
-  EXPECT_DOUBLE_EQ(k.derivative(0.0), -8.0);          // -gamma
-  EXPECT_DOUBLE_EQ(k.derivative(2.0 / 8.0), -1.0);    // -gamma / 2^3
+  EXPECT_DOUBLE_EQ(k.derivative(0.0), -8.0);         // -gamma
+  EXPECT_DOUBLE_EQ(k.derivative(2.0 / 8.0), -1.0);   // -gamma / 2^3
   EXPECT_FLOAT_EQ(dse::RationalQuadraticKernel<float>(8.0f).value(0.25f), 0.25f);
 }
 
@@ -153,15 +153,18 @@ TEST(FkFeatures, ThreadCountDoesNotChangeTheBits) {
   const dse::FkFeatures one = dse::test::onPool(1, [&] { return dse::computeFkFeatures(arm, q, 16); });
   for (const int threads : {2, 3}) {
     bool dispatched = false;
-    dse::test::onPool(threads, [&] {
-      dse::FkFeatureWorkspace<PlanarArm<double>> workspace(arm);
-      dse::FkFeatures many;
-      for (int repeat = 0; repeat < 2; ++repeat) {  // the second pass reuses workspace and output
-        dse::computeFkFeatures(arm, q, 16, many, workspace);
-        EXPECT_TRUE(many.positions == one.positions) << threads << " threads";
-      }
-      return 0;
-    }, &dispatched);
+    dse::test::onPool(
+        threads,
+        [&] {
+          dse::FkFeatureWorkspace<PlanarArm<double>> workspace(arm);
+          dse::FkFeatures many;
+          for (int repeat = 0; repeat < 2; ++repeat) {  // the second pass reuses workspace and output
+            dse::computeFkFeatures(arm, q, 16, many, workspace);
+            EXPECT_TRUE(many.positions == one.positions) << threads << " threads";
+          }
+          return 0;
+        },
+        &dispatched);
     EXPECT_TRUE(dispatched) << threads << " threads: the pool ran nothing";
   }
 }
@@ -198,8 +201,7 @@ TEST(FkKernel, GramMatchesPairwiseEvaluationAndIsExactOnTheDiagonal) {
   const Eigen::MatrixXd aa = kernel.gram(fa.positions);
   for (Index i = 0; i < 7; ++i) {
     EXPECT_EQ(aa(i, i), 1.0);
-    for (Index j = 0; j < 4; ++j)
-      EXPECT_NEAR(ab(i, j), kernel(fa.positions.row(i), fb.positions.row(j)), 1e-14);
+    for (Index j = 0; j < 4; ++j) EXPECT_NEAR(ab(i, j), kernel(fa.positions.row(i), fb.positions.row(j)), 1e-14);
     for (Index j = 0; j < 7; ++j) {
       EXPECT_EQ(aa(i, j), aa(j, i));
       EXPECT_NEAR(aa(i, j), kernel(fa.positions.row(i), fa.positions.row(j)), 1e-14);

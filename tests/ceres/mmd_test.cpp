@@ -32,7 +32,8 @@ using Rq = dse::RationalQuadraticKernel<>;
 // control point, the squared distance averaged over waypoints, plain loops over pairs.
 class BruteForceMmd {
  public:
-  BruteForceMmd(const PlanarArm<double>& arm, Index horizon, double gamma) : arm_(arm), horizon_(horizon), gamma_(gamma) {}
+  BruteForceMmd(const PlanarArm<double>& arm, Index horizon, double gamma)
+      : arm_(arm), horizon_(horizon), gamma_(gamma) {}
 
   double kernel(const Batch<double>& a, Index i, const Batch<double>& b, Index j) const {
     const Eigen::VectorXd w = arm_.controlPointWeights();
@@ -183,16 +184,19 @@ TEST(MmdFkObjective, BitIdenticalForAnyThreadCountAndWorkspace) {
   EXPECT_NEAR(v1, dse::mmdSquaredUnbiased(objective.kernel(), x, y), 1e-13);
   for (const int threads : {2, 3}) {
     bool dispatched = false;
-    dse::test::onPool(threads, [&] {
-      decltype(objective)::Workspace ws;
-      for (int repeat = 0; repeat < 2; ++repeat) {
-        const double v2 = objective.valueAndGradient(x, g2, ws);
-        EXPECT_EQ(v1, v2) << threads;
-        EXPECT_TRUE(g1 == g2) << threads;
-        EXPECT_EQ(objective.value(x, ws), v1) << threads;
-      }
-      return 0;
-    }, &dispatched);
+    dse::test::onPool(
+        threads,
+        [&] {
+          decltype(objective)::Workspace ws;
+          for (int repeat = 0; repeat < 2; ++repeat) {
+            const double v2 = objective.valueAndGradient(x, g2, ws);
+            EXPECT_EQ(v1, v2) << threads;
+            EXPECT_TRUE(g1 == g2) << threads;
+            EXPECT_EQ(objective.value(x, ws), v1) << threads;
+          }
+          return 0;
+        },
+        &dispatched);
     EXPECT_TRUE(dispatched) << threads << " threads: the pool ran nothing";
   }
 }
@@ -204,8 +208,9 @@ TEST(MmdFk, UnbiasedEstimatorAveragesToZeroUnderTheNull) {
   const PlanarArm<double> arm;
   const Index horizon = 8, reps = 300;
   dse::Rng rng(2024);
-  const double gamma = dse::medianHeuristicGamma(dse::computeFkFeatures(arm, armTrajectories(rng, 20, horizon, 0.0), horizon),
-                                                 dse::computeFkFeatures(arm, armTrajectories(rng, 20, horizon, 0.0), horizon));
+  const double gamma =
+      dse::medianHeuristicGamma(dse::computeFkFeatures(arm, armTrajectories(rng, 20, horizon, 0.0), horizon),
+                                dse::computeFkFeatures(arm, armTrajectories(rng, 20, horizon, 0.0), horizon));
   double su = 0, su2 = 0, sv = 0, sv2 = 0;
   for (Index r = 0; r < reps; ++r) {
     const auto fx = dse::computeFkFeatures(arm, armTrajectories(rng, 8, horizon, 0.0), horizon);

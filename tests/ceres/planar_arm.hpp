@@ -69,10 +69,11 @@ inline Batch<double> armTrajectories(Rng& rng, Index count, Index horizon, doubl
     const double phase = rng.uniform(0.0, 2.0 * std::numbers::pi);
     for (Index k = 0; k < horizon; ++k)
       for (Index j = 0; j < 3; ++j)
-        q(i, k * 3 + j) = offset +
-                          amplitude * std::sin(2.0 * std::numbers::pi * static_cast<double>(k) /
-                                                   static_cast<double>(horizon) + phase + static_cast<double>(j)) +
-                          noise * rng.normal();
+        q(i, k * 3 + j) =
+            offset +
+            amplitude * std::sin(2.0 * std::numbers::pi * static_cast<double>(k) / static_cast<double>(horizon) +
+                                 phase + static_cast<double>(j)) +
+            noise * rng.normal();
   }
   return q;
 }

@@ -196,9 +196,9 @@ class WeightedDistance final : public ceres::FirstOrderFunction {
   VectorXd target_, scale_;
 };
 
-ceres::GradientProblemSolver::Summary minimise(
-    const VectorXd& target, const VectorXd& scale, VectorXd& w,
-    ceres::LineSearchDirectionType direction = ceres::LBFGS, int restarts = 0) {
+ceres::GradientProblemSolver::Summary minimise(const VectorXd& target, const VectorXd& scale, VectorXd& w,
+                                               ceres::LineSearchDirectionType direction = ceres::LBFGS,
+                                               int restarts = 0) {
   ceres::GradientProblem problem(new WeightedDistance(target, scale),
                                  new dse::SimplexManifold(static_cast<int>(target.size())));
   ceres::GradientProblemSolver::Options options;
@@ -325,8 +325,9 @@ TEST(SimplexManifold, InvalidInputReturnsFalseWithoutCrashing) {
   const VectorXd zero = VectorXd::Zero(2);
   VectorXd out(3), tangent(2);
   double jacobian[6];
-  for (const VectorXd& bad : {(VectorXd(3) << 0.5, 0.5, NAN).finished(), (VectorXd(3) << 1.1, -0.1, 0.0).finished(),
-                              (VectorXd(3) << 0.5, 0.5, 0.5).finished(), (VectorXd(3) << INFINITY, 0.0, 0.0).finished()}) {
+  for (const VectorXd& bad :
+       {(VectorXd(3) << 0.5, 0.5, NAN).finished(), (VectorXd(3) << 1.1, -0.1, 0.0).finished(),
+        (VectorXd(3) << 0.5, 0.5, 0.5).finished(), (VectorXd(3) << INFINITY, 0.0, 0.0).finished()}) {
     EXPECT_FALSE(manifold.contains(bad.data()));
     EXPECT_FALSE(manifold.Plus(bad.data(), zero.data(), out.data()));
     EXPECT_FALSE(manifold.PlusJacobian(bad.data(), jacobian));

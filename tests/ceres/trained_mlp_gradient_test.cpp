@@ -45,9 +45,9 @@ struct TrainedComposition {
     for (std::size_t i = 0; i < std::size(skills); ++i) {
       demo_options.seed = 40 + i;
       const dse::Index count = i + 1 == std::size(skills) ? kDemos : 120;
-      data.push_back(dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::SkillMixture::of(skills[i]), count,
-                                                 demo_options)
-                         .trajectories());
+      data.push_back(
+          dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::SkillMixture::of(skills[i]), count, demo_options)
+              .trajectories());
     }
     dse::Batch<double> all(0, kHorizon * kDof);
     for (const auto& d : data) {
@@ -121,8 +121,8 @@ void expectExactMatchesCentralDifferences(const Eigen::VectorXd& w) {
   // A landscape that matters: under-trained members (300 steps at width 64) give samples the
   // kernel barely tells apart, |grad f| ~ 1e-4, and agreement would say little.
   EXPECT_GT(exact.norm(), 1e-2);
-  EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm()) << "at w = " << w.transpose() << "\nexact   "
-                                                           << exact.transpose() << "\nnumeric " << numeric.transpose();
+  EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm())
+      << "at w = " << w.transpose() << "\nexact   " << exact.transpose() << "\nnumeric " << numeric.transpose();
 }
 
 TEST(TrainedMlpGradient, ExactMatchesCentralDifferencesInside) {

@@ -87,13 +87,13 @@ TEST(ComposedMmdObjective, ExactGradientMatchesCentralDifferences) {
   Objective f = fx.objective(fx.composedSamples(w_true, 60, 7), 50, 11, fx.members);
   ASSERT_TRUE(f.hasExactGradient());
   for (const Eigen::Vector4d& w : {Eigen::Vector4d(0.25, 0.25, 0.25, 0.25), Eigen::Vector4d(0.5, 0.1, 0.2, 0.2),
-                                  Eigen::Vector4d(0.6, 0.3, 0.1, 0.0)}) {
+                                   Eigen::Vector4d(0.6, 0.3, 0.1, 0.0)}) {
     Eigen::VectorXd exact, numeric;
     const double value = f.valueAndGradient(w, exact);
     const double same = f.centralDifferenceGradient(w, numeric, 1e-5);
     EXPECT_EQ(value, same);  // common random numbers: f is a deterministic function of w
-    EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm()) << "exact " << exact.transpose() << "\nnumeric "
-                                                             << numeric.transpose();
+    EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm())
+        << "exact " << exact.transpose() << "\nnumeric " << numeric.transpose();
   }
 }
 
@@ -113,7 +113,8 @@ TEST(ComposedMmdObjective, ExactGradientThroughATemporalBasisMatchesCentralDiffe
     for (int i = 0; i < 3; ++i) {
       Eigen::VectorXd mu(kK * kDof);
       for (dse::Index c = 0; c < mu.size(); ++c) mu[c] = 0.5 * std::sin(1.0 + i + 0.7 * static_cast<double>(c));
-      members.emplace_back(dse::GaussianScoreModel<double>(fx.schedule, mu, Eigen::VectorXd::Constant(kK * kDof, 0.01)));
+      members.emplace_back(
+          dse::GaussianScoreModel<double>(fx.schedule, mu, Eigen::VectorXd::Constant(kK * kDof, 0.01)));
     }
     dse::Batch<double> demos(12, kHorizon * kDof);
     for (dse::Index i = 0; i < demos.size(); ++i) demos.data()[i] = 0.2 * rng.normal();
@@ -132,8 +133,8 @@ TEST(ComposedMmdObjective, ExactGradientThroughATemporalBasisMatchesCentralDiffe
     Eigen::VectorXd exact, numeric;
     f.valueAndGradient(w, exact);
     f.centralDifferenceGradient(w, numeric, 1e-5);
-    EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm()) << "exact " << exact.transpose() << "\nnumeric "
-                                                             << numeric.transpose();
+    EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm())
+        << "exact " << exact.transpose() << "\nnumeric " << numeric.transpose();
     // The samples it reports are decoded trajectories: horizon x dof columns.
     EXPECT_EQ(f.lastSamples().cols(), kHorizon * kDof);
   }
@@ -189,7 +190,7 @@ TEST(ComposedMmdObjective, SamplesOfAWeightVectorAreThoseOfTheSamplerBitForBit) 
   Fixture fx;
   dse::ThreadPool three(3);
   for (const Eigen::Vector4d& w : {Eigen::Vector4d(0.2, 0.3, 0.5, 0.0), Eigen::Vector4d(0.1, 0.2, 0.3, 0.4),
-                                  Eigen::Vector4d(0.0, 1.0, 0.0, 0.0)}) {
+                                   Eigen::Vector4d(0.0, 1.0, 0.0, 0.0)}) {
     Objective f = fx.objective(fx.composedSamples(w, 20, 1), 70, 99, fx.members);
     const dse::Batch<double> expected = fx.composedSamples(w, 70, 99);
     f.value(w);

@@ -19,8 +19,8 @@
 namespace {
 
 using dse::Batch;
-using dse::ConstBatchRef;
 using dse::BatchRef;
+using dse::ConstBatchRef;
 using Gaussian = dse::GaussianScoreModel<double>;
 using Mixture = dse::GaussianMixtureScoreModel<double>;
 
@@ -114,12 +114,12 @@ TEST(Composition, UnitWeightReproducesTheMemberBitForBit) {
     const dse::Composition fixed(e, gaussianA(), gaussianB(), twoModes());
     const dse::DynamicComposition<double> dynamic({gaussianA(), gaussianB(), twoModes()}, e);
     for (const int t : {0, 50, 99}) {
-      const Batch<double> member = i == 0 ? noiseOf(gaussianA(), x, t)
+      const Batch<double> member = i == 0   ? noiseOf(gaussianA(), x, t)
                                    : i == 1 ? noiseOf(gaussianB(), x, t)
                                             : noiseOf(twoModes(), x, t);
       EXPECT_EQ(noiseOf(fixed, x, t), member);
       EXPECT_EQ(noiseOf(dynamic, x, t), member);
-      const Batch<double> member_vjp = i == 0 ? vjpOf(gaussianA(), x, t, v)
+      const Batch<double> member_vjp = i == 0   ? vjpOf(gaussianA(), x, t, v)
                                        : i == 1 ? vjpOf(gaussianB(), x, t, v)
                                                 : vjpOf(twoModes(), x, t, v);
       EXPECT_EQ(vjpOf(fixed, x, t, v), member_vjp);
@@ -149,14 +149,14 @@ TEST(Composition, MemberAccessForTheWeightSearch) {
   dse::DynamicComposition<double>::Workspace dws;
   Batch<double> eps(5, 2);
   for (int i = 0; i < 3; ++i) {
-    const Batch<double> member = i == 0 ? noiseOf(gaussianA(), x, 20)
+    const Batch<double> member = i == 0   ? noiseOf(gaussianA(), x, 20)
                                  : i == 1 ? noiseOf(gaussianB(), x, 20)
                                           : noiseOf(twoModes(), x, 20);
     fixed.predictMemberNoise(i, x, 20, Batch<double>(), eps, fws);
     EXPECT_EQ(eps, member);  // also member 2, whose weight is 0
     dynamic.predictMemberNoise(i, x, 20, Batch<double>(), eps, dws);
     EXPECT_EQ(eps, member);
-    const Batch<double> member_vjp = i == 0 ? vjpOf(gaussianA(), x, 20, v)
+    const Batch<double> member_vjp = i == 0   ? vjpOf(gaussianA(), x, 20, v)
                                      : i == 1 ? vjpOf(gaussianB(), x, 20, v)
                                               : vjpOf(twoModes(), x, 20, v);
     fixed.memberNoiseVjp(i, x, 20, Batch<double>(), v, eps, fws);
@@ -201,8 +201,8 @@ TEST(Composition, RejectsWeightsOffTheSimplex) {
     }
     EXPECT_THROW(dse::DynamicComposition<double>({gaussianA(), gaussianB()}, w), dse::InvalidArgument);
   };
-  expectInvalid(Eigen::Vector2d(1.5, -0.5), "weights (1.5, -0.5): weight 1 = -0.5");
-  expectInvalid(Eigen::Vector2d(nan, 1.0), "weight 0 = nan");
+  expectInvalid(Eigen::Vector2d(1.5, -0.5), "weights (1.5, -0.5): weight[1] = -0.5 is not a finite number >= 0");
+  expectInvalid(Eigen::Vector2d(nan, 1.0), "weight[0] = nan");
   expectInvalid(Eigen::Vector2d(0.5, 0.6), "sum to 1.1");
   expectInvalid(Eigen::Vector2d(0.5, 0.5 + 2e-12), "not 1");
   EXPECT_NO_THROW(dse::Composition(Eigen::Vector2d(0.5, 0.5 + 5e-13), gaussianA(), gaussianB()));

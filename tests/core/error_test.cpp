@@ -14,7 +14,7 @@ TEST(Error, EverySubtypeIsADseErrorAndARuntimeError) {
   static_assert(std::is_base_of_v<dse::Error, dse::IoError>);
   static_assert(std::is_base_of_v<dse::Error, dse::NumericalError>);
   try {
-    throw dse::DimensionMismatch(dse::detail::message("weights: expected ", 3, " entries, got ", 4));
+    throw dse::DimensionMismatch(dse::formatMessage("weights: expected ", 3, " entries, got ", 4));
   } catch (const dse::Error& e) {
     EXPECT_STREQ(e.what(), "weights: expected 3 entries, got 4");
   }

@@ -137,7 +137,8 @@ TEST(GaussianMixtureScoreModel, StableFarFromTheModes) {
 
 TEST(GaussianMixtureScoreModel, JacobianIsSymmetric) {
   const auto model = threeModes();
-  const Batch<double> x = dse::test::randomBatch(10, 2, 5, 2.0), v = dse::test::randomBatch(10, 2, 6), w = dse::test::randomBatch(10, 2, 7);
+  const Batch<double> x = dse::test::randomBatch(10, 2, 5, 2.0), v = dse::test::randomBatch(10, 2, 6),
+                      w = dse::test::randomBatch(10, 2, 7);
   Batch<double> jv(10, 2), jw(10, 2);
   dse::GaussianMixtureScoreModel<double>::Workspace ws;
   for (const int t : {0, 50, 99}) {
@@ -213,9 +214,9 @@ TEST(GaussianScoreModels, RejectBadParametersAndCalls) {
                dse::InvalidArgument);
   EXPECT_THROW(dse::GaussianMixtureScoreModel<double>(cosine(), Eigen::Vector3d(0.2, 0.3, 0.5), means, variances),
                dse::DimensionMismatch);
-  EXPECT_THROW(dse::GaussianMixtureScoreModel<double>(cosine(), Eigen::Vector2d(0.5, 0.5), means,
-                                                      Eigen::MatrixXd::Ones(2, 2)),
-               dse::DimensionMismatch);
+  EXPECT_THROW(
+      dse::GaussianMixtureScoreModel<double>(cosine(), Eigen::Vector2d(0.5, 0.5), means, Eigen::MatrixXd::Ones(2, 2)),
+      dse::DimensionMismatch);
 
   const dse::GaussianScoreModel<double> model(cosine(), Eigen::Vector2d(0, 0), Eigen::Vector2d(1, 1), 3);
   Batch<double> x(4, 2), eps(4, 2), obs(4, 3);

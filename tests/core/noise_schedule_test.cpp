@@ -8,7 +8,7 @@
 
 namespace {
 
-// Agreement to the printed digits of the reference values (mission anchors §2.2): within half a
+// Agreement to the printed digits of the reference values (the published schedules): within half a
 // unit of the last digit shown.
 void expectPrinted(double actual, double printed, double last_digit) {
   EXPECT_NEAR(actual, printed, 0.5 * last_digit) << "printed " << printed;

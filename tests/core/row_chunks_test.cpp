@@ -30,7 +30,7 @@ TEST(RowChunks, CapAndDegenerateSizes) {
   EXPECT_EQ(dse::RowChunks::of(10000, 32, 64).count, 64);
   EXPECT_EQ(dse::RowChunks::of(0, 32).count, 1);
   EXPECT_EQ(dse::RowChunks::of(0, 32).size(0), 0);
-  EXPECT_EQ(dse::RowChunks::of(5, 0).count, 5);   // a chunk size below 1 is taken as 1
+  EXPECT_EQ(dse::RowChunks::of(5, 0).count, 5);     // a chunk size below 1 is taken as 1
   EXPECT_EQ(dse::RowChunks::of(5, 2, 0).count, 1);  // so is a cap below 1
 }
 

@@ -17,8 +17,8 @@
 namespace {
 
 using dse::Batch;
-using dse::ConstBatchRef;
 using dse::BatchRef;
+using dse::ConstBatchRef;
 using Gaussian = dse::GaussianScoreModel<double>;
 using Mixture = dse::GaussianMixtureScoreModel<double>;
 
@@ -102,8 +102,9 @@ TEST(Sampler, ComposedGaussiansInterpolateTheirMeans) {
   const std::vector<Case> cases = {
       {"DDPM 100 fixed-small", dse::makeDdpmPlan(cosine())},
       {"DDPM 100 fixed-large", dse::makeDdpmPlan(cosine(), {.variance = dse::DdpmVariance::kFixedLarge})},
-      {"DDIM 50 eta 0", dse::makeDdimPlan(cosine(), {.num_inference_steps = 50,
-                                                     .spacing = dse::TimestepSpacing::kTrailing, .eta = 0.0})},
+      {"DDIM 50 eta 0",
+       dse::makeDdimPlan(cosine(),
+                         {.num_inference_steps = 50, .spacing = dse::TimestepSpacing::kTrailing, .eta = 0.0})},
   };
   const Gaussian a = unitGaussian(5.0), b = unitGaussian(-5.0);
   for (const auto& c : cases) {

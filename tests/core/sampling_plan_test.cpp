@@ -103,8 +103,14 @@ TEST(SamplingPlan, DdimEtaOneIsDdpmAndEtaZeroIsDeterministic) {
 }
 
 TEST(SamplingPlan, StepAppliesTheUpdateWithClipping) {
-  dse::DenoisingStep step{.t = 5, .t_prev = 2, .alpha_bar = 0.64, .alpha_bar_prev = 0.81,
-                          .coef_x0 = 0.3, .coef_x = 0.5, .coef_eps = 0.2, .sigma = 0.1};
+  dse::DenoisingStep step{.t = 5,
+                          .t_prev = 2,
+                          .alpha_bar = 0.64,
+                          .alpha_bar_prev = 0.81,
+                          .coef_x0 = 0.3,
+                          .coef_x = 0.5,
+                          .coef_eps = 0.2,
+                          .sigma = 0.1};
   Batch<double> x(1, 3), eps(1, 3), z(1, 3), out(1, 3);
   x << 2.0, 0.1, -3.0;
   eps << 0.5, -0.2, 0.4;

@@ -26,8 +26,7 @@ TEST(ThreadPool, RunsEveryIndexExactlyOnce) {
 TEST(ThreadPool, ReusableManyTimes) {
   dse::ThreadPool pool(2);
   std::atomic<long> total{0};
-  for (int round = 0; round < 2000; ++round)
-    pool.parallelFor(4, [&](dse::Index i, int) { total.fetch_add(i + 1); });
+  for (int round = 0; round < 2000; ++round) pool.parallelFor(4, [&](dse::Index i, int) { total.fetch_add(i + 1); });
   EXPECT_EQ(total.load(), 2000L * 10);
 }
 

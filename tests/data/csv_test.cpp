@@ -28,7 +28,7 @@ std::string parseError(const std::string& text) {
 }
 
 TEST(TrajectoryCsv, WritesTheDocumentedLayout) {
-  Batch<double> t(2, 4);  // horizon 2, dof 2
+  Batch<double> t(2, 4);      // horizon 2, dof 2
   t << 0.5, -1.0, 0.25, 2.0,  //
       0.1, 0.0, -0.0, 3.0;
   EXPECT_EQ(formatTrajectoryCsv(t, 2),
@@ -45,8 +45,13 @@ TEST(TrajectoryCsv, Float64RoundTripIsBitExact) {
   Rng rng(11);
   Batch<double> t(count, horizon * dof);
   for (Index i = 0; i < t.size(); ++i) t.data()[i] = rng.normal() * std::pow(10.0, rng.uniform(-30.0, 30.0));
-  const double specials[] = {-0.0, std::numeric_limits<double>::denorm_min(), std::numeric_limits<double>::max(),
-                             std::numeric_limits<double>::lowest(), 0.1, 1.0 / 3.0, 2.2250738585072014e-308};
+  const double specials[] = {-0.0,
+                             std::numeric_limits<double>::denorm_min(),
+                             std::numeric_limits<double>::max(),
+                             std::numeric_limits<double>::lowest(),
+                             0.1,
+                             1.0 / 3.0,
+                             2.2250738585072014e-308};
   for (std::size_t i = 0; i < std::size(specials); ++i) t.data()[i] = specials[i];
 
   const TrajectoryCsv read = parseTrajectoryCsv(formatTrajectoryCsv(t, horizon));
@@ -73,12 +78,14 @@ TEST(TrajectoryCsv, AcceptsCrLfByteOrderMarkAndHorizonOne) {
 }
 
 TEST(TrajectoryCsv, WrongHeaderIsAParseError) {
-  for (const char* header : {"traj,waypoint,q1", "waypoint,trajectory,q1", "trajectory,waypoint", "trajectory,waypoint,",
-                             "trajectory,waypoint,a,a", "trajectory,waypoint,q1,\"q2\"", "trajectory, waypoint,q1", ""}) {
+  for (const char* header :
+       {"traj,waypoint,q1", "waypoint,trajectory,q1", "trajectory,waypoint", "trajectory,waypoint,",
+        "trajectory,waypoint,a,a", "trajectory,waypoint,q1,\"q2\"", "trajectory, waypoint,q1", ""}) {
     const std::string what = parseError(std::string(header) + "\n0,0,1\n");
     EXPECT_THAT(what, HasSubstr("demo.csv: line 1: ")) << header;
   }
-  EXPECT_THAT(parseError("trajectory,waypoint,a,b,a\n0,0,1,2,3\n"), HasSubstr("line 1: column 5: joint name 'a' appears twice"));
+  EXPECT_THAT(parseError("trajectory,waypoint,a,b,a\n0,0,1,2,3\n"),
+              HasSubstr("line 1: column 5: joint name 'a' appears twice"));
   EXPECT_THAT(parseError("trajectory,waypoint\n0,0\n"), HasSubstr("must start with 'trajectory,waypoint,'"));
   EXPECT_THAT(parseError(""), HasSubstr("line 1: the file is empty"));
   EXPECT_THAT(parseError("trajectory,waypoint,q1\n"), HasSubstr("line 2: no waypoints"));
@@ -98,25 +105,32 @@ TEST(TrajectoryCsv, NonNumbersAndNonFiniteValuesAreParseErrors) {
       {"-inf", "is not finite"},        {"inf", "is not finite"},           {"1e999", "out of the range of a double"},
   };
   for (const auto& [field, expected] : cases) {
-    const std::string what = parseError(std::string("trajectory,waypoint,shoulder,elbow\n0,0,1,2\n0,1,3,") + field + "\n");
+    const std::string what =
+        parseError(std::string("trajectory,waypoint,shoulder,elbow\n0,0,1,2\n0,1,3,") + field + "\n");
     EXPECT_THAT(what, HasSubstr("demo.csv: line 3: column 4 (elbow): ")) << field;
     EXPECT_THAT(what, HasSubstr(expected)) << field;
   }
-  EXPECT_THAT(parseError("trajectory,waypoint,q1\n0,x,1\n"), HasSubstr("line 2: column 2 (waypoint): 'x' is not a non-negative integer"));
-  EXPECT_THAT(parseError("trajectory,waypoint,q1\n-1,0,1\n"), HasSubstr("column 1 (trajectory): '-1' is not a non-negative"));
+  EXPECT_THAT(parseError("trajectory,waypoint,q1\n0,x,1\n"),
+              HasSubstr("line 2: column 2 (waypoint): 'x' is not a non-negative integer"));
+  EXPECT_THAT(parseError("trajectory,waypoint,q1\n-1,0,1\n"),
+              HasSubstr("column 1 (trajectory): '-1' is not a non-negative"));
   EXPECT_THAT(parseError("trajectory,waypoint,q1\n0,0.0,1\n"), HasSubstr("'0.0' is not a non-negative integer"));
 }
 
 TEST(TrajectoryCsv, IndicesOutOfOrderAreParseErrors) {
   const std::string head = "trajectory,waypoint,q1\n";
-  EXPECT_THAT(parseError(head + "1,0,1\n"), HasSubstr("line 2: column 1 (trajectory): the first row must be trajectory 0"));
-  EXPECT_THAT(parseError(head + "0,1,1\n"), HasSubstr("line 2: column 2 (waypoint): trajectory 0 must start at waypoint 0"));
+  EXPECT_THAT(parseError(head + "1,0,1\n"),
+              HasSubstr("line 2: column 1 (trajectory): the first row must be trajectory 0"));
+  EXPECT_THAT(parseError(head + "0,1,1\n"),
+              HasSubstr("line 2: column 2 (waypoint): trajectory 0 must start at waypoint 0"));
   EXPECT_THAT(parseError(head + "0,0,1\n0,2,1\n"),
               HasSubstr("line 3: column 2 (waypoint): waypoint 2 of trajectory 0 is out of order, expected 1"));
   EXPECT_THAT(parseError(head + "0,0,1\n0,1,1\n0,1,1\n"), HasSubstr("line 4: column 2 (waypoint): waypoint 1"));
-  EXPECT_THAT(parseError(head + "0,0,1\n0,1,1\n2,0,1\n"),
-              HasSubstr("line 4: column 1 (trajectory): trajectory 2 is out of order after trajectory 0, expected 0 or 1"));
-  EXPECT_THAT(parseError(head + "0,0,1\n1,1,1\n"), HasSubstr("line 3: column 2 (waypoint): trajectory 1 must start at waypoint 0"));
+  EXPECT_THAT(
+      parseError(head + "0,0,1\n0,1,1\n2,0,1\n"),
+      HasSubstr("line 4: column 1 (trajectory): trajectory 2 is out of order after trajectory 0, expected 0 or 1"));
+  EXPECT_THAT(parseError(head + "0,0,1\n1,1,1\n"),
+              HasSubstr("line 3: column 2 (waypoint): trajectory 1 must start at waypoint 0"));
 }
 
 TEST(TrajectoryCsv, DifferentHorizonsAreParseErrors) {

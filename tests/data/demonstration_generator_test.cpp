@@ -90,7 +90,8 @@ TEST(DemonstrationGenerator, TracksEverySkillOnTheFr3) {
       const auto& component = skill.components[report.components[i]];
       for (dse::Index k = 0; k < H; ++k) {
         const Eigen::VectorXd q = demos.trajectories().row(i).segment(k * n, n).transpose();
-        ASSERT_TRUE((q.array() >= chain.lowerLimits().array()).all() && (q.array() <= chain.upperLimits().array()).all());
+        ASSERT_TRUE((q.array() >= chain.lowerLimits().array()).all() &&
+                    (q.array() <= chain.upperLimits().array()).all());
         const Eigen::Isometry3d reached = chain.tipPose(data, q);
         const Eigen::Isometry3d wanted = dse::commandedPose(report.start_poses[i], component(double(k) / (H - 1)));
         worst_position = std::max(worst_position, (reached.translation() - wanted.translation()).norm());

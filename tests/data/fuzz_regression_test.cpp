@@ -17,8 +17,8 @@ TEST(FuzzRegression, CsvInputsParseOrThrowDseErrors) { dse::fuzz::replay("csv", 
 TEST(FuzzRegression, TrajectoryDatasetParseMatchesLoad) {
   for (const char* name : {"csv/named_crlf_bom.csv", "npz/dataset.npz", "npy/trajectories_f32.npy"}) {
     const auto path = dse::fuzz::fuzzDirectory() / "corpus" / name;
-    const dse::TrajectoryDataset parsed = dse::TrajectoryDataset::parse(dse::readFile(path), path);
-    const dse::TrajectoryDataset loaded = dse::TrajectoryDataset::load(path);
+    const dse::TrajectoryDataset parsed = dse::parseTrajectoryDataset(dse::readFile(path), path);
+    const dse::TrajectoryDataset loaded = dse::loadTrajectoryDataset(path);
     EXPECT_EQ(parsed.trajectories(), loaded.trajectories()) << name;
     EXPECT_EQ(parsed.metadata(), loaded.metadata()) << name;
   }

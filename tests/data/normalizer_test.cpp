@@ -106,8 +106,8 @@ TEST(Normalizer, NormalizeDenormalizeRoundTripsTo1e15Relative) {
 
 TEST(Normalizer, FloatBatchesAndConstantDimensions) {
   Batch<double> t(3, 4);  // horizon 2, dof 2; joint 1 is constant
-  t << 0, 5, 2, 5,  //
-      1, 5, 4, 5,   //
+  t << 0, 5, 2, 5,        //
+      1, 5, 4, 5,         //
       -4, 5, 3, 5;
   const Normalizer n = Normalizer::fit(Normalizer::Kind::kMinMax, t, 2);
   EXPECT_EQ(n.shift()[0], 0.0);
@@ -148,8 +148,10 @@ TEST(Normalizer, RejectsBadInput) {
   EXPECT_THROW((void)Normalizer::fit(Normalizer::Kind::kMinMax, Batch<double>(0, 6), 2), DimensionMismatch);
   t(1, 1) = std::numeric_limits<double>::quiet_NaN();
   EXPECT_THROW((void)Normalizer::fit(Normalizer::Kind::kGaussian, t, 2), InvalidArgument);
-  EXPECT_THROW(Normalizer(Normalizer::Kind::kMinMax, Eigen::VectorXd::Zero(2), Eigen::VectorXd::Zero(2)), InvalidArgument);
-  EXPECT_THROW(Normalizer(Normalizer::Kind::kMinMax, Eigen::VectorXd::Zero(2), Eigen::VectorXd::Ones(3)), DimensionMismatch);
+  EXPECT_THROW(Normalizer(Normalizer::Kind::kMinMax, Eigen::VectorXd::Zero(2), Eigen::VectorXd::Zero(2)),
+               InvalidArgument);
+  EXPECT_THROW(Normalizer(Normalizer::Kind::kMinMax, Eigen::VectorXd::Zero(2), Eigen::VectorXd::Ones(3)),
+               DimensionMismatch);
   Batch<double> wrong(2, 5);
   EXPECT_THROW(Normalizer::identity(2).normalize<double>(wrong), DimensionMismatch);
 }

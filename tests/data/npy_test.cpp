@@ -15,9 +15,9 @@
 namespace dse {
 namespace {
 
-using ::testing::HasSubstr;
 using test::fixture;
 using test::ramp;
+using ::testing::HasSubstr;
 
 // A version-1.0 file with the given header text (without the final newline) and data bytes.
 std::string npyBytes(const std::string& header, const std::string& data = std::string(8, '\0')) {
@@ -247,7 +247,8 @@ TEST(Npy, WrongMagicAndVersionAreParseErrors) {
 TEST(Npy, TruncatedHeaderAndDataAreParseErrors) {
   const std::string bytes = readFile(fixture("trajectories_f64.npy"));  // 128-byte header, 192 data
   EXPECT_THAT(parseError(bytes.substr(0, 9)), HasSubstr("the header length"));
-  EXPECT_THAT(parseError(bytes.substr(0, 60)), HasSubstr("truncated at byte 10: the header needs 118 bytes, only 50 remain"));
+  EXPECT_THAT(parseError(bytes.substr(0, 60)),
+              HasSubstr("truncated at byte 10: the header needs 118 bytes, only 50 remain"));
   EXPECT_THAT(parseError(bytes.substr(0, 200)), HasSubstr("needs 192 bytes of data, the file has 72 (truncated)"));
   EXPECT_THAT(parseError(bytes + "x"), HasSubstr("the file has 193 (trailing bytes)"));
   // Every cut of the file, and every one-byte change of its header (padding included), is a ParseError.
@@ -271,7 +272,8 @@ TEST(Npy, HostileShapeIsAParseErrorNotAnAllocation) {
   EXPECT_THAT(parseError(npyBytes("{'descr': '<U1000000000', 'fortran_order': False, 'shape': (1000000,)}")),
               HasSubstr("shape (1000000,) of unicode needs 4000000000000000 bytes of data, the file has 8"));
   // Zero elements need no data, whatever the other dimensions say.
-  EXPECT_EQ(parseNpy(npyBytes("{'descr': '<f8', 'fortran_order': False, 'shape': (0, 1000000000000000)}", "")).size(), 0);
+  EXPECT_EQ(parseNpy(npyBytes("{'descr': '<f8', 'fortran_order': False, 'shape': (0, 1000000000000000)}", "")).size(),
+            0);
 }
 
 TEST(Npy, ConstructorChecksShapeAgainstValues) {

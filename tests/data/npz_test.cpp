@@ -15,10 +15,10 @@
 namespace dse {
 namespace {
 
-using ::testing::ElementsAre;
-using ::testing::HasSubstr;
 using test::fixture;
 using test::ramp;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
 
 std::string parseError(const std::string& bytes) {
   try {
@@ -170,7 +170,6 @@ TEST(Npz, ValidatesMembersAgainstTheCentralDirectory) {
   bytes = good;
   bytes.replace(bytes.find("robot.npy"), 5, "rebot");  // only the local header's name
   EXPECT_THAT(parseError(bytes), HasSubstr("member 'robot.npy' has a different name in its local header"));
-
 
   // Duplicate keys: two members named "a.npy".
   NpzArchive two;

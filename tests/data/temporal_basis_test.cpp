@@ -78,8 +78,9 @@ TEST(TemporalBasis, BSplineIsAPartitionOfUnityThroughItsEndPoints) {
 
 TEST(TemporalBasis, DecodeTransposeIsTheAdjointOfDecode) {
   const Batch<double> data = smoothTrajectories(40, 32, 7, 4);
-  for (const TemporalBasis& b : {TemporalBasis::identity(32), TemporalBasis::dct(32, 12), TemporalBasis::bspline(32, 10),
-                                 TemporalBasis::dct(32, 12).standardizedOn(Normalizer::Kind::kGaussian, data)}) {
+  for (const TemporalBasis& b :
+       {TemporalBasis::identity(32), TemporalBasis::dct(32, 12), TemporalBasis::bspline(32, 10),
+        TemporalBasis::dct(32, 12).standardizedOn(Normalizer::Kind::kGaussian, data)}) {
     SCOPED_TRACE(b.describe());
     const Index K = b.numCoefficients();
     const Batch<double> c = randomBatch(3, K * 7, 5), g = randomBatch(3, 32 * 7, 6);

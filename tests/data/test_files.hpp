@@ -29,8 +29,8 @@ class ScratchDirectory {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
     Rng rng(std::hash<std::string>{}(std::string(info->test_suite_name()) + info->name()) ^
             static_cast<std::uint64_t>(::getpid()));
-    path_ = std::filesystem::temp_directory_path() /
-            ("dse_data_" + std::string(info->test_suite_name()) + "_" + info->name() + "_" + std::to_string(rng() >> 32));
+    path_ = std::filesystem::temp_directory_path() / ("dse_data_" + std::string(info->test_suite_name()) + "_" +
+                                                      info->name() + "_" + std::to_string(rng() >> 32));
     std::filesystem::remove_all(path_);
     std::filesystem::create_directories(path_);
   }
@@ -47,7 +47,8 @@ class ScratchDirectory {
   // The names of the files in the directory, sorted.
   [[nodiscard]] std::vector<std::string> entries() const {
     std::vector<std::string> out;
-    for (const auto& entry : std::filesystem::directory_iterator(path_)) out.push_back(entry.path().filename().string());
+    for (const auto& entry : std::filesystem::directory_iterator(path_))
+      out.push_back(entry.path().filename().string());
     std::sort(out.begin(), out.end());
     return out;
   }

@@ -1,4 +1,5 @@
 #include "dse/data/trajectory_dataset.hpp"
+#include "dse/persistence/trajectory_dataset_file.hpp"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -17,10 +18,10 @@
 namespace dse {
 namespace {
 
-using ::testing::ElementsAre;
-using ::testing::HasSubstr;
 using test::fixture;
 using test::ramp;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
 
 template <class Fn>
 std::string parseError(Fn&& fn) {
@@ -33,7 +34,8 @@ std::string parseError(Fn&& fn) {
   return {};
 }
 
-TrajectoryDataset randomDataset(Index count, Index horizon, Index dof, std::uint64_t seed, TrajectoryMetadata meta = {}) {
+TrajectoryDataset randomDataset(Index count, Index horizon, Index dof, std::uint64_t seed,
+                                TrajectoryMetadata meta = {}) {
   Rng rng(seed);
   Batch<double> t(count, horizon * dof);
   for (Index i = 0; i < t.size(); ++i) t.data()[i] = rng.uniform(-2.8, 2.8);
@@ -49,7 +51,7 @@ TEST(TrajectoryDataset, LoadsNumPyNpyOfFloat64AndFloat32) {
   for (const char* name : {"trajectories_f64.npy", "trajectories_f32.npy", "fortran_3d.npy"}) {
     DatasetLoadOptions options;
     options.defaults.robot = "fr3";
-    const TrajectoryDataset d = TrajectoryDataset::load(fixture(name), options);
+    const TrajectoryDataset d = loadTrajectoryDataset(fixture(name), options);
     EXPECT_EQ(d.count(), 2) << name;
     EXPECT_EQ(d.horizon(), 3);
     EXPECT_EQ(d.dof(), 4);
@@ -74,7 +76,7 @@ TEST(TrajectoryDataset, LoadsNumPyNpzWithMetadata) {
   options.defaults.robot = "ignored: the file says";
   options.defaults.skill = "ignored too";
   options.expected_dof = 4;
-  const TrajectoryDataset d = TrajectoryDataset::load(fixture("dataset.npz"), options);
+  const TrajectoryDataset d = loadTrajectoryDataset(fixture("dataset.npz"), options);
   EXPECT_EQ(d.count(), 2);
   EXPECT_EQ(d.horizon(), 3);
   EXPECT_EQ(d.trajectories()(1, 11), ramp(23));
@@ -85,7 +87,7 @@ TEST(TrajectoryDataset, LoadsNumPyNpzWithMetadata) {
 }
 
 TEST(TrajectoryDataset, CompressedNpzIsAParseError) {
-  EXPECT_THAT(parseError([] { (void)TrajectoryDataset::load(fixture("dataset_compressed.npz")); }),
+  EXPECT_THAT(parseError([] { (void)loadTrajectoryDataset(fixture("dataset_compressed.npz")); }),
               HasSubstr("write it with np.savez"));
 }
 
@@ -97,18 +99,18 @@ TEST(TrajectoryDataset, RoundTripsThroughEveryFormatBitExact) {
   d = TrajectoryDataset(t, 4, meta);
   test::ScratchDirectory dir;
   for (const char* name : {"d.npy", "d.npz", "d.csv"}) {
-    d.save(dir / name);
-    const TrajectoryDataset back = TrajectoryDataset::load(dir / name);
+    saveTrajectoryDataset(d, dir / name);
+    const TrajectoryDataset back = loadTrajectoryDataset(dir / name);
     EXPECT_TRUE(sameBits(back.trajectories(), d.trajectories())) << name;
     EXPECT_EQ(back.horizon(), 4) << name;
   }
-  EXPECT_EQ(TrajectoryDataset::load(dir / "d.npz").metadata(), meta);
-  EXPECT_THAT(TrajectoryDataset::load(dir / "d.csv").jointNames(), ElementsAre("j1", "j2", "j3"));
-  EXPECT_EQ(TrajectoryDataset::load(dir / "d.npy").metadata(), TrajectoryMetadata{});
+  EXPECT_EQ(loadTrajectoryDataset(dir / "d.npz").metadata(), meta);
+  EXPECT_THAT(loadTrajectoryDataset(dir / "d.csv").jointNames(), ElementsAre("j1", "j2", "j3"));
+  EXPECT_EQ(loadTrajectoryDataset(dir / "d.npy").metadata(), TrajectoryMetadata{});
   // Unnamed joints and unknown metadata survive .npz as well.
   const TrajectoryDataset plain = randomDataset(1, 1, 1, 22);
-  plain.save(dir / "p.npz");
-  EXPECT_EQ(TrajectoryDataset::load(dir / "p.npz").metadata(), TrajectoryMetadata{});
+  saveTrajectoryDataset(plain, dir / "p.npz");
+  EXPECT_EQ(loadTrajectoryDataset(dir / "p.npz").metadata(), TrajectoryMetadata{});
   EXPECT_THAT(dir.entries(), ElementsAre("d.csv", "d.npy", "d.npz", "p.npz"));  // no temporaries left
 }
 
@@ -125,18 +127,18 @@ TEST(TrajectoryDataset, NanInDataIsAParseErrorNamingTheEntry) {
   std::vector<double> values(2 * 3 * 4, 0.5);
   values[12 + 2 * 4 + 3] = std::numeric_limits<double>::quiet_NaN();
   writeNpy(dir / "nan.npy", NpyArray({2, 3, 4}, values));
-  const std::string what = parseError([&] { (void)TrajectoryDataset::load(dir / "nan.npy"); });
+  const std::string what = parseError([&] { (void)loadTrajectoryDataset(dir / "nan.npy"); });
   EXPECT_THAT(what, HasSubstr("nan.npy: trajectory 1, waypoint 2, joint 3 is nan, not finite"));
 
   values[12 + 2 * 4 + 3] = -std::numeric_limits<double>::infinity();
   NpzArchive archive;
   archive.add("trajectories", NpyArray({2, 3, 4}, values));
   writeNpz(dir / "inf.npz", archive);
-  EXPECT_THAT(parseError([&] { (void)TrajectoryDataset::load(dir / "inf.npz"); }),
+  EXPECT_THAT(parseError([&] { (void)loadTrajectoryDataset(dir / "inf.npz"); }),
               HasSubstr("inf.npz: trajectory 1, waypoint 2, joint 3 is -inf"));
 
   std::ofstream(dir / "nan.csv") << "trajectory,waypoint,q1\n0,0,1\n0,1,nan\n";
-  EXPECT_THAT(parseError([&] { (void)TrajectoryDataset::load(dir / "nan.csv"); }),
+  EXPECT_THAT(parseError([&] { (void)loadTrajectoryDataset(dir / "nan.csv"); }),
               HasSubstr("nan.csv: line 3: column 3 (q1): 'nan' is not finite"));
 }
 
@@ -144,7 +146,7 @@ TEST(TrajectoryDataset, WrongDofIsAParseErrorNamingIt) {
   DatasetLoadOptions options;
   options.expected_dof = 7;
   for (const char* name : {"trajectories_f64.npy", "dataset.npz"}) {
-    const std::string what = parseError([&] { (void)TrajectoryDataset::load(fixture(name), options); });
+    const std::string what = parseError([&] { (void)loadTrajectoryDataset(fixture(name), options); });
     EXPECT_THAT(what, HasSubstr(name));
     EXPECT_THAT(what, HasSubstr("4 joints per waypoint, expected 7 (DatasetLoadOptions::expected_dof)"));
   }
@@ -154,36 +156,36 @@ TEST(TrajectoryDataset, ChecksJointLimits) {
   DatasetLoadOptions options;
   options.lower_limits = Eigen::VectorXd::Constant(4, -0.625);  // ramp(0) = -5/8 is the minimum
   options.upper_limits = Eigen::VectorXd::Constant(4, 2.25);    // ramp(23) = 18/8 the maximum
-  EXPECT_NO_THROW((void)TrajectoryDataset::load(fixture("dataset.npz"), options));
+  EXPECT_NO_THROW((void)loadTrajectoryDataset(fixture("dataset.npz"), options));
   options.upper_limits[3] = 2.0;
-  EXPECT_THAT(parseError([&] { (void)TrajectoryDataset::load(fixture("dataset.npz"), options); }),
+  EXPECT_THAT(parseError([&] { (void)loadTrajectoryDataset(fixture("dataset.npz"), options); }),
               HasSubstr("trajectory 1, waypoint 2, joint 3 (joint_d) = 2.25 rad is outside its limits [-0.625, 2]"));
   options.upper_limits[3] = std::numeric_limits<double>::infinity();
   options.lower_limits[0] = -0.5;
-  EXPECT_THAT(parseError([&] { (void)TrajectoryDataset::load(fixture("trajectories_f64.npy"), options); }),
+  EXPECT_THAT(parseError([&] { (void)loadTrajectoryDataset(fixture("trajectories_f64.npy"), options); }),
               HasSubstr("trajectory 0, waypoint 0, joint 0 = -0.625 rad is outside"));
   options.lower_limits = Eigen::VectorXd::Constant(7, -1.0);
   options.upper_limits = Eigen::VectorXd::Constant(7, 1.0);
-  EXPECT_THAT(parseError([&] { (void)TrajectoryDataset::load(fixture("dataset.npz"), options); }),
+  EXPECT_THAT(parseError([&] { (void)loadTrajectoryDataset(fixture("dataset.npz"), options); }),
               HasSubstr("4 joints per waypoint, the joint limits have 7"));
   options.upper_limits.resize(6);
-  EXPECT_THROW((void)TrajectoryDataset::load(fixture("dataset.npz"), options), InvalidArgument);
+  EXPECT_THROW((void)loadTrajectoryDataset(fixture("dataset.npz"), options), InvalidArgument);
   options.upper_limits = Eigen::VectorXd::Constant(7, -2.0);
-  EXPECT_THROW((void)TrajectoryDataset::load(fixture("dataset.npz"), options), InvalidArgument);
+  EXPECT_THROW((void)loadTrajectoryDataset(fixture("dataset.npz"), options), InvalidArgument);
 }
 
 TEST(TrajectoryDataset, RejectsArraysThatAreNotTrajectories) {
   test::ScratchDirectory dir;
   const auto load = [&](const NpyArray& array) {
     writeNpy(dir / "a.npy", array);
-    return parseError([&] { (void)TrajectoryDataset::load(dir / "a.npy"); });
+    return parseError([&] { (void)loadTrajectoryDataset(dir / "a.npy"); });
   };
   EXPECT_THAT(load(NpyArray({3, 4}, std::vector<double>(12))), HasSubstr("shape (3, 4) is not (count, horizon, dof)"));
   EXPECT_THAT(load(NpyArray({0, 3, 4}, std::vector<double>{})), HasSubstr("shape (0, 3, 4) has no trajectories"));
   EXPECT_THAT(load(NpyArray({2, 0, 4}, std::vector<double>{})), HasSubstr("has no waypoints"));
   EXPECT_THAT(load(NpyArray({2, 3, 0}, std::vector<double>{})), HasSubstr("has no joints"));
   EXPECT_THAT(load(NpyArray({1, 1, 1}, std::vector<std::string>{"x"})), HasSubstr("holds strings"));
-  EXPECT_THAT(parseError([] { (void)TrajectoryDataset::load(fixture("big_endian.npy")); }), HasSubstr("big-endian"));
+  EXPECT_THAT(parseError([] { (void)loadTrajectoryDataset(fixture("big_endian.npy")); }), HasSubstr("big-endian"));
 }
 
 TEST(TrajectoryDataset, ValidatesNpzMembers) {
@@ -191,7 +193,7 @@ TEST(TrajectoryDataset, ValidatesNpzMembers) {
   const NpyArray t({1, 2, 2}, std::vector<double>{1, 2, 3, 4});
   const auto load = [&](NpzArchive archive) {
     writeNpz(dir / "a.npz", archive);
-    return parseError([&] { (void)TrajectoryDataset::load(dir / "a.npz"); });
+    return parseError([&] { (void)loadTrajectoryDataset(dir / "a.npz"); });
   };
   NpzArchive none;
   none.add("trajectory", t);
@@ -220,13 +222,13 @@ TEST(TrajectoryDataset, ValidatesNpzMembers) {
 
 TEST(TrajectoryDataset, FileErrors) {
   test::ScratchDirectory dir;
-  EXPECT_THROW((void)TrajectoryDataset::load(dir / "missing.npy"), IoError);
-  EXPECT_THROW((void)TrajectoryDataset::load(dir / "missing.csv"), IoError);
-  EXPECT_THROW((void)TrajectoryDataset::load(fixture("make_fixtures.py")), InvalidArgument);
+  EXPECT_THROW((void)loadTrajectoryDataset(dir / "missing.npy"), IoError);
+  EXPECT_THROW((void)loadTrajectoryDataset(dir / "missing.csv"), IoError);
+  EXPECT_THROW((void)loadTrajectoryDataset(fixture("make_fixtures.py")), InvalidArgument);
   const TrajectoryDataset d = randomDataset(2, 2, 2, 1);
-  EXPECT_THROW(d.save(dir / "d.txt"), InvalidArgument);
+  EXPECT_THROW(saveTrajectoryDataset(d, dir / "d.txt"), InvalidArgument);
   std::ofstream(dir / "bad.npy") << "not numpy";
-  EXPECT_THAT(parseError([&] { (void)TrajectoryDataset::load(dir / "bad.npy"); }), HasSubstr("not a .npy file"));
+  EXPECT_THAT(parseError([&] { (void)loadTrajectoryDataset(dir / "bad.npy"); }), HasSubstr("not a .npy file"));
 }
 
 TEST(TrajectoryDataset, AtomicSaves) {
@@ -235,14 +237,14 @@ TEST(TrajectoryDataset, AtomicSaves) {
   const TrajectoryDataset small = randomDataset(1, 2, 7, 3);
   for (const char* name : {"d.npy", "d.npz", "d.csv"}) {
     // Into a missing directory: IoError, and nothing is created.
-    EXPECT_THROW(big.save(dir / "missing" / name), IoError) << name;
+    EXPECT_THROW(saveTrajectoryDataset(big, dir / "missing" / name), IoError) << name;
     EXPECT_FALSE(std::filesystem::exists(dir / "missing"));
     // An existing, larger file is replaced whole by the smaller one.
-    big.save(dir / name);
+    saveTrajectoryDataset(big, dir / name);
     const auto big_size = std::filesystem::file_size(dir / name);
-    small.save(dir / name);
+    saveTrajectoryDataset(small, dir / name);
     EXPECT_LT(std::filesystem::file_size(dir / name), big_size / 10) << name;
-    EXPECT_TRUE(sameBits(TrajectoryDataset::load(dir / name).trajectories(), small.trajectories())) << name;
+    EXPECT_TRUE(sameBits(loadTrajectoryDataset(dir / name).trajectories(), small.trajectories())) << name;
   }
   // No temporary file is left behind.
   EXPECT_THAT(dir.entries(), ElementsAre("d.csv", "d.npy", "d.npz"));

@@ -4,8 +4,8 @@
 
 #include <cstdint>
 
-#include "dse/diffusion/noise_schedule.hpp"
 #include "dse/data/normalizer.hpp"
+#include "dse/diffusion/noise_schedule.hpp"
 #include "dse/models/diffusion_policy.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/rng.hpp"

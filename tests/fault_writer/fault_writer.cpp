@@ -23,7 +23,7 @@
 #include "crash_safety_policy.hpp"
 #include "dse/error.hpp"
 #include "dse/io/atomic_file.hpp"
-#include "dse/io/policy_file.hpp"
+#include "dse/persistence/policy_file.hpp"
 #include "dse/pipeline/model_cache.hpp"
 
 namespace {
@@ -52,11 +52,16 @@ int save(int argc, char** argv) {
     const std::string_view option = argv[i], value = argv[i + 1];
     if (option == "--kill-at") {
       using Stage = dse::detail::AtomicWriteStage;
-      if (value == "created") kill_stage = Stage::kCreated;
-      else if (value == "written") kill_stage = Stage::kWritten;
-      else if (value == "synced") kill_stage = Stage::kSynced;
-      else if (value == "renamed") kill_stage = Stage::kRenamed;
-      else return usage();
+      if (value == "created")
+        kill_stage = Stage::kCreated;
+      else if (value == "written")
+        kill_stage = Stage::kWritten;
+      else if (value == "synced")
+        kill_stage = Stage::kSynced;
+      else if (value == "renamed")
+        kill_stage = Stage::kRenamed;
+      else
+        return usage();
       dse::detail::atomic_write_hook = killAtStage;
     } else if (option == "--file-size-limit") {
       ::signal(SIGXFSZ, SIG_IGN);  // write() then fails with EFBIG, as on a full disk with ENOSPC

@@ -17,6 +17,7 @@
 #include "dse/io/little_endian.hpp"
 #include "dse/io/npy.hpp"
 #include "dse/io/npz.hpp"
+#include "dse/persistence/trajectory_dataset_file.hpp"
 
 namespace dse::fuzz {
 
@@ -41,7 +42,8 @@ inline void toBatches(const NpyArray& array) {
     const Batch<double> wide = array.toBatch<double>();
     const Batch<float> narrow = array.toBatch<float>();
     if (wide.size() != array.size() || narrow.size() != array.size())
-      throw Finding("toBatch: " + std::to_string(wide.size()) + " values for an array of " + std::to_string(array.size()));
+      throw Finding("toBatch: " + std::to_string(wide.size()) + " values for an array of " +
+                    std::to_string(array.size()));
   });
 }
 
@@ -49,7 +51,7 @@ inline void toBatches(const NpyArray& array) {
 inline void readNpy(std::string_view bytes) {
   attempt([&] {
     toBatches(parseNpy(bytes, "fuzz.npy"));
-    (void)TrajectoryDataset::parse(bytes, "fuzz.npy");
+    (void)parseTrajectoryDataset(bytes, "fuzz.npy");
   });
 }
 
@@ -86,7 +88,7 @@ inline void readNpz(std::string_view bytes) {
     attempt([&] {
       const NpzArchive archive = parseNpz(archive_bytes, "fuzz.npz");
       for (const auto& member : archive.members()) toBatches(member.second);
-      (void)TrajectoryDataset::parse(archive_bytes, "fuzz.npz");
+      (void)parseTrajectoryDataset(archive_bytes, "fuzz.npz");
     });
   };
   read(bytes);
@@ -99,7 +101,7 @@ inline void readCsv(std::string_view text) {
     const TrajectoryCsv table = parseTrajectoryCsv(text, "fuzz.csv");
     if (table.horizon < 1 || table.count() < 1 || table.dof() * table.horizon != table.trajectories.cols())
       throw Finding("parseTrajectoryCsv: inconsistent table");
-    (void)TrajectoryDataset::parse(text, "fuzz.csv");
+    (void)parseTrajectoryDataset(text, "fuzz.csv");
   });
 }
 

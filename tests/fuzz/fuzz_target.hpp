@@ -7,8 +7,8 @@
 #include <cstdint>
 #include <string_view>
 
-#define DSE_FUZZ_TARGET(reader)                                                           \
-  extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {     \
-    reader(std::string_view(reinterpret_cast<const char*>(data), size));                  \
-    return 0;                                                                             \
+#define DSE_FUZZ_TARGET(reader)                                                       \
+  extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) { \
+    reader(std::string_view(reinterpret_cast<const char*>(data), size));              \
+    return 0;                                                                         \
   }

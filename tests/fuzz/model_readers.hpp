@@ -16,9 +16,9 @@
 
 #include "data_readers.hpp"
 #include "dse/io/atomic_file.hpp"
-#include "dse/io/composed_policy_file.hpp"
-#include "dse/io/policy_file.hpp"
 #include "dse/models/mlp_denoiser.hpp"
+#include "dse/persistence/composed_policy_file.hpp"
+#include "dse/persistence/policy_file.hpp"
 #include "dse/pipeline/config_text.hpp"
 #include "dse/pipeline/model_cache.hpp"
 #include "dse/rng.hpp"
@@ -40,9 +40,13 @@ inline Policy tinyPolicy(std::uint64_t seed, bool dct = false, double shift = 0.
                                                 Eigen::VectorXd::Constant(coefficients * dof, 0.125),
                                                 Eigen::VectorXd::Constant(coefficients * dof, 2.0)));
   Rng rng(seed);
-  return {Model(MlpArchitecture{coefficients * dof, dof, 4, 1, 2}, rng), BetaSchedule::cosine(4),
-          Normalizer(Normalizer::Kind::kMinMax, Eigen::VectorXd::Constant(dof, shift), Eigen::VectorXd::Constant(dof, 0.5)),
-          horizon, dof, std::move(basis)};
+  return {
+      Model(MlpArchitecture{coefficients * dof, dof, 4, 1, 2}, rng),
+      BetaSchedule::cosine(4),
+      Normalizer(Normalizer::Kind::kMinMax, Eigen::VectorXd::Constant(dof, shift), Eigen::VectorXd::Constant(dof, 0.5)),
+      horizon,
+      dof,
+      std::move(basis)};
 }
 
 // `bytes` with their last 4 bytes replaced by the CRC-32 of the others, as the policy file ends:
@@ -107,11 +111,12 @@ inline void readComposedPolicy(std::string_view bytes) {
   static const std::map<std::string, Policy, std::less<>> members{
       {"a.dsepol", tinyPolicy(1)}, {"b.dsepol", tinyPolicy(2)}, {"c.dsepol", tinyPolicy(3, true, -1.0)}};
   attempt([&] {
-    const ComposedPolicy<Model> composed = parseComposedPolicy<Model>(bytes, "fuzz.composed", [&](const std::string& file) {
-      const auto it = members.find(file);
-      if (it == members.end()) throw IoError(file + ": no such member file");
-      return it->second;
-    });
+    const ComposedPolicy<Model> composed =
+        parseComposedPolicy<Model>(bytes, "fuzz.composed", [&](const std::string& file) {
+          const auto it = members.find(file);
+          if (it == members.end()) throw IoError(file + ": no such member file");
+          return it->second;
+        });
     (void)composed.composition();
   });
 }

@@ -10,8 +10,8 @@
 #include <Eigen/Core>
 
 #include "dse/kinematics/serial_chain.hpp"
-#include "dse/urdf/urdf_chain.hpp"
 #include "dse/rng.hpp"
+#include "dse/urdf/urdf_chain.hpp"
 
 namespace dse::testing {
 

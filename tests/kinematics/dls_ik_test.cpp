@@ -19,7 +19,8 @@ bool withinLimits(const SerialChain<double>& chain, const Eigen::VectorXd& q) {
 // A reachable target: the flange pose at a random configuration within +-0.5 rad of the ready pose.
 Eigen::Isometry3d targetNearReady(const SerialChain<double>& chain, SerialChain<double>::Data& data, Rng& rng) {
   Eigen::VectorXd q = fr3ReadyPose();
-  for (Index i = 0; i < 7; ++i) q[i] = std::clamp(q[i] + rng.uniform(-0.5, 0.5), chain.lowerLimits()[i], chain.upperLimits()[i]);
+  for (Index i = 0; i < 7; ++i)
+    q[i] = std::clamp(q[i] + rng.uniform(-0.5, 0.5), chain.lowerLimits()[i], chain.upperLimits()[i]);
   return chain.tipPose(data, q);
 }
 
@@ -61,8 +62,8 @@ void expectConvergesNearReady(IkMode mode) {
   }
   EXPECT_LE(worst_iterations, 50);
   ::testing::Test::RecordProperty("worst_iterations", worst_iterations);
-  ::testing::Test::RecordProperty("worst_position_m", detail::message(worst_position));
-  ::testing::Test::RecordProperty("worst_orientation_rad", detail::message(worst_orientation));
+  ::testing::Test::RecordProperty("worst_position_m", formatMessage(worst_position));
+  ::testing::Test::RecordProperty("worst_orientation_rad", formatMessage(worst_orientation));
 }
 
 TEST(DlsIk, PoseTargetsNearReadyConvergeWithinLimits) { expectConvergesNearReady(IkMode::kPose); }
@@ -88,17 +89,24 @@ TEST(DlsIk, UnreachableTargetStopsAtTheLimitsAndSaysSo) {
   EXPECT_TRUE(withinLimits(chain, result.q));
   EXPECT_GT(result.position_error, 0.5);
   EXPECT_LT(result.position_error, 0.8) << "it still reaches towards the target";
-  ::testing::Test::RecordProperty("final_position_error_m", detail::message(result.position_error));
+  ::testing::Test::RecordProperty("final_position_error_m", formatMessage(result.position_error));
 }
 
 TEST(DlsIk, TargetBeyondALimitStopsExactlyAtIt) {
   // A planar arm (links 0.5 m and 0.4 m) whose elbow cannot straighten, q2 in [0.5, 2]: the target
   // at full stretch is out of reach, and the closest it can get is the elbow at 0.5 rad, pointed at
   // the target, |0.5 + 0.4 e^(0.5 i)| = 0.87243 m from the shoulder.
-  const JointSpec shoulder{"shoulder", JointType::kRevolute, "upper", Eigen::Isometry3d::Identity(),
-                           Eigen::Vector3d::UnitZ(), -3.0, 3.0, 1.0};
-  const JointSpec elbow{"elbow", JointType::kRevolute, "fore", originFromXyzRpy({0.5, 0, 0}, {0, 0, 0}),
-                        Eigen::Vector3d::UnitZ(), 0.5, 2.0, 1.0};
+  const JointSpec shoulder{
+      "shoulder", JointType::kRevolute, "upper", Eigen::Isometry3d::Identity(), Eigen::Vector3d::UnitZ(), -3.0, 3.0,
+      1.0};
+  const JointSpec elbow{"elbow",
+                        JointType::kRevolute,
+                        "fore",
+                        originFromXyzRpy({0.5, 0, 0}, {0, 0, 0}),
+                        Eigen::Vector3d::UnitZ(),
+                        0.5,
+                        2.0,
+                        1.0};
   const JointSpec tool{"tool_joint", JointType::kFixed, "tool", originFromXyzRpy({0.4, 0, 0}, {0, 0, 0})};
   const auto chain = SerialChain<double>::fromJoints("base", {shoulder, elbow, tool});
   auto data = chain.makeData();
@@ -160,7 +168,7 @@ TEST(DlsIk, NullSpacePullMovesTowardsMidRangeWithoutDisturbingTheTask) {
     closer += (qb - mid).norm() - (qa - mid).norm();
   }
   EXPECT_GT(closer / 20, 0.05) << "mean gain in distance to mid-range, rad";
-  ::testing::Test::RecordProperty("mean_gain_towards_mid_range_rad", detail::message(closer / 20));
+  ::testing::Test::RecordProperty("mean_gain_towards_mid_range_rad", formatMessage(closer / 20));
 }
 
 TEST(DlsIk, DlsStepTracksAMovingTarget) {
@@ -182,7 +190,7 @@ TEST(DlsIk, DlsStepTracksAMovingTarget) {
   }
   // The target moves 0.157 mm per tick; a full-gain step leaves a lag of about one tick's motion.
   EXPECT_LT(worst, 2e-4);
-  ::testing::Test::RecordProperty("worst_lag_m", detail::message(worst));
+  ::testing::Test::RecordProperty("worst_lag_m", formatMessage(worst));
   EXPECT_GT(worst, 1e-5) << "the error is measured before the step, so it cannot be zero";
 }
 

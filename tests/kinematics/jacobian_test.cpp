@@ -105,8 +105,8 @@ Deviation checkJacobians(const SerialChain<double>& chain, int trials, std::uint
     worst.autodiff = std::max({worst.autodiff, testing::maxAbs(J_tip - autodiffTipJacobian(chain_jet, q)),
                                testing::maxAbs(J_points - autodiffPointJacobians(chain_jet, q))});
   }
-  ::testing::Test::RecordProperty("worst_finite_difference", detail::message(worst.finite_difference));
-  ::testing::Test::RecordProperty("worst_autodiff", detail::message(worst.autodiff));
+  ::testing::Test::RecordProperty("worst_finite_difference", formatMessage(worst.finite_difference));
+  ::testing::Test::RecordProperty("worst_autodiff", formatMessage(worst.autodiff));
   return worst;
 }
 
@@ -126,11 +126,10 @@ TEST(Jacobians, Fr3WithOffsetControlPointsAgree) {
 }
 
 TEST(Jacobians, MixedArmWithPrismaticAndGeneralAxesAgree) {
-  const auto chain = testing::mixedArm()
-                         .withControlPoints({{std::string("tool"), {0.02, 0.0, 0.05}, 1.0},
-                                             {std::string("l3b"), {0.0, 0.03, 0.0}, 1.0},
-                                             {std::string("l2"), Eigen::Vector3d::Zero(), 1.0},
-                                             {Index{4}, {0.1, 0.0, 0.0}, 1.0}});
+  const auto chain = testing::mixedArm().withControlPoints({{std::string("tool"), {0.02, 0.0, 0.05}, 1.0},
+                                                            {std::string("l3b"), {0.0, 0.03, 0.0}, 1.0},
+                                                            {std::string("l2"), Eigen::Vector3d::Zero(), 1.0},
+                                                            {Index{4}, {0.1, 0.0, 0.0}, 1.0}});
   const Deviation d = checkJacobians(chain, 100, 23);
   EXPECT_LT(d.finite_difference, 1e-7);
   EXPECT_LT(d.autodiff, 1e-13);

@@ -99,8 +99,8 @@ TEST(KdlOracle, Fr3EveryFrameAgreesOnAThousandConfigurations) {
   const double coded = worstFrameDeviation(fr3Chain(), oracle, 1000, 2);  // the in-code chain too
   EXPECT_LT(parsed, 1e-12);
   EXPECT_LT(coded, 1e-12);
-  ::testing::Test::RecordProperty("worst_deviation_urdf", detail::message(parsed));
-  ::testing::Test::RecordProperty("worst_deviation_in_code", detail::message(coded));
+  ::testing::Test::RecordProperty("worst_deviation_urdf", formatMessage(parsed));
+  ::testing::Test::RecordProperty("worst_deviation_in_code", formatMessage(coded));
 }
 
 TEST(KdlOracle, MixedArmEveryFrameAgrees) {
@@ -111,7 +111,7 @@ TEST(KdlOracle, MixedArmEveryFrameAgrees) {
   ASSERT_EQ(oracle.segment_of_frame.size(), 7u);
   const double worst = worstFrameDeviation(chain, oracle, 1000, 3);
   EXPECT_LT(worst, 1e-12);
-  ::testing::Test::RecordProperty("worst_deviation", detail::message(worst));
+  ::testing::Test::RecordProperty("worst_deviation", formatMessage(worst));
 }
 
 TEST(KdlOracle, TipJacobianAgrees) {
@@ -123,14 +123,13 @@ TEST(KdlOracle, TipJacobianAgrees) {
       worstJacobianDeviation(mixed, KdlOracle(treeFromString(testing::kMixedArmUrdf), mixed), 200, 5);
   EXPECT_LT(fr3_worst, 1e-12);
   EXPECT_LT(mixed_worst, 1e-12);
-  ::testing::Test::RecordProperty("worst_deviation_fr3", detail::message(fr3_worst));
-  ::testing::Test::RecordProperty("worst_deviation_mixed", detail::message(mixed_worst));
+  ::testing::Test::RecordProperty("worst_deviation_fr3", formatMessage(fr3_worst));
+  ::testing::Test::RecordProperty("worst_deviation_mixed", formatMessage(mixed_worst));
 }
 
 TEST(KdlOracle, PointsOnFixedLinksAgree) {
   // A control point named by a link that hangs off a movable one through a fixed joint (l3b).
-  const auto chain = testing::mixedArm()
-                         .withControlPoints({{std::string("l3b"), {0.01, -0.02, 0.03}, 1.0}});
+  const auto chain = testing::mixedArm().withControlPoints({{std::string("l3b"), {0.01, -0.02, 0.03}, 1.0}});
   const KdlOracle oracle(treeFromString(testing::kMixedArmUrdf), chain);
   int l3b_segment = -1;
   for (unsigned s = 0; s < oracle.chain.getNrOfSegments(); ++s)

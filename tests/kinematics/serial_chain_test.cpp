@@ -34,8 +34,8 @@ TEST(Fr3Kinematics, ZeroPoseMatchesPublishedGeometry) {
   const struct {
     const char* link;
     Eigen::Vector3d p;
-  } expected[] = {{"fr3_link1", {0, 0, 0.333}},     {"fr3_link2", {0, 0, 0.333}},   {"fr3_link3", {0, 0, 0.649}},
-                  {"fr3_link4", {0.0825, 0, 0.649}}, {"fr3_link5", {0, 0, 1.033}},   {"fr3_link6", {0, 0, 1.033}},
+  } expected[] = {{"fr3_link1", {0, 0, 0.333}},      {"fr3_link2", {0, 0, 0.333}},    {"fr3_link3", {0, 0, 0.649}},
+                  {"fr3_link4", {0.0825, 0, 0.649}}, {"fr3_link5", {0, 0, 1.033}},    {"fr3_link6", {0, 0, 1.033}},
                   {"fr3_link7", {0.088, 0, 1.033}},  {"fr3_link8", {0.088, 0, 0.926}}};
   for (const auto& e : expected) EXPECT_LT((origin(chain, data, e.link) - e.p).norm(), 1e-12) << e.link;
   const Eigen::Matrix3d flange = chain.linkPose(data, 7).linear();
@@ -53,9 +53,9 @@ TEST(Fr3Kinematics, ReadyPoseMatchesPublishedGeometry) {
   const struct {
     const char* link;
     Eigen::Vector3d p;
-  } expected[] = {{"fr3_link1", {0, 0, 0.333}},           {"fr3_link2", {0, 0, 0.333}},
-                  {"fr3_link3", {-0.2234, 0, 0.5564}},    {"fr3_link4", {-0.1651, 0, 0.6148}},
-                  {"fr3_link5", {0.2189, 0, 0.6973}},     {"fr3_link6", {0.2189, 0, 0.6973}},
+  } expected[] = {{"fr3_link1", {0, 0, 0.333}},        {"fr3_link2", {0, 0, 0.333}},
+                  {"fr3_link3", {-0.2234, 0, 0.5564}}, {"fr3_link4", {-0.1651, 0, 0.6148}},
+                  {"fr3_link5", {0.2189, 0, 0.6973}},  {"fr3_link6", {0.2189, 0, 0.6973}},
                   {"fr3_link7", {0.3069, 0, 0.6973}}};
   for (const auto& e : expected) EXPECT_LT((origin(chain, data, e.link) - e.p).norm(), 1e-4) << e.link;
 }
@@ -67,7 +67,7 @@ TEST(Fr3Kinematics, ConstantsAreFrankasPublishedOnes) {
   EXPECT_EQ(chain.jointNames().front(), "fr3_joint1");
   EXPECT_EQ(chain.jointNames().back(), "fr3_joint7");
   EXPECT_EQ(chain.linkNames(), (std::vector<std::string>{"fr3_link1", "fr3_link2", "fr3_link3", "fr3_link4",
-                                                          "fr3_link5", "fr3_link6", "fr3_link7", "fr3_link8"}));
+                                                         "fr3_link5", "fr3_link6", "fr3_link7", "fr3_link8"}));
   Eigen::VectorXd lower(7), upper(7), velocity(7);
   lower << -2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159;
   upper << 2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159;
@@ -83,8 +83,9 @@ TEST(Fr3Kinematics, ConstantsAreFrankasPublishedOnes) {
   const Eigen::Isometry3d j3 = chain.parentFromJoint(2);
   EXPECT_LT((j3.translation() - Eigen::Vector3d(0, -0.316, 0)).norm(), 1e-15);
   EXPECT_LT((j3.linear() - Eigen::AngleAxisd(kPi / 2, Eigen::Vector3d::UnitX()).toRotationMatrix()).norm(), 1e-15);
-  EXPECT_LT(testing::maxAbs(chain.parentFromTip().matrix() - Eigen::Isometry3d(Eigen::Translation3d(0, 0, 0.107)).matrix()),
-            1e-15);
+  EXPECT_LT(
+      testing::maxAbs(chain.parentFromTip().matrix() - Eigen::Isometry3d(Eigen::Translation3d(0, 0, 0.107)).matrix()),
+      1e-15);
   const auto ready = fr3ReadyPose();
   EXPECT_TRUE((ready.array() >= lower.array()).all() && (ready.array() <= upper.array()).all());
   EXPECT_DOUBLE_EQ(ready[3], -3 * kPi / 4);
@@ -96,8 +97,8 @@ TEST(SerialChain, RightAngleOriginsAreStoredExactly) {
   rx_minus_half_pi << 1, 0, 0, 0, 0, 1, 0, -1, 0;
   EXPECT_EQ(fr3Chain().parentFromJoint(1).linear(), rx_minus_half_pi);
   // 1.5708 is not pi/2: kept as given.
-  const JointSpec almost{"j", JointType::kRevolute, "l", originFromXyzRpy({0, 0, 0}, {1.5708, 0, 0}),
-                         Eigen::Vector3d::UnitZ(), -1, 1, 1};
+  const JointSpec almost{
+      "j", JointType::kRevolute, "l", originFromXyzRpy({0, 0, 0}, {1.5708, 0, 0}), Eigen::Vector3d::UnitZ(), -1, 1, 1};
   const auto chain = SerialChain<double>::fromJoints("base", {almost});
   EXPECT_EQ(chain.parentFromJoint(0).linear(), almost.parent_from_joint.linear());
   EXPECT_NE(chain.parentFromJoint(0).linear()(1, 1), 0.0);
@@ -125,8 +126,14 @@ TEST(ControlPoints, Fr3DefaultIsTheFiveDistinctMovingOrigins) {
 TEST(ControlPoints, OriginsThatAlwaysCoincideAreCountedOnce) {
   // Planar two-link arm without a tool: the tip is link2 itself, so only two distinct origins, and
   // link1's lies on the shoulder axis and never moves: one control point.
-  JointSpec shoulder{"shoulder", JointType::kRevolute, "link1", originFromXyzRpy({0, 0, 0.1}, {0, 0, 0}),
-                     Eigen::Vector3d::UnitZ(), -2.0, 2.0, 1.0};
+  JointSpec shoulder{"shoulder",
+                     JointType::kRevolute,
+                     "link1",
+                     originFromXyzRpy({0, 0, 0.1}, {0, 0, 0}),
+                     Eigen::Vector3d::UnitZ(),
+                     -2.0,
+                     2.0,
+                     1.0};
   JointSpec elbow{"elbow", JointType::kContinuous, "link2", originFromXyzRpy({0.5, 0, 0}, {0, 0, 0}),
                   Eigen::Vector3d::UnitZ()};
   const auto planar = SerialChain<double>::fromJoints("base", {shoulder, elbow});
@@ -135,8 +142,8 @@ TEST(ControlPoints, OriginsThatAlwaysCoincideAreCountedOnce) {
   EXPECT_TRUE(std::isinf(planar.lowerLimits()[1]) && planar.lowerLimits()[1] < 0);
 
   // A second joint at the origin of the first: the two coincident origins never move and are dropped.
-  JointSpec wrist{"wrist", JointType::kRevolute, "link2", Eigen::Isometry3d::Identity(), Eigen::Vector3d::UnitY(),
-                  -1.0, 1.0, 1.0};
+  JointSpec wrist{
+      "wrist", JointType::kRevolute, "link2", Eigen::Isometry3d::Identity(), Eigen::Vector3d::UnitY(), -1.0, 1.0, 1.0};
   JointSpec tool{"tool_joint", JointType::kFixed, "tool", originFromXyzRpy({0, 0, 0.2}, {0, 0, 0})};
   const auto spherical = SerialChain<double>::fromJoints("base", {shoulder, wrist, tool});
   EXPECT_EQ(spherical.controlPointFrames(), (std::vector<Index>{2}));
@@ -189,13 +196,15 @@ TEST(ControlPoints, InvalidPointsAndWeightsAreRejected) {
     (void)fr3.withControlPoints({{std::string("fr3_link8"), zero, 1.0}, {Index{2}, zero, -0.5}});
     FAIL() << "expected InvalidArgument";
   } catch (const InvalidArgument& e) {
-    EXPECT_NE(std::string(e.what()).find("weight[1] = -0.5"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("control point weights[1] = -0.5 is not a finite number >= 0"),
+              std::string::npos)
+        << e.what();
   }
 }
 
 TEST(SerialChainBuilder, RejectsInvalidJointSpecs) {
-  const JointSpec good{"j", JointType::kRevolute, "l", Eigen::Isometry3d::Identity(), Eigen::Vector3d::UnitZ(),
-                       -1.0, 1.0, 1.0};
+  const JointSpec good{
+      "j", JointType::kRevolute, "l", Eigen::Isometry3d::Identity(), Eigen::Vector3d::UnitZ(), -1.0, 1.0, 1.0};
   EXPECT_NO_THROW((void)SerialChain<double>::fromJoints("base", {good}));
   const auto expectInvalid = [&](JointSpec spec, const char* what) {
     EXPECT_THROW((void)SerialChain<double>::fromJoints("base", {spec}), InvalidArgument) << what;
@@ -279,8 +288,8 @@ TEST(SerialChainScalars, FloatDoubleAndJetAgree) {
   }
   EXPECT_LT(worst_float, 2e-6);
   EXPECT_LT(worst_jet, 1e-15);
-  ::testing::Test::RecordProperty("worst_float_m", detail::message(worst_float));
-  ::testing::Test::RecordProperty("worst_jet_m", detail::message(worst_jet));
+  ::testing::Test::RecordProperty("worst_float_m", formatMessage(worst_float));
+  ::testing::Test::RecordProperty("worst_jet_m", formatMessage(worst_jet));
   EXPECT_EQ(chain_f.controlPointFrames(), chain.controlPointFrames());
   EXPECT_FLOAT_EQ(chain_f.upperLimits()[5], 4.5169f);
 }
@@ -293,7 +302,8 @@ TEST(SerialChain, OneChainServesSeveralThreadsWithOwnData) {
   for (Index k = 0; k < kConfigurations; ++k) qs.push_back(testing::randomConfiguration(chain, rng));
   std::vector<Eigen::Matrix3Xd> serial(kConfigurations, Eigen::Matrix3Xd(3, 5));
   auto data = chain.makeData();
-  for (Index k = 0; k < kConfigurations; ++k) chain.controlPointPositions(data, qs[std::size_t(k)], serial[std::size_t(k)]);
+  for (Index k = 0; k < kConfigurations; ++k)
+    chain.controlPointPositions(data, qs[std::size_t(k)], serial[std::size_t(k)]);
 
   ThreadPool pool(2);
   std::vector<SerialChain<double>::Data> per_worker(2, chain.makeData());

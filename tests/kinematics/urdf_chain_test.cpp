@@ -2,11 +2,11 @@
 
 #include <gtest/gtest.h>
 
+#include <unistd.h>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <string>
-#include <unistd.h>
 
 #include "dse/kinematics/fr3.hpp"
 #include "kinematics/chain_samples.hpp"
@@ -62,18 +62,18 @@ TEST(UrdfChain, Fr3FileEqualsTheInCodeChainFrameByFrame) {
     parsed.forwardKinematics(data_parsed, q);
     coded.forwardKinematics(data_coded, q);
     for (Index f = 0; f < coded.numFrames(); ++f)
-      worst = std::max(worst,
-                       testing::maxAbs(parsed.linkPose(data_parsed, f).matrix() - coded.linkPose(data_coded, f).matrix()));
+      worst = std::max(
+          worst, testing::maxAbs(parsed.linkPose(data_parsed, f).matrix() - coded.linkPose(data_coded, f).matrix()));
   }
   EXPECT_LT(worst, 1e-14);
 }
 
 TEST(UrdfChain, UrdfRpyIsRzRyRx) {
   const auto chain = parseUrdfChain(revolute(std::string("<origin xyz='1 2 3' rpy='0.1 0.2 0.3'/>") + kLimit));
-  const Eigen::Matrix3d expected = (Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()) *
-                                    Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitY()) *
-                                    Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitX()))
-                                       .toRotationMatrix();
+  const Eigen::Matrix3d expected =
+      (Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitY()) *
+       Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
   EXPECT_LT(testing::maxAbs(chain.parentFromJoint(0).linear() - expected), 1e-15);
   EXPECT_EQ(chain.parentFromJoint(0).translation(), Eigen::Vector3d(1, 2, 3));
   EXPECT_EQ(chain.jointAxis(0), Eigen::Vector3d::UnitX()) << "URDF's default axis";
@@ -93,7 +93,8 @@ TEST(UrdfChain, MalformedDocumentsRaiseParseErrorWithoutPrinting) {
        "joint 'j': type floating is not supported"},
       {"planar.urdf", twoLinkRobot("<joint name='j' type='planar'><parent link='a'/><child link='b'/></joint>"),
        "joint 'j': type planar is not supported"},
-      {"zero-axis.urdf", revolute(std::string("<axis xyz='0 0 0'/>") + kLimit), "joint 'j': <axis xyz=\"0 0 0\"> has zero length"},
+      {"zero-axis.urdf", revolute(std::string("<axis xyz='0 0 0'/>") + kLimit),
+       "joint 'j': <axis xyz=\"0 0 0\"> has zero length"},
       {"no-limit.urdf", revolute(""), "does not specify limits"},
       {"inverted-limit.urdf", revolute("<limit lower='1' upper='-1' effort='1' velocity='2'/>"), "lower > upper"},
       {"no-range.urdf", revolute("<limit effort='1' velocity='2'/>"), "gives no position range"},

@@ -16,7 +16,7 @@
 #include <thread>
 #include <vector>
 
-#include "dse/io/policy_file.hpp"
+#include "dse/persistence/policy_file.hpp"
 #include "dse/pipeline/model_cache.hpp"
 #include "dse/rng.hpp"
 #include "fault_writer/crash_safety_policy.hpp"
@@ -26,8 +26,8 @@ extern char** environ;
 namespace {
 
 namespace fs = std::filesystem;
-using dse::test::crashSafetyPolicy;
 using dse::test::CrashSafetyModel;
+using dse::test::crashSafetyPolicy;
 
 fs::path freshDirectory(const std::string& name) {
   const fs::path dir = fs::temp_directory_path() / ("dse_crash_safety_" + name + "_" + std::to_string(::getpid()));
@@ -173,10 +173,11 @@ TEST(CrashSafety, TwoProcessesTrainingOneEntryLeaveOneValidEntry) {
   dse::ModelCache cache(dir);
   dse::ConfigText config;
   config.add("seed", 5);
-  const auto policy = cache.getOrTrain<CrashSafetyModel>("entry", config, [&]() -> dse::DiffusionPolicy<CrashSafetyModel> {
-    ADD_FAILURE() << "the entry did not load: retraining";
-    return crashSafetyPolicy(5, 64);
-  });
+  const auto policy =
+      cache.getOrTrain<CrashSafetyModel>("entry", config, [&]() -> dse::DiffusionPolicy<CrashSafetyModel> {
+        ADD_FAILURE() << "the entry did not load: retraining";
+        return crashSafetyPolicy(5, 64);
+      });
   EXPECT_EQ(cache.hits(), 1);
   EXPECT_EQ(policy.model().parameters(), crashSafetyPolicy(5, 64).model().parameters());
   fs::remove_all(dir);
@@ -187,11 +188,12 @@ TEST(CrashSafety, ATrainingThatFailsStoresNothingInTheCache) {
   dse::ModelCache cache(dir);
   dse::ConfigText config;
   config.add("seed", 1);
-  EXPECT_THROW((void)cache.getOrTrain<CrashSafetyModel>(
-                   "entry", config, []() -> dse::DiffusionPolicy<CrashSafetyModel> {
-                     throw dse::NumericalError("DdpmTrainer: the loss of step 3 is nan");
-                   }),
-               dse::NumericalError);
+  EXPECT_THROW(
+      (void)cache.getOrTrain<CrashSafetyModel>("entry", config,
+                                               []() -> dse::DiffusionPolicy<CrashSafetyModel> {
+                                                 throw dse::NumericalError("DdpmTrainer: the loss of step 3 is nan");
+                                               }),
+      dse::NumericalError);
   EXPECT_TRUE(fs::is_empty(dir));
   fs::remove_all(dir);
 }

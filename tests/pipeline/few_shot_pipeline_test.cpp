@@ -10,9 +10,10 @@
 #include <numeric>
 #include <sstream>
 
-#include "dse/io/composed_policy_file.hpp"
 #include "dse/io/read_file.hpp"
 #include "dse/kinematics/fr3.hpp"
+#include "dse/persistence/composed_policy_file.hpp"
+#include "dse/persistence/trajectory_dataset_file.hpp"
 
 namespace {
 
@@ -174,7 +175,8 @@ TEST(FewShotPipeline, RejectsBadInput) {
   const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), tinyExperiment());
   const dse::PipelinePolicy prior = library.policy("LineX");
   EXPECT_THROW(experiment.run({}, {"f", prior}, tiny.demos, nullptr), dse::InvalidArgument);
-  EXPECT_THROW(experiment.run({{"p", prior}}, {"f", prior}, tiny.demos.select(std::vector<dse::Index>{0}), nullptr), dse::InvalidArgument);
+  EXPECT_THROW(experiment.run({{"p", prior}}, {"f", prior}, tiny.demos.select(std::vector<dse::Index>{0}), nullptr),
+               dse::InvalidArgument);
   // A policy trained under another normaliser cannot join the composition.
   dse::PolicyTrainingOptions t = library.options().training;
   t.steps = 5;
@@ -184,7 +186,8 @@ TEST(FewShotPipeline, RejectsBadInput) {
   EXPECT_THROW(experiment.run({{"p", prior}}, {"f", stranger}, tiny.demos, nullptr), dse::InvalidArgument);
   // So can a policy in another temporal basis, even with the same normaliser and shapes.
   const dse::TemporalBasis other = library.basis().withStandardization({});
-  const dse::PipelinePolicy elsewhere = dse::trainPolicy(tiny.demos, library.normalizer(), other, library.schedule(), t);
+  const dse::PipelinePolicy elsewhere =
+      dse::trainPolicy(tiny.demos, library.normalizer(), other, library.schedule(), t);
   try {
     const std::vector<dse::AnyScoreModel<float>> members{prior, elsewhere};
     (void)dse::DynamicComposition<float>(members, Eigen::Vector2d(0.5, 0.5));
@@ -243,10 +246,10 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   Tiny tiny;
   const auto in = tiny.dir / "in", out = tiny.dir / "out";
   std::filesystem::create_directories(in);
-  skillData(tiny.chain, "LineX", 12, 31).save(in / "linex.npy");
-  skillData(tiny.chain, "CircleX", 12, 32).save(in / "circlex.npy");
-  tiny.demos.save(in / "demos.npy");
-  tiny.reference.save(in / "reference.npz");
+  dse::saveTrajectoryDataset(skillData(tiny.chain, "LineX", 12, 31), in / "linex.npy");
+  dse::saveTrajectoryDataset(skillData(tiny.chain, "CircleX", 12, 32), in / "circlex.npy");
+  dse::saveTrajectoryDataset(tiny.demos, in / "demos.npy");
+  dse::saveTrajectoryDataset(tiny.reference, in / "reference.npz");
   const std::string tool = DSE_FEWSHOT_TOOL;
   const std::string common = " --steps 100 --few-shot-steps 50 --rollouts 6 --inference-steps 4 --cache '" +
                              (tiny.dir / "cache").string() + "' --out '" + out.string() + "'";
@@ -261,7 +264,7 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   EXPECT_EQ(composed.names.back(), "fewshot");
   const auto vanilla = dse::loadComposedPolicy<Model>(out / "vanilla.composed");
   EXPECT_EQ(vanilla.weights.size(), 2);
-  const auto rollouts = dse::TrajectoryDataset::load(out / "rollouts-dse.npy");
+  const auto rollouts = dse::loadTrajectoryDataset(out / "rollouts-dse.npy");
   EXPECT_EQ(rollouts.count(), 6);
   EXPECT_EQ(rollouts.horizon(), 32);
   EXPECT_EQ(rollouts.dof(), 7);

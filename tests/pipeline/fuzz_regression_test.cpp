@@ -67,7 +67,8 @@ TEST(FuzzRegression, APolicyFileWhoseBasisDoesNotFitItsModelFailsBeforeTheBasisI
   // Bases that fit their model but not in memory or time: a 12 KB file asked for a 65536 x 1024 DCT
   // (512 MB per matrix), a 3 KB one for a 65536 x 256 B-spline (over 10 s to build).
   const auto basis = [](const std::string& file) {
-    return dse::fuzz::parseErrorOf([&] { (void)dse::decodePolicy<dse::fuzz::Model>(dse::fuzz::regression(file), "big.dsepol"); });
+    return dse::fuzz::parseErrorOf(
+        [&] { (void)dse::decodePolicy<dse::fuzz::Model>(dse::fuzz::regression(file), "big.dsepol"); });
   };
   EXPECT_THAT(basis("policy/dct_basis_65536x1024.dsepol"),
               testing::HasSubstr("big.dsepol: field 'basis': TemporalBasis(dct): horizon 65536 x 1024 coefficients = "

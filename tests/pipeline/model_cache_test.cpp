@@ -34,8 +34,7 @@ TEST(ConfigText, IsCanonicalAndItsFingerprintSeesEveryField) {
   dse::ConfigText a;
   a.add("steps", 3000).add("lr", 1e-3).add("name", "Line+X/+Y").add("flag", true);
   a.add("v", Eigen::Vector2d(0.1, -2.0).eval());
-  EXPECT_EQ(a.text(),
-            "steps = 3000\nlr = 0.001\nname = Line+X/+Y\nflag = true\nv = 0.10000000000000001 -2\n");
+  EXPECT_EQ(a.text(), "steps = 3000\nlr = 0.001\nname = Line+X/+Y\nflag = true\nv = 0.10000000000000001 -2\n");
   dse::ConfigText nested;
   nested.add("inner", a);
   EXPECT_EQ(nested.text().substr(0, 20), "inner.steps = 3000\ni");

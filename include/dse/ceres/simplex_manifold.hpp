@@ -69,8 +69,8 @@ class SimplexManifold final : public ceres::Manifold {
   // num_weights = N + 1 in [2, kMaxWeights]; throws InvalidArgument otherwise.
   explicit SimplexManifold(int num_weights) : size_(num_weights) {
     if (num_weights < 2 || num_weights > kMaxWeights)
-      throw InvalidArgument(detail::message("SimplexManifold: num_weights must be in [2, ", kMaxWeights, "], got ",
-                                            num_weights));
+      throw InvalidArgument(
+          formatMessage("SimplexManifold: num_weights must be in [2, ", kMaxWeights, "], got ", num_weights));
     scale_.resize(static_cast<std::size_t>(num_weights - 1));
     for (int k = 0; k + 1 < num_weights; ++k)
       scale_[static_cast<std::size_t>(k)] = 1.0 / std::sqrt(static_cast<double>(k + 1) * static_cast<double>(k + 2));
@@ -125,8 +125,7 @@ class SimplexManifold final : public ceres::Manifold {
         lifted = count - free_count;
         mu = sum / count;
       }
-      basisTransposeTimes([&](int i) { return x[i] > 0.0 || a[i] < mu ? a[i] : mu; },
-                          tangent_matrix + r * (size_ - 1));
+      basisTransposeTimes([&](int i) { return x[i] > 0.0 || a[i] < mu ? a[i] : mu; }, tangent_matrix + r * (size_ - 1));
     }
     return true;
   }

@@ -31,7 +31,7 @@ class WeightCost final : public ceres::FirstOrderFunction {
   WeightCost(O& objective, WeightGradient mode = WeightGradient::kAuto, double difference_step = 1e-4)
       : objective_(&objective), difference_step_(difference_step) {
     if (!(difference_step > 0.0))
-      throw InvalidArgument(detail::message("WeightCost: difference_step = ", difference_step, " is not > 0"));
+      throw InvalidArgument(formatMessage("WeightCost: difference_step = ", difference_step, " is not > 0"));
     if (mode == WeightGradient::kExact && !objective.hasExactGradient())
       throw InvalidArgument("WeightCost: exact gradients requested, but the objective has none");
     exact_ = mode == WeightGradient::kExact || (mode == WeightGradient::kAuto && objective.hasExactGradient());

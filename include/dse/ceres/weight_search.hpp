@@ -42,24 +42,24 @@
 namespace dse {
 
 struct WeightSearchProgress {
-  int start = 0;        // which start
-  int restart = 0;      // which restart of it
-  int iteration = 0;    // Ceres' iteration within the solve
+  int start = 0;      // which start
+  int restart = 0;    // which restart of it
+  int iteration = 0;  // Ceres' iteration within the solve
   double cost = 0.0;
   double gradient_norm = 0.0;
 };
 
 struct WeightSearchOptions {
-  int starts = 4;                     // >= 1: the prior start plus starts - 1 random ones
-  int restarts = 3;                   // >= 0
-  int max_iterations = 50;            // per solve
-  double function_tolerance = 1e-6;   // Ceres' relative cost change
+  int starts = 4;                    // >= 1: the prior start plus starts - 1 random ones
+  int restarts = 3;                  // >= 0
+  int max_iterations = 50;           // per solve
+  double function_tolerance = 1e-6;  // Ceres' relative cost change
   double gradient_tolerance = 1e-10;
   double parameter_tolerance = 1e-8;
   ceres::LineSearchDirectionType direction = ceres::LBFGS;
   WeightGradient gradient = WeightGradient::kAuto;
-  double difference_step = 1e-4;      // for central differences
-  std::uint64_t seed = 0;             // of the random starts
+  double difference_step = 1e-4;  // for central differences
+  std::uint64_t seed = 0;         // of the random starts
   // Replace the prior start: each a point of the simplex (N+1 entries).
   std::vector<Eigen::VectorXd> initial_weights;
   std::function<void(const WeightSearchProgress&)> progress;  // per iteration, when set
@@ -70,19 +70,19 @@ struct WeightSearchStart {
   Eigen::VectorXd weights;
   double initial_cost = 0.0;
   double cost = 0.0;
-  int iterations = 0;                 // over all restarts
-  long evaluations = 0;               // of f, including those of central differences
-  std::vector<double> history;        // the cost of every evaluation Ceres asked for
-  std::string termination;            // Ceres' message of the last solve
+  int iterations = 0;           // over all restarts
+  long evaluations = 0;         // of f, including those of central differences
+  std::vector<double> history;  // the cost of every evaluation Ceres asked for
+  std::string termination;      // Ceres' message of the last solve
 };
 
 struct WeightSearchResult {
-  Eigen::VectorXd weights;            // of the best start
+  Eigen::VectorXd weights;  // of the best start
   double cost = 0.0;
   std::size_t best_start = 0;
   std::vector<WeightSearchStart> starts;
-  long evaluations = 0;               // of f over the whole search
-  double seconds = 0.0;               // wall time
+  long evaluations = 0;  // of f over the whole search
+  double seconds = 0.0;  // wall time
   bool exact_gradient = false;
 };
 
@@ -90,7 +90,8 @@ namespace detail {
 
 inline void checkWeightSearchOptions(const WeightSearchOptions& o) {
   const auto fail = [](const char* field, double value, const char* domain) {
-    return InvalidArgument(message("searchWeights: WeightSearchOptions::", field, " = ", value, " is not ", domain));
+    return InvalidArgument(
+        formatMessage("searchWeights: WeightSearchOptions::", field, " = ", value, " is not ", domain));
   };
   if (o.starts < 1) throw fail("starts", o.starts, ">= 1");
   if (o.restarts < 0) throw fail("restarts", o.restarts, ">= 0");
@@ -126,8 +127,8 @@ std::vector<Eigen::VectorXd> weightSearchStarts(O& objective, const WeightSearch
   for (std::size_t s = 0; s < options.initial_weights.size(); ++s) {
     const Eigen::VectorXd& w = options.initial_weights[s];
     if (w.size() != n || !simplex.contains(w.data()))
-      throw InvalidArgument(detail::message("searchWeights: initial_weights[", s, "] = (", w.transpose(),
-                                            ") is not a point of the ", n, "-weight simplex"));
+      throw InvalidArgument(formatMessage("searchWeights: initial_weights[", s, "] = (", w.transpose(),
+                                          ") is not a point of the ", n, "-weight simplex"));
     starts.push_back(w);
   }
   if (starts.empty()) {
@@ -150,7 +151,7 @@ WeightSearchResult searchWeights(O& objective, const WeightSearchOptions& option
   const auto clock_start = std::chrono::steady_clock::now();
   const long evaluations_before = objective.numEvaluations();
   const Index n = objective.numWeights();
-  if (n < 2) throw InvalidArgument(detail::message("searchWeights: need at least 2 weights, got ", n));
+  if (n < 2) throw InvalidArgument(formatMessage("searchWeights: need at least 2 weights, got ", n));
   WeightSearchResult result;
   const std::vector<Eigen::VectorXd> starts = weightSearchStarts(objective, options);
 
@@ -208,8 +209,8 @@ WeightSearchResult searchWeights(O& objective, const WeightSearchOptions& option
     result.starts.push_back(std::move(start));
   }
   if (!std::isfinite(result.cost))
-    throw NumericalError(detail::message("searchWeights: no start produced a usable solution (",
-                                         result.starts.back().termination, ")"));
+    throw NumericalError(
+        formatMessage("searchWeights: no start produced a usable solution (", result.starts.back().termination, ")"));
   result.evaluations = objective.numEvaluations() - evaluations_before;
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - clock_start).count();
   return result;

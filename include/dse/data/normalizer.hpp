@@ -32,13 +32,13 @@ class Normalizer {
   Normalizer(Kind kind, Eigen::VectorXd shift, Eigen::VectorXd scale)
       : kind_(kind), shift_(std::move(shift)), scale_(std::move(scale)) {
     if (shift_.size() != scale_.size())
-      throw DimensionMismatch(detail::message("Normalizer: shift has ", shift_.size(),
-                                              " entries, scale has ", scale_.size()));
+      throw DimensionMismatch(
+          formatMessage("Normalizer: shift has ", shift_.size(), " entries, scale has ", scale_.size()));
     for (Index i = 0; i < scale_.size(); ++i) {
       if (!std::isfinite(shift_[i]))
-        throw InvalidArgument(detail::message("Normalizer: shift[", i, "] = ", shift_[i], " is not finite"));
+        throw InvalidArgument(formatMessage("Normalizer: shift[", i, "] = ", shift_[i], " is not finite"));
       if (!std::isfinite(scale_[i]) || scale_[i] <= 0.0)
-        throw InvalidArgument(detail::message("Normalizer: scale[", i, "] = ", scale_[i], " is not positive"));
+        throw InvalidArgument(formatMessage("Normalizer: scale[", i, "] = ", scale_[i], " is not positive"));
     }
   }
 
@@ -50,8 +50,8 @@ class Normalizer {
   template <class Derived>
   static Normalizer fit(Kind kind, const Eigen::MatrixBase<Derived>& samples, Index dim) {
     if (dim <= 0 || samples.cols() % dim != 0 || samples.rows() == 0)
-      throw DimensionMismatch(detail::message("Normalizer::fit: ", samples.rows(), " x ", samples.cols(),
-                                              " samples do not split into waypoints of dimension ", dim));
+      throw DimensionMismatch(formatMessage("Normalizer::fit: ", samples.rows(), " x ", samples.cols(),
+                                            " samples do not split into waypoints of dimension ", dim));
     if (!samples.allFinite()) throw InvalidArgument("Normalizer::fit: samples contain NaN or Inf");
     if (kind == Kind::kIdentity) return identity(dim);
     const Index waypoints = samples.cols() / dim;
@@ -95,21 +95,20 @@ class Normalizer {
   }
 
   friend bool operator==(const Normalizer& a, const Normalizer& b) {
-    return a.kind_ == b.kind_ && a.shift_.size() == b.shift_.size() && a.shift_ == b.shift_ &&
-           a.scale_ == b.scale_;
+    return a.kind_ == b.kind_ && a.shift_.size() == b.shift_.size() && a.shift_ == b.shift_ && a.scale_ == b.scale_;
   }
 
   // Throws InvalidArgument unless `other` is this normaliser exactly; `what` names the pair.
   void requireSame(const Normalizer& other, const std::string& what) const {
     if (!(*this == other))
-      throw InvalidArgument(detail::message(what, ": normalisers differ (", describe(), " vs ",
-                                            other.describe(), "); all composed policies must share one"));
+      throw InvalidArgument(formatMessage(what, ": normalisers differ (", describe(), " vs ", other.describe(),
+                                          "); all composed policies must share one"));
   }
 
   [[nodiscard]] std::string describe() const {
     static constexpr const char* kNames[] = {"identity", "min-max", "gaussian"};
-    std::string out = detail::message(kNames[static_cast<int>(kind_)], " dim ", dim());
-    if (dim() > 0) out += detail::message(" shift[0] ", shift_[0], " scale[0] ", scale_[0]);
+    std::string out = formatMessage(kNames[static_cast<int>(kind_)], " dim ", dim());
+    if (dim() > 0) out += formatMessage(" shift[0] ", shift_[0], " scale[0] ", scale_[0]);
     return out;
   }
 
@@ -118,8 +117,8 @@ class Normalizer {
   void apply(BatchRef<Scalar> batch, Op op) const {
     const Index d = dim();
     if (d == 0 || batch.cols() % d != 0)
-      throw DimensionMismatch(detail::message("Normalizer: batch has ", batch.cols(),
-                                              " columns, not a multiple of dim ", d));
+      throw DimensionMismatch(
+          formatMessage("Normalizer: batch has ", batch.cols(), " columns, not a multiple of dim ", d));
     for (Index r = 0; r < batch.rows(); ++r)
       for (Index c = 0; c < batch.cols(); ++c)
         batch(r, c) = op(batch(r, c), static_cast<Scalar>(shift_[c % d]), static_cast<Scalar>(scale_[c % d]));

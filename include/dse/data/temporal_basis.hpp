@@ -62,24 +62,30 @@ class TemporalBasis {
   static TemporalBasis make(Kind kind, Index horizon, Index coefficients) {
     const char* name = kindName(kind);
     if (horizon < 1 || horizon > kMaxHorizon)
-      throw InvalidArgument(detail::message("TemporalBasis(", name, "): horizon = ", horizon, " is outside [1, ",
-                                            kMaxHorizon, "]"));
+      throw InvalidArgument(
+          formatMessage("TemporalBasis(", name, "): horizon = ", horizon, " is outside [1, ", kMaxHorizon, "]"));
     const Index lowest = kind == Kind::kBSpline ? 4 : 1;
     if (coefficients < lowest || coefficients > horizon || (kind == Kind::kIdentity && coefficients != horizon))
-      throw InvalidArgument(detail::message("TemporalBasis(", name, "): ", coefficients, " coefficients for horizon ",
-                                            horizon, " (need ", kind == Kind::kIdentity ? "exactly the horizon" : "",
-                                            kind == Kind::kIdentity ? "" : detail::message(lowest, " .. horizon"), ")"));
+      throw InvalidArgument(formatMessage("TemporalBasis(", name, "): ", coefficients, " coefficients for horizon ",
+                                          horizon, " (need ", kind == Kind::kIdentity ? "exactly the horizon" : "",
+                                          kind == Kind::kIdentity ? "" : formatMessage(lowest, " .. horizon"), ")"));
     if (horizon * coefficients > kMaxEntries)
-      throw InvalidArgument(detail::message("TemporalBasis(", name, "): horizon ", horizon, " x ", coefficients,
-                                            " coefficients = ", horizon * coefficients, " entries, more than ",
-                                            kMaxEntries));
+      throw InvalidArgument(formatMessage("TemporalBasis(", name, "): horizon ", horizon, " x ", coefficients,
+                                          " coefficients = ", horizon * coefficients, " entries, more than ",
+                                          kMaxEntries));
     TemporalBasis b;
     b.kind_ = kind;
     b.synthesis_.resize(horizon, coefficients);
     switch (kind) {
-      case Kind::kIdentity: b.synthesis_.setIdentity(); break;
-      case Kind::kDct: b.synthesis_ = dctSynthesis(horizon, coefficients); break;
-      case Kind::kBSpline: b.synthesis_ = bsplineSynthesis(horizon, coefficients); break;
+      case Kind::kIdentity:
+        b.synthesis_.setIdentity();
+        break;
+      case Kind::kDct:
+        b.synthesis_ = dctSynthesis(horizon, coefficients);
+        break;
+      case Kind::kBSpline:
+        b.synthesis_ = bsplineSynthesis(horizon, coefficients);
+        break;
     }
     if (kind == Kind::kBSpline)
       b.analysis_ = (b.synthesis_.transpose() * b.synthesis_).ldlt().solve(b.synthesis_.transpose());
@@ -113,8 +119,8 @@ class TemporalBasis {
   [[nodiscard]] TemporalBasis withStandardization(Normalizer n) const {
     if (empty()) throw InvalidArgument("TemporalBasis::withStandardization: the basis is empty");
     if (n.dim() != 0 && n.dim() % numCoefficients() != 0)
-      throw DimensionMismatch(detail::message("TemporalBasis::withStandardization: a normaliser of dimension ", n.dim(),
-                                              " for ", numCoefficients(), " coefficients per joint"));
+      throw DimensionMismatch(formatMessage("TemporalBasis::withStandardization: a normaliser of dimension ", n.dim(),
+                                            " for ", numCoefficients(), " coefficients per joint"));
     TemporalBasis b = *this;
     b.standardization_ = std::move(n);
     return b;
@@ -136,8 +142,8 @@ class TemporalBasis {
   // trajectories = Phi destandardise(c) per joint: B x K*dof -> B x H*dof.
   template <class Scalar>
   void decode(ConstBatchRef<Scalar> coefficients, BatchRef<Scalar> trajectories) const {
-    if (!isStandardized()) return apply<Scalar>("decode", matrix<Scalar>(synthesis_, synthesis_f_), coefficients,
-                                                trajectories);
+    if (!isStandardized())
+      return apply<Scalar>("decode", matrix<Scalar>(synthesis_, synthesis_f_), coefficients, trajectories);
     // Phi (c * scale + shift) = (Phi c) * scale + Phi shift per joint, done coefficient by coefficient
     // so no intermediate batch is needed.
     checkShapes<Scalar>("decode", numCoefficients(), horizon(), coefficients, trajectories);
@@ -189,21 +195,24 @@ class TemporalBasis {
   // Throws InvalidArgument unless `other` is this basis; `what` names the pair.
   void requireSame(const TemporalBasis& other, const std::string& what) const {
     if (!(*this == other))
-      throw InvalidArgument(detail::message(what, ": temporal bases differ (", describe(), " vs ", other.describe(),
-                                            "); all composed policies must share one"));
+      throw InvalidArgument(formatMessage(what, ": temporal bases differ (", describe(), " vs ", other.describe(),
+                                          "); all composed policies must share one"));
   }
 
   [[nodiscard]] std::string describe() const {
-    std::string out = detail::message(kindName(kind_), " K ", numCoefficients(), " of horizon ", horizon());
-    if (isStandardized()) out += detail::message(", standardised (", standardization_.describe(), ")");
+    std::string out = formatMessage(kindName(kind_), " K ", numCoefficients(), " of horizon ", horizon());
+    if (isStandardized()) out += formatMessage(", standardised (", standardization_.describe(), ")");
     return out;
   }
 
   static const char* kindName(Kind kind) {
     switch (kind) {
-      case Kind::kIdentity: return "identity";
-      case Kind::kDct: return "dct";
-      case Kind::kBSpline: return "bspline";
+      case Kind::kIdentity:
+        return "identity";
+      case Kind::kDct:
+        return "dct";
+      case Kind::kBSpline:
+        return "bspline";
     }
     return "unknown";
   }
@@ -264,32 +273,33 @@ class TemporalBasis {
 
   static Index outputCols(Index cols, Index in_len, Index out_len, const char* who) {
     if (in_len == 0 || cols % in_len != 0 || cols == 0)
-      throw DimensionMismatch(detail::message("TemporalBasis::", who, ": ", cols, " columns are not whole ", in_len,
-                                              "-step trajectories of one or more joints"));
+      throw DimensionMismatch(formatMessage("TemporalBasis::", who, ": ", cols, " columns are not whole ", in_len,
+                                            "-step trajectories of one or more joints"));
     return cols / in_len * out_len;
   }
 
   template <class Scalar>
   void checkShapes(const char* who, Index in_len, Index out_len, ConstBatchRef<Scalar> in,
                    ConstBatchRef<Scalar> out) const {
-    if (empty()) throw InvalidArgument(detail::message("TemporalBasis::", who, ": the basis is empty"));
+    if (empty()) throw InvalidArgument(formatMessage("TemporalBasis::", who, ": the basis is empty"));
     const Index expected = outputCols(in.cols(), in_len, out_len, who);
     if (out.rows() != in.rows() || out.cols() != expected)
-      throw DimensionMismatch(detail::message("TemporalBasis::", who, ": output is ", out.rows(), " x ", out.cols(),
-                                              ", expected ", in.rows(), " x ", expected));
+      throw DimensionMismatch(formatMessage("TemporalBasis::", who, ": output is ", out.rows(), " x ", out.cols(),
+                                            ", expected ", in.rows(), " x ", expected));
   }
 
   void requireStandardizedDof(const char* who, Index dof) const {
     if (dof * numCoefficients() != standardization_.dim())
-      throw DimensionMismatch(detail::message("TemporalBasis::", who, ": ", dof, " joints, but the standardisation is for ",
-                                              standardization_.dim() / numCoefficients()));
+      throw DimensionMismatch(formatMessage("TemporalBasis::", who, ": ", dof,
+                                            " joints, but the standardisation is for ",
+                                            standardization_.dim() / numCoefficients()));
   }
 
   // out_b (rows(m) x dof) = m (rows x cols) in_b (cols x dof) for every row b, the rows viewed as
   // row-major step x joint matrices.
   template <class Scalar>
-  void apply(const char* who, const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>& m,
-             ConstBatchRef<Scalar> in, BatchRef<Scalar> out) const {
+  void apply(const char* who, const Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>& m, ConstBatchRef<Scalar> in,
+             BatchRef<Scalar> out) const {
     checkShapes<Scalar>(who, m.cols(), m.rows(), in, out);
     if (kind_ == Kind::kIdentity) {
       out = in;

@@ -7,24 +7,13 @@
 // is joint j at waypoint k of trajectory i. Every dataset holds at least one trajectory of at least
 // one waypoint of at least one joint, and only finite numbers.
 //
-// Files, chosen by extension:
-//   .npy  one float32 or float64 array shaped (count, horizon, dof), as np.save writes it; nothing
-//         else, so the metadata comes from DatasetLoadOptions::defaults (and is not saved)
-//   .npz  np.savez(path, trajectories=array, robot="fr3", skill="circle", dt=0.05,
-//                  joint_names=["fr3_joint1", ...])
-//         "trajectories" as for .npy is required; the others are optional: robot and skill 0-d
-//         str, dt a 0-d float (seconds, >= 0), joint_names a 1-D str array of dof names. Members
-//         with other keys are ignored. Saving writes all of them (joint_names when named).
-//   .csv  the trajectory CSV of dse/io/csv.hpp; it carries joint names only
-// Loading validates everything and throws dse::ParseError naming the file and the offending
-// trajectory/waypoint/joint or member; a missing or unreadable file is a dse::IoError.
+// Files (.npy, .npz, .csv) are read and written by dse/persistence/trajectory_dataset_file.hpp.
 //
 // A TrajectoryDataset is a value type; const member functions are safe to call concurrently.
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <filesystem>
 #include <span>
 #include <string>
 #include <string_view>
@@ -36,10 +25,8 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
-#include "dse/io/csv.hpp"
-#include "dse/io/npy.hpp"
-#include "dse/io/npz.hpp"
-#include "dse/io/read_file.hpp"
+#include "dse/finite_scan.hpp"
+#include "dse/io/csv_field.hpp"
 #include "dse/rng.hpp"
 
 namespace dse {
@@ -53,18 +40,11 @@ struct TrajectoryMetadata {
   friend bool operator==(const TrajectoryMetadata&, const TrajectoryMetadata&) = default;
 };
 
-struct DatasetLoadOptions {
-  // > 0: the file must hold exactly this many joints per waypoint (the robot's dof).
-  Index expected_dof = 0;
-  // Both empty (no check), or both dof entries [rad] with lower <= upper (+-inf for an unlimited
-  // joint): every position must lie in [lower, upper].
-  Eigen::VectorXd lower_limits;
-  Eigen::VectorXd upper_limits;
-  // The metadata a file does not carry (.npy carries none, .csv only joint names).
-  TrajectoryMetadata defaults;
-};
-
 struct DatasetSplit;
+
+namespace detail {
+struct TrajectoryDatasetFile;  // dse/persistence/trajectory_dataset_file.hpp
+}  // namespace detail
 
 class TrajectoryDataset {
  public:
@@ -77,20 +57,6 @@ class TrajectoryDataset {
     check("TrajectoryDataset", false);
   }
 
-  // Loads a .npy, .npz or .csv file (see the top of this header) and checks it against `options`.
-  // Throws InvalidArgument for another extension or inconsistent options, IoError if the file
-  // cannot be read, ParseError for anything wrong with its contents.
-  [[nodiscard]] static TrajectoryDataset load(const std::filesystem::path& path, const DatasetLoadOptions& options = {});
-  // The same for the file's contents already in memory: `bytes` are read as the format of path's
-  // extension, and `path` names them in messages. Errors as load, without IoError.
-  [[nodiscard]] static TrajectoryDataset parse(std::string_view bytes, const std::filesystem::path& path,
-                                               const DatasetLoadOptions& options = {});
-
-  // Writes the dataset atomically as .npy (float64, no metadata), .npz (float64 and all metadata)
-  // or .csv (float64 bit for bit and joint names), after the extension. Throws InvalidArgument for
-  // another extension, IoError if the file cannot be written.
-  void save(const std::filesystem::path& path) const;
-
   [[nodiscard]] Index count() const { return trajectories_.rows(); }
   [[nodiscard]] Index horizon() const { return horizon_; }
   [[nodiscard]] Index dof() const { return trajectories_.cols() / horizon_; }
@@ -100,7 +66,7 @@ class TrajectoryDataset {
   // Trajectory i as horizon x dof (row k = waypoint k), a view into the dataset.
   [[nodiscard]] Eigen::Map<const Batch<double>> trajectory(Index i) const {
     if (i < 0 || i >= count())
-      throw InvalidArgument(detail::message("TrajectoryDataset::trajectory: index ", i, " not in [0, ", count(), ")"));
+      throw InvalidArgument(formatMessage("TrajectoryDataset::trajectory: index ", i, " not in [0, ", count(), ")"));
     return {trajectories_.row(i).data(), horizon_, dof()};
   }
 
@@ -154,8 +120,8 @@ class TrajectoryDataset {
     for (std::size_t r = 0; r < indices.size(); ++r) {
       const Index i = indices[r];
       if (i < 0 || i >= count())
-        throw InvalidArgument(detail::message("TrajectoryDataset::select: index ", i, " (entry ", r, ") not in [0, ",
-                                              count(), ")"));
+        throw InvalidArgument(
+            formatMessage("TrajectoryDataset::select: index ", i, " (entry ", r, ") not in [0, ", count(), ")"));
       out.row(static_cast<Index>(r)) = trajectories_.row(i);
     }
     return {std::move(out), horizon_, metadata_};
@@ -167,6 +133,8 @@ class TrajectoryDataset {
   [[nodiscard]] DatasetSplit split(Index held_out_count, std::uint64_t seed) const;
 
  private:
+  friend struct detail::TrajectoryDatasetFile;
+
   struct Unchecked {};
   TrajectoryDataset(Unchecked, Batch<double> trajectories, Index horizon, TrajectoryMetadata metadata)
       : trajectories_(std::move(trajectories)), horizon_(horizon), metadata_(std::move(metadata)) {}
@@ -177,7 +145,7 @@ class TrajectoryDataset {
   // Validates the invariants. `context` starts each message; a file's problems are ParseErrors.
   void check(const std::string& context, bool from_file) const {
     const auto fail = [&](bool dimension, const auto&... what) {
-      const std::string text = detail::message(context, ": ", what...);
+      const std::string text = formatMessage(context, ": ", what...);
       if (from_file) throw ParseError(text);
       if (dimension) throw DimensionMismatch(text);
       throw InvalidArgument(text);
@@ -187,13 +155,9 @@ class TrajectoryDataset {
     if (trajectories_.cols() < horizon_ || trajectories_.cols() % horizon_ != 0)
       fail(true, trajectories_.cols(), " columns are not ", horizon_, " waypoints of >= 1 joint");
     const Index d = dof();
-    if (!trajectories_.allFinite()) {
-      for (Index i = 0; i < count(); ++i)
-        for (Index c = 0; c < trajectories_.cols(); ++c)
-          if (!std::isfinite(trajectories_(i, c)))
-            fail(false, "trajectory ", i, ", waypoint ", c / d, ", joint ", c % d, " is ", trajectories_(i, c),
-                 ", not finite");
-    }
+    if (const auto bad = firstNonFinite(trajectories_))
+      fail(false, "trajectory ", bad->row, ", waypoint ", bad->col / d, ", joint ", bad->col % d, " is ",
+           trajectories_(bad->row, bad->col), ", not finite");
     if (!std::isfinite(metadata_.dt) || metadata_.dt < 0.0)
       fail(false, "dt = ", metadata_.dt, " s must be finite and >= 0 (0 when unknown)");
     const auto& names = metadata_.joint_names;
@@ -205,13 +169,6 @@ class TrajectoryDataset {
       if (!seen.insert(name).second) fail(false, "joint name '", name, "' appears twice");
     }
   }
-
-  static TrajectoryDataset fromFile(Batch<double> trajectories, Index horizon, TrajectoryMetadata metadata,
-                                    const std::filesystem::path& path, const DatasetLoadOptions& options);
-  // load and parse: read_bytes() gives the file's contents, only once the options and the extension are valid.
-  template <class ReadBytes>
-  static TrajectoryDataset decode(const std::filesystem::path& path, const DatasetLoadOptions& options,
-                                  ReadBytes&& read_bytes);
 
   Batch<double> trajectories_;
   Index horizon_;
@@ -231,15 +188,22 @@ struct DatasetSplit {
 inline TrajectoryMetadata TrajectoryDataset::mergedMetadata(const TrajectoryMetadata& a, const TrajectoryMetadata& b) {
   TrajectoryMetadata out = a;
   const auto clash = [](const char* field, const auto& x, const auto& y) {
-    throw InvalidArgument(detail::message("TrajectoryDataset::concatenate: ", field, " differs (", x, " vs ", y, ")"));
+    throw InvalidArgument(formatMessage("TrajectoryDataset::concatenate: ", field, " differs (", x, " vs ", y, ")"));
   };
-  if (out.robot.empty()) out.robot = b.robot;
-  else if (!b.robot.empty() && b.robot != out.robot) clash("robot", out.robot, b.robot);
-  if (out.skill.empty()) out.skill = b.skill;
-  else if (!b.skill.empty() && b.skill != out.skill) clash("skill", out.skill, b.skill);
-  if (out.dt == 0.0) out.dt = b.dt;
-  else if (b.dt != 0.0 && b.dt != out.dt) clash("dt", out.dt, b.dt);
-  if (out.joint_names.empty()) out.joint_names = b.joint_names;
+  if (out.robot.empty())
+    out.robot = b.robot;
+  else if (!b.robot.empty() && b.robot != out.robot)
+    clash("robot", out.robot, b.robot);
+  if (out.skill.empty())
+    out.skill = b.skill;
+  else if (!b.skill.empty() && b.skill != out.skill)
+    clash("skill", out.skill, b.skill);
+  if (out.dt == 0.0)
+    out.dt = b.dt;
+  else if (b.dt != 0.0 && b.dt != out.dt)
+    clash("dt", out.dt, b.dt);
+  if (out.joint_names.empty())
+    out.joint_names = b.joint_names;
   else if (!b.joint_names.empty() && b.joint_names != out.joint_names)
     clash("joint_names", out.joint_names.front() + ", ...", b.joint_names.front() + ", ...");
   return out;
@@ -253,9 +217,9 @@ inline TrajectoryDataset TrajectoryDataset::concatenatePointers(std::span<const 
   for (std::size_t p = 0; p < parts.size(); ++p) {
     const TrajectoryDataset& part = *parts[p];
     if (part.horizon_ != first.horizon_ || part.dof() != first.dof())
-      throw DimensionMismatch(detail::message("TrajectoryDataset::concatenate: dataset ", p, " has horizon ",
-                                              part.horizon_, " and dof ", part.dof(), ", dataset 0 horizon ",
-                                              first.horizon_, " and dof ", first.dof()));
+      throw DimensionMismatch(formatMessage("TrajectoryDataset::concatenate: dataset ", p, " has horizon ",
+                                            part.horizon_, " and dof ", part.dof(), ", dataset 0 horizon ",
+                                            first.horizon_, " and dof ", first.dof()));
     metadata = mergedMetadata(metadata, part.metadata_);
     rows += part.count();
   }
@@ -270,8 +234,8 @@ inline TrajectoryDataset TrajectoryDataset::concatenatePointers(std::span<const 
 
 inline DatasetSplit TrajectoryDataset::split(Index held_out_count, std::uint64_t seed) const {
   if (held_out_count < 1 || held_out_count >= count())
-    throw InvalidArgument(detail::message("TrajectoryDataset::split: held_out_count ", held_out_count, " not in [1, ",
-                                          count() - 1, "] for ", count(), " trajectories"));
+    throw InvalidArgument(formatMessage("TrajectoryDataset::split: held_out_count ", held_out_count, " not in [1, ",
+                                        count() - 1, "] for ", count(), " trajectories"));
   // The first held_out_count entries of a partial Fisher-Yates shuffle are a uniform random subset.
   std::vector<Index> order(static_cast<std::size_t>(count()));
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = static_cast<Index>(i);
@@ -283,131 +247,6 @@ inline DatasetSplit TrajectoryDataset::split(Index held_out_count, std::uint64_t
   std::sort(held.begin(), held.end());
   std::sort(train.begin(), train.end());
   return DatasetSplit{select(train), select(held), std::move(train), std::move(held)};
-}
-
-inline TrajectoryDataset TrajectoryDataset::fromFile(Batch<double> trajectories, Index horizon,
-                                                     TrajectoryMetadata metadata, const std::filesystem::path& path,
-                                                     const DatasetLoadOptions& options) {
-  const std::string file = path.string();
-  TrajectoryDataset out(Unchecked{}, std::move(trajectories), horizon, std::move(metadata));
-  out.check(file, true);
-  const Index d = out.dof();
-  if (options.expected_dof > 0 && d != options.expected_dof)
-    throw ParseError(detail::message(file, ": ", d, " joints per waypoint, expected ", options.expected_dof,
-                                     " (DatasetLoadOptions::expected_dof)"));
-  if (options.lower_limits.size() > 0) {
-    if (options.lower_limits.size() != d)
-      throw ParseError(detail::message(file, ": ", d, " joints per waypoint, the joint limits have ",
-                                       options.lower_limits.size(), " (DatasetLoadOptions::lower_limits)"));
-    for (Index i = 0; i < out.count(); ++i)
-      for (Index c = 0; c < out.trajectories_.cols(); ++c) {
-        const Index j = c % d;
-        const double q = out.trajectories_(i, c);
-        if (q < options.lower_limits[j] || q > options.upper_limits[j])
-          throw ParseError(detail::message(file, ": trajectory ", i, ", waypoint ", c / d, ", joint ", j,
-                                           out.jointNames().empty() ? "" : " (" + out.jointNames()[static_cast<std::size_t>(j)] + ")",
-                                           " = ", q, " rad is outside its limits [", options.lower_limits[j], ", ",
-                                           options.upper_limits[j], "]"));
-      }
-  }
-  return out;
-}
-
-inline TrajectoryDataset TrajectoryDataset::load(const std::filesystem::path& path, const DatasetLoadOptions& options) {
-  return decode(path, options, [&] { return readFile(path); });
-}
-
-inline TrajectoryDataset TrajectoryDataset::parse(std::string_view bytes, const std::filesystem::path& path,
-                                                  const DatasetLoadOptions& options) {
-  return decode(path, options, [&] { return bytes; });
-}
-
-template <class ReadBytes>
-TrajectoryDataset TrajectoryDataset::decode(const std::filesystem::path& path, const DatasetLoadOptions& options,
-                                            ReadBytes&& read_bytes) {
-  const std::string file = path.string();
-  const Eigen::VectorXd& lo = options.lower_limits;
-  const Eigen::VectorXd& hi = options.upper_limits;
-  if (options.expected_dof < 0)
-    throw InvalidArgument(detail::message("DatasetLoadOptions::expected_dof = ", options.expected_dof, " is negative"));
-  if (lo.size() != hi.size())
-    throw InvalidArgument(detail::message("DatasetLoadOptions: ", lo.size(), " lower and ", hi.size(), " upper limits"));
-  for (Index j = 0; j < lo.size(); ++j)
-    if (std::isnan(lo[j]) || std::isnan(hi[j]) || lo[j] > hi[j])
-      throw InvalidArgument(detail::message("DatasetLoadOptions: joint ", j, " limits [", lo[j], ", ", hi[j],
-                                            "] are not an interval"));
-
-  const std::string extension = path.extension().string();
-  TrajectoryMetadata metadata = options.defaults;
-  // An array shaped (count, horizon, dof) of numbers, as a count x (horizon * dof) batch.
-  static constexpr const char* kAxisNames[] = {"trajectories", "waypoints", "joints"};
-  const auto trajectoryArray = [&](const NpyArray& array, const std::string& what) {
-    if (array.dtype() == NpyDtype::kUnicode)
-      throw ParseError(detail::message(what, ": holds strings, expected float32 or float64 trajectories"));
-    if (array.rank() != 3)
-      throw ParseError(detail::message(what, ": shape ", array.shapeString(), " is not (count, horizon, dof)"));
-    for (int axis = 0; axis < 3; ++axis)
-      if (array.shape()[static_cast<std::size_t>(axis)] < 1)
-        throw ParseError(detail::message(what, ": shape ", array.shapeString(), " has no ",
-                                         kAxisNames[axis]));
-    return array.toBatch<double>();
-  };
-
-  if (extension == ".npy") {
-    const NpyArray array = parseNpy(read_bytes(), file);
-    Batch<double> batch = trajectoryArray(array, file);
-    return fromFile(std::move(batch), array.shape()[1], std::move(metadata), path, options);
-  }
-  if (extension == ".npz") {
-    const NpzArchive archive = parseNpz(read_bytes(), file);
-    const NpyArray* array = archive.find("trajectories");
-    if (array == nullptr)
-      throw ParseError(detail::message(file, ": no 'trajectories' member (members: ", archive.keyList(), ")"));
-    Batch<double> batch = trajectoryArray(*array, file + ":trajectories.npy");
-    const auto member = [&](const char* key, NpyDtype dtype, Index rank) -> const NpyArray* {
-      const NpyArray* m = archive.find(key);
-      if (m == nullptr) return nullptr;
-      const bool numeric = m->dtype() != NpyDtype::kUnicode;
-      if ((dtype == NpyDtype::kUnicode ? numeric : !numeric) || m->rank() != rank)
-        throw ParseError(detail::message(file, ": member '", key, "' must be ",
-                                         rank == 0 ? "a 0-d " : "a 1-D ", dtype == NpyDtype::kUnicode ? "str" : "float",
-                                         " array, got shape ", m->shapeString(), " of ", toString(m->dtype())));
-      return m;
-    };
-    if (const NpyArray* m = member("robot", NpyDtype::kUnicode, 0)) metadata.robot = m->values<std::string>()[0];
-    if (const NpyArray* m = member("skill", NpyDtype::kUnicode, 0)) metadata.skill = m->values<std::string>()[0];
-    if (const NpyArray* m = member("dt", NpyDtype::kFloat64, 0)) metadata.dt = m->toBatch<double>()(0, 0);
-    if (const NpyArray* m = member("joint_names", NpyDtype::kUnicode, 1)) metadata.joint_names = m->values<std::string>();
-    return fromFile(std::move(batch), array->shape()[1], std::move(metadata), path, options);
-  }
-  if (extension == ".csv") {
-    TrajectoryCsv table = parseTrajectoryCsv(read_bytes(), file);
-    if (!table.joint_names.empty()) metadata.joint_names = std::move(table.joint_names);
-    return fromFile(std::move(table.trajectories), table.horizon, std::move(metadata), path, options);
-  }
-  throw InvalidArgument(detail::message(file, ": unknown dataset extension '", extension, "' (expected .npy, .npz or .csv)"));
-}
-
-inline void TrajectoryDataset::save(const std::filesystem::path& path) const {
-  const std::string extension = path.extension().string();
-  const NpyArray::Shape shape{count(), horizon_, dof()};
-  if (extension == ".npy") {
-    writeNpy(path, trajectories_, shape);
-  } else if (extension == ".npz") {
-    NpzArchive archive;
-    archive.add("trajectories", NpyArray::fromMatrix(trajectories_, shape));
-    archive.add("robot", NpyArray::string(metadata_.robot));
-    archive.add("skill", NpyArray::string(metadata_.skill));
-    archive.add("dt", NpyArray::scalar(metadata_.dt));
-    if (!metadata_.joint_names.empty())
-      archive.add("joint_names", NpyArray({dof()}, std::vector<std::string>(metadata_.joint_names)));
-    writeNpz(path, archive);
-  } else if (extension == ".csv") {
-    writeTrajectoryCsv(path, trajectories_, horizon_, metadata_.joint_names);
-  } else {
-    throw InvalidArgument(detail::message(path.string(), ": unknown dataset extension '", extension,
-                                          "' (expected .npy, .npz or .csv)"));
-  }
 }
 
 }  // namespace dse

@@ -60,22 +60,22 @@ class AnyScoreModel {
 
   // Wraps a copy (or the moved value) of `model`.
   template <class M>
-    requires(!std::same_as<std::remove_cvref_t<M>, AnyScoreModel> && ScoreModel<std::remove_cvref_t<M>> &&
-             std::same_as<typename std::remove_cvref_t<M>::Scalar, Scalar>)
-  AnyScoreModel(M&& model)  // NOLINT(google-explicit-constructor): a model is an AnyScoreModel
+  requires(!std::same_as<std::remove_cvref_t<M>, AnyScoreModel> && ScoreModel<std::remove_cvref_t<M>> &&
+           std::same_as<typename std::remove_cvref_t<M>::Scalar, Scalar>)
+      AnyScoreModel(M&& model)  // NOLINT(google-explicit-constructor): a model is an AnyScoreModel
       : AnyScoreModel(std::make_shared<const std::remove_cvref_t<M>>(std::forward<M>(model))) {}
 
   // Shares `model`. Throws InvalidArgument if it is null.
   template <ScoreModel M>
-    requires std::same_as<typename M::Scalar, Scalar>
-  AnyScoreModel(std::shared_ptr<const M> model)  // NOLINT(google-explicit-constructor)
+  requires std::same_as<typename M::Scalar, Scalar> AnyScoreModel(
+      std::shared_ptr<const M> model)  // NOLINT(google-explicit-constructor)
       : self_(model ? std::make_shared<const Model<M>>(std::move(model)) : nullptr) {
     if (!self_) throw InvalidArgument("AnyScoreModel: the model pointer is null");
   }
 
   template <ScoreModel M>
-    requires std::same_as<typename M::Scalar, Scalar>
-  AnyScoreModel(std::shared_ptr<M> model)  // NOLINT(google-explicit-constructor)
+  requires std::same_as<typename M::Scalar, Scalar> AnyScoreModel(
+      std::shared_ptr<M> model)  // NOLINT(google-explicit-constructor)
       : AnyScoreModel(std::shared_ptr<const M>(std::move(model))) {}
 
   [[nodiscard]] Index actionDim() const { return self_->actionDim(); }
@@ -114,8 +114,8 @@ class AnyScoreModel {
     virtual const TemporalBasis* declaredBasis() const = 0;
     virtual void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                               Workspace& ws) const = 0;
-    virtual void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
-                          ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const = 0;
+    virtual void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
+                          BatchRef<Scalar> grad, Workspace& ws) const = 0;
   };
 
   template <class M>
@@ -136,8 +136,8 @@ class AnyScoreModel {
       if constexpr (DifferentiableScoreModel<M>)
         dse::noiseVjp(*model, a_t, t, obs, cotangent, grad, ws.template get<WorkspaceOf<M>>());
       else
-        throw InvalidArgument(detail::message("AnyScoreModel::noiseVjp: the wrapped model (", typeid(M).name(),
-                                              ") has no noiseVjp"));
+        throw InvalidArgument(
+            formatMessage("AnyScoreModel::noiseVjp: the wrapped model (", typeid(M).name(), ") has no noiseVjp"));
     }
     std::shared_ptr<const M> model;
   };

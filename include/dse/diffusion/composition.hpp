@@ -37,6 +37,7 @@
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
+#include "dse/weights.hpp"
 
 namespace dse {
 
@@ -44,7 +45,7 @@ namespace detail {
 
 inline std::string describeWeights(const Eigen::VectorXd& w) {
   std::string out = "(";
-  for (Index i = 0; i < w.size(); ++i) out += message(i == 0 ? "" : ", ", w[i]);
+  for (Index i = 0; i < w.size(); ++i) out += formatMessage(i == 0 ? "" : ", ", w[i]);
   return out + ")";
 }
 
@@ -52,17 +53,12 @@ inline std::string describeWeights(const Eigen::VectorXd& w) {
 // (InvalidArgument).
 inline void checkSimplexWeights(const char* who, const Eigen::VectorXd& w, Index n) {
   if (w.size() != n)
-    throw DimensionMismatch(message(who, ": ", w.size(), " weights ", describeWeights(w), " for ", n, " members"));
-  double sum = 0.0;
-  for (Index i = 0; i < n; ++i) {
-    if (!(std::isfinite(w[i]) && w[i] >= 0.0))
-      throw InvalidArgument(message(who, ": weights ", describeWeights(w), ": weight ", i, " = ", w[i],
-                                    " must be finite and >= 0"));
-    sum += w[i];
-  }
+    throw DimensionMismatch(
+        formatMessage(who, ": ", w.size(), " weights ", describeWeights(w), " for ", n, " members"));
+  const double sum = checkNonNegativeWeights(formatMessage(who, ": weights ", describeWeights(w)), "weight", w);
   if (!(std::abs(sum - 1.0) <= 1e-12))
-    throw InvalidArgument(message(who, ": weights ", describeWeights(w), " sum to ", sum,
-                                  ", not 1 (tolerance 1e-12)"));
+    throw InvalidArgument(
+        formatMessage(who, ": weights ", describeWeights(w), " sum to ", sum, ", not 1 (tolerance 1e-12)"));
 }
 
 // The common T of members that declare one (0 if none does); InvalidArgument if two disagree.
@@ -71,18 +67,18 @@ inline int commonTrainSteps(const char* who, const std::vector<int>& declared) {
   for (std::size_t i = 0; i < declared.size(); ++i) {
     if (declared[i] == 0) continue;
     if (common != 0 && declared[i] != common)
-      throw InvalidArgument(message(who, ": member ", i, " was trained with T = ", declared[i],
-                                    " steps, an earlier member with T = ", common));
+      throw InvalidArgument(formatMessage(who, ": member ", i, " was trained with T = ", declared[i],
+                                          " steps, an earlier member with T = ", common));
     common = declared[i];
   }
   return common;
 }
 
-inline void checkMemberDims(const char* who, std::size_t i, Index action_dim, Index observation_dim,
-                            Index action_dim0, Index observation_dim0) {
+inline void checkMemberDims(const char* who, std::size_t i, Index action_dim, Index observation_dim, Index action_dim0,
+                            Index observation_dim0) {
   if (action_dim != action_dim0 || observation_dim != observation_dim0)
-    throw DimensionMismatch(message(who, ": member ", i, " has actionDim ", action_dim, ", observationDim ",
-                                    observation_dim, "; member 0 has ", action_dim0, ", ", observation_dim0));
+    throw DimensionMismatch(formatMessage(who, ": member ", i, " has actionDim ", action_dim, ", observationDim ",
+                                          observation_dim, "; member 0 has ", action_dim0, ", ", observation_dim0));
 }
 
 // out = sum_{i: w_i != 0} w_i f_i, where eval(i, dst) writes f_i into dst; buffer is scratch.
@@ -108,32 +104,31 @@ void weightedSum(const Eigen::VectorXd& w, BatchRef<Scalar> out, Batch<Scalar>& 
 }
 
 inline void checkMemberIndex(const char* who, Index i, Index n) {
-  if (i < 0 || i >= n) throw InvalidArgument(message(who, ": member ", i, " is outside [0, ", n, ")"));
+  if (i < 0 || i >= n) throw InvalidArgument(formatMessage(who, ": member ", i, " is outside [0, ", n, ")"));
 }
 
 // Throws DimensionMismatch unless w has n entries, InvalidArgument unless each is finite.
 inline void checkFiniteWeights(const char* who, const Eigen::VectorXd& w, Index n) {
   if (w.size() != n)
-    throw DimensionMismatch(message(who, ": ", w.size(), " weights ", describeWeights(w), " for ", n, " members"));
-  if (!w.allFinite()) throw InvalidArgument(message(who, ": weights ", describeWeights(w), " are not finite"));
+    throw DimensionMismatch(
+        formatMessage(who, ": ", w.size(), " weights ", describeWeights(w), " for ", n, " members"));
+  if (!w.allFinite()) throw InvalidArgument(formatMessage(who, ": weights ", describeWeights(w), " are not finite"));
 }
 
 }  // namespace detail
 
 // A composition whose members can be evaluated one by one, with the composition's workspace.
 template <class M>
-concept ComposedScoreModel =
-    ScoreModel<M> && requires(const M& m, Index i, ConstBatchRef<typename M::Scalar> a_t, int t,
-                              ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> eps,
-                              WorkspaceOf<M>& ws) {
-      { m.numMembers() } -> std::convertible_to<Index>;
-      { m.weights() } -> std::convertible_to<const Eigen::VectorXd&>;
-      m.predictMemberNoise(i, a_t, t, obs, eps, ws);
-    };
+concept ComposedScoreModel = ScoreModel<M> &&
+    requires(const M& m, Index i, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+             BatchRef<typename M::Scalar> eps, WorkspaceOf<M>& ws) {
+  { m.numMembers() } -> std::convertible_to<Index>;
+  { m.weights() } -> std::convertible_to<const Eigen::VectorXd&>;
+  m.predictMemberNoise(i, a_t, t, obs, eps, ws);
+};
 
 template <ScoreModel... Ms>
-  requires(sizeof...(Ms) >= 1)
-class Composition {
+requires(sizeof...(Ms) >= 1) class Composition {
  public:
   using Scalar = typename std::tuple_element_t<0, std::tuple<Ms...>>::Scalar;
   static_assert((std::same_as<typename Ms::Scalar, Scalar> && ...),
@@ -196,8 +191,8 @@ class Composition {
   // eps = sum_i w_i eps_i(a_t, t, obs); shapes per dse/diffusion/score_model_arguments.hpp.
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                     Workspace& ws) const {
-    detail::checkNoiseCall("Composition::predictNoise", actionDim(), observationDim(), t, num_train_steps_, a_t,
-                           obs, eps);
+    detail::checkNoiseCall("Composition::predictNoise", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
+                           eps);
     detail::weightedSum<Scalar>(weights_, eps, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
       visitMember(i, ws, [&](const auto& m, auto& mws) { dse::predictNoise(m, a_t, t, obs, out, mws); });
     });
@@ -205,9 +200,7 @@ class Composition {
 
   // grad = sum_i w_i cotangent d eps_i / d a_t.
   void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
-                BatchRef<Scalar> grad, Workspace& ws) const
-    requires(DifferentiableScoreModel<Ms> && ...)
-  {
+                BatchRef<Scalar> grad, Workspace& ws) const requires(DifferentiableScoreModel<Ms>&&...) {
     detail::checkVjpCall("Composition::noiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
                          cotangent, grad);
     detail::weightedSum<Scalar>(weights_, grad, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
@@ -217,22 +210,21 @@ class Composition {
 
   // eps = eps_i(a_t, t, obs) of member i, whatever its weight. InvalidArgument for i outside
   // [0, numMembers()).
-  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
-                          BatchRef<Scalar> eps, Workspace& ws) const {
+  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                          Workspace& ws) const {
     detail::checkMemberIndex("Composition::predictMemberNoise", i, kNumMembers);
-    detail::checkNoiseCall("Composition::predictMemberNoise", actionDim(), observationDim(), t, num_train_steps_,
-                           a_t, obs, eps);
+    detail::checkNoiseCall("Composition::predictMemberNoise", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                           obs, eps);
     visitMember(i, ws, [&](const auto& m, auto& mws) { dse::predictNoise(m, a_t, t, obs, eps, mws); });
   }
 
   // grad = cotangent d eps_i / d a_t of member i.
   void memberNoiseVjp(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
                       ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const
-    requires(DifferentiableScoreModel<Ms> && ...)
-  {
+      requires(DifferentiableScoreModel<Ms>&&...) {
     detail::checkMemberIndex("Composition::memberNoiseVjp", i, kNumMembers);
-    detail::checkVjpCall("Composition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t,
-                         obs, cotangent, grad);
+    detail::checkVjpCall("Composition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
+                         cotangent, grad);
     visitMember(i, ws, [&](const auto& m, auto& mws) { dse::noiseVjp(m, a_t, t, obs, cotangent, grad, mws); });
   }
 
@@ -241,9 +233,9 @@ class Composition {
   template <class F>
   void visitMember(Index i, Workspace& ws, F&& f) const {
     [&]<std::size_t... I>(std::index_sequence<I...>) {
-      (void)((static_cast<Index>(I) == i ? (f(std::get<I>(members_), std::get<I>(ws.members)), true) : false) ||
-             ...);
-    }(std::index_sequence_for<Ms...>{});
+      (void)((static_cast<Index>(I) == i ? (f(std::get<I>(members_), std::get<I>(ws.members)), true) : false) || ...);
+    }
+    (std::index_sequence_for<Ms...>{});
   }
 
   // The first non-null get(member), in member order.
@@ -277,13 +269,13 @@ class DynamicComposition {
   // At least one member (InvalidArgument); weights as in the header comment.
   DynamicComposition(std::vector<Member> members, const Eigen::VectorXd& weights) : members_(std::move(members)) {
     constexpr const char* kWho = "DynamicComposition";
-    if (members_.empty()) throw InvalidArgument(detail::message(kWho, ": no members"));
+    if (members_.empty()) throw InvalidArgument(formatMessage(kWho, ": no members"));
     std::vector<int> declared;
     std::vector<const Normalizer*> normalizers;
     std::vector<const TemporalBasis*> bases;
     for (std::size_t i = 0; i < members_.size(); ++i) {
-      detail::checkMemberDims(kWho, i, members_[i].actionDim(), members_[i].observationDim(),
-                              members_[0].actionDim(), members_[0].observationDim());
+      detail::checkMemberDims(kWho, i, members_[i].actionDim(), members_[i].observationDim(), members_[0].actionDim(),
+                              members_[0].observationDim());
       declared.push_back(members_[i].numTrainSteps());
       normalizers.push_back(members_[i].declaredNormalizer());
       bases.push_back(members_[i].declaredBasis());
@@ -326,8 +318,8 @@ class DynamicComposition {
 
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                     Workspace& ws) const {
-    detail::checkNoiseCall("DynamicComposition::predictNoise", actionDim(), observationDim(), t, num_train_steps_,
-                           a_t, obs, eps);
+    detail::checkNoiseCall("DynamicComposition::predictNoise", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                           obs, eps);
     prepare(ws);
     detail::weightedSum<Scalar>(weights_, eps, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
       members_[i].predictNoise(a_t, t, obs, out, ws.members[i]);
@@ -338,19 +330,19 @@ class DynamicComposition {
   void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
                 BatchRef<Scalar> grad, Workspace& ws) const {
     requireDifferentiable("DynamicComposition::noiseVjp");
-    detail::checkVjpCall("DynamicComposition::noiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t,
-                         obs, cotangent, grad);
+    detail::checkVjpCall("DynamicComposition::noiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
+                         cotangent, grad);
     prepare(ws);
     detail::weightedSum<Scalar>(weights_, grad, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
       members_[i].noiseVjp(a_t, t, obs, cotangent, out, ws.members[i]);
     });
   }
 
-  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
-                          BatchRef<Scalar> eps, Workspace& ws) const {
+  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                          Workspace& ws) const {
     detail::checkMemberIndex("DynamicComposition::predictMemberNoise", i, numMembers());
-    detail::checkNoiseCall("DynamicComposition::predictMemberNoise", actionDim(), observationDim(), t,
-                           num_train_steps_, a_t, obs, eps);
+    detail::checkNoiseCall("DynamicComposition::predictMemberNoise", actionDim(), observationDim(), t, num_train_steps_,
+                           a_t, obs, eps);
     prepare(ws);
     members_[i].predictNoise(a_t, t, obs, eps, ws.members[i]);
   }
@@ -359,8 +351,8 @@ class DynamicComposition {
   void memberNoiseVjp(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
                       ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const {
     detail::checkMemberIndex("DynamicComposition::memberNoiseVjp", i, numMembers());
-    detail::checkVjpCall("DynamicComposition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_,
-                         a_t, obs, cotangent, grad);
+    detail::checkVjpCall("DynamicComposition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                         obs, cotangent, grad);
     prepare(ws);
     members_[i].noiseVjp(a_t, t, obs, cotangent, grad, ws.members[i]);
   }
@@ -373,14 +365,14 @@ class DynamicComposition {
     if (differentiable_) return;
     for (std::size_t i = 0; i < members_.size(); ++i)
       if (!members_[i].isDifferentiable())
-        throw InvalidArgument(detail::message(who, ": member ", i, " has no noiseVjp"));
+        throw InvalidArgument(formatMessage(who, ": member ", i, " has no noiseVjp"));
   }
 
   std::vector<Member> members_;
   Eigen::VectorXd weights_;
   int num_train_steps_ = 0;
   const Normalizer* normalizer_ = nullptr;  // owned by a member (shared, immutable)
-  const TemporalBasis* basis_ = nullptr;     // likewise
+  const TemporalBasis* basis_ = nullptr;    // likewise
   bool differentiable_ = true;
 };
 

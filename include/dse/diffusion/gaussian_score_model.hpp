@@ -37,21 +37,22 @@ namespace dse {
 namespace detail {
 inline void checkGaussianParameters(const char* who, const Eigen::MatrixXd& means, const Eigen::MatrixXd& variances) {
   if (means.cols() < 1 || means.rows() < 1)
-    throw DimensionMismatch(message(who, ": means are ", means.rows(), " x ", means.cols(), ", need at least 1 x 1"));
+    throw DimensionMismatch(
+        formatMessage(who, ": means are ", means.rows(), " x ", means.cols(), ", need at least 1 x 1"));
   if (variances.rows() != means.rows() || variances.cols() != means.cols())
-    throw DimensionMismatch(message(who, ": variances are ", variances.rows(), " x ", variances.cols(),
-                                    ", means are ", means.rows(), " x ", means.cols()));
+    throw DimensionMismatch(formatMessage(who, ": variances are ", variances.rows(), " x ", variances.cols(),
+                                          ", means are ", means.rows(), " x ", means.cols()));
   for (Index k = 0; k < means.rows(); ++k)
     for (Index j = 0; j < means.cols(); ++j) {
       if (!std::isfinite(means(k, j)))
-        throw InvalidArgument(message(who, ": mean (", k, ", ", j, ") = ", means(k, j), " is not finite"));
+        throw InvalidArgument(formatMessage(who, ": mean (", k, ", ", j, ") = ", means(k, j), " is not finite"));
       if (!(std::isfinite(variances(k, j)) && variances(k, j) >= 0.0))
-        throw InvalidArgument(message(who, ": variance (", k, ", ", j, ") = ", variances(k, j),
-                                      " must be finite and >= 0"));
+        throw InvalidArgument(
+            formatMessage(who, ": variance (", k, ", ", j, ") = ", variances(k, j), " must be finite and >= 0"));
     }
 }
 inline Index checkedObservationDim(const char* who, Index observation_dim) {
-  if (observation_dim < 0) throw InvalidArgument(message(who, ": observation_dim = ", observation_dim, " < 0"));
+  if (observation_dim < 0) throw InvalidArgument(formatMessage(who, ": observation_dim = ", observation_dim, " < 0"));
   return observation_dim;
 }
 }  // namespace detail
@@ -63,8 +64,7 @@ class GaussianScoreModel {
 
   // Data N(mean, diag(variance)); mean and variance have actionDim entries, variance >= 0.
   // Throws DimensionMismatch / InvalidArgument naming the offending entry.
-  GaussianScoreModel(BetaSchedule schedule, Eigen::VectorXd mean, Eigen::VectorXd variance,
-                     Index observation_dim = 0)
+  GaussianScoreModel(BetaSchedule schedule, Eigen::VectorXd mean, Eigen::VectorXd variance, Index observation_dim = 0)
       : schedule_(std::move(schedule)),
         mean_(std::move(mean)),
         variance_(std::move(variance)),
@@ -99,16 +99,16 @@ class GaussianScoreModel {
 
   // eps(i, :) = eps*(a_t(i, :), t); shapes per dse/diffusion/score_model_arguments.hpp.
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps) const {
-    detail::checkNoiseCall("GaussianScoreModel::predictNoise", actionDim(), observation_dim_, t,
-                           numTrainSteps(), a_t, obs, eps);
+    detail::checkNoiseCall("GaussianScoreModel::predictNoise", actionDim(), observation_dim_, t, numTrainSteps(), a_t,
+                           obs, eps);
     eps.array() = (a_t.array().rowwise() - center_.row(t).array()).rowwise() * gain_.row(t).array();
   }
 
   // grad(i, :) = cotangent(i, :) d eps / d a_t = cotangent(i, :) * sqrt(1 - abar_t) / s_t (diagonal).
   void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
                 BatchRef<Scalar> grad) const {
-    detail::checkVjpCall("GaussianScoreModel::noiseVjp", actionDim(), observation_dim_, t, numTrainSteps(), a_t,
-                         obs, cotangent, grad);
+    detail::checkVjpCall("GaussianScoreModel::noiseVjp", actionDim(), observation_dim_, t, numTrainSteps(), a_t, obs,
+                         cotangent, grad);
     grad.array() = cotangent.array().rowwise() * gain_.row(t).array();
   }
 
@@ -153,16 +153,15 @@ class GaussianMixtureScoreModel {
     constexpr const char* kWho = "GaussianMixtureScoreModel";
     detail::checkGaussianParameters(kWho, means_, variances_);
     if (weights_.size() != means_.rows())
-      throw DimensionMismatch(detail::message(kWho, ": ", weights_.size(), " weights for ", means_.rows(),
-                                              " components"));
+      throw DimensionMismatch(
+          formatMessage(kWho, ": ", weights_.size(), " weights for ", means_.rows(), " components"));
     double sum = 0.0;
     for (Index k = 0; k < weights_.size(); ++k) {
       if (!(std::isfinite(weights_[k]) && weights_[k] > 0.0))
-        throw InvalidArgument(detail::message(kWho, ": weights[", k, "] = ", weights_[k], " must be finite and > 0"));
+        throw InvalidArgument(formatMessage(kWho, ": weights[", k, "] = ", weights_[k], " must be finite and > 0"));
       sum += weights_[k];
     }
-    if (std::abs(sum - 1.0) > 1e-12)
-      throw InvalidArgument(detail::message(kWho, ": weights sum to ", sum, ", not 1"));
+    if (std::abs(sum - 1.0) > 1e-12) throw InvalidArgument(formatMessage(kWho, ": weights sum to ", sum, ", not 1"));
     const int T = schedule_.numTrainSteps();
     const Index K = numComponents(), d = actionDim();
     center_.resize(T * K, d);
@@ -200,8 +199,8 @@ class GaussianMixtureScoreModel {
   // eps(i, :) = eps*(a_t(i, :), t); shapes per dse/diffusion/score_model_arguments.hpp.
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                     Workspace& ws) const {
-    detail::checkNoiseCall("GaussianMixtureScoreModel::predictNoise", actionDim(), observation_dim_, t,
-                           numTrainSteps(), a_t, obs, eps);
+    detail::checkNoiseCall("GaussianMixtureScoreModel::predictNoise", actionDim(), observation_dim_, t, numTrainSteps(),
+                           a_t, obs, eps);
     meanField(a_t, t, ws);
     eps = gain_[t] * ws.ubar;
   }
@@ -210,8 +209,8 @@ class GaussianMixtureScoreModel {
   //   grad = sqrt(1 - abar_t) (v . sum_k r_k / s_k - sum_k r_k (v . u_k) u_k + (v . ubar) ubar).
   void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
                 BatchRef<Scalar> grad, Workspace& ws) const {
-    detail::checkVjpCall("GaussianMixtureScoreModel::noiseVjp", actionDim(), observation_dim_, t,
-                         numTrainSteps(), a_t, obs, cotangent, grad);
+    detail::checkVjpCall("GaussianMixtureScoreModel::noiseVjp", actionDim(), observation_dim_, t, numTrainSteps(), a_t,
+                         obs, cotangent, grad);
     meanField(a_t, t, ws);
     const Index K = numComponents();
     const auto x = a_t.array();

@@ -39,16 +39,14 @@ class BetaSchedule {
   enum class Kind { kLinear, kCosine, kCustom };
 
   // A schedule from explicit betas; every beta must be finite and in (0, 1).
-  explicit BetaSchedule(std::vector<double> betas, Kind kind = Kind::kCustom)
-      : betas_(std::move(betas)), kind_(kind) {
+  explicit BetaSchedule(std::vector<double> betas, Kind kind = Kind::kCustom) : betas_(std::move(betas)), kind_(kind) {
     if (betas_.empty()) throw InvalidArgument("BetaSchedule: betas must not be empty");
     alpha_bars_.resize(betas_.size());
     double product = 1.0;
     for (std::size_t t = 0; t < betas_.size(); ++t) {
       const double b = betas_[t];
       if (!std::isfinite(b) || b <= 0.0 || b >= 1.0)
-        throw InvalidArgument(detail::message("BetaSchedule: betas[", t, "] = ", b,
-                                              " is outside (0, 1)"));
+        throw InvalidArgument(formatMessage("BetaSchedule: betas[", t, "] = ", b, " is outside (0, 1)"));
       product *= 1.0 - b;
       alpha_bars_[t] = product;
     }
@@ -58,25 +56,21 @@ class BetaSchedule {
     checkSteps(num_train_steps);
     std::vector<double> betas(static_cast<std::size_t>(num_train_steps));
     for (int t = 0; t < num_train_steps; ++t)
-      betas[t] = num_train_steps == 1
-                     ? beta_start
-                     : beta_start + (beta_end - beta_start) * t / (num_train_steps - 1);
+      betas[t] = num_train_steps == 1 ? beta_start : beta_start + (beta_end - beta_start) * t / (num_train_steps - 1);
     return BetaSchedule(std::move(betas), Kind::kLinear);
   }
 
   static BetaSchedule cosine(int num_train_steps, double max_beta = 0.999) {
     checkSteps(num_train_steps);
     if (!(max_beta > 0.0 && max_beta < 1.0))
-      throw InvalidArgument(detail::message("BetaSchedule::cosine: max_beta = ", max_beta,
-                                            " is outside (0, 1)"));
+      throw InvalidArgument(formatMessage("BetaSchedule::cosine: max_beta = ", max_beta, " is outside (0, 1)"));
     const auto f = [](double s) {
       const double c = std::cos((s + 0.008) / 1.008 * std::numbers::pi / 2.0);
       return c * c;
     };
     std::vector<double> betas(static_cast<std::size_t>(num_train_steps));
     const double T = num_train_steps;
-    for (int t = 0; t < num_train_steps; ++t)
-      betas[t] = std::min(1.0 - f((t + 1) / T) / f(t / T), max_beta);
+    for (int t = 0; t < num_train_steps; ++t) betas[t] = std::min(1.0 - f((t + 1) / T) / f(t / T), max_beta);
     return BetaSchedule(std::move(betas), Kind::kCosine);
   }
 
@@ -91,12 +85,11 @@ class BetaSchedule {
 
  private:
   static void checkSteps(int n) {
-    if (n < 1) throw InvalidArgument(detail::message("BetaSchedule: num_train_steps = ", n, " < 1"));
+    if (n < 1) throw InvalidArgument(formatMessage("BetaSchedule: num_train_steps = ", n, " < 1"));
   }
   std::size_t index(int t) const {
     if (t < 0 || t >= numTrainSteps())
-      throw InvalidArgument(detail::message("BetaSchedule: step t = ", t, " is outside [0, ",
-                                            numTrainSteps(), ")"));
+      throw InvalidArgument(formatMessage("BetaSchedule: step t = ", t, " is outside [0, ", numTrainSteps(), ")"));
     return static_cast<std::size_t>(t);
   }
 

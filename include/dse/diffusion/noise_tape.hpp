@@ -2,7 +2,7 @@
 // Common random numbers for a sampling plan: the initial noise x_T and the noise z_k of every
 // stochastic step, drawn once from a seed and replayed by the sampler. A sample set is then a
 // deterministic function of (model and its weights, tape, observations), so an objective of the
-// composition weights changes only with the weights (mission anchors §7.5).
+// composition weights changes only with the weights (common random numbers).
 //
 // Row i of every block comes from its own stream Rng(seed, i): x_T(i, :) first, then z_k(i, :) for
 // each stochastic step k in plan order. Rows are therefore independent of the batch size (the
@@ -71,17 +71,17 @@ class NoiseTape {
   static constexpr Index kRowsPerTask = 64;
 
   static Index checkedRows(Index rows) {
-    if (rows < 1) throw InvalidArgument(detail::message("NoiseTape: rows = ", rows, " < 1"));
+    if (rows < 1) throw InvalidArgument(formatMessage("NoiseTape: rows = ", rows, " < 1"));
     return rows;
   }
   static Index checkedCols(Index cols) {
-    if (cols < 1) throw InvalidArgument(detail::message("NoiseTape: cols = ", cols, " < 1"));
+    if (cols < 1) throw InvalidArgument(formatMessage("NoiseTape: cols = ", cols, " < 1"));
     return cols;
   }
 
   std::size_t index(Index k) const {
     if (k < 0 || k >= numSteps())
-      throw InvalidArgument(detail::message("NoiseTape: step ", k, " is outside [0, ", numSteps(), ")"));
+      throw InvalidArgument(formatMessage("NoiseTape: step ", k, " is outside [0, ", numSteps(), ")"));
     return static_cast<std::size_t>(k);
   }
 

@@ -38,6 +38,7 @@
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
+#include "dse/finite_scan.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
 
@@ -68,8 +69,7 @@ class Sampler {
   using Scalar = typename M::Scalar;
 
   // Throws InvalidArgument if the plan fails validatePlan.
-  explicit Sampler(SamplingPlan plan, SamplerOptions options = {})
-      : plan_(std::move(plan)), options_(options) {
+  explicit Sampler(SamplingPlan plan, SamplerOptions options = {}) : plan_(std::move(plan)), options_(options) {
     validatePlan(plan_);
   }
 
@@ -101,23 +101,19 @@ class Sampler {
       Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
       run(model, tape, chunk_obs, begin, n, chunk, trace);
       out.middleRows(begin, n) = chunk.x;
-      for (Index i = 0; i < n; ++i)
-        if (!chunk.x.row(i).allFinite()) {
-          bad_rows_[static_cast<std::size_t>(c)] = begin + i;
-          break;
-        }
+      if (const auto bad = firstNonFinite(chunk.x)) bad_rows_[static_cast<std::size_t>(c)] = begin + bad->row;
     });
     for (const Index r : bad_rows_)
       if (r >= 0)
-        throw NumericalError(detail::message("Sampler::sample: sample ", r,
-                                             " is not finite (the model's noise prediction produced NaN or Inf)"));
+        throw NumericalError(formatMessage("Sampler::sample: sample ", r,
+                                           " is not finite (the model's noise prediction produced NaN or Inf)"));
   }
 
  private:
   struct Chunk {
     WorkspaceOf<M> workspace;
-    Batch<Scalar> x;    // the chunk's state, in the sampler's own (aligned) storage
-    Batch<Scalar> eps;  // the model's prediction
+    Batch<Scalar> x;       // the chunk's state, in the sampler's own (aligned) storage
+    Batch<Scalar> eps;     // the model's prediction
     Batch<Scalar> buffer;  // the composed sum's scratch, when member noise is recorded
   };
 
@@ -132,26 +128,26 @@ class Sampler {
              const SamplerTrace<Scalar>* trace) const {
     constexpr const char* kWho = "Sampler::sample";
     if (trace && trace->record_member_noise && !ComposedScoreModel<M>)
-      throw InvalidArgument(detail::message(kWho, ": the trace asks for member noise, the model is not a composition"));
+      throw InvalidArgument(formatMessage(kWho, ": the trace asks for member noise, the model is not a composition"));
     detail::checkBatch(kWho, "out", out.rows(), out.cols(), tape.rows(), model.actionDim());
     detail::checkBatch(kWho, "tape", tape.rows(), tape.cols(), out.rows(), model.actionDim());
     detail::checkObservations(kWho, out.rows(), model.observationDim(), obs.rows(), obs.cols());
     const int declared = declaredTrainSteps(model);
     if (declared != 0 && declared != plan_.num_train_steps)
-      throw InvalidArgument(detail::message(kWho, ": the model was trained with T = ", declared,
-                                            " steps, the plan is for T = ", plan_.num_train_steps));
+      throw InvalidArgument(formatMessage(kWho, ": the model was trained with T = ", declared,
+                                          " steps, the plan is for T = ", plan_.num_train_steps));
     if (tape.numSteps() != plan_.numSteps())
-      throw InvalidArgument(detail::message(kWho, ": the tape has noise for ", tape.numSteps(),
-                                            " steps, the plan has ", plan_.numSteps()));
+      throw InvalidArgument(
+          formatMessage(kWho, ": the tape has noise for ", tape.numSteps(), " steps, the plan has ", plan_.numSteps()));
     for (Index k = 0; k < plan_.numSteps(); ++k)
       if (tape.hasStepNoise(k) != plan_.steps[static_cast<std::size_t>(k)].isStochastic())
-        throw InvalidArgument(detail::message(kWho, ": step ", k, (tape.hasStepNoise(k) ? " has" : " has no"),
-                                              " noise on the tape but is", (tape.hasStepNoise(k) ? " not" : ""),
-                                              " stochastic in the plan (a tape drawn for another plan)"));
+        throw InvalidArgument(formatMessage(kWho, ": step ", k, (tape.hasStepNoise(k) ? " has" : " has no"),
+                                            " noise on the tape but is", (tape.hasStepNoise(k) ? " not" : ""),
+                                            " stochastic in the plan (a tape drawn for another plan)"));
   }
 
-  void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index begin, Index n,
-           Chunk& chunk, SamplerTrace<Scalar>* trace) const {
+  void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index begin, Index n, Chunk& chunk,
+           SamplerTrace<Scalar>* trace) const {
     chunk.x = tape.initial().middleRows(begin, n);
     chunk.eps.resize(n, tape.cols());
     for (std::size_t k = 0; k < plan_.steps.size(); ++k) {

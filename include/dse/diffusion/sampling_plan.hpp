@@ -59,7 +59,7 @@ struct DenoisingStep {
 struct SamplingPlan {
   std::vector<DenoisingStep> steps;  // in sampling order: t strictly decreasing
   SampleClipping clip{};
-  int num_train_steps = 0;           // T of the schedule the plan was made for
+  int num_train_steps = 0;  // T of the schedule the plan was made for
 
   [[nodiscard]] Index numSteps() const { return static_cast<Index>(steps.size()); }
 };
@@ -84,8 +84,8 @@ namespace detail {
 
 inline void checkClipping(const char* who, const SampleClipping& clip) {
   if (clip.enabled && !(std::isfinite(clip.lower) && std::isfinite(clip.upper) && clip.lower < clip.upper))
-    throw InvalidArgument(message(who, ": clip range [", clip.lower, ", ", clip.upper,
-                                  "] must be finite with lower < upper"));
+    throw InvalidArgument(
+        formatMessage(who, ": clip range [", clip.lower, ", ", clip.upper, "] must be finite with lower < upper"));
 }
 
 // abar_t of a schedule, checked to lie in (0, 1): the plan divides by abar_t and by 1 - abar_t.
@@ -93,16 +93,15 @@ template <NoiseSchedule S>
 double checkedAlphaBar(const char* who, const S& schedule, int t) {
   const double ab = schedule.alphaBar(t);
   if (!(ab > 0.0 && ab < 1.0))
-    throw InvalidArgument(message(who, ": schedule alphaBar(", t, ") = ", ab, " is outside (0, 1)"));
+    throw InvalidArgument(formatMessage(who, ": schedule alphaBar(", t, ") = ", ab, " is outside (0, 1)"));
   return ab;
 }
 
 template <NoiseSchedule S>
-std::vector<int> planTimesteps(const char* who, const S& schedule, int num_inference_steps,
-                               TimestepSpacing spacing) {
+std::vector<int> planTimesteps(const char* who, const S& schedule, int num_inference_steps, TimestepSpacing spacing) {
   const int T = schedule.numTrainSteps();
   if (num_inference_steps < 0)
-    throw InvalidArgument(message(who, ": num_inference_steps = ", num_inference_steps, " < 0"));
+    throw InvalidArgument(formatMessage(who, ": num_inference_steps = ", num_inference_steps, " < 0"));
   return inferenceTimesteps(T, num_inference_steps == 0 ? T : num_inference_steps, spacing);
 }
 
@@ -113,33 +112,32 @@ std::vector<int> planTimesteps(const char* who, const S& schedule, int num_infer
 // abar' in (abar_t, 1] (exactly 1 after the last step); coefficients finite; sigma >= 0; a valid
 // clip range when clipping.
 inline void validatePlan(const SamplingPlan& plan) {
-  using detail::message;
   if (plan.num_train_steps < 1)
-    throw InvalidArgument(message("SamplingPlan: num_train_steps = ", plan.num_train_steps, " < 1"));
+    throw InvalidArgument(formatMessage("SamplingPlan: num_train_steps = ", plan.num_train_steps, " < 1"));
   if (plan.steps.empty()) throw InvalidArgument("SamplingPlan: the plan has no steps");
   detail::checkClipping("SamplingPlan", plan.clip);
   for (std::size_t k = 0; k < plan.steps.size(); ++k)
     if (plan.steps[k].t < 0 || plan.steps[k].t >= plan.num_train_steps)
-      throw InvalidArgument(message("SamplingPlan: steps[", k, "].t = ", plan.steps[k].t, " is outside [0, ",
-                                    plan.num_train_steps, ")"));
+      throw InvalidArgument(formatMessage("SamplingPlan: steps[", k, "].t = ", plan.steps[k].t, " is outside [0, ",
+                                          plan.num_train_steps, ")"));
   for (std::size_t k = 0; k < plan.steps.size(); ++k) {
     const DenoisingStep& s = plan.steps[k];
     const bool last = k + 1 == plan.steps.size();
     const int expected_prev = last ? -1 : plan.steps[k + 1].t;
     if (s.t_prev != expected_prev || (!last && s.t_prev >= s.t))
-      throw InvalidArgument(message("SamplingPlan: steps[", k, "].t_prev = ", s.t_prev, " but the next step is ",
-                                    expected_prev, " (steps must be strictly decreasing, -1 after the last)"));
+      throw InvalidArgument(formatMessage("SamplingPlan: steps[", k, "].t_prev = ", s.t_prev, " but the next step is ",
+                                          expected_prev, " (steps must be strictly decreasing, -1 after the last)"));
     if (!(s.alpha_bar > 0.0 && s.alpha_bar < 1.0))
-      throw InvalidArgument(message("SamplingPlan: steps[", k, "].alpha_bar = ", s.alpha_bar,
-                                    " is outside (0, 1)"));
+      throw InvalidArgument(
+          formatMessage("SamplingPlan: steps[", k, "].alpha_bar = ", s.alpha_bar, " is outside (0, 1)"));
     if (!(s.alpha_bar_prev > s.alpha_bar && s.alpha_bar_prev <= 1.0) || (last && s.alpha_bar_prev != 1.0))
-      throw InvalidArgument(message("SamplingPlan: steps[", k, "].alpha_bar_prev = ", s.alpha_bar_prev,
-                                    " must be in (alpha_bar = ", s.alpha_bar, ", 1], and 1 after the last step"));
-    if (!(std::isfinite(s.coef_x0) && std::isfinite(s.coef_x) && std::isfinite(s.coef_eps) &&
-          std::isfinite(s.sigma) && s.sigma >= 0.0))
-      throw InvalidArgument(message("SamplingPlan: steps[", k, "] has coefficients coef_x0 = ", s.coef_x0,
-                                    ", coef_x = ", s.coef_x, ", coef_eps = ", s.coef_eps, ", sigma = ", s.sigma,
-                                    " (must be finite, sigma >= 0)"));
+      throw InvalidArgument(formatMessage("SamplingPlan: steps[", k, "].alpha_bar_prev = ", s.alpha_bar_prev,
+                                          " must be in (alpha_bar = ", s.alpha_bar, ", 1], and 1 after the last step"));
+    if (!(std::isfinite(s.coef_x0) && std::isfinite(s.coef_x) && std::isfinite(s.coef_eps) && std::isfinite(s.sigma) &&
+          s.sigma >= 0.0))
+      throw InvalidArgument(formatMessage("SamplingPlan: steps[", k, "] has coefficients coef_x0 = ", s.coef_x0,
+                                          ", coef_x = ", s.coef_x, ", coef_eps = ", s.coef_eps, ", sigma = ", s.sigma,
+                                          " (must be finite, sigma >= 0)"));
   }
 }
 
@@ -175,22 +173,21 @@ template <NoiseSchedule S, class Fill>
 // [0, T], a schedule with abar outside (0, 1) or an invalid clip range.
 template <NoiseSchedule S>
 [[nodiscard]] SamplingPlan makeDdpmPlan(const S& schedule, const DdpmOptions& options = {}) {
-  return detail::buildPlan("makeDdpmPlan", schedule, options.num_inference_steps, options.spacing, options.clip,
-                           [&](DenoisingStep& s) {
-                             const double alpha_tilde = s.alpha_bar / s.alpha_bar_prev;
-                             const double beta_tilde = 1.0 - alpha_tilde;
-                             const double one_minus = 1.0 - s.alpha_bar;
-                             s.coef_x0 = std::sqrt(s.alpha_bar_prev) * beta_tilde / one_minus;
-                             s.coef_x = std::sqrt(alpha_tilde) * (1.0 - s.alpha_bar_prev) / one_minus;
-                             s.coef_eps = 0.0;
-                             if (s.t_prev >= 0) {
-                               const double variance =
-                                   options.variance == DdpmVariance::kFixedSmall
-                                       ? std::max((1.0 - s.alpha_bar_prev) / one_minus * beta_tilde, 1e-20)
-                                       : beta_tilde;
-                               s.sigma = std::sqrt(variance);
-                             }
-                           });
+  return detail::buildPlan(
+      "makeDdpmPlan", schedule, options.num_inference_steps, options.spacing, options.clip, [&](DenoisingStep& s) {
+        const double alpha_tilde = s.alpha_bar / s.alpha_bar_prev;
+        const double beta_tilde = 1.0 - alpha_tilde;
+        const double one_minus = 1.0 - s.alpha_bar;
+        s.coef_x0 = std::sqrt(s.alpha_bar_prev) * beta_tilde / one_minus;
+        s.coef_x = std::sqrt(alpha_tilde) * (1.0 - s.alpha_bar_prev) / one_minus;
+        s.coef_eps = 0.0;
+        if (s.t_prev >= 0) {
+          const double variance = options.variance == DdpmVariance::kFixedSmall
+                                      ? std::max((1.0 - s.alpha_bar_prev) / one_minus * beta_tilde, 1e-20)
+                                      : beta_tilde;
+          s.sigma = std::sqrt(variance);
+        }
+      });
 }
 
 // The DDIM sampler of the header comment. Throws InvalidArgument for eta outside [0, 1], a step
@@ -198,7 +195,7 @@ template <NoiseSchedule S>
 template <NoiseSchedule S>
 [[nodiscard]] SamplingPlan makeDdimPlan(const S& schedule, const DdimOptions& options = {}) {
   if (!(options.eta >= 0.0 && options.eta <= 1.0))
-    throw InvalidArgument(detail::message("makeDdimPlan: eta = ", options.eta, " is outside [0, 1]"));
+    throw InvalidArgument(formatMessage("makeDdimPlan: eta = ", options.eta, " is outside [0, 1]"));
   return detail::buildPlan("makeDdimPlan", schedule, options.num_inference_steps, options.spacing, options.clip,
                            [&](DenoisingStep& s) {
                              s.sigma = options.eta * std::sqrt((1.0 - s.alpha_bar_prev) / (1.0 - s.alpha_bar)) *

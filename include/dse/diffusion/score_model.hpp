@@ -37,7 +37,7 @@ struct WorkspaceOf {
   using type = NoWorkspace;
 };
 template <class M>
-  requires requires { typename M::Workspace; }
+requires requires { typename M::Workspace; }
 struct WorkspaceOf<M> {
   using type = typename M::Workspace;
 };
@@ -51,31 +51,25 @@ concept ScoreModel = requires(const M& m) {
   typename M::Scalar;
   { m.actionDim() } -> std::convertible_to<Index>;
   { m.observationDim() } -> std::convertible_to<Index>;
-} && (requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
-               ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> eps,
-               WorkspaceOf<M>& ws) { m.predictNoise(a_t, t, obs, eps, ws); } ||
-      requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
-               ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> eps) {
-        m.predictNoise(a_t, t, obs, eps);
-      });
+}
+&&(
+    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+             BatchRef<typename M::Scalar> eps, WorkspaceOf<M>& ws) { m.predictNoise(a_t, t, obs, eps, ws); } ||
+    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+             BatchRef<typename M::Scalar> eps) { m.predictNoise(a_t, t, obs, eps); });
 
 template <class M>
-concept DifferentiableScoreModel =
-    ScoreModel<M> &&
-    (requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
-              ConstBatchRef<typename M::Scalar> obs, ConstBatchRef<typename M::Scalar> cotangent,
-              BatchRef<typename M::Scalar> grad, WorkspaceOf<M>& ws) {
-      m.noiseVjp(a_t, t, obs, cotangent, grad, ws);
-    } || requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
-                  ConstBatchRef<typename M::Scalar> obs,
-                  ConstBatchRef<typename M::Scalar> cotangent, BatchRef<typename M::Scalar> grad) {
-      m.noiseVjp(a_t, t, obs, cotangent, grad);
-    });
+concept DifferentiableScoreModel = ScoreModel<M> &&(
+    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+             ConstBatchRef<typename M::Scalar> cotangent, BatchRef<typename M::Scalar> grad,
+             WorkspaceOf<M>& ws) { m.noiseVjp(a_t, t, obs, cotangent, grad, ws); } ||
+    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+             ConstBatchRef<typename M::Scalar> cotangent,
+             BatchRef<typename M::Scalar> grad) { m.noiseVjp(a_t, t, obs, cotangent, grad); });
 
 template <ScoreModel M>
-void predictNoise(const M& model, ConstBatchRef<typename M::Scalar> a_t, int t,
-                  ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> eps,
-                  WorkspaceOf<M>& ws) {
+void predictNoise(const M& model, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+                  BatchRef<typename M::Scalar> eps, WorkspaceOf<M>& ws) {
   if constexpr (requires { model.predictNoise(a_t, t, obs, eps, ws); })
     model.predictNoise(a_t, t, obs, eps, ws);
   else
@@ -83,9 +77,8 @@ void predictNoise(const M& model, ConstBatchRef<typename M::Scalar> a_t, int t,
 }
 
 template <DifferentiableScoreModel M>
-void noiseVjp(const M& model, ConstBatchRef<typename M::Scalar> a_t, int t,
-              ConstBatchRef<typename M::Scalar> obs, ConstBatchRef<typename M::Scalar> cotangent,
-              BatchRef<typename M::Scalar> grad, WorkspaceOf<M>& ws) {
+void noiseVjp(const M& model, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+              ConstBatchRef<typename M::Scalar> cotangent, BatchRef<typename M::Scalar> grad, WorkspaceOf<M>& ws) {
   if constexpr (requires { model.noiseVjp(a_t, t, obs, cotangent, grad, ws); })
     model.noiseVjp(a_t, t, obs, cotangent, grad, ws);
   else

@@ -35,7 +35,9 @@ namespace dse {
 // T of the model's training schedule if it declares one (m.numTrainSteps()), else 0 (unknown).
 template <class M>
 [[nodiscard]] int declaredTrainSteps(const M& model) {
-  if constexpr (requires { { model.numTrainSteps() } -> std::convertible_to<int>; })
+  if constexpr (requires {
+                  { model.numTrainSteps() } -> std::convertible_to<int>;
+                })
     return static_cast<int>(model.numTrainSteps());
   else
     return 0;
@@ -44,9 +46,13 @@ template <class M>
 // The normaliser the model declares (see above), or nullptr if it declares none.
 template <class M>
 [[nodiscard]] const Normalizer* declaredNormalizer(const M& model) {
-  if constexpr (requires { { model.declaredNormalizer() } -> std::convertible_to<const Normalizer*>; })
+  if constexpr (requires {
+                  { model.declaredNormalizer() } -> std::convertible_to<const Normalizer*>;
+                })
     return model.declaredNormalizer();
-  else if constexpr (requires { { model.normalizer() } -> std::convertible_to<const Normalizer&>; })
+  else if constexpr (requires {
+                       { model.normalizer() } -> std::convertible_to<const Normalizer&>;
+                     })
     return &model.normalizer();
   else
     return nullptr;
@@ -55,9 +61,13 @@ template <class M>
 // The temporal basis the model declares (see above), or nullptr if it declares none.
 template <class M>
 [[nodiscard]] const TemporalBasis* declaredBasis(const M& model) {
-  if constexpr (requires { { model.declaredBasis() } -> std::convertible_to<const TemporalBasis*>; })
+  if constexpr (requires {
+                  { model.declaredBasis() } -> std::convertible_to<const TemporalBasis*>;
+                })
     return model.declaredBasis();
-  else if constexpr (requires { { model.basis() } -> std::convertible_to<const TemporalBasis&>; })
+  else if constexpr (requires {
+                       { model.basis() } -> std::convertible_to<const TemporalBasis&>;
+                     })
     return &model.basis();
   else
     return nullptr;
@@ -74,48 +84,48 @@ const T* commonDeclared(const char* who, const std::vector<const T*>& declared) 
   for (std::size_t i = 0; i < declared.size(); ++i) {
     if (!declared[i]) continue;
     if (common)
-      common->requireSame(*declared[i], message(who, ": member ", first, " and member ", i));
+      common->requireSame(*declared[i], formatMessage(who, ": member ", first, " and member ", i));
     else
       common = declared[i], first = i;
   }
   return common;
 }
 
-inline void checkObservations(const char* who, Index rows, Index observation_dim, Index obs_rows,
-                              Index obs_cols) {
+inline void checkObservations(const char* who, Index rows, Index observation_dim, Index obs_rows, Index obs_cols) {
   if (observation_dim == 0 && obs_rows == 0 && obs_cols == 0) return;
   if (obs_rows != rows || obs_cols != observation_dim)
-    throw DimensionMismatch(message(who, ": obs is ", obs_rows, " x ", obs_cols, ", expected ", rows,
-                                    " x ", observation_dim, " (batch rows x observationDim)"));
+    throw DimensionMismatch(formatMessage(who, ": obs is ", obs_rows, " x ", obs_cols, ", expected ", rows, " x ",
+                                          observation_dim, " (batch rows x observationDim)"));
 }
 
 inline void checkBatch(const char* who, const char* name, Index rows, Index cols, Index expected_rows,
                        Index expected_cols) {
   if (rows != expected_rows || cols != expected_cols)
-    throw DimensionMismatch(message(who, ": ", name, " is ", rows, " x ", cols, ", expected ",
-                                    expected_rows, " x ", expected_cols));
+    throw DimensionMismatch(
+        formatMessage(who, ": ", name, " is ", rows, " x ", cols, ", expected ", expected_rows, " x ", expected_cols));
 }
 
 inline void checkTrainStep(const char* who, int t, int num_train_steps) {
   if (t < 0 || (num_train_steps > 0 && t >= num_train_steps))
-    throw InvalidArgument(message(who, ": diffusion step t = ", t, " is outside [0, ",
-                                  num_train_steps > 0 ? message(num_train_steps) : std::string("T"), ")"));
+    throw InvalidArgument(formatMessage(who, ": diffusion step t = ", t, " is outside [0, ",
+                                        num_train_steps > 0 ? formatMessage(num_train_steps) : std::string("T"), ")"));
 }
 
 // a_t: B x action_dim; obs as above; eps: B x action_dim.
 template <class A, class O, class E>
-void checkNoiseCall(const char* who, Index action_dim, Index observation_dim, int t, int num_train_steps,
-                    const A& a_t, const O& obs, const E& eps) {
+void checkNoiseCall(const char* who, Index action_dim, Index observation_dim, int t, int num_train_steps, const A& a_t,
+                    const O& obs, const E& eps) {
   checkTrainStep(who, t, num_train_steps);
   if (a_t.cols() != action_dim)
-    throw DimensionMismatch(message(who, ": a_t has ", a_t.cols(), " columns, expected actionDim = ", action_dim));
+    throw DimensionMismatch(
+        formatMessage(who, ": a_t has ", a_t.cols(), " columns, expected actionDim = ", action_dim));
   checkObservations(who, a_t.rows(), observation_dim, obs.rows(), obs.cols());
   checkBatch(who, "eps", eps.rows(), eps.cols(), a_t.rows(), action_dim);
 }
 
 template <class A, class O, class C, class G>
-void checkVjpCall(const char* who, Index action_dim, Index observation_dim, int t, int num_train_steps,
-                  const A& a_t, const O& obs, const C& cotangent, const G& grad) {
+void checkVjpCall(const char* who, Index action_dim, Index observation_dim, int t, int num_train_steps, const A& a_t,
+                  const O& obs, const C& cotangent, const G& grad) {
   checkNoiseCall(who, action_dim, observation_dim, t, num_train_steps, a_t, obs, grad);
   checkBatch(who, "cotangent", cotangent.rows(), cotangent.cols(), a_t.rows(), action_dim);
 }

@@ -23,10 +23,10 @@ enum class TimestepSpacing { kLeading, kTrailing, kLinspace };
                                                          TimestepSpacing spacing = TimestepSpacing::kLeading) {
   const int T = num_train_steps;
   const int n = num_inference_steps;
-  if (T < 1) throw InvalidArgument(detail::message("inferenceTimesteps: num_train_steps = ", T, " < 1"));
+  if (T < 1) throw InvalidArgument(formatMessage("inferenceTimesteps: num_train_steps = ", T, " < 1"));
   if (n < 1 || n > T)
-    throw InvalidArgument(detail::message("inferenceTimesteps: num_inference_steps = ", n,
-                                          " is outside [1, num_train_steps = ", T, "]"));
+    throw InvalidArgument(
+        formatMessage("inferenceTimesteps: num_inference_steps = ", n, " is outside [1, num_train_steps = ", T, "]"));
   std::vector<int> steps(static_cast<std::size_t>(n));
   // std::nearbyint rounds half to even in the default rounding mode, like numpy.round.
   switch (spacing) {
@@ -48,7 +48,7 @@ enum class TimestepSpacing { kLeading, kTrailing, kLinspace };
       break;
     }
     default:
-      throw InvalidArgument(detail::message("inferenceTimesteps: unknown spacing ", static_cast<int>(spacing)));
+      throw InvalidArgument(formatMessage("inferenceTimesteps: unknown spacing ", static_cast<int>(spacing)));
   }
   return steps;
 }

@@ -35,16 +35,14 @@ inline void writeFileAtomically(const std::filesystem::path& path, std::string_v
   const fs::path dir = path.has_parent_path() ? path.parent_path() : fs::path(".");
   std::error_code ec;
   if (!fs::is_directory(dir, ec))
-    throw IoError(detail::message(path.string(), ": cannot write, directory ", dir.string(),
-                                  " does not exist"));
+    throw IoError(formatMessage(path.string(), ": cannot write, directory ", dir.string(), " does not exist"));
   // A unique name per call: concurrent writers of one target never share a temporary.
-  static thread_local Rng names(static_cast<std::uint64_t>(::getpid()) ^
-                                reinterpret_cast<std::uintptr_t>(&ec));
+  static thread_local Rng names(static_cast<std::uint64_t>(::getpid()) ^ reinterpret_cast<std::uintptr_t>(&ec));
   const fs::path tmp = dir / (path.filename().string() + ".tmp." + std::to_string(names() >> 16));
   const auto fail = [&](const char* what) {
     const int err = errno;
     fs::remove(tmp, ec);
-    throw IoError(detail::message(path.string(), ": ", what, " failed: ", std::strerror(err)));
+    throw IoError(formatMessage(path.string(), ": ", what, " failed: ", std::strerror(err)));
   };
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
   if (fd < 0) fail("creating the temporary file");
@@ -76,8 +74,8 @@ inline void writeFileAtomically(const std::filesystem::path& path, std::string_v
     const int err = errno;
     ::close(dir_fd);
     if (synced != 0 && err != EINVAL && err != EROFS)
-      throw IoError(detail::message(path.string(), ": flushing directory ", dir.string(), " failed: ",
-                                    std::strerror(err)));
+      throw IoError(
+          formatMessage(path.string(), ": flushing directory ", dir.string(), " failed: ", std::strerror(err)));
   }
 }
 

@@ -27,8 +27,7 @@ inline constexpr std::array<std::uint32_t, 256> kCrc32Table = [] {
 [[nodiscard]] constexpr std::uint32_t crc32(std::string_view bytes, std::uint32_t seed = 0) {
   // The register holds the complemented checksum; undoing the final xor of `seed` resumes it.
   std::uint32_t c = ~seed;
-  for (const char ch : bytes)
-    c = detail::kCrc32Table[(c ^ static_cast<unsigned char>(ch)) & 0xFFu] ^ (c >> 8);
+  for (const char ch : bytes) c = detail::kCrc32Table[(c ^ static_cast<unsigned char>(ch)) & 0xFFu] ^ (c >> 8);
   return ~c;
 }
 

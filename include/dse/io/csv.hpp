@@ -35,6 +35,7 @@
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
 #include "dse/io/atomic_file.hpp"
+#include "dse/io/csv_field.hpp"
 #include "dse/io/read_file.hpp"
 
 namespace dse {
@@ -49,15 +50,6 @@ struct TrajectoryCsv {
 };
 
 namespace detail {
-
-// Why `name` cannot be a CSV joint-name column, or nullptr if it can.
-[[nodiscard]] inline const char* csvNameProblem(std::string_view name) {
-  if (name.empty()) return "is empty";
-  for (const char c : name)
-    if (c == ',' || c == '"' || static_cast<unsigned char>(c) < 0x20 || c == 0x7F)
-      return "holds a comma, a quote or a control character";
-  return nullptr;
-}
 
 [[nodiscard]] inline std::string defaultJointName(Index j) { return "q" + std::to_string(j + 1); }
 
@@ -78,7 +70,7 @@ namespace detail {
 // Parses trajectory CSV text; `source` names it in messages (usually the path).
 [[nodiscard]] inline TrajectoryCsv parseTrajectoryCsv(std::string_view text, std::string_view source = "<memory>") {
   const auto fail = [&](std::size_t line, const auto&... what) {
-    throw ParseError(detail::message(source, ": line ", line, ": ", what...));
+    throw ParseError(formatMessage(source, ": line ", line, ": ", what...));
   };
   if (text.substr(0, 3) == "\xEF\xBB\xBF") text.remove_prefix(3);
   if (text.empty()) fail(1, "the file is empty, expected the header 'trajectory,waypoint,q1,...'");
@@ -129,8 +121,8 @@ namespace detail {
   values.reserve(std::min(static_cast<std::size_t>(rows), (text.size() - pos) / 2 / static_cast<std::size_t>(dof)) *
                  static_cast<std::size_t>(dof));
   const auto columnName = [&](std::size_t column) {
-    return column == 1 ? std::string("trajectory")
-           : column == 2 ? std::string("waypoint")
+    return column == 1                 ? std::string("trajectory")
+           : column == 2               ? std::string("waypoint")
            : table.joint_names.empty() ? detail::defaultJointName(static_cast<Index>(column) - 3)
                                        : table.joint_names[column - 3];
   };
@@ -164,7 +156,8 @@ namespace detail {
     } else if (t == trajectory + 1) {
       if (k != 0) fail(line_number, "column 2 (waypoint): trajectory ", t, " must start at waypoint 0, got ", k);
       // The previous trajectory is complete; the first one fixes the horizon.
-      if (horizon == 0) horizon = waypoint + 1;
+      if (horizon == 0)
+        horizon = waypoint + 1;
       else if (waypoint + 1 != horizon)
         fail(line_number, "trajectory ", trajectory, " ended after ", waypoint + 1, " waypoints, trajectory 0 has ",
              horizon, "; all trajectories need one horizon");
@@ -180,7 +173,8 @@ namespace detail {
       double x = 0.0;
       const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), x);
       if (ec == std::errc::result_out_of_range)
-        fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is out of the range of a double");
+        fail(line_number, "column ", column, " (", columnName(column), "): '", field,
+             "' is out of the range of a double");
       if (ec != std::errc() || end != field.data() + field.size() || field.empty())
         fail(line_number, "column ", column, " (", columnName(column), "): '", field, "' is not a number");
       if (!std::isfinite(x))
@@ -188,9 +182,11 @@ namespace detail {
       values.push_back(x);
     }
   }
-  if (horizon == 0) horizon = waypoint + 1;
+  if (horizon == 0)
+    horizon = waypoint + 1;
   else if (waypoint + 1 != horizon)
-    fail(line_number, "truncated: the last trajectory (", trajectory, ") has ", waypoint + 1, " of ", horizon, " waypoints");
+    fail(line_number, "truncated: the last trajectory (", trajectory, ") has ", waypoint + 1, " of ", horizon,
+         " waypoints");
 
   table.horizon = horizon;
   table.trajectories = Eigen::Map<const Batch<double>>(values.data(), trajectory + 1, horizon * dof);
@@ -204,20 +200,22 @@ namespace detail {
 [[nodiscard]] inline std::string formatTrajectoryCsv(ConstBatchRef<double> trajectories, Index horizon,
                                                      const std::vector<std::string>& joint_names = {}) {
   if (horizon < 1 || trajectories.cols() % horizon != 0 || trajectories.cols() == 0)
-    throw DimensionMismatch(detail::message("formatTrajectoryCsv: ", trajectories.cols(),
-                                            " columns do not split into ", horizon, " waypoints of >= 1 joint"));
+    throw DimensionMismatch(formatMessage("formatTrajectoryCsv: ", trajectories.cols(), " columns do not split into ",
+                                          horizon, " waypoints of >= 1 joint"));
   if (trajectories.rows() == 0) throw InvalidArgument("formatTrajectoryCsv: no trajectories to write");
   const Index dof = trajectories.cols() / horizon;
   if (!joint_names.empty() && static_cast<Index>(joint_names.size()) != dof)
-    throw DimensionMismatch(detail::message("formatTrajectoryCsv: ", joint_names.size(), " joint names for ", dof, " joints"));
+    throw DimensionMismatch(
+        formatMessage("formatTrajectoryCsv: ", joint_names.size(), " joint names for ", dof, " joints"));
   std::string out = "trajectory,waypoint";
   std::unordered_set<std::string_view> seen;
   for (Index j = 0; j < dof; ++j) {
-    const std::string name = joint_names.empty() ? detail::defaultJointName(j) : joint_names[static_cast<std::size_t>(j)];
+    const std::string name =
+        joint_names.empty() ? detail::defaultJointName(j) : joint_names[static_cast<std::size_t>(j)];
     if (const char* problem = detail::csvNameProblem(name))
-      throw InvalidArgument(detail::message("formatTrajectoryCsv: joint name '", name, "' ", problem));
+      throw InvalidArgument(formatMessage("formatTrajectoryCsv: joint name '", name, "' ", problem));
     if (!joint_names.empty() && !seen.insert(joint_names[static_cast<std::size_t>(j)]).second)
-      throw InvalidArgument(detail::message("formatTrajectoryCsv: joint name '", name, "' appears twice"));
+      throw InvalidArgument(formatMessage("formatTrajectoryCsv: joint name '", name, "' appears twice"));
     out += ',' + name;
   }
   out += '\n';
@@ -235,8 +233,8 @@ namespace detail {
       for (Index j = 0; j < dof; ++j) {
         const double x = trajectories(t, k * dof + j);
         if (!std::isfinite(x))
-          throw InvalidArgument(detail::message("formatTrajectoryCsv: trajectory ", t, " waypoint ", k, " joint ", j,
-                                                " is ", x, ", not finite"));
+          throw InvalidArgument(formatMessage("formatTrajectoryCsv: trajectory ", t, " waypoint ", k, " joint ", j,
+                                              " is ", x, ", not finite"));
         out += ',';
         append(x);
       }

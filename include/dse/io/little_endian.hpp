@@ -18,9 +18,10 @@ namespace dse {
 
 namespace detail {
 template <class T>
-using UnsignedOfSize = std::conditional_t<
-    sizeof(T) == 1, std::uint8_t,
-    std::conditional_t<sizeof(T) == 2, std::uint16_t, std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>>>;
+using UnsignedOfSize =
+    std::conditional_t<sizeof(T) == 1, std::uint8_t,
+                       std::conditional_t<sizeof(T) == 2, std::uint16_t,
+                                          std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>>>;
 }  // namespace detail
 
 // The value of type T (an integer or float of 1, 2, 4 or 8 bytes) stored little-endian at `bytes`.
@@ -48,7 +49,7 @@ class ByteReader {
   ByteReader(std::string_view bytes, std::string_view source, std::size_t offset = 0)
       : bytes_(bytes), source_(source), offset_(offset) {
     if (offset > bytes.size())
-      throw ParseError(detail::message(source_, ": offset ", offset, " is past the end (", bytes.size(), " bytes)"));
+      throw ParseError(formatMessage(source_, ": offset ", offset, " is past the end (", bytes.size(), " bytes)"));
   }
 
   [[nodiscard]] std::size_t offset() const { return offset_; }
@@ -62,8 +63,8 @@ class ByteReader {
   // The next `n` bytes; `what` names them in the error ("the header", "member data").
   std::string_view take(std::size_t n, std::string_view what) {
     if (n > remaining())
-      throw ParseError(detail::message(source_, ": truncated at byte ", offset_, ": ", what, " needs ", n,
-                                       " bytes, only ", remaining(), " remain"));
+      throw ParseError(formatMessage(source_, ": truncated at byte ", offset_, ": ", what, " needs ", n,
+                                     " bytes, only ", remaining(), " remain"));
     const std::string_view out = bytes_.substr(offset_, n);
     offset_ += n;
     return out;

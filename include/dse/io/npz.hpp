@@ -41,8 +41,8 @@ class NpzArchive {
   // NUL character, or a key already present.
   void add(std::string key, NpyArray array) {
     if (key.empty() || key.find('\0') != std::string::npos)
-      throw InvalidArgument(detail::message("NpzArchive::add: invalid key \"", key, "\""));
-    if (contains(key)) throw InvalidArgument(detail::message("NpzArchive::add: key \"", key, "\" is already present"));
+      throw InvalidArgument(formatMessage("NpzArchive::add: invalid key \"", key, "\""));
+    if (contains(key)) throw InvalidArgument(formatMessage("NpzArchive::add: key \"", key, "\" is already present"));
     members_.emplace_back(std::move(key), std::move(array));
   }
 
@@ -58,7 +58,7 @@ class NpzArchive {
   // The array under `key`; InvalidArgument naming the keys present if there is none.
   [[nodiscard]] const NpyArray& at(std::string_view key) const {
     if (const NpyArray* array = find(key)) return *array;
-    throw InvalidArgument(detail::message("NpzArchive: no key \"", key, "\" (keys: ", keyList(), ")"));
+    throw InvalidArgument(formatMessage("NpzArchive: no key \"", key, "\" (keys: ", keyList(), ")"));
   }
 
   [[nodiscard]] std::vector<std::string> keys() const {
@@ -135,21 +135,21 @@ inline void applyZip64Extra(std::string_view extra, ZipSizes& sizes, bool local,
   ByteReader in(extra, source);
   while (in.remaining() > 0) {
     if (in.remaining() < 4)
-      throw ParseError(detail::message(source, ": byte ", extra_offset + in.offset(), ": member '", member,
-                                       "' has a truncated extra field"));
+      throw ParseError(formatMessage(source, ": byte ", extra_offset + in.offset(), ": member '", member,
+                                     "' has a truncated extra field"));
     const auto id = in.read<std::uint16_t>("an extra field id");
     const auto length = in.read<std::uint16_t>("an extra field length");
     if (length > in.remaining())
-      throw ParseError(detail::message(source, ": byte ", extra_offset + in.offset(), ": member '", member,
-                                       "' has an extra field longer than its extra area"));
+      throw ParseError(formatMessage(source, ": byte ", extra_offset + in.offset(), ": member '", member,
+                                     "' has an extra field longer than its extra area"));
     const std::string_view body = in.take(length, "an extra field");
     if (id != kZip64ExtraId) continue;
     ByteReader field(body, source);
     const auto next = [&](std::uint64_t& value, bool saturated) {
       if (!saturated) return;
       if (field.remaining() < 8)
-        throw ParseError(detail::message(source, ": byte ", extra_offset + in.offset() - length + field.offset(),
-                                         ": member '", member, "' has a zip64 extra field too short for its sizes"));
+        throw ParseError(formatMessage(source, ": byte ", extra_offset + in.offset() - length + field.offset(),
+                                       ": member '", member, "' has a zip64 extra field too short for its sizes"));
       value = field.read<std::uint64_t>("a zip64 size");
     };
     next(sizes.uncompressed, local || sizes.uncompressed == 0xFFFFFFFFu);
@@ -167,7 +167,7 @@ struct ZipDirectory {
 
 inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view source) {
   if (bytes.size() < kZipEndRecordSize)
-    throw ParseError(detail::message(source, ": not a zip archive (", bytes.size(), " bytes, too short; truncated?)"));
+    throw ParseError(formatMessage(source, ": not a zip archive (", bytes.size(), " bytes, too short; truncated?)"));
   // The end record is the last 22 bytes plus a comment of at most 65535 bytes.
   const std::size_t last = bytes.size() - kZipEndRecordSize;
   const std::size_t first = last > 65535 ? last - 65535 : 0;
@@ -184,19 +184,19 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
     dir.offset = in.read<std::uint32_t>("the end record");
     dir.end = at;
     if (disk != 0 || directory_disk != 0 || disk_entries != dir.entries)
-      throw ParseError(detail::message(source, ": byte ", at, ": multi-disk zip archives are not supported"));
+      throw ParseError(formatMessage(source, ": byte ", at, ": multi-disk zip archives are not supported"));
     const bool zip64 = dir.entries == 0xFFFF || dir.size == 0xFFFFFFFFu || dir.offset == 0xFFFFFFFFu;
     if (at >= 20 && loadLittleEndian<std::uint32_t>(bytes.data() + at - 20) == kZip64EndLocator) {
       ByteReader locator(bytes, source, at - 16);
       if (locator.read<std::uint32_t>("the zip64 locator") != 0)
-        throw ParseError(detail::message(source, ": byte ", at - 16, ": multi-disk zip archives are not supported"));
+        throw ParseError(formatMessage(source, ": byte ", at - 16, ": multi-disk zip archives are not supported"));
       const auto record_at = locator.read<std::uint64_t>("the zip64 locator");
       if (record_at > at - 20 || at - 20 - record_at < 56)
-        throw ParseError(detail::message(source, ": byte ", at - 12, ": zip64 end record offset ", record_at,
-                                         " is outside the archive"));
+        throw ParseError(formatMessage(source, ": byte ", at - 12, ": zip64 end record offset ", record_at,
+                                       " is outside the archive"));
       ByteReader record(bytes, source, record_at);
       if (record.read<std::uint32_t>("the zip64 end record") != kZip64EndRecord)
-        throw ParseError(detail::message(source, ": byte ", record_at, ": no zip64 end record where the locator points"));
+        throw ParseError(formatMessage(source, ": byte ", record_at, ": no zip64 end record where the locator points"));
       record.take(8 + 2 + 2, "the zip64 end record");  // record size, versions
       const auto disk64 = record.read<std::uint32_t>("the zip64 end record");
       const auto directory_disk64 = record.read<std::uint32_t>("the zip64 end record");
@@ -206,17 +206,18 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
       dir.offset = record.read<std::uint64_t>("the zip64 end record");
       dir.end = record_at;
       if (disk64 != 0 || directory_disk64 != 0 || disk_entries64 != dir.entries)
-        throw ParseError(detail::message(source, ": byte ", record_at, ": multi-disk zip archives are not supported"));
+        throw ParseError(formatMessage(source, ": byte ", record_at, ": multi-disk zip archives are not supported"));
     } else if (zip64) {
-      throw ParseError(detail::message(source, ": byte ", at, ": the end record needs a zip64 locator, none precedes it"));
+      throw ParseError(
+          formatMessage(source, ": byte ", at, ": the end record needs a zip64 locator, none precedes it"));
     }
     if (dir.offset > dir.end || dir.size != dir.end - dir.offset)
-      throw ParseError(detail::message(source, ": byte ", at, ": the central directory (offset ", dir.offset, ", ",
-                                       dir.size, " bytes) does not end where the end record begins (byte ", dir.end,
-                                       "); truncated or corrupt archive"));
+      throw ParseError(formatMessage(source, ": byte ", at, ": the central directory (offset ", dir.offset, ", ",
+                                     dir.size, " bytes) does not end where the end record begins (byte ", dir.end,
+                                     "); truncated or corrupt archive"));
     return dir;
   }
-  throw ParseError(detail::message(source, ": not a zip archive, or truncated: no end-of-central-directory record"));
+  throw ParseError(formatMessage(source, ": not a zip archive, or truncated: no end-of-central-directory record"));
 }
 
 }  // namespace detail
@@ -232,8 +233,8 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
   for (std::uint64_t e = 0; e < dir.entries; ++e) {
     const std::size_t entry_at = central.offset();
     if (central.read<std::uint32_t>("a central directory entry") != kZipCentralHeader)
-      throw ParseError(detail::message(source, ": byte ", entry_at, ": central directory entry ", e, " of ",
-                                       dir.entries, " has a wrong signature"));
+      throw ParseError(formatMessage(source, ": byte ", entry_at, ": central directory entry ", e, " of ", dir.entries,
+                                     " has a wrong signature"));
     central.take(4, "a central directory entry");  // versions made by / needed
     const ZipHeaderFields entry = readZipHeaderFields(central, "a central directory entry");
     const auto flags = entry.flags, method = entry.method;
@@ -250,16 +251,19 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
     central.take(comment_length, "a member comment");
 
     const auto fail = [&](std::size_t at, const auto&... what) {
-      throw ParseError(detail::message(source, ": byte ", at, ": member '", name, "' ", what...));
+      throw ParseError(formatMessage(source, ": byte ", at, ": member '", name, "' ", what...));
     };
     if (disk != 0 && disk != 0xFFFF) fail(entry_at, "starts on disk ", disk, "; multi-disk archives are not supported");
     if (flags & kZipFlagEncrypted) fail(entry_at, "is encrypted, which is not supported");
     if (method == kZipDeflated)
-      fail(entry_at, "is deflate-compressed (np.savez_compressed); dse reads uncompressed archives, "
-                     "write it with np.savez");
-    if (method != kZipStored) fail(entry_at, "uses compression method ", method, "; only stored (np.savez) is supported");
+      fail(entry_at,
+           "is deflate-compressed (np.savez_compressed); dse reads uncompressed archives, "
+           "write it with np.savez");
+    if (method != kZipStored)
+      fail(entry_at, "uses compression method ", method, "; only stored (np.savez) is supported");
     if (sizes.compressed != sizes.uncompressed)
-      fail(entry_at, "is stored uncompressed but its sizes differ (", sizes.compressed, " vs ", sizes.uncompressed, ")");
+      fail(entry_at, "is stored uncompressed but its sizes differ (", sizes.compressed, " vs ", sizes.uncompressed,
+           ")");
     if (name.size() <= 4 || name.substr(name.size() - 4) != ".npy") fail(entry_at, "is not a .npy array");
     if (name.find('\0') != std::string_view::npos) fail(entry_at, "has a NUL character in its name");
     if (sizes.offset >= dir.offset) fail(entry_at, "has its local header at ", sizes.offset, ", past the member data");
@@ -276,7 +280,8 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
     if (local.take(local_name_length, "a local member name") != name)
       fail(sizes.offset, "has a different name in its local header");
     const std::size_t local_extra_at = local.offset();
-    applyZip64Extra(local.take(local_extra_length, "a local extra field"), local_sizes, true, source, local_extra_at, name);
+    applyZip64Extra(local.take(local_extra_length, "a local extra field"), local_sizes, true, source, local_extra_at,
+                    name);
     if (local_method != method) fail(sizes.offset, "has a different method in its local header");
     // With bit 3 set the local header leaves CRC and sizes to a data descriptor after the data.
     if (!(local_flags & 0x0008) && (local_crc != crc || local_sizes.compressed != sizes.compressed ||
@@ -292,11 +297,11 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
 
     std::string key(name.substr(0, name.size() - 4));
     if (archive.contains(key)) fail(entry_at, "appears twice");
-    archive.add(std::move(key), parseNpy(data, detail::message(source, ":", name)));
+    archive.add(std::move(key), parseNpy(data, formatMessage(source, ":", name)));
   }
   if (central.offset() != dir.end)
-    throw ParseError(detail::message(source, ": byte ", central.offset(), ": ", dir.end - central.offset(),
-                                     " stray bytes after the last central directory entry"));
+    throw ParseError(formatMessage(source, ": byte ", central.offset(), ": ", dir.end - central.offset(),
+                                   " stray bytes after the last central directory entry"));
   return archive;
 }
 
@@ -306,11 +311,11 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
   using namespace detail;
   const auto limit = [](std::uint64_t value, const char* what) {
     if (value >= 0xFFFFFFFFu)
-      throw InvalidArgument(detail::message("serializeNpz: ", what, " exceeds 4 GiB, which needs zip64 (not written)"));
+      throw InvalidArgument(formatMessage("serializeNpz: ", what, " exceeds 4 GiB, which needs zip64 (not written)"));
     return static_cast<std::uint32_t>(value);
   };
   if (archive.size() >= 0xFFFF)
-    throw InvalidArgument(detail::message("serializeNpz: ", archive.size(), " members need zip64 (not written)"));
+    throw InvalidArgument(formatMessage("serializeNpz: ", archive.size(), " members need zip64 (not written)"));
   struct Entry {
     std::string name;
     std::uint16_t flags;
@@ -323,7 +328,7 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
     Entry entry{key + ".npy", 0, crc32(data), limit(data.size(), "a member"), limit(out.size(), "the archive")};
     for (const char c : entry.name)
       if (static_cast<unsigned char>(c) >= 0x80) entry.flags = kZipFlagUtf8;
-    if (entry.name.size() > 0xFFFF) throw InvalidArgument(detail::message("serializeNpz: key \"", key, "\" is too long"));
+    if (entry.name.size() > 0xFFFF) throw InvalidArgument(formatMessage("serializeNpz: key \"", key, "\" is too long"));
     appendLittleEndian(out, kZipLocalHeader);
     appendLittleEndian(out, std::uint16_t{20});  // version needed: 2.0
     appendLittleEndian(out, entry.flags);
@@ -352,10 +357,10 @@ inline ZipDirectory findZipDirectory(std::string_view bytes, std::string_view so
     appendLittleEndian(out, entry.size);
     appendLittleEndian(out, entry.size);
     appendLittleEndian(out, static_cast<std::uint16_t>(entry.name.size()));
-    appendLittleEndian(out, std::uint16_t{0});  // extra
-    appendLittleEndian(out, std::uint16_t{0});  // comment
-    appendLittleEndian(out, std::uint16_t{0});  // disk
-    appendLittleEndian(out, std::uint16_t{0});  // internal attributes
+    appendLittleEndian(out, std::uint16_t{0});            // extra
+    appendLittleEndian(out, std::uint16_t{0});            // comment
+    appendLittleEndian(out, std::uint16_t{0});            // disk
+    appendLittleEndian(out, std::uint16_t{0});            // internal attributes
     appendLittleEndian(out, std::uint32_t{0644u << 16});  // external: a regular file, rw-r--r--
     appendLittleEndian(out, entry.offset);
     out += entry.name;

@@ -18,7 +18,7 @@ namespace dse {
 // reason when it is missing, unreadable or not a regular file. Thread-safe.
 [[nodiscard]] inline std::string readFile(const std::filesystem::path& path) {
   const auto fail = [&](const char* what, int err) {
-    throw IoError(detail::message(path.string(), ": ", what, ": ", std::strerror(err)));
+    throw IoError(formatMessage(path.string(), ": ", what, ": ", std::strerror(err)));
   };
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) fail("cannot open", errno);
@@ -30,7 +30,7 @@ namespace dse {
   }
   if (!S_ISREG(info.st_mode)) {
     ::close(fd);
-    throw IoError(detail::message(path.string(), ": cannot read, not a regular file"));
+    throw IoError(formatMessage(path.string(), ": cannot read, not a regular file"));
   }
   // The size the file system reports bounds the allocation; a file that grows meanwhile is read whole.
   std::string bytes(static_cast<std::size_t>(info.st_size), '\0');

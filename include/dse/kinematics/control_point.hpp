@@ -17,7 +17,7 @@ struct ControlPoint {
   // the tip; see SerialChain::linkNames()).
   std::variant<std::string, Index> link;
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();  // in that link's frame, metres
-  double weight = 1.0;  // >= 0; a chain's weights are normalised to sum to one
+  double weight = 1.0;                               // >= 0; a chain's weights are normalised to sum to one
 };
 
 }  // namespace dse

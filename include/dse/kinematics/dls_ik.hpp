@@ -1,5 +1,6 @@
 #pragma once
-// Damped-least-squares differential inverse kinematics of a SerialChain's tip.
+// Damped-least-squares differential inverse kinematics of the tip of any ManipulatorChain
+// (dse/kinematics/kinematic_chain.hpp), e.g. a SerialChain.
 //
 // One step at joint positions q towards a target pose (p*, R*):
 //   e   = [p* - p(q); log(R* R(q)^T)]        position error (m) and rotation-vector error (rad),
@@ -25,13 +26,14 @@
 // overload that makes one). Thread-safety: as the chain's: one Data and one IkWorkspace per thread.
 
 #include <cmath>
+#include <concepts>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Geometry>
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
-#include "dse/kinematics/serial_chain.hpp"
+#include "dse/kinematics/kinematic_chain.hpp"
 
 namespace dse {
 
@@ -42,13 +44,13 @@ enum class IkMode : int {
 
 struct IkOptions {
   IkMode mode = IkMode::kPose;
-  double damping = 1e-2;             // lambda > 0 (m or rad): bounds |dq| near singularities
-  double position_gain = 1.0;        // k_p in (0, 1]: fraction of the position error removed per step
-  double orientation_gain = 1.0;     // k_o in (0, 1]
-  double null_space_gain = 0.05;     // k_n >= 0: fraction of the distance to mid-range per step
-  double max_step = 0.2;             // > 0: largest joint change per step, rad or m
-  int max_iterations = 200;          // >= 1 (solveIk)
-  double position_tolerance = 1e-4;  // > 0, m (solveIk)
+  double damping = 1e-2;                // lambda > 0 (m or rad): bounds |dq| near singularities
+  double position_gain = 1.0;           // k_p in (0, 1]: fraction of the position error removed per step
+  double orientation_gain = 1.0;        // k_o in (0, 1]
+  double null_space_gain = 0.05;        // k_n >= 0: fraction of the distance to mid-range per step
+  double max_step = 0.2;                // > 0: largest joint change per step, rad or m
+  int max_iterations = 200;             // >= 1 (solveIk)
+  double position_tolerance = 1e-4;     // > 0, m (solveIk)
   double orientation_tolerance = 1e-3;  // > 0, rad (solveIk; ignored in position mode)
 };
 
@@ -78,12 +80,16 @@ struct alignas(kWorkspaceAlignment) IkWorkspace {
   // The factorisations start from the identity: Eigen's default-constructed LLT leaves its status
   // uninitialised, and copying one (a std::vector of workspaces growing) reads it, which UBSan
   // reports as an invalid enum value.
-  explicit IkWorkspace(const SerialChain<Scalar>& chain)
-      : jacobian(6, chain.dof()),
-        masked(6, chain.dof()),
-        step(chain.dof()),
-        pull(chain.dof()),
-        active(chain.dof()),
+  template <ManipulatorChain Chain>
+  requires std::same_as<typename Chain::Scalar, Scalar>
+  explicit IkWorkspace(const Chain& chain) : IkWorkspace(chain.dof()) {}
+
+  explicit IkWorkspace(Index dof)
+      : jacobian(6, dof),
+        masked(6, dof),
+        step(dof),
+        pull(dof),
+        active(dof),
         llt6(Matrix6::Identity()),
         llt3(Matrix3::Identity()) {}
 
@@ -103,10 +109,10 @@ namespace detail {
 
 inline void checkIkOptions(const IkOptions& o, const char* who) {
   const auto fail = [who](const char* field, double value, const char* domain) {
-    return InvalidArgument(message(who, ": IkOptions::", field, " = ", value, " is not ", domain));
+    return InvalidArgument(formatMessage(who, ": IkOptions::", field, " = ", value, " is not ", domain));
   };
   if (o.mode != IkMode::kPose && o.mode != IkMode::kPosition)
-    throw InvalidArgument(message(who, ": IkOptions::mode = ", static_cast<int>(o.mode), " is not a mode"));
+    throw InvalidArgument(formatMessage(who, ": IkOptions::mode = ", static_cast<int>(o.mode), " is not a mode"));
   if (!(o.damping > 0.0) || !std::isfinite(o.damping)) throw fail("damping", o.damping, "finite and > 0");
   if (!(o.position_gain > 0.0 && o.position_gain <= 1.0)) throw fail("position_gain", o.position_gain, "in (0, 1]");
   if (!(o.orientation_gain > 0.0 && o.orientation_gain <= 1.0))
@@ -120,29 +126,35 @@ inline void checkIkOptions(const IkOptions& o, const char* who) {
 }
 
 template <class Scalar>
-void checkIkArguments(const SerialChain<Scalar>& chain, const typename SerialChain<Scalar>::Pose& target,
-                      const IkWorkspace<Scalar>& workspace, const IkOptions& options, const char* who) {
+using IkPose = Eigen::Transform<Scalar, 3, Eigen::Isometry>;
+template <class Scalar>
+using IkVector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
+
+template <ManipulatorChain Chain>
+void checkIkArguments(const Chain& chain, const IkPose<typename Chain::Scalar>& target,
+                      const IkWorkspace<typename Chain::Scalar>& workspace, const IkOptions& options, const char* who) {
   checkIkOptions(options, who);
   using std::isfinite;
   bool finite = true;
   for (Index r = 0; r < 3; ++r)
     for (Index c = 0; c < 4; ++c) finite = finite && isfinite(target.matrix()(r, c));
-  if (!finite) throw InvalidArgument(message(who, ": the target pose is not finite"));
+  if (!finite) throw InvalidArgument(formatMessage(who, ": the target pose is not finite"));
   if (workspace.jacobian.cols() != chain.dof())
-    throw DimensionMismatch(message(who, ": the IkWorkspace was made for ", workspace.jacobian.cols(),
-                                    " joints, the chain has ", chain.dof()));
+    throw DimensionMismatch(formatMessage(who, ": the IkWorkspace was made for ", workspace.jacobian.cols(),
+                                          " joints, the chain has ", chain.dof()));
 }
 
 // Jacobian and error at q into the workspace.
-template <class Scalar>
-IkError<Scalar> ikEvaluate(const SerialChain<Scalar>& chain, typename SerialChain<Scalar>::Data& data,
-                           const typename SerialChain<Scalar>::Pose& target,
-                           const Eigen::Ref<const typename SerialChain<Scalar>::VectorX>& q, IkWorkspace<Scalar>& ws) {
-  using Matrix3 = typename SerialChain<Scalar>::Matrix3;
-  chain.tipJacobian(data, q, ws.jacobian);
-  const auto tip = static_cast<std::size_t>(chain.dof());
-  ws.error.template head<3>() = target.translation() - data.frame_position.col(chain.dof());
-  const Matrix3 rotation_error = target.linear() * data.frame_rotation[tip].transpose();
+template <ManipulatorChain Chain>
+IkError<typename Chain::Scalar> ikEvaluate(const Chain& chain, typename Chain::Data& data,
+                                           const IkPose<typename Chain::Scalar>& target,
+                                           const Eigen::Ref<const IkVector<typename Chain::Scalar>>& q,
+                                           IkWorkspace<typename Chain::Scalar>& ws) {
+  using Scalar = typename Chain::Scalar;
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+  const IkPose<Scalar> tip = chain.tipPoseAndJacobian(data, q, ws.jacobian);
+  ws.error.template head<3>() = target.translation() - tip.translation();
+  const Matrix3 rotation_error = target.linear() * tip.linear().transpose();
   const Eigen::AngleAxis<Scalar> angle_axis(rotation_error);
   ws.error.template tail<3>() = angle_axis.angle() * angle_axis.axis();
   return {ws.error.template head<3>().norm(), ws.error.template tail<3>().norm()};
@@ -154,9 +166,10 @@ Scalar clampToLimits(const Scalar& x, const Scalar& lower, const Scalar& upper) 
 }
 
 // One step from q with the Jacobian and error in the workspace.
-template <class Scalar>
-void ikApply(const SerialChain<Scalar>& chain, Eigen::Ref<typename SerialChain<Scalar>::VectorX> q,
-             const IkOptions& o, IkWorkspace<Scalar>& ws) {
+template <ManipulatorChain Chain>
+void ikApply(const Chain& chain, Eigen::Ref<IkVector<typename Chain::Scalar>> q, const IkOptions& o,
+             IkWorkspace<typename Chain::Scalar>& ws) {
+  using Scalar = typename Chain::Scalar;
   using std::isfinite;
   const Index n = chain.dof();
   const Scalar damping2 = Scalar(o.damping * o.damping);
@@ -172,8 +185,8 @@ void ikApply(const SerialChain<Scalar>& chain, Eigen::Ref<typename SerialChain<S
     ws.masked.noalias() = ws.jacobian * ws.active.asDiagonal();
     for (Index i = 0; i < n; ++i) {
       const bool bounded = isfinite(lower[i]) && isfinite(upper[i]);
-      ws.pull[i] = bounded ? ws.active[i] * Scalar(o.null_space_gain) * (Scalar(0.5) * (lower[i] + upper[i]) - q[i])
-                           : Scalar(0);
+      ws.pull[i] =
+          bounded ? ws.active[i] * Scalar(o.null_space_gain) * (Scalar(0.5) * (lower[i] + upper[i]) - q[i]) : Scalar(0);
     }
     // dq = J^T A^-1 (v - J z) + z: the task step plus the pull projected onto the null space.
     if (pose) {
@@ -215,11 +228,12 @@ void ikApply(const SerialChain<Scalar>& chain, Eigen::Ref<typename SerialChain<S
 // One DLS step of q (n entries, updated in place and clamped into the limits) towards target, the
 // desired base_from_tip. Returns the error at q before the step. Throws InvalidArgument for invalid
 // options or a non-finite target or q, DimensionMismatch for q, data or workspace of another size.
-template <class Scalar>
-IkError<Scalar> dlsStep(const SerialChain<Scalar>& chain, typename SerialChain<Scalar>::Data& data,
-                        const typename SerialChain<Scalar>::Pose& target,
-                        Eigen::Ref<typename SerialChain<Scalar>::VectorX> q, const IkOptions& options,
-                        IkWorkspace<Scalar>& workspace) {
+template <ManipulatorChain Chain>
+IkError<typename Chain::Scalar> dlsStep(const Chain& chain, typename Chain::Data& data,
+                                        const detail::IkPose<typename Chain::Scalar>& target,
+                                        Eigen::Ref<detail::IkVector<typename Chain::Scalar>> q,
+                                        const IkOptions& options, IkWorkspace<typename Chain::Scalar>& workspace) {
+  using Scalar = typename Chain::Scalar;
   detail::checkIkArguments(chain, target, workspace, options, "dlsStep");
   const IkError<Scalar> error = detail::ikEvaluate(chain, data, target, q, workspace);
   detail::ikApply(chain, q, options, workspace);
@@ -229,15 +243,16 @@ IkError<Scalar> dlsStep(const SerialChain<Scalar>& chain, typename SerialChain<S
 // Iterates dlsStep from q_start (clamped into the limits first) until the error is within the
 // tolerances or max_iterations steps were taken. Not converging is reported in the result, not
 // thrown. Errors as dlsStep.
-template <class Scalar>
-IkResult<Scalar> solveIk(const SerialChain<Scalar>& chain, typename SerialChain<Scalar>::Data& data,
-                         const typename SerialChain<Scalar>::Pose& target,
-                         const Eigen::Ref<const typename SerialChain<Scalar>::VectorX>& q_start,
-                         const IkOptions& options, IkWorkspace<Scalar>& workspace) {
+template <ManipulatorChain Chain>
+IkResult<typename Chain::Scalar> solveIk(const Chain& chain, typename Chain::Data& data,
+                                         const detail::IkPose<typename Chain::Scalar>& target,
+                                         const Eigen::Ref<const detail::IkVector<typename Chain::Scalar>>& q_start,
+                                         const IkOptions& options, IkWorkspace<typename Chain::Scalar>& workspace) {
+  using Scalar = typename Chain::Scalar;
   detail::checkIkArguments(chain, target, workspace, options, "solveIk");
   if (q_start.size() != chain.dof())
-    throw DimensionMismatch(detail::message("solveIk: q_start has ", q_start.size(), " entries, the chain has ",
-                                            chain.dof(), " joints"));
+    throw DimensionMismatch(
+        formatMessage("solveIk: q_start has ", q_start.size(), " entries, the chain has ", chain.dof(), " joints"));
   IkResult<Scalar> result;
   result.q.resize(chain.dof());
   for (Index i = 0; i < chain.dof(); ++i)
@@ -246,20 +261,21 @@ IkResult<Scalar> solveIk(const SerialChain<Scalar>& chain, typename SerialChain<
     const IkError<Scalar> error = detail::ikEvaluate(chain, data, target, result.q, workspace);
     result.position_error = error.position;
     result.orientation_error = error.orientation;
-    result.converged = error.position <= Scalar(options.position_tolerance) &&
-                       (options.mode == IkMode::kPosition || error.orientation <= Scalar(options.orientation_tolerance));
+    result.converged =
+        error.position <= Scalar(options.position_tolerance) &&
+        (options.mode == IkMode::kPosition || error.orientation <= Scalar(options.orientation_tolerance));
     if (result.converged || result.iterations == options.max_iterations) return result;
     detail::ikApply(chain, result.q, options, workspace);
     ++result.iterations;
   }
 }
 
-template <class Scalar>
-IkResult<Scalar> solveIk(const SerialChain<Scalar>& chain, typename SerialChain<Scalar>::Data& data,
-                         const typename SerialChain<Scalar>::Pose& target,
-                         const Eigen::Ref<const typename SerialChain<Scalar>::VectorX>& q_start,
-                         const IkOptions& options = {}) {
-  IkWorkspace<Scalar> workspace(chain);
+template <ManipulatorChain Chain>
+IkResult<typename Chain::Scalar> solveIk(const Chain& chain, typename Chain::Data& data,
+                                         const detail::IkPose<typename Chain::Scalar>& target,
+                                         const Eigen::Ref<const detail::IkVector<typename Chain::Scalar>>& q_start,
+                                         const IkOptions& options = {}) {
+  IkWorkspace<typename Chain::Scalar> workspace(chain);
   return solveIk(chain, data, target, q_start, options, workspace);
 }
 

@@ -48,14 +48,16 @@ inline std::filesystem::path findDataFile(const std::filesystem::path& relative,
     tried += (tried.empty() ? "" : ", ") + candidate.string();
   }
   if (tried.empty()) tried = "none: neither $DSE_DATA_DIR nor the compile definition DSE_DATA_DIR is set";
-  throw IoError(detail::message("dse data file '", relative.string(), "' not found; tried ", tried));
+  throw IoError(formatMessage("dse data file '", relative.string(), "' not found; tried ", tried));
 }
 
 }  // namespace detail
 
 // The bundled FR3 URDF, data/robots/fr3.urdf, searched as detail::dataDirectories() says. IoError
 // naming the paths tried if it is in none of them.
-inline std::filesystem::path fr3UrdfPath() { return detail::findDataFile("robots/fr3.urdf", detail::dataDirectories()); }
+inline std::filesystem::path fr3UrdfPath() {
+  return detail::findDataFile("robots/fr3.urdf", detail::dataDirectories());
+}
 
 // The joints of the FR3 from fr3_link0 to the flange fr3_link8 (7 revolute joints about their z
 // axes, then the fixed flange joint).
@@ -78,8 +80,8 @@ inline std::vector<JointSpec> fr3JointSpecs() {
     const Row& r = kRows[i];
     const std::string k = std::to_string(i + 1);
     joints.push_back({"fr3_joint" + k, JointType::kRevolute, "fr3_link" + k,
-                      originFromXyzRpy({r.x, r.y, r.z}, {r.roll, 0.0, 0.0}), Eigen::Vector3d::UnitZ(), r.lower,
-                      r.upper, r.velocity});
+                      originFromXyzRpy({r.x, r.y, r.z}, {r.roll, 0.0, 0.0}), Eigen::Vector3d::UnitZ(), r.lower, r.upper,
+                      r.velocity});
   }
   JointSpec flange;
   flange.name = "fr3_joint8";
@@ -90,8 +92,9 @@ inline std::vector<JointSpec> fr3JointSpecs() {
   return joints;
 }
 
-// The FR3 chain, base fr3_link0, tip fr3_link8, default control points: the origins of fr3_link1,
-// link3, link4, link5, link7 and the flange (link2 and link6 coincide with link1 and link5).
+// The FR3 chain, base fr3_link0, tip fr3_link8, default control points: the origins of fr3_link3,
+// link4, link5, link7 and the flange (link2 and link6 coincide with link1 and link5, and link1's
+// origin lies on joint 1's axis and never moves; dse/kinematics/serial_chain.hpp).
 template <class Scalar = double>
 SerialChain<Scalar> fr3Chain() {
   return SerialChain<Scalar>::fromJoints("fr3_link0", fr3JointSpecs());

@@ -18,10 +18,19 @@
 // DifferentiableKinematicChain refines it with the control points' position Jacobians
 //   c.controlPointJacobians(data, q, J)    J: 3M x n, rows 3m..3m+2 = d p_m / d q
 // which the weight search needs to back-propagate MMD-FK into joint space.
+//
+// ManipulatorChain refines it with the tip (end effector), what the IK and the demonstration
+// generator need (dse/kinematics/dls_ik.hpp, dse/motion/demonstration_generator.hpp):
+//   c.tipPose(data, q)                  -> Eigen::Transform<Scalar, 3, Eigen::Isometry> base_from_tip
+//   c.tipPoseAndJacobian(data, q, J)    -> the same pose, and J (6 x n) the tip's geometric
+//                                          Jacobian: rows 0-2 the linear velocity of the tip
+//                                          origin, rows 3-5 the angular velocity, base frame
+// One call gives both because the IK needs both at every step and one forward pass computes them.
 
 #include <concepts>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "dse/batch.hpp"
 
@@ -35,19 +44,26 @@ concept KinematicChain = requires(const C& c, typename C::Data& data,
   typename C::Data;
   { c.dof() } -> std::convertible_to<Index>;
   { c.numControlPoints() } -> std::convertible_to<Index>;
-  { c.controlPointWeights() };
-  { c.lowerLimits() };
-  { c.upperLimits() };
+  {c.controlPointWeights()};
+  {c.lowerLimits()};
+  {c.upperLimits()};
   { c.makeData() } -> std::same_as<typename C::Data>;
   c.controlPointPositions(data, q, points);
 };
 
 template <class C>
-concept DifferentiableKinematicChain =
-    KinematicChain<C> && requires(const C& c, typename C::Data& data,
-                                  const Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, 1>& q,
-                                  Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, Eigen::Dynamic>& J) {
-      c.controlPointJacobians(data, q, J);
-    };
+concept DifferentiableKinematicChain = KinematicChain<C> &&
+    requires(const C& c, typename C::Data& data, const Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, 1>& q,
+             Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, Eigen::Dynamic>& J) {
+  c.controlPointJacobians(data, q, J);
+};
+
+template <class C>
+concept ManipulatorChain = KinematicChain<C> &&
+    requires(const C& c, typename C::Data& data, const Eigen::Matrix<typename C::Scalar, Eigen::Dynamic, 1>& q,
+             Eigen::Matrix<typename C::Scalar, 6, Eigen::Dynamic>& J) {
+  { c.tipPose(data, q) } -> std::convertible_to<Eigen::Transform<typename C::Scalar, 3, Eigen::Isometry>>;
+  { c.tipPoseAndJacobian(data, q, J) } -> std::convertible_to<Eigen::Transform<typename C::Scalar, 3, Eigen::Isometry>>;
+};
 
 }  // namespace dse

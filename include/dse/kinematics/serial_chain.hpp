@@ -15,8 +15,8 @@
 // frames. The default is the distinct frame origins in chain order, tip included: an origin that
 // coincides with an earlier one for every configuration (on the FR3 link2 with link1, link6 with
 // link5) is dropped, so no point is counted twice, and so is an origin that never moves (on the FR3
-// link1, on joint 1's axis): the FR3 gets link3, link4, link5, link7 and the flange, the pinned
-// workload's 5 points (shared/bench/reference.json). Weights are 1/M each, or user-given and
+// link1, on joint 1's axis): the FR3 gets link3, link4, link5, link7 and the flange, the 5 points
+// of the benchmarks' pinned workload. Weights are 1/M each, or user-given and
 // normalised to sum to one (withControlPoints, withControlPointWeights).
 //
 // Scalar is float, double or ceres::Jet<double, N>; the same code runs for all of them, so a Jet
@@ -43,10 +43,12 @@
 #include "dse/assert.hpp"
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/finite_scan.hpp"
 #include "dse/kinematics/control_point.hpp"
 #include "dse/kinematics/joint_spec.hpp"
 #include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/rng.hpp"
+#include "dse/weights.hpp"
 
 namespace dse {
 
@@ -98,8 +100,8 @@ class SerialChain {
   [[nodiscard]] Index frameIndex(std::string_view link) const {
     for (Index i = 0; i < numFrames(); ++i)
       if (link_names_[static_cast<std::size_t>(i)] == link) return i;
-    throw InvalidArgument(detail::message("SerialChain::frameIndex: '", link, "' is not a frame of the chain ",
-                                          base_link_, " -> ", link_names_.back()));
+    throw InvalidArgument(formatMessage("SerialChain::frameIndex: '", link, "' is not a frame of the chain ",
+                                        base_link_, " -> ", link_names_.back()));
   }
 
   // The constants of movable joint i in [0, dof): its type, the transform from frame i - 1 (the base
@@ -135,7 +137,7 @@ class SerialChain {
   [[nodiscard]] Pose linkPose(const Data& data, Index frame) const {
     checkData(data, "linkPose");
     if (frame < 0 || frame > dof())
-      throw InvalidArgument(detail::message("SerialChain::linkPose: frame ", frame, " is not in [0, ", dof(), "]"));
+      throw InvalidArgument(formatMessage("SerialChain::linkPose: frame ", frame, " is not in [0, ", dof(), "]"));
     return makePose(data.frame_rotation[static_cast<std::size_t>(frame)], data.frame_position.col(frame));
   }
 
@@ -153,6 +155,12 @@ class SerialChain {
   // joint is [z_i x (p_tip - o_i); z_i], of a prismatic joint [z_i; 0], with z_i the joint's unit
   // axis and o_i its origin in the base frame. Runs forwardKinematics, so data then holds q's frames.
   void tipJacobian(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<MatrixX> J) const;
+
+  // tipPose and tipJacobian from one forward pass (the ManipulatorChain concept).
+  Pose tipPoseAndJacobian(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<MatrixX> J) const {
+    tipJacobian(data, q, J);
+    return linkPose(data, dof());
+  }
 
   // The position Jacobians of all control points at q, J (3M x n): rows 3m..3m+2 are
   // d p_m / d q in the base frame (zero columns for joints after the point's frame). Runs
@@ -249,25 +257,23 @@ class SerialChain {
 
   const Joint& joint(Index i, const char* who) const {
     if (i < 0 || i >= dof())
-      throw InvalidArgument(detail::message("SerialChain::", who, ": joint ", i, " is not in [0, ", dof(), ")"));
+      throw InvalidArgument(formatMessage("SerialChain::", who, ": joint ", i, " is not in [0, ", dof(), ")"));
     return joints_[static_cast<std::size_t>(i)];
   }
 
   void checkData(const Data& data, const char* who) const {
     if (static_cast<Index>(data.frame_rotation.size()) != numFrames() || data.frame_position.cols() != numFrames())
-      throw DimensionMismatch(detail::message("SerialChain::", who, ": Data holds ", data.frame_position.cols(),
-                                              " frames, the chain has ", numFrames(), " (use makeData())"));
+      throw DimensionMismatch(formatMessage("SerialChain::", who, ": Data holds ", data.frame_position.cols(),
+                                            " frames, the chain has ", numFrames(), " (use makeData())"));
   }
 
   void checkConfiguration(const Eigen::Ref<const VectorX>& q, const char* who) const {
     if (q.size() != dof())
-      throw DimensionMismatch(detail::message("SerialChain::", who, ": q has ", q.size(), " entries, the chain has ",
-                                              dof(), " joints"));
-    using std::isfinite;
-    for (Index i = 0; i < q.size(); ++i)
-      if (!isfinite(q[i]))
-        throw InvalidArgument(detail::message("SerialChain::", who, ": q[", i, "] (", jointNames()[std::size_t(i)],
-                                              ") is not finite"));
+      throw DimensionMismatch(
+          formatMessage("SerialChain::", who, ": q has ", q.size(), " entries, the chain has ", dof(), " joints"));
+    if (const auto bad = firstNonFinite(q))
+      throw InvalidArgument(formatMessage("SerialChain::", who, ": q[", bad->row, "] (",
+                                          jointNames()[static_cast<std::size_t>(bad->row)], ") is not finite"));
   }
 
   // The base-frame unit axis of joint i, valid after forwardKinematics.
@@ -350,8 +356,8 @@ template <class Scalar>
 void SerialChain<Scalar>::controlPointPositions(Data& data, const Eigen::Ref<const VectorX>& q,
                                                 Eigen::Ref<Matrix3X> points) const {
   if (points.cols() != numControlPoints())
-    throw DimensionMismatch(detail::message("SerialChain::controlPointPositions: points has ", points.cols(),
-                                            " columns, the chain has ", numControlPoints(), " control points"));
+    throw DimensionMismatch(formatMessage("SerialChain::controlPointPositions: points has ", points.cols(),
+                                          " columns, the chain has ", numControlPoints(), " control points"));
   forwardKinematics(data, q);
   for (Index m = 0; m < numControlPoints(); ++m) points.col(m) = controlPoint(data, m);
 }
@@ -359,8 +365,8 @@ void SerialChain<Scalar>::controlPointPositions(Data& data, const Eigen::Ref<con
 template <class Scalar>
 void SerialChain<Scalar>::tipJacobian(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<MatrixX> J) const {
   if (J.rows() != 6 || J.cols() != dof())
-    throw DimensionMismatch(detail::message("SerialChain::tipJacobian: J is ", J.rows(), " x ", J.cols(),
-                                            ", expected 6 x ", dof()));
+    throw DimensionMismatch(
+        formatMessage("SerialChain::tipJacobian: J is ", J.rows(), " x ", J.cols(), ", expected 6 x ", dof()));
   forwardKinematics(data, q);
   const Vector3 tip = data.frame_position.col(dof());
   for (Index i = 0; i < dof(); ++i) {
@@ -376,8 +382,8 @@ template <class Scalar>
 void SerialChain<Scalar>::controlPointJacobians(Data& data, const Eigen::Ref<const VectorX>& q,
                                                 Eigen::Ref<MatrixX> J) const {
   if (J.rows() != 3 * numControlPoints() || J.cols() != dof())
-    throw DimensionMismatch(detail::message("SerialChain::controlPointJacobians: J is ", J.rows(), " x ", J.cols(),
-                                            ", expected ", 3 * numControlPoints(), " x ", dof()));
+    throw DimensionMismatch(formatMessage("SerialChain::controlPointJacobians: J is ", J.rows(), " x ", J.cols(),
+                                          ", expected ", 3 * numControlPoints(), " x ", dof()));
   forwardKinematics(data, q);
   for (Index m = 0; m < numControlPoints(); ++m) {
     const Vector3 point = controlPoint(data, m);
@@ -431,7 +437,7 @@ template <class Scalar>
 SerialChain<double> SerialChain<Scalar>::buildFromJoints(std::string base_link, const std::vector<JointSpec>& specs) {
   constexpr double kInf = std::numeric_limits<double>::infinity();
   const auto fail = [](auto&&... args) {
-    return InvalidArgument(detail::message("SerialChain::fromJoints: ", std::forward<decltype(args)>(args)...));
+    return InvalidArgument(formatMessage("SerialChain::fromJoints: ", std::forward<decltype(args)>(args)...));
   };
   if (base_link.empty()) throw fail("the base link has no name");
 
@@ -467,8 +473,7 @@ SerialChain<double> SerialChain<Scalar>::buildFromJoints(std::string base_link, 
       chain.anchors_.push_back({spec.child_link, frame, pending.linear(), pending.translation()});
       continue;
     }
-    if (spec.type != JointType::kRevolute && spec.type != JointType::kContinuous &&
-        spec.type != JointType::kPrismatic)
+    if (spec.type != JointType::kRevolute && spec.type != JointType::kContinuous && spec.type != JointType::kPrismatic)
       throw fail("joint '", who, "': unknown joint type ", static_cast<int>(spec.type));
     const double norm = spec.axis.norm();
     if (!std::isfinite(norm) || !(norm > 1e-12))
@@ -479,12 +484,14 @@ SerialChain<double> SerialChain<Scalar>::buildFromJoints(std::string base_link, 
     } else if (std::isnan(lo) || std::isnan(hi) || !(lo < hi)) {
       throw fail("joint '", who, "': limits [", lo, ", ", hi, "] are not an interval lower < upper");
     }
-    if (!(spec.velocity > 0.0))
-      throw fail("joint '", who, "': velocity limit ", spec.velocity, " is not > 0");
+    if (!(spec.velocity > 0.0)) throw fail("joint '", who, "': velocity limit ", spec.velocity, " is not > 0");
 
     typename SerialChain<double>::Joint j{spec.type,
                                           SerialChain<double>::ConstantRotation::classify(pending.linear()),
-                                          pending.translation(), spec.axis / norm, -1, 1};
+                                          pending.translation(),
+                                          spec.axis / norm,
+                                          -1,
+                                          1};
     for (int k = 0; k < 3; ++k)
       if (j.axis[(k + 1) % 3] == 0.0 && j.axis[(k + 2) % 3] == 0.0) {
         j.axis_index = k;
@@ -561,18 +568,9 @@ void SerialChain<Scalar>::setControlPoints(std::vector<Index> frames, Matrix3X o
                                            const Eigen::Ref<const Eigen::VectorXd>& weights, const char* who) {
   DSE_ASSERT(static_cast<Index>(frames.size()) == offsets.cols());
   if (weights.size() != static_cast<Index>(frames.size()))
-    throw DimensionMismatch(detail::message("SerialChain::", who, ": ", weights.size(), " weights for ",
-                                            frames.size(), " control points"));
-  double sum = 0.0;
-  for (Index m = 0; m < weights.size(); ++m) {
-    if (!std::isfinite(weights[m]) || weights[m] < 0.0)
-      throw InvalidArgument(detail::message("SerialChain::", who, ": weight[", m, "] = ", weights[m],
-                                            " is not a finite number >= 0"));
-    sum += weights[m];
-  }
-  if (!(sum > 0.0))
-    throw InvalidArgument(detail::message("SerialChain::", who, ": the control point weights sum to ", sum,
-                                          ", need a positive sum"));
+    throw DimensionMismatch(
+        formatMessage("SerialChain::", who, ": ", weights.size(), " weights for ", frames.size(), " control points"));
+  const double sum = checkNonNegativeWeights(formatMessage("SerialChain::", who), "control point weights", weights);
   point_frame_ = std::move(frames);
   point_offset_ = std::move(offsets);
   point_weight_ = (weights / sum).template cast<Scalar>();
@@ -587,13 +585,13 @@ SerialChain<Scalar> SerialChain<Scalar>::withControlPoints(const std::vector<Con
   for (std::size_t m = 0; m < points.size(); ++m) {
     const ControlPoint& p = points[m];
     if (!p.offset.allFinite())
-      throw InvalidArgument(detail::message("SerialChain::withControlPoints: point ", m, ": offset (",
-                                            p.offset.transpose(), ") is not finite"));
+      throw InvalidArgument(formatMessage("SerialChain::withControlPoints: point ", m, ": offset (",
+                                          p.offset.transpose(), ") is not finite"));
     const Vector3 offset = p.offset.template cast<Scalar>();
     if (const Index* index = std::get_if<Index>(&p.link)) {
       if (*index < 0 || *index > dof())
-        throw InvalidArgument(detail::message("SerialChain::withControlPoints: point ", m, ": frame ", *index,
-                                              " is not in [0, ", dof(), "]"));
+        throw InvalidArgument(formatMessage("SerialChain::withControlPoints: point ", m, ": frame ", *index,
+                                            " is not in [0, ", dof(), "]"));
       frames.push_back(*index);
       offsets.col(Index(m)) = offset;
     } else {
@@ -607,12 +605,12 @@ SerialChain<Scalar> SerialChain<Scalar>::withControlPoints(const std::vector<Con
       if (anchor == nullptr) {
         std::string known;
         for (const LinkAnchor& a : anchors_) known += (known.empty() ? "" : ", ") + a.name;
-        throw InvalidArgument(detail::message("SerialChain::withControlPoints: point ", m, ": link '", name,
-                                              "' is not on the chain (links: ", known, ")"));
+        throw InvalidArgument(formatMessage("SerialChain::withControlPoints: point ", m, ": link '", name,
+                                            "' is not on the chain (links: ", known, ")"));
       }
       if (anchor->frame < 0)
-        throw InvalidArgument(detail::message("SerialChain::withControlPoints: point ", m, ": link '", name,
-                                              "' is fixed to the base, its points never move"));
+        throw InvalidArgument(formatMessage("SerialChain::withControlPoints: point ", m, ": link '", name,
+                                            "' is fixed to the base, its points never move"));
       frames.push_back(anchor->frame);
       offsets.col(Index(m)) = anchor->translation + anchor->rotation * offset;
     }
@@ -624,7 +622,8 @@ SerialChain<Scalar> SerialChain<Scalar>::withControlPoints(const std::vector<Con
 }
 
 template <class Scalar>
-SerialChain<Scalar> SerialChain<Scalar>::withControlPointWeights(const Eigen::Ref<const Eigen::VectorXd>& weights) const {
+SerialChain<Scalar> SerialChain<Scalar>::withControlPointWeights(
+    const Eigen::Ref<const Eigen::VectorXd>& weights) const {
   SerialChain out = *this;
   out.setControlPoints(point_frame_, point_offset_, weights, "withControlPointWeights");
   return out;

@@ -19,6 +19,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/finite_scan.hpp"
 #include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/thread_pool.hpp"
 
@@ -79,31 +80,27 @@ class FkFeatureWorkspace {
 // non-finite joint value (naming row, waypoint and joint), and if `workspace` belongs to another
 // chain. Thread-safety: concurrent calls need distinct workspaces and output objects.
 template <KinematicChain Chain>
-  requires std::floating_point<typename Chain::Scalar>
+requires std::floating_point<typename Chain::Scalar>
 void computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar> trajectories, Index horizon,
                        FkFeatures& out, FkFeatureWorkspace<Chain>& workspace) {
   if (&workspace.chain() != &chain)
     throw InvalidArgument("computeFkFeatures: the workspace was made for another chain");
   const Index dof = chain.dof();
   const Index num_points = chain.numControlPoints();
-  if (horizon < 1) throw InvalidArgument(detail::message("computeFkFeatures: horizon must be >= 1, got ", horizon));
+  if (horizon < 1) throw InvalidArgument(formatMessage("computeFkFeatures: horizon must be >= 1, got ", horizon));
   if (num_points < 1)
-    throw InvalidArgument(detail::message("computeFkFeatures: the chain has ", num_points, " control points"));
+    throw InvalidArgument(formatMessage("computeFkFeatures: the chain has ", num_points, " control points"));
   if (trajectories.cols() != horizon * dof)
-    throw DimensionMismatch(detail::message("computeFkFeatures: trajectories have ", trajectories.cols(),
-                                            " columns, expected horizon * dof = ", horizon, " * ", dof, " = ",
-                                            horizon * dof));
+    throw DimensionMismatch(formatMessage("computeFkFeatures: trajectories have ", trajectories.cols(),
+                                          " columns, expected horizon * dof = ", horizon, " * ", dof, " = ",
+                                          horizon * dof));
   const auto& weights = chain.controlPointWeights();
   if (weights.size() != num_points)
-    throw DimensionMismatch(detail::message("computeFkFeatures: the chain has ", num_points,
-                                            " control points but ", weights.size(), " control point weights"));
-  if (!trajectories.allFinite()) {
-    for (Index i = 0; i < trajectories.rows(); ++i)
-      for (Index c = 0; c < trajectories.cols(); ++c)
-        if (!std::isfinite(static_cast<double>(trajectories(i, c))))
-          throw InvalidArgument(detail::message("computeFkFeatures: trajectory ", i, ", waypoint ", c / dof,
-                                                ", joint ", c % dof, " is ", trajectories(i, c)));
-  }
+    throw DimensionMismatch(formatMessage("computeFkFeatures: the chain has ", num_points, " control points but ",
+                                          weights.size(), " control point weights"));
+  if (const auto bad = firstNonFinite(trajectories))
+    throw InvalidArgument(formatMessage("computeFkFeatures: trajectory ", bad->row, ", waypoint ", bad->col / dof,
+                                        ", joint ", bad->col % dof, " is ", trajectories(bad->row, bad->col)));
 
   const Index count = trajectories.rows();
   out.positions.resize(count, num_points * horizon * 3);
@@ -127,7 +124,7 @@ void computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar>
 
 // As above with a workspace of its own (allocates; for one-off calls).
 template <KinematicChain Chain>
-  requires std::floating_point<typename Chain::Scalar>
+requires std::floating_point<typename Chain::Scalar>
 [[nodiscard]] FkFeatures computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar> trajectories,
                                            Index horizon) {
   FkFeatures out;

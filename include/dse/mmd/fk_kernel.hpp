@@ -25,8 +25,10 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/finite_scan.hpp"
 #include "dse/mmd/fk_features.hpp"
 #include "dse/mmd/kernel.hpp"
+#include "dse/weights.hpp"
 
 namespace dse {
 
@@ -52,9 +54,12 @@ void selfCrossProducts(const Block& a, Eigen::MatrixXd& cross) {
 }
 }  // namespace detail
 
-// K_FK for a double-precision Kernel K. Immutable after construction: share it between threads.
+// K_FK for a Kernel K of float or double: distances are computed in double and the kernel is
+// evaluated in its own precision (kernelAt). A ceres::Jet kernel differentiates the kernel itself
+// (dse/testing/kernel_properties.hpp), which MMD-FK has no use for. Immutable after construction:
+// share it between threads.
 template <Kernel K>
-  requires std::same_as<typename K::Scalar, double>
+requires std::floating_point<typename K::Scalar>
 class FkKernel {
  public:
   using KernelType = K;
@@ -62,23 +67,22 @@ class FkKernel {
   // weights: M entries, finite, >= 0, with a positive sum; horizon: H >= 1.
   // Throws InvalidArgument otherwise.
   FkKernel(K kernel, const Eigen::VectorXd& weights, Index horizon) : kernel_(std::move(kernel)), horizon_(horizon) {
-    if (horizon < 1) throw InvalidArgument(detail::message("FkKernel: horizon must be >= 1, got ", horizon));
+    if (horizon < 1) throw InvalidArgument(formatMessage("FkKernel: horizon must be >= 1, got ", horizon));
     if (weights.size() < 1) throw InvalidArgument("FkKernel: at least one control point weight is needed");
-    double sum = 0.0;
-    for (Index m = 0; m < weights.size(); ++m) {
-      if (!std::isfinite(weights[m]) || weights[m] < 0.0)
-        throw InvalidArgument(
-            detail::message("FkKernel: control point weight ", m, " must be finite and >= 0, got ", weights[m]));
-      sum += weights[m];
-    }
-    if (!(sum > 0.0)) throw InvalidArgument("FkKernel: the control point weights sum to 0");
-    weights_ = weights / sum;
+    weights_ = weights / checkNonNegativeWeights("FkKernel", "control point weights", weights);
   }
 
   // The layout (weights, horizon) of `features`.
   FkKernel(K kernel, const FkFeatures& features) : FkKernel(std::move(kernel), features.weights, features.horizon) {}
 
   [[nodiscard]] const K& kernel() const { return kernel_; }
+  // k(r2) and dk/d(r2) in double, whatever the kernel's Scalar.
+  [[nodiscard]] double kernelAt(double r2) const {
+    return static_cast<double>(kernel_.value(static_cast<typename K::Scalar>(r2)));
+  }
+  [[nodiscard]] double kernelDerivativeAt(double r2) const {
+    return static_cast<double>(kernel_.derivative(static_cast<typename K::Scalar>(r2)));
+  }
   // The normalised weights w_m / sum_m w_m.
   [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
   [[nodiscard]] Index horizon() const { return horizon_; }
@@ -92,16 +96,15 @@ class FkKernel {
   // `min_rows` rows), InvalidArgument at the first non-finite entry. `what` names the argument.
   void requireFeatures(ConstBatchRef<double> features, const char* what, Index min_rows = 0) const {
     if (features.cols() != featureDim())
-      throw DimensionMismatch(detail::message(what, ": ", features.cols(), " feature columns, expected M * H * 3 = ",
-                                              numControlPoints(), " * ", horizon_, " * 3 = ", featureDim()));
+      throw DimensionMismatch(formatMessage(what, ": ", features.cols(), " feature columns, expected M * H * 3 = ",
+                                            numControlPoints(), " * ", horizon_, " * 3 = ", featureDim()));
     if (features.rows() < min_rows)
-      throw InvalidArgument(detail::message(what, ": ", features.rows(), " rows, at least ", min_rows, " needed"));
-    if (features.allFinite()) return;
-    for (Index i = 0; i < features.rows(); ++i)
-      for (Index c = 0; c < features.cols(); ++c)
-        if (!std::isfinite(features(i, c)))
-          throw InvalidArgument(detail::message(what, ": row ", i, ", control point ", c / blockDim(), ", waypoint ",
-                                                (c % blockDim()) / 3, ", coordinate ", c % 3, " is ", features(i, c)));
+      throw InvalidArgument(formatMessage(what, ": ", features.rows(), " rows, at least ", min_rows, " needed"));
+    if (const auto bad = firstNonFinite(features)) {
+      const Index c = bad->col;
+      throw InvalidArgument(formatMessage(what, ": row ", bad->row, ", control point ", c / blockDim(), ", waypoint ",
+                                          (c % blockDim()) / 3, ", coordinate ", c % 3, " is ", features(bad->row, c)));
+    }
   }
 
   // d2_m(a, b) for two feature rows, from the differences (no cancellation).
@@ -112,9 +115,10 @@ class FkKernel {
   }
 
   // K_FK(a, b) for two feature rows of featureDim() entries (unchecked).
-  [[nodiscard]] double operator()(Eigen::Ref<const Eigen::RowVectorXd> a, Eigen::Ref<const Eigen::RowVectorXd> b) const {
+  [[nodiscard]] double operator()(Eigen::Ref<const Eigen::RowVectorXd> a,
+                                  Eigen::Ref<const Eigen::RowVectorXd> b) const {
     double value = 0.0;
-    for (Index m = 0; m < numControlPoints(); ++m) value += weights_[m] * kernel_.value(squaredDistance(m, a, b));
+    for (Index m = 0; m < numControlPoints(); ++m) value += weights_[m] * kernelAt(squaredDistance(m, a, b));
     return value;
   }
 
@@ -172,7 +176,7 @@ class FkKernel {
         detail::crossToSquaredDistances(norms_a, norms_b, inv_h, d2);
       }
       for (Index j = 0; j < d2.cols(); ++j)
-        for (Index i = 0; i < d2.rows(); ++i) g(i, j) += weights_[m] * kernel_.value(d2(i, j));
+        for (Index i = 0; i < d2.rows(); ++i) g(i, j) += weights_[m] * kernelAt(d2(i, j));
     }
     return g;
   }

@@ -13,33 +13,23 @@
 namespace dse {
 
 template <class Scalar_ = double>
-class GaussianKernel {
+class GaussianKernel : public detail::HalfGammaKernel<Scalar_> {
  public:
   using Scalar = Scalar_;
 
   // Throws InvalidArgument unless gamma is finite and > 0.
-  explicit GaussianKernel(const Scalar& gamma) : gamma_(gamma), half_gamma_(gamma / Scalar(2)) {
-    using std::isfinite;
-    if (!isfinite(gamma) || !(gamma > Scalar(0)))
-      throw InvalidArgument(detail::message("GaussianKernel: gamma must be finite and > 0, got ", gamma));
-  }
-
-  [[nodiscard]] const Scalar& gamma() const { return gamma_; }
+  explicit GaussianKernel(const Scalar& gamma) : detail::HalfGammaKernel<Scalar>("GaussianKernel", gamma) {}
 
   // r2 >= 0 (unchecked).
   [[nodiscard]] Scalar value(const Scalar& r2) const {
     using std::exp;
-    return exp(-half_gamma_ * r2);
+    return exp(-this->half_gamma_ * r2);
   }
 
   [[nodiscard]] Scalar derivative(const Scalar& r2) const {
     using std::exp;
-    return -half_gamma_ * exp(-half_gamma_ * r2);
+    return -this->half_gamma_ * exp(-this->half_gamma_ * r2);
   }
-
- private:
-  Scalar gamma_;
-  Scalar half_gamma_;
 };
 
 static_assert(Kernel<GaussianKernel<double>>);

@@ -13,9 +13,38 @@
 // dse ships RationalQuadraticKernel (the paper's kernel) and GaussianKernel; both are written in
 // gamma / 2 * r2 so that one gamma, e.g. from the median heuristic, means the same for either.
 
+#include <cmath>
 #include <concepts>
 
+#include "dse/error.hpp"
+
 namespace dse {
+
+namespace detail {
+// gamma itself, when finite and > 0; InvalidArgument naming `who` otherwise.
+template <class Scalar>
+const Scalar& checkedGamma(const char* who, const Scalar& gamma) {
+  using std::isfinite;
+  if (!isfinite(gamma) || !(gamma > Scalar(0)))
+    throw InvalidArgument(formatMessage(who, ": gamma must be finite and > 0, got ", gamma));
+  return gamma;
+}
+
+// What the shipped kernels hold: gamma, checked, and gamma / 2 (they are written in gamma / 2 * r2).
+template <class Scalar_>
+class HalfGammaKernel {
+ public:
+  using Scalar = Scalar_;
+  [[nodiscard]] const Scalar& gamma() const { return gamma_; }
+
+ protected:
+  HalfGammaKernel(const char* who, const Scalar& gamma)
+      : gamma_(checkedGamma(who, gamma)), half_gamma_(gamma_ / Scalar(2)) {}
+
+  Scalar gamma_;
+  Scalar half_gamma_;
+};
+}  // namespace detail
 
 template <class K>
 concept Kernel = requires(const K& k, const typename K::Scalar& r2) {

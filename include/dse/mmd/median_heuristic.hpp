@@ -26,16 +26,17 @@ namespace detail {
 inline void requireSameLayout(const FkFeatures& a, const FkFeatures& b, const char* who) {
   if (a.horizon != b.horizon || a.weights.size() != b.weights.size() || a.weights != b.weights ||
       a.positions.cols() != b.positions.cols())
-    throw DimensionMismatch(detail::message(who, ": the two feature sets differ in layout (horizon ", a.horizon,
-                                            " vs ", b.horizon, ", ", a.weights.size(), " vs ", b.weights.size(),
-                                            " control points, or their weights)"));
+    throw DimensionMismatch(formatMessage(who, ": the two feature sets differ in layout (horizon ", a.horizon, " vs ",
+                                          b.horizon, ", ", a.weights.size(), " vs ", b.weights.size(),
+                                          " control points, or their weights)"));
 }
 
 inline void requireLayout(const FkFeatures& f, const char* who) {
   if (f.horizon < 1 || f.weights.size() < 1 || f.positions.cols() != f.weights.size() * f.horizon * 3)
-    throw DimensionMismatch(detail::message(who, ": features have ", f.positions.cols(), " columns, expected M * H * 3 = ",
-                                            f.weights.size(), " * ", f.horizon, " * 3"));
-  if (!f.positions.allFinite()) throw InvalidArgument(detail::message(who, ": features are not all finite"));
+    throw DimensionMismatch(formatMessage(who, ": features have ", f.positions.cols(),
+                                          " columns, expected M * H * 3 = ", f.weights.size(), " * ", f.horizon,
+                                          " * 3"));
+  if (!f.positions.allFinite()) throw InvalidArgument(formatMessage(who, ": features are not all finite"));
 }
 }  // namespace detail
 
@@ -48,7 +49,7 @@ inline void requireLayout(const FkFeatures& f, const char* who) {
   detail::requireSameLayout(x, y, "medianSquaredDistance");
   const Index total = x.count() + y.count();
   if (total < 2)
-    throw InvalidArgument(detail::message("medianSquaredDistance: needs at least 2 trajectories, got ", total));
+    throw InvalidArgument(formatMessage("medianSquaredDistance: needs at least 2 trajectories, got ", total));
   const Index block = x.horizon * 3;
   std::vector<Index> points;
   for (Index m = 0; m < x.numControlPoints(); ++m)
@@ -83,8 +84,8 @@ inline void requireLayout(const FkFeatures& f, const char* who) {
 // positive and finite (all pooled trajectories coincide).
 [[nodiscard]] inline double medianHeuristicGamma(double median_squared_distance) {
   if (!(median_squared_distance > 0.0) || !std::isfinite(median_squared_distance))
-    throw NumericalError(detail::message("medianHeuristicGamma: the median squared distance is ",
-                                         median_squared_distance, "; the median heuristic needs distinct trajectories"));
+    throw NumericalError(formatMessage("medianHeuristicGamma: the median squared distance is ", median_squared_distance,
+                                       "; the median heuristic needs distinct trajectories"));
   return 2.0 / median_squared_distance;
 }
 

@@ -34,12 +34,14 @@ namespace dse {
 [[nodiscard]] inline double mmdSquaredUnbiasedFromGram(const Eigen::MatrixXd& pooled_gram, Index num_first) {
   const Index total = pooled_gram.rows();
   if (pooled_gram.cols() != total)
-    throw DimensionMismatch(detail::message("mmdSquaredUnbiasedFromGram: the Gram matrix is ", total, " x ",
-                                            pooled_gram.cols(), ", expected square"));
+    throw DimensionMismatch(formatMessage("mmdSquaredUnbiasedFromGram: the Gram matrix is ", total, " x ",
+                                          pooled_gram.cols(), ", expected square"));
   const Index m = num_first, n = total - num_first;
   if (m < 2 || n < 2)
-    throw InvalidArgument(detail::message("mmdSquaredUnbiasedFromGram: the U-statistic needs at least 2 points per "
-                                          "set, got m = ", m, " and n = ", n));
+    throw InvalidArgument(
+        formatMessage("mmdSquaredUnbiasedFromGram: the U-statistic needs at least 2 points per "
+                      "set, got m = ",
+                      m, " and n = ", n));
   double xx = 0.0, yy = 0.0, xy = 0.0;
   for (Index j = 0; j < total; ++j)
     for (Index i = 0; i < j; ++i) {
@@ -59,17 +61,16 @@ namespace dse {
 [[nodiscard]] inline double mmdSquaredBiasedFromGram(const Eigen::MatrixXd& pooled_gram, Index num_first) {
   const Index total = pooled_gram.rows();
   if (pooled_gram.cols() != total)
-    throw DimensionMismatch(detail::message("mmdSquaredBiasedFromGram: the Gram matrix is ", total, " x ",
-                                            pooled_gram.cols(), ", expected square"));
+    throw DimensionMismatch(formatMessage("mmdSquaredBiasedFromGram: the Gram matrix is ", total, " x ",
+                                          pooled_gram.cols(), ", expected square"));
   const Index m = num_first, n = total - num_first;
   if (m < 1 || n < 1)
-    throw InvalidArgument(detail::message("mmdSquaredBiasedFromGram: both sets must be non-empty, got m = ", m,
-                                          " and n = ", n));
+    throw InvalidArgument(
+        formatMessage("mmdSquaredBiasedFromGram: both sets must be non-empty, got m = ", m, " and n = ", n));
   const auto md = static_cast<double>(m), nd = static_cast<double>(n);
   return pooled_gram.topLeftCorner(m, m).sum() / (md * md) + pooled_gram.bottomRightCorner(n, n).sum() / (nd * nd) -
          2.0 * pooled_gram.topRightCorner(m, n).sum() / (md * nd);
 }
-
 
 // MMD^2_u(X, Y) for feature batches x (m x featureDim, m >= 2) and y (n x featureDim, n >= 2).
 // Throws DimensionMismatch / InvalidArgument (sizes, non-finite features). Allocates.
@@ -88,7 +89,7 @@ namespace detail {
 // values = k(d2) entrywise, and, with `derivatives`, d2 <- scale * k'(d2). Branch- and
 // reduction-free so that the compiler vectorises it; the sums are taken afterwards by Eigen.
 template <Kernel K>
-void applyKernel(const K& k, bool derivatives, double scale, Eigen::MatrixXd& d2, Eigen::MatrixXd& values) {
+void applyKernel(const FkKernel<K>& k, bool derivatives, double scale, Eigen::MatrixXd& d2, Eigen::MatrixXd& values) {
   values.resize(d2.rows(), d2.cols());
   double* d = d2.data();
   double* v = values.data();
@@ -96,11 +97,11 @@ void applyKernel(const K& k, bool derivatives, double scale, Eigen::MatrixXd& d2
   if (derivatives) {
     for (Index i = 0; i < size; ++i) {
       const double r2 = d[i];
-      v[i] = k.value(r2);
-      d[i] = scale * k.derivative(r2);
+      v[i] = k.kernelAt(r2);
+      d[i] = scale * k.kernelDerivativeAt(r2);
     }
   } else {
-    for (Index i = 0; i < size; ++i) v[i] = k.value(d[i]);
+    for (Index i = 0; i < size; ++i) v[i] = k.kernelAt(d[i]);
   }
 }
 }  // namespace detail
@@ -164,8 +165,8 @@ class MmdFkObjective {
   // DimensionMismatch if gradient is not samples' shape.
   double valueAndGradient(ConstBatchRef<double> samples, BatchRef<double> gradient, Workspace& workspace) const {
     if (gradient.rows() != samples.rows() || gradient.cols() != samples.cols())
-      throw DimensionMismatch(detail::message("MmdFkObjective: gradient is ", gradient.rows(), " x ", gradient.cols(),
-                                              ", samples are ", samples.rows(), " x ", samples.cols()));
+      throw DimensionMismatch(formatMessage("MmdFkObjective: gradient is ", gradient.rows(), " x ", gradient.cols(),
+                                            ", samples are ", samples.rows(), " x ", samples.cols()));
     return evaluate(samples, &gradient, workspace);
   }
 
@@ -226,8 +227,8 @@ class MmdFkObjective {
       detail::crossToSquaredDistances(s.norms, demo_norms_.col(p), inv_h, s.xy);
 
       const double c_xx = 4.0 * w * inv_h / (md * (md - 1.0)), c_xy = -4.0 * w * inv_h / (md * nd);
-      detail::applyKernel(kernel_.kernel(), gradient != nullptr, c_xx, s.xx, s.kxx);
-      detail::applyKernel(kernel_.kernel(), gradient != nullptr, c_xy, s.xy, s.kxy);
+      detail::applyKernel(kernel_, gradient != nullptr, c_xx, s.xx, s.kxx);
+      detail::applyKernel(kernel_, gradient != nullptr, c_xy, s.xy, s.kxy);
       const double sum_xx = s.kxx.sum() - s.kxx.diagonal().sum();
       ws.partial_[p] = w * (sum_xx / (md * (md - 1.0)) - 2.0 * s.kxy.sum() / (md * nd));
       if (!gradient) return;
@@ -247,8 +248,8 @@ class MmdFkObjective {
     for (Index p = 0; p < num_points; ++p)
       if (ws.overflow_[static_cast<std::size_t>(p)]) {
         kernel_.requireFeatures(samples, who, 2);  // throws at the first non-finite entry
-        throw NumericalError(detail::message(who, ": features of control point ", p,
-                                             " are too large to square (|x - mean(demos)|^2 overflows)"));
+        throw NumericalError(formatMessage(who, ": features of control point ", p,
+                                           " are too large to square (|x - mean(demos)|^2 overflows)"));
       }
     double value = demo_term_;
     for (Index p = 0; p < num_points; ++p) value += ws.partial_[p];

@@ -25,15 +25,16 @@
 #include "dse/mmd/fk_kernel.hpp"
 #include "dse/mmd/mmd.hpp"
 #include "dse/rng.hpp"
+#include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
 
 namespace dse {
 
 struct PermutationTestResult {
-  double statistic = 0.0;        // MMD^2_u of the observed split
-  double p_value = 1.0;          // (1 + num_at_least) / (1 + num_permutations)
-  Index num_at_least = 0;        // relabellings whose MMD^2_u >= statistic
-  Index num_permutations = 0;    // B
+  double statistic = 0.0;      // MMD^2_u of the observed split
+  double p_value = 1.0;        // (1 + num_at_least) / (1 + num_permutations)
+  Index num_at_least = 0;      // relabellings whose MMD^2_u >= statistic
+  Index num_permutations = 0;  // B
 };
 
 namespace detail {
@@ -66,13 +67,14 @@ inline double splitStatistic(const Eigen::MatrixXd& gram, const std::vector<char
                                                            Index num_permutations, std::uint64_t seed) {
   const Index total = pooled_gram.rows();
   if (pooled_gram.cols() != total)
-    throw DimensionMismatch(detail::message("permutationTest: the Gram matrix is ", total, " x ", pooled_gram.cols(),
-                                            ", expected square"));
+    throw DimensionMismatch(
+        formatMessage("permutationTest: the Gram matrix is ", total, " x ", pooled_gram.cols(), ", expected square"));
   const Index m = num_first, n = total - num_first;
   if (m < 2 || n < 2)
-    throw InvalidArgument(detail::message("permutationTest: needs at least 2 points per set, got m = ", m, " and n = ", n));
+    throw InvalidArgument(
+        formatMessage("permutationTest: needs at least 2 points per set, got m = ", m, " and n = ", n));
   if (num_permutations < 1)
-    throw InvalidArgument(detail::message("permutationTest: num_permutations must be >= 1, got ", num_permutations));
+    throw InvalidArgument(formatMessage("permutationTest: num_permutations must be >= 1, got ", num_permutations));
   if (!pooled_gram.allFinite()) throw InvalidArgument("permutationTest: the Gram matrix is not finite");
 
   const auto md = static_cast<double>(m), nd = static_cast<double>(n);
@@ -80,23 +82,21 @@ inline double splitStatistic(const Eigen::MatrixXd& gram, const std::vector<char
   for (Index i = 0; i < m; ++i) observed[static_cast<std::size_t>(i)] = 1;
   const double statistic = detail::splitStatistic(pooled_gram, observed, md, nd);
 
-  // Chunks of a fixed size keep the split a function of B alone.
-  constexpr Index kChunk = 32;
-  const Index num_chunks = (num_permutations + kChunk - 1) / kChunk;
+  // Each relabelling has its own stream Rng(seed, b): the counts do not depend on the chunks.
+  const RowChunks chunks = RowChunks::of(num_permutations, 32);
   ThreadPool& pool = currentThreadPool();
-  std::vector<Index> at_least(static_cast<std::size_t>(num_chunks), 0);
+  std::vector<Index> at_least(static_cast<std::size_t>(chunks.count), 0);
   struct Scratch {
     std::vector<Index> order;
     std::vector<char> in_first;
   };
   std::vector<Scratch> scratch(static_cast<std::size_t>(pool.numThreads()));
-  pool.parallelFor(num_chunks, [&](Index chunk, int worker) {
+  forEachRowChunk(chunks, [&](Index chunk, Index first, Index size, int worker) {
     Scratch& s = scratch[static_cast<std::size_t>(worker)];
     s.order.resize(static_cast<std::size_t>(total));
     s.in_first.resize(static_cast<std::size_t>(total));
     Index count = 0;
-    const Index end = std::min(num_permutations, (chunk + 1) * kChunk);
-    for (Index b = chunk * kChunk; b < end; ++b) {
+    for (Index b = first; b < first + size; ++b) {
       Rng rng(seed, static_cast<std::uint64_t>(b));
       for (Index i = 0; i < total; ++i) s.order[static_cast<std::size_t>(i)] = i;
       for (Index i = 0; i < m; ++i) {

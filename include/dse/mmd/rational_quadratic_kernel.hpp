@@ -14,33 +14,24 @@
 namespace dse {
 
 template <class Scalar_ = double>
-class RationalQuadraticKernel {
+class RationalQuadraticKernel : public detail::HalfGammaKernel<Scalar_> {
  public:
   using Scalar = Scalar_;
 
   // Throws InvalidArgument unless gamma is finite and > 0.
-  explicit RationalQuadraticKernel(const Scalar& gamma) : gamma_(gamma), half_gamma_(gamma / Scalar(2)) {
-    using std::isfinite;
-    if (!isfinite(gamma) || !(gamma > Scalar(0)))
-      throw InvalidArgument(detail::message("RationalQuadraticKernel: gamma must be finite and > 0, got ", gamma));
-  }
-
-  [[nodiscard]] const Scalar& gamma() const { return gamma_; }
+  explicit RationalQuadraticKernel(const Scalar& gamma)
+      : detail::HalfGammaKernel<Scalar>("RationalQuadraticKernel", gamma) {}
 
   // r2 >= 0 (unchecked: this is the innermost loop of every Gram matrix).
   [[nodiscard]] Scalar value(const Scalar& r2) const {
-    const Scalar u = Scalar(1) / (Scalar(1) + half_gamma_ * r2);
+    const Scalar u = Scalar(1) / (Scalar(1) + this->half_gamma_ * r2);
     return u * u;
   }
 
   [[nodiscard]] Scalar derivative(const Scalar& r2) const {
-    const Scalar u = Scalar(1) / (Scalar(1) + half_gamma_ * r2);
-    return -gamma_ * u * u * u;
+    const Scalar u = Scalar(1) / (Scalar(1) + this->half_gamma_ * r2);
+    return -this->gamma_ * u * u * u;
   }
-
- private:
-  Scalar gamma_;
-  Scalar half_gamma_;
 };
 
 static_assert(Kernel<RationalQuadraticKernel<double>>);

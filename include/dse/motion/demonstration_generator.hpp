@@ -24,6 +24,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <concepts>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -33,7 +34,7 @@
 #include "dse/data/trajectory_dataset.hpp"
 #include "dse/error.hpp"
 #include "dse/kinematics/dls_ik.hpp"
-#include "dse/kinematics/serial_chain.hpp"
+#include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/motion/skill_mixture.hpp"
 #include "dse/rng.hpp"
 #include "dse/thread_pool.hpp"
@@ -41,19 +42,19 @@
 namespace dse {
 
 struct DemonstrationOptions {
-  Index horizon = 32;                  // waypoints per trajectory (the benchmark workload's 32)
-  double dt = 0.1;                     // seconds between waypoints, stored as metadata
-  int substeps = 12;                   // dlsStep calls per waypoint interval
-  int corrections = 20;                // at most this many extra steps at each waypoint
+  Index horizon = 32;    // waypoints per trajectory (the benchmark workload's 32)
+  double dt = 0.1;       // seconds between waypoints, stored as metadata
+  int substeps = 12;     // dlsStep calls per waypoint interval
+  int corrections = 20;  // at most this many extra steps at each waypoint
   Eigen::Vector3d start_box = Eigen::Vector3d::Constant(0.08);  // m, half extents around home's tip
-  double start_rotation = 0.25;        // rad, radius of the start orientation perturbation
-  double position_tolerance = 2e-3;    // m, largest accepted tracking error at a waypoint
-  double orientation_tolerance = 0.02; // rad
-  double joint_noise = 0.0;            // rad, std of the measurement noise on recorded waypoints
-  double timing_jitter = 0.0;          // relative std of the phase increments
-  Index max_attempts = 0;              // 0: 4 * count + 16
+  double start_rotation = 0.25;                                 // rad, radius of the start orientation perturbation
+  double position_tolerance = 2e-3;                             // m, largest accepted tracking error at a waypoint
+  double orientation_tolerance = 0.02;                          // rad
+  double joint_noise = 0.0;    // rad, std of the measurement noise on recorded waypoints
+  double timing_jitter = 0.0;  // relative std of the phase increments
+  Index max_attempts = 0;      // 0: 4 * count + 16
   std::uint64_t seed = 0;
-  IkOptions ik = trackingIk();         // for the start solve and the tracking
+  IkOptions ik = trackingIk();  // for the start solve and the tracking
 
   static IkOptions trackingIk() {
     IkOptions o;
@@ -71,16 +72,15 @@ struct DemonstrationReport {
   Index attempts = 0;
   Index failed_start = 0;
   Index failed_tracking = 0;
-  double max_position_error = 0.0;     // m, over the accepted trajectories' waypoints
-  double max_orientation_error = 0.0;  // rad
-  std::vector<std::size_t> components; // the mixture component each accepted trajectory follows
+  double max_position_error = 0.0;             // m, over the accepted trajectories' waypoints
+  double max_orientation_error = 0.0;          // rad
+  std::vector<std::size_t> components;         // the mixture component each accepted trajectory follows
   std::vector<Eigen::Isometry3d> start_poses;  // the commanded start pose of each accepted trajectory
 
   [[nodiscard]] std::string summary() const {
-    return detail::message(accepted, "/", requested, " trajectories from ", attempts, " attempts (",
-                           failed_start, " unreachable starts, ", failed_tracking,
-                           " lost tracking); max tracking error ", max_position_error * 1e3, " mm, ",
-                           max_orientation_error, " rad");
+    return formatMessage(accepted, "/", requested, " trajectories from ", attempts, " attempts (", failed_start,
+                         " unreachable starts, ", failed_tracking, " lost tracking); max tracking error ",
+                         max_position_error * 1e3, " mm, ", max_orientation_error, " rad");
   }
 };
 
@@ -110,10 +110,10 @@ struct DemonstrationAttempt {
   double max_orientation_error = 0.0;
 };
 
-inline void runDemonstrationAttempt(const SerialChain<double>& chain, SerialChain<double>::Data& data,
-                                    IkWorkspace<double>& ik, const Eigen::VectorXd& home,
-                                    const SkillMixture& skill, const DemonstrationOptions& o,
-                                    std::uint64_t attempt, DemonstrationAttempt& out) {
+template <ManipulatorChain Chain>
+void runDemonstrationAttempt(const Chain& chain, typename Chain::Data& data, IkWorkspace<double>& ik,
+                             const Eigen::VectorXd& home, const SkillMixture& skill, const DemonstrationOptions& o,
+                             std::uint64_t attempt, DemonstrationAttempt& out) {
   Rng rng(o.seed, attempt);
   const Index n = chain.dof(), H = o.horizon;
   out.component = skill.draw(rng);
@@ -169,28 +169,30 @@ inline void runDemonstrationAttempt(const SerialChain<double>& chain, SerialChai
   if (o.joint_noise > 0.0)
     for (Index k = 0; k < H; ++k)
       for (Index j = 0; j < n; ++j)
-        out.row[k * n + j] = std::clamp(out.row[k * n + j] + o.joint_noise * rng.normal(),
-                                        chain.lowerLimits()[j], chain.upperLimits()[j]);
+        out.row[k * n + j] = std::clamp(out.row[k * n + j] + o.joint_noise * rng.normal(), chain.lowerLimits()[j],
+                                        chain.upperLimits()[j]);
   out.outcome = DemonstrationAttempt::Outcome::kAccepted;
 }
 
 inline void checkDemonstrationOptions(const DemonstrationOptions& o, Index count) {
   const auto fail = [](const char* field, double value, const char* domain) {
-    return InvalidArgument(message("generateDemonstrations: DemonstrationOptions::", field, " = ", value,
-                                   " is not ", domain));
+    return InvalidArgument(
+        formatMessage("generateDemonstrations: DemonstrationOptions::", field, " = ", value, " is not ", domain));
   };
-  if (count < 1) throw InvalidArgument(message("generateDemonstrations: count = ", count, " < 1"));
+  if (count < 1) throw InvalidArgument(formatMessage("generateDemonstrations: count = ", count, " < 1"));
   if (o.horizon < 1) throw fail("horizon", double(o.horizon), ">= 1");
   if (!(o.dt >= 0.0)) throw fail("dt", o.dt, ">= 0");
   if (o.substeps < 1) throw fail("substeps", o.substeps, ">= 1");
   if (o.corrections < 0) throw fail("corrections", o.corrections, ">= 0");
   if (!(o.start_box.array() >= 0.0).all() || !o.start_box.allFinite())
     throw fail("start_box", o.start_box.minCoeff(), "finite and >= 0");
-  if (!(o.start_rotation >= 0.0 && o.start_rotation < 3.14)) throw fail("start_rotation", o.start_rotation, "in [0, pi)");
+  if (!(o.start_rotation >= 0.0 && o.start_rotation < 3.14))
+    throw fail("start_rotation", o.start_rotation, "in [0, pi)");
   if (!(o.position_tolerance > 0.0)) throw fail("position_tolerance", o.position_tolerance, "> 0");
   if (!(o.orientation_tolerance > 0.0)) throw fail("orientation_tolerance", o.orientation_tolerance, "> 0");
   if (!(o.joint_noise >= 0.0) || !std::isfinite(o.joint_noise)) throw fail("joint_noise", o.joint_noise, ">= 0");
-  if (!(o.timing_jitter >= 0.0) || !std::isfinite(o.timing_jitter)) throw fail("timing_jitter", o.timing_jitter, ">= 0");
+  if (!(o.timing_jitter >= 0.0) || !std::isfinite(o.timing_jitter))
+    throw fail("timing_jitter", o.timing_jitter, ">= 0");
   if (o.max_attempts < 0) throw fail("max_attempts", double(o.max_attempts), ">= 0");
 }
 
@@ -201,22 +203,22 @@ inline void checkDemonstrationOptions(const DemonstrationOptions& o, Index count
 // the caller. Throws InvalidArgument for bad options or a home outside the limits,
 // DimensionMismatch for a home of another size, NumericalError when fewer than `count`
 // attempts succeed within max_attempts (the report, when given, says why).
-inline TrajectoryDataset generateDemonstrations(const SerialChain<double>& chain, const Eigen::VectorXd& home,
-                                                const SkillMixture& skill, Index count,
-                                                const DemonstrationOptions& options = {},
-                                                DemonstrationReport* report = nullptr, ThreadPool* pool = nullptr) {
+template <ManipulatorChain Chain>
+requires std::same_as<typename Chain::Scalar, double> TrajectoryDataset generateDemonstrations(
+    const Chain& chain, const Eigen::VectorXd& home, const SkillMixture& skill, Index count,
+    const DemonstrationOptions& options = {}, DemonstrationReport* report = nullptr, ThreadPool* pool = nullptr) {
   detail::checkDemonstrationOptions(options, count);
   skill.validate();
   if (home.size() != chain.dof())
-    throw DimensionMismatch(detail::message("generateDemonstrations: home has ", home.size(),
-                                            " entries, the chain has ", chain.dof(), " joints"));
+    throw DimensionMismatch(formatMessage("generateDemonstrations: home has ", home.size(), " entries, the chain has ",
+                                          chain.dof(), " joints"));
   if ((home.array() < chain.lowerLimits().array()).any() || (home.array() > chain.upperLimits().array()).any())
     throw InvalidArgument("generateDemonstrations: home is outside the joint limits");
   const ThreadPoolScope scope(pool);
   ThreadPool& threads = currentThreadPool();
   const Index max_attempts = options.max_attempts > 0 ? options.max_attempts : 4 * count + 16;
 
-  std::vector<SerialChain<double>::Data> data;
+  std::vector<typename Chain::Data> data;
   std::vector<IkWorkspace<double>> ik;
   for (int w = 0; w < threads.numThreads(); ++w) {
     data.push_back(chain.makeData());
@@ -240,8 +242,12 @@ inline TrajectoryDataset generateDemonstrations(const SerialChain<double>& chain
       if (r.accepted == count) break;
       ++r.attempts;
       switch (attempt.outcome) {
-        case detail::DemonstrationAttempt::Outcome::kFailedStart: ++r.failed_start; break;
-        case detail::DemonstrationAttempt::Outcome::kFailedTracking: ++r.failed_tracking; break;
+        case detail::DemonstrationAttempt::Outcome::kFailedStart:
+          ++r.failed_start;
+          break;
+        case detail::DemonstrationAttempt::Outcome::kFailedTracking:
+          ++r.failed_tracking;
+          break;
         case detail::DemonstrationAttempt::Outcome::kAccepted:
           rows.row(r.accepted) = attempt.row.transpose();
           r.components.push_back(attempt.component);
@@ -254,11 +260,11 @@ inline TrajectoryDataset generateDemonstrations(const SerialChain<double>& chain
     }
   }
   if (r.accepted < count)
-    throw NumericalError(detail::message("generateDemonstrations(", skill.name, "): ", r.summary()));
+    throw NumericalError(formatMessage("generateDemonstrations(", skill.name, "): ", r.summary()));
   TrajectoryMetadata metadata;
   metadata.skill = skill.name;
   metadata.dt = options.dt;
-  metadata.joint_names = chain.jointNames();
+  if constexpr (requires { chain.jointNames(); }) metadata.joint_names = chain.jointNames();
   return TrajectoryDataset(std::move(rows), options.horizon, std::move(metadata));
 }
 

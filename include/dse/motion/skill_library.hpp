@@ -63,8 +63,7 @@ struct Oscillation {
   double amplitude = 0.35;  // rad
   double cycles = 2.0;
   PoseOffset operator()(double s) const {
-    return {Eigen::Vector3d::Zero(),
-            amplitude * std::sin(2.0 * std::numbers::pi * cycles * s) * unitVector(axis)};
+    return {Eigen::Vector3d::Zero(), amplitude * std::sin(2.0 * std::numbers::pi * cycles * s) * unitVector(axis)};
   }
 };
 
@@ -83,8 +82,7 @@ struct SMotion {
   double length = 0.15;
   double width = 0.05;
   PoseOffset operator()(double s) const {
-    return {Eigen::Vector3d(length * s, width * std::sin(2.0 * std::numbers::pi * s), 0.0),
-            Eigen::Vector3d::Zero()};
+    return {Eigen::Vector3d(length * s, width * std::sin(2.0 * std::numbers::pi * s), 0.0), Eigen::Vector3d::Zero()};
   }
 };
 
@@ -103,20 +101,15 @@ inline std::vector<Skill> baseSkills() {
 inline Skill spiralXSkill() { return makeSkill("SpiralX", Line::along(Axis::kX) + Circle{Axis::kX}); }
 inline Skill stepSkill() { return makeSkill("Step", StepMotion{}); }
 inline Skill oscXLineXZSkill() {
-  return makeSkill("OscX+LineXZ",
-                   Line{Eigen::Vector3d(1.0, 0.0, 1.0).normalized() * 0.15} + Oscillation{Axis::kX});
+  return makeSkill("OscX+LineXZ", Line{Eigen::Vector3d(1.0, 0.0, 1.0).normalized() * 0.15} + Oscillation{Axis::kX});
 }
 inline Skill sMotionSkill() { return makeSkill("SMotion", SMotion{}); }
-inline Skill springSkill() {
-  return makeSkill("Spring", Line::along(Axis::kX) + Circle{Axis::kX, 0.03, 3.0});
-}
+inline Skill springSkill() { return makeSkill("Spring", Line::along(Axis::kX) + Circle{Axis::kX, 0.03, 3.0}); }
 
 // Two skills that are not in the paper, made from the same primitives, for checking the pipeline on
 // movements nobody tuned it on: a helix rising along Z, and a line along Y with a fast small loop.
 inline Skill helixZSkill() { return makeSkill("HelixZ", Line::along(Axis::kZ) + Circle{Axis::kZ}); }
-inline Skill loopLineYSkill() {
-  return makeSkill("LoopLineY", Line::along(Axis::kY) + Circle{Axis::kY, 0.025, 2.0});
-}
+inline Skill loopLineYSkill() { return makeSkill("LoopLineY", Line::along(Axis::kY) + Circle{Axis::kY, 0.025, 2.0}); }
 
 // Every named skill, base and novel, by name ("LineX", "SpiralX", ...); InvalidArgument otherwise.
 inline Skill skillByName(const std::string& name) {
@@ -128,7 +121,7 @@ inline Skill skillByName(const std::string& name) {
     if (skill.name == name) return skill;
     known += (known.empty() ? "" : ", ") + skill.name;
   }
-  throw InvalidArgument(detail::message("skillByName: unknown skill '", name, "' (known: ", known, ")"));
+  throw InvalidArgument(formatMessage("skillByName: unknown skill '", name, "' (known: ", known, ")"));
 }
 
 }  // namespace dse

@@ -11,6 +11,7 @@
 #include "dse/error.hpp"
 #include "dse/motion/skill_library.hpp"
 #include "dse/rng.hpp"
+#include "dse/weights.hpp"
 
 namespace dse {
 
@@ -27,17 +28,9 @@ struct SkillMixture {
 
   void validate() const {
     if (components.empty() || components.size() != probabilities.size())
-      throw InvalidArgument(detail::message("SkillMixture '", name, "': ", components.size(),
-                                            " components but ", probabilities.size(), " probabilities"));
-    double total = 0.0;
-    for (std::size_t i = 0; i < probabilities.size(); ++i) {
-      if (!(probabilities[i] >= 0.0) || !std::isfinite(probabilities[i]))
-        throw InvalidArgument(detail::message("SkillMixture '", name, "': probabilities[", i,
-                                              "] = ", probabilities[i]));
-      total += probabilities[i];
-    }
-    if (!(total > 0.0))
-      throw InvalidArgument(detail::message("SkillMixture '", name, "': probabilities sum to 0"));
+      throw InvalidArgument(formatMessage("SkillMixture '", name, "': ", components.size(), " components but ",
+                                          probabilities.size(), " probabilities"));
+    (void)checkNonNegativeWeights(formatMessage("SkillMixture '", name, "'"), "probabilities", probabilities);
   }
 
   // The index of the component a new demonstration follows.
@@ -72,8 +65,8 @@ inline SkillMixture mixtureByName(const std::string& name) {
   try {
     return SkillMixture::of(skillByName(name));
   } catch (const InvalidArgument& e) {
-    throw InvalidArgument(detail::message("mixtureByName: unknown skill set '", name,
-                                          "' (Line+X/+Y, Line+X/-Y, or a skill: ", e.what(), ")"));
+    throw InvalidArgument(formatMessage("mixtureByName: unknown skill set '", name,
+                                        "' (Line+X/+Y, Line+X/-Y, or a skill: ", e.what(), ")"));
   }
 }
 

@@ -27,9 +27,9 @@ class ConfigText {
  public:
   ConfigText& add(std::string_view key, std::string_view value) {
     if (key.empty() || key.find_first_of("=\n\r") != std::string_view::npos)
-      throw InvalidArgument(detail::message("ConfigText: key '", key, "' is empty or contains '=' or a line break"));
+      throw InvalidArgument(formatMessage("ConfigText: key '", key, "' is empty or contains '=' or a line break"));
     if (value.find_first_of("\n\r") != std::string_view::npos)
-      throw InvalidArgument(detail::message("ConfigText: the value of '", key, "' contains a line break"));
+      throw InvalidArgument(formatMessage("ConfigText: the value of '", key, "' contains a line break"));
     text_.append(key).append(" = ").append(value).append("\n");
     return *this;
   }
@@ -37,8 +37,7 @@ class ConfigText {
   ConfigText& add(std::string_view key, const std::string& value) { return add(key, std::string_view(value)); }
   ConfigText& add(std::string_view key, bool value) { return add(key, value ? "true" : "false"); }
   template <class T>
-    requires(std::is_integral_v<T> && !std::is_same_v<T, bool>)
-  ConfigText& add(std::string_view key, T value) {
+  requires(std::is_integral_v<T> && !std::is_same_v<T, bool>) ConfigText& add(std::string_view key, T value) {
     return add(key, std::to_string(value));
   }
   ConfigText& add(std::string_view key, double value) { return add(key, number(value)); }

@@ -67,7 +67,7 @@ struct CrossFitFold {
 };
 
 struct FewShotOptions {
-  Index rollouts = 50;               // samples per method and score (the paper's 50)
+  Index rollouts = 50;  // samples per method and score (the paper's 50)
   // x0 clipping bound in the model's units (0 turns it off): standardised coefficients for the
   // pipeline's DCT basis, where +-4 bounds the data and tames the first steps' x0 estimates
   // (docs/reproduction.md); use 1 for the identity basis' min-max normalised waypoints.
@@ -76,9 +76,9 @@ struct FewShotOptions {
   // T/n times cheaper for the search (Diffusion Policy deploys 8-step DDIM). On the CircleX prior
   // 10 DDIM steps matched 100 DDPM steps in MMD-FK to the training data (0.032 vs 0.052).
   int inference_steps = 10;
-  WeightSearchOptions search{};      // starts, iterations, seed of the random starts
-  std::uint64_t seed = 1;            // of every noise tape
-  std::ostream* log = nullptr;       // search summaries
+  WeightSearchOptions search{};  // starts, iterations, seed of the random starts
+  std::uint64_t seed = 1;        // of every noise tape
+  std::ostream* log = nullptr;   // search summaries
 };
 
 struct MethodResult {
@@ -86,20 +86,20 @@ struct MethodResult {
   std::vector<std::string> members;
   Eigen::VectorXd weights;
   double search_cost = std::numeric_limits<double>::quiet_NaN();  // MMD-FK to the demos
-  long evaluations = 0;              // of the objective during the search
+  long evaluations = 0;                                           // of the objective during the search
   double search_seconds = 0.0;
-  double mmd_fk = std::numeric_limits<double>::quiet_NaN();       // against the reference; NaN without one
-  PolicyQuality quality;             // against the reference (score gamma); NaNs without one
-  double mse = 0.0;                  // to the demos, from their initial configurations
-  Batch<double> rollouts;            // joint space: rollouts x horizon * dof (from the scoring starts)
-  Batch<double> replays;             // joint space: one per demo, from its initial configuration
+  double mmd_fk = std::numeric_limits<double>::quiet_NaN();  // against the reference; NaN without one
+  PolicyQuality quality;                                     // against the reference (score gamma); NaNs without one
+  double mse = 0.0;                                          // to the demos, from their initial configurations
+  Batch<double> rollouts;  // joint space: rollouts x horizon * dof (from the scoring starts)
+  Batch<double> replays;   // joint space: one per demo, from its initial configuration
 };
 
 struct FewShotResult {
-  double search_gamma = 0.0;         // of the RQ kernel in the searches, 1/m^2 (from the demos)
-  double gamma = 0.0;                // of the scores, 1/m^2 (from the reference; the demos without one)
-  PolicyQuality floor;               // `fresh` against the reference; NaNs without them
-  std::vector<MethodResult> methods; // vanilla, fine-tuned, DSE
+  double search_gamma = 0.0;          // of the RQ kernel in the searches, 1/m^2 (from the demos)
+  double gamma = 0.0;                 // of the scores, 1/m^2 (from the reference; the demos without one)
+  PolicyQuality floor;                // `fresh` against the reference; NaNs without them
+  std::vector<MethodResult> methods;  // vanilla, fine-tuned, DSE
   double seconds = 0.0;
 };
 
@@ -113,17 +113,17 @@ class FewShotExperiment {
                     FewShotOptions options)
       : chain_(&chain), normalizer_(std::move(normalizer)), options_(std::move(options)) {
     if (options_.rollouts < 2)
-      throw InvalidArgument(detail::message("FewShotExperiment: rollouts = ", options_.rollouts, " < 2"));
+      throw InvalidArgument(formatMessage("FewShotExperiment: rollouts = ", options_.rollouts, " < 2"));
     if (!(options_.clip >= 0.0) || !std::isfinite(options_.clip))
-      throw InvalidArgument(detail::message("FewShotExperiment: clip = ", options_.clip, " is not >= 0"));
+      throw InvalidArgument(formatMessage("FewShotExperiment: clip = ", options_.clip, " is not >= 0"));
     if (options_.inference_steps < 0 || options_.inference_steps > schedule.numTrainSteps())
-      throw InvalidArgument(detail::message("FewShotExperiment: inference_steps = ", options_.inference_steps,
-                                            " is outside [0, T = ", schedule.numTrainSteps(), "]"));
+      throw InvalidArgument(formatMessage("FewShotExperiment: inference_steps = ", options_.inference_steps,
+                                          " is outside [0, T = ", schedule.numTrainSteps(), "]"));
     const SampleClipping clip{.enabled = options_.clip > 0.0, .lower = -options_.clip, .upper = options_.clip};
-    plan_ = options_.inference_steps == 0
-                ? makeDdpmPlan(schedule, {.clip = clip})
-                : makeDdimPlan(schedule, {.num_inference_steps = options_.inference_steps,
-                                          .spacing = TimestepSpacing::kTrailing, .clip = clip});
+    plan_ = options_.inference_steps == 0 ? makeDdpmPlan(schedule, {.clip = clip})
+                                          : makeDdimPlan(schedule, {.num_inference_steps = options_.inference_steps,
+                                                                    .spacing = TimestepSpacing::kTrailing,
+                                                                    .clip = clip});
   }
 
   [[nodiscard]] const SamplingPlan& plan() const { return plan_; }
@@ -149,13 +149,13 @@ class FewShotExperiment {
 
   // The three methods on one skill; `reference` may be null (then the scores stay NaN and gamma
   // is the search gamma), and `fresh` too (see the header comment). Needs >= 2 demos.
-  FewShotResult run(const std::vector<NamedPolicy>& priors, const NamedPolicy& few_shot,
-                    const TrajectoryDataset& demos, const TrajectoryDataset* reference,
-                    const TrajectoryDataset* fresh = nullptr, const std::vector<CrossFitFold>& folds = {}) const {
+  FewShotResult run(const std::vector<NamedPolicy>& priors, const NamedPolicy& few_shot, const TrajectoryDataset& demos,
+                    const TrajectoryDataset* reference, const TrajectoryDataset* fresh = nullptr,
+                    const std::vector<CrossFitFold>& folds = {}) const {
     const auto start = std::chrono::steady_clock::now();
     if (demos.count() < 2)
-      throw InvalidArgument(detail::message("FewShotExperiment::run: ", demos.count(),
-                                            " demonstrations; MMD^2_u needs >= 2"));
+      throw InvalidArgument(
+          formatMessage("FewShotExperiment::run: ", demos.count(), " demonstrations; MMD^2_u needs >= 2"));
     if (priors.empty()) throw InvalidArgument("FewShotExperiment::run: no prior policies");
     FewShotResult result;
     result.search_gamma = medianGamma(demos);
@@ -206,8 +206,8 @@ class FewShotExperiment {
     for (int m = 0; m < 3; ++m) {
       MethodResult& r = result.methods[static_cast<std::size_t>(m)];
       if (reference) {
-        composedMmd(*models[m], r.weights, *reference, result.gamma, options_.rollouts, options_.seed + 30,
-                    &r.rollouts, fresh);
+        composedMmd(*models[m], r.weights, *reference, result.gamma, options_.rollouts, options_.seed + 30, &r.rollouts,
+                    fresh);
         r.quality = assessPolicyQuality(*chain_, r.rollouts, reference->trajectories(), nullptr, scoring);
         r.mmd_fk = r.quality.mmd;
       }
@@ -220,11 +220,11 @@ class FewShotExperiment {
   }
 
  private:
-  Objective objective(const std::vector<AnyScoreModel<float>>& members, const TrajectoryDataset& target,
-                      double gamma, Index count, std::uint64_t seed, const TrajectoryDataset& starts) const {
+  Objective objective(const std::vector<AnyScoreModel<float>>& members, const TrajectoryDataset& target, double gamma,
+                      Index count, std::uint64_t seed, const TrajectoryDataset& starts) const {
     if (target.dof() != chain_->dof())
-      throw DimensionMismatch(detail::message("FewShotExperiment: the target set has ", target.dof(),
-                                              " joints, the chain ", chain_->dof()));
+      throw DimensionMismatch(
+          formatMessage("FewShotExperiment: the target set has ", target.dof(), " joints, the chain ", chain_->dof()));
     const FkFeatures target_features = computeFkFeatures(*chain_, target.trajectories(), target.horizon());
     const FkKernel<Kernel> kernel(Kernel(gamma), target_features);
     ComposedSamplingSetup<float> setup;
@@ -238,7 +238,8 @@ class FewShotExperiment {
         break;
       }
     Batch<double> obs(count, chain_->dof());
-    for (Index i = 0; i < count; ++i) obs.row(i) = starts.trajectories().row(i % starts.count()).leftCols(chain_->dof());
+    for (Index i = 0; i < count; ++i)
+      obs.row(i) = starts.trajectories().row(i % starts.count()).leftCols(chain_->dof());
     normalizer_.normalize<double>(obs);
     setup.observations = obs.cast<float>();
     setup.seed = seed;

@@ -3,7 +3,7 @@
 // rerun of an experiment reuses every model it has trained before.
 //
 // An entry is two files in the cache directory, written atomically in this order:
-//   <name>-<fingerprint>.dsepol   the policy file (dse/io/policy_file.hpp)
+//   <name>-<fingerprint>.dsepol   the policy file (dse/persistence/policy_file.hpp)
 //   <name>-<fingerprint>.config   the ConfigText it was trained from
 // where <name> is the caller's label with every character outside [A-Za-z0-9_-] replaced by '_'.
 // A lookup hits only when both files exist, the stored text equals the configuration exactly and
@@ -27,9 +27,9 @@
 
 #include "dse/error.hpp"
 #include "dse/io/atomic_file.hpp"
-#include "dse/io/policy_file.hpp"
 #include "dse/io/read_file.hpp"
 #include "dse/models/diffusion_policy.hpp"
+#include "dse/persistence/policy_file.hpp"
 #include "dse/pipeline/config_text.hpp"
 
 namespace dse {
@@ -56,8 +56,8 @@ class ModelCache {
   // The cached policy of `config`, or train() -> DiffusionPolicy<M>, stored before it is returned.
   // IoError if the directory cannot be created or written.
   template <PersistentModel M, class Train>
-    requires std::same_as<std::invoke_result_t<Train&>, DiffusionPolicy<M>>
-  DiffusionPolicy<M> getOrTrain(std::string_view name, const ConfigText& config, Train&& train) {
+  requires std::same_as<std::invoke_result_t<Train&>, DiffusionPolicy<M>> DiffusionPolicy<M> getOrTrain(
+      std::string_view name, const ConfigText& config, Train&& train) {
     if (!enabled()) {
       ++misses_;
       return train();
@@ -82,8 +82,7 @@ class ModelCache {
     DiffusionPolicy<M> policy = train();
     std::error_code ec;
     std::filesystem::create_directories(directory_, ec);
-    if (ec)
-      throw IoError(detail::message("ModelCache: cannot create ", directory_.string(), ": ", ec.message()));
+    if (ec) throw IoError(formatMessage("ModelCache: cannot create ", directory_.string(), ": ", ec.message()));
     savePolicy(policy, policy_path);
     writeFileAtomically(config_path, config.text());
     if (log_) *log_ << "cache: " << name << " -> " << policy_path.string() << "\n";

@@ -37,9 +37,9 @@
 namespace dse {
 
 struct PolicyQualityOptions {
-  double gamma = 0.0;            // of the RQ kernel [1/m^2]; 0: the median heuristic on the reference
-  Index permutations = 1000;     // of the permutation test
-  std::uint64_t seed = 0x9a7e;   // of the permutations
+  double gamma = 0.0;           // of the RQ kernel [1/m^2]; 0: the median heuristic on the reference
+  Index permutations = 1000;    // of the permutation test
+  std::uint64_t seed = 0x9a7e;  // of the permutations
   double max_roughness_ratio = 3.0;
   double alpha = 0.05;
 };
@@ -68,13 +68,13 @@ inline std::ostream& operator<<(std::ostream& os, const PolicyQuality& q) {
 // horizon * dof entries. DimensionMismatch unless the columns split into >= 3 waypoints.
 [[nodiscard]] inline double trajectoryRoughness(ConstBatchRef<double> trajectories, Index dof) {
   if (dof < 1 || trajectories.cols() % dof != 0 || trajectories.cols() / dof < 3 || trajectories.rows() < 1)
-    throw DimensionMismatch(detail::message("trajectoryRoughness: ", trajectories.rows(), " x ", trajectories.cols(),
-                                            " is not one or more trajectories of >= 3 waypoints of ", dof, " joints"));
+    throw DimensionMismatch(formatMessage("trajectoryRoughness: ", trajectories.rows(), " x ", trajectories.cols(),
+                                          " is not one or more trajectories of >= 3 waypoints of ", dof, " joints"));
   const Index H = trajectories.cols() / dof;
   const auto n = static_cast<double>(trajectories.rows() * (H - 2) * dof);
   const Index w = (H - 2) * dof;
-  return (trajectories.rightCols(w) - 2.0 * trajectories.middleCols(dof, w) + trajectories.leftCols(w))
-             .squaredNorm() / n;
+  return (trajectories.rightCols(w) - 2.0 * trajectories.middleCols(dof, w) + trajectories.leftCols(w)).squaredNorm() /
+         n;
 }
 
 // The flange (tip) path of every trajectory relative to its first waypoint: count x (horizon * 3).
@@ -82,8 +82,8 @@ inline std::ostream& operator<<(std::ostream& os, const PolicyQuality& q) {
                                                          ConstBatchRef<double> trajectories) {
   const Index n = chain.dof();
   if (trajectories.cols() % n != 0 || trajectories.cols() == 0)
-    throw DimensionMismatch(detail::message("startRelativeTipPaths: ", trajectories.cols(),
-                                            " columns are not whole waypoints of ", n, " joints"));
+    throw DimensionMismatch(formatMessage("startRelativeTipPaths: ", trajectories.cols(),
+                                          " columns are not whole waypoints of ", n, " joints"));
   const Index H = trajectories.cols() / n;
   Batch<double> paths(trajectories.rows(), 3 * H);
   auto data = chain.makeData();
@@ -101,8 +101,8 @@ inline std::ostream& operator<<(std::ostream& os, const PolicyQuality& q) {
 // Mean over the rows of `paths` of the RMS distance (per waypoint) to the nearest row of `reference`.
 [[nodiscard]] inline double nearestPathError(ConstBatchRef<double> paths, ConstBatchRef<double> reference) {
   if (paths.cols() != reference.cols() || paths.cols() % 3 != 0 || reference.rows() < 1 || paths.rows() < 1)
-    throw DimensionMismatch(detail::message("nearestPathError: paths ", paths.rows(), " x ", paths.cols(),
-                                            " and reference ", reference.rows(), " x ", reference.cols()));
+    throw DimensionMismatch(formatMessage("nearestPathError: paths ", paths.rows(), " x ", paths.cols(),
+                                          " and reference ", reference.rows(), " x ", reference.cols()));
   const auto waypoints = static_cast<double>(paths.cols() / 3);
   double total = 0.0;
   for (Index i = 0; i < paths.rows(); ++i)
@@ -113,19 +113,18 @@ inline std::ostream& operator<<(std::ostream& os, const PolicyQuality& q) {
 // The gate for `rollouts` (joint space, count x horizon * dof) against `reference`; `floor`, when
 // not null, is an independent set of the skill scored the same way. Throws DimensionMismatch for
 // shapes that do not fit the chain, InvalidArgument for fewer than 2 rows in a set.
-[[nodiscard]] inline PolicyQuality assessPolicyQuality(const SerialChain<double>& chain,
-                                                       ConstBatchRef<double> rollouts,
+[[nodiscard]] inline PolicyQuality assessPolicyQuality(const SerialChain<double>& chain, ConstBatchRef<double> rollouts,
                                                        ConstBatchRef<double> reference,
                                                        const Batch<double>* floor = nullptr,
                                                        const PolicyQualityOptions& o = {}) {
   if (rollouts.rows() < 2 || reference.rows() < 2 || (floor && floor->rows() < 2))
-    throw InvalidArgument(detail::message("assessPolicyQuality: needs >= 2 rollouts and reference trajectories, got ",
-                                          rollouts.rows(), " and ", reference.rows()));
+    throw InvalidArgument(formatMessage("assessPolicyQuality: needs >= 2 rollouts and reference trajectories, got ",
+                                        rollouts.rows(), " and ", reference.rows()));
   if (rollouts.cols() != reference.cols() || (floor && floor->cols() != reference.cols()) ||
       reference.cols() % chain.dof() != 0)
-    throw DimensionMismatch(detail::message("assessPolicyQuality: rollouts have ", rollouts.cols(),
-                                            " columns, the reference ", reference.cols(), ", the chain ", chain.dof(),
-                                            " joints"));
+    throw DimensionMismatch(formatMessage("assessPolicyQuality: rollouts have ", rollouts.cols(),
+                                          " columns, the reference ", reference.cols(), ", the chain ", chain.dof(),
+                                          " joints"));
   const Index n = chain.dof(), H = reference.cols() / n;
   PolicyQuality q;
   q.max_roughness_ratio = o.max_roughness_ratio;

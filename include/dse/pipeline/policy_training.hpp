@@ -55,12 +55,12 @@ struct PolicyTrainingOptions {
   // (docs/reproduction.md). A few-shot policy on a handful of demos is given fewer by its caller.
   int steps = 6000;
   Index batch_size = 256;
-  double learning_rate = 3e-3;       // peak, after a linear warm-up over warmup_fraction * steps
-  double min_learning_rate = 3e-4;   // the cosine decay's floor
+  double learning_rate = 3e-3;      // peak, after a linear warm-up over warmup_fraction * steps
+  double min_learning_rate = 3e-4;  // the cosine decay's floor
   double warmup_fraction = 0.05;
   double clip_norm = 1.0;
-  double ema_decay = 0.999;          // > 0: the policy gets the EMA of the parameters (0: off)
-  std::uint64_t seed = 0;            // of the initial parameters and the minibatches
+  double ema_decay = 0.999;  // > 0: the policy gets the EMA of the parameters (0: off)
+  std::uint64_t seed = 0;    // of the initial parameters and the minibatches
 };
 
 using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
@@ -84,9 +84,9 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
 // CRC-32 of the trajectories' bytes and their shape: any change of the data changes the key.
 [[nodiscard]] inline std::string dataFingerprint(const TrajectoryDataset& data) {
   const Batch<double>& x = data.trajectories();
-  const std::uint32_t crc = crc32(std::string_view(reinterpret_cast<const char*>(x.data()),
-                                                   static_cast<std::size_t>(x.size()) * sizeof(double)));
-  return detail::message(data.count(), "x", data.horizon(), "x", data.dof(), ":", crc);
+  const std::uint32_t crc = crc32(
+      std::string_view(reinterpret_cast<const char*>(x.data()), static_cast<std::size_t>(x.size()) * sizeof(double)));
+  return formatMessage(data.count(), "x", data.horizon(), "x", data.dof(), ":", crc);
 }
 
 [[nodiscard]] inline ConfigText policyTrainingConfig(const TrajectoryDataset& data, const Normalizer& normalizer,
@@ -123,20 +123,20 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
   return c;
 }
 
-// Trains a policy on `data` (observations: each trajectory's first waypoint). Progress lines go
-// to `progress` when given. InvalidArgument for bad options or an empty dataset; DimensionMismatch
-// if the normaliser is not per joint of the data.
+// Trains a policy on `data` (observations: each trajectory's first waypoint), calling `progress`
+// every `progress_every` steps when given (DdpmTrainerOptions::progress). InvalidArgument for bad
+// options or an empty dataset; DimensionMismatch if the normaliser is not per joint of the data.
 [[nodiscard]] inline PipelinePolicy trainPolicy(const TrajectoryDataset& data, const Normalizer& normalizer,
                                                 const TemporalBasis& basis, const BetaSchedule& schedule,
-                                                const PolicyTrainingOptions& o, std::ostream* progress = nullptr) {
+                                                const PolicyTrainingOptions& o, ProgressCallback progress,
+                                                int progress_every) {
   if (o.steps < 1 || o.batch_size < 1 || !(o.warmup_fraction >= 0.0 && o.warmup_fraction <= 1.0))
-    throw InvalidArgument(detail::message("trainPolicy: steps = ", o.steps, ", batch_size = ", o.batch_size,
-                                          ", warmup_fraction = ", o.warmup_fraction,
-                                          " (need >= 1, >= 1, in [0, 1])"));
+    throw InvalidArgument(formatMessage("trainPolicy: steps = ", o.steps, ", batch_size = ", o.batch_size,
+                                        ", warmup_fraction = ", o.warmup_fraction, " (need >= 1, >= 1, in [0, 1])"));
   if (data.count() < 1) throw InvalidArgument("trainPolicy: the dataset is empty");
   if (normalizer.dim() != data.dof())
-    throw DimensionMismatch(detail::message("trainPolicy: the normaliser has dimension ", normalizer.dim(),
-                                            ", the data ", data.dof(), " joints"));
+    throw DimensionMismatch(formatMessage("trainPolicy: the normaliser has dimension ", normalizer.dim(), ", the data ",
+                                          data.dof(), " joints"));
   Batch<double> normalized = data.trajectories();
   normalizer.normalize<double>(normalized);
   const Batch<double> obs = normalized.leftCols(data.dof());
@@ -159,13 +159,21 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
   t.ema_decay = o.ema_decay;
   t.seed = o.seed;
   if (progress) {
-    t.progress_every = std::max(1, o.steps / 4);
-    t.progress = progressPrinter(*progress);
+    t.progress_every = progress_every;
+    t.progress = std::move(progress);
   }
   DdpmTrainer<MlpDenoiser<float>> trainer(model, schedule, x, obs, t);
   trainer.train();
   if (trainer.hasEma()) model.setParameters(trainer.emaParameters());
   return {std::move(model), schedule, normalizer, data.horizon(), data.dof(), basis};
+}
+
+// The same with progress lines, four in all, written to `progress` when given.
+[[nodiscard]] inline PipelinePolicy trainPolicy(const TrajectoryDataset& data, const Normalizer& normalizer,
+                                                const TemporalBasis& basis, const BetaSchedule& schedule,
+                                                const PolicyTrainingOptions& o, std::ostream* progress = nullptr) {
+  if (!progress) return trainPolicy(data, normalizer, basis, schedule, o, ProgressCallback{}, 0);
+  return trainPolicy(data, normalizer, basis, schedule, o, progressPrinter(*progress), std::max(1, o.steps / 4));
 }
 
 }  // namespace dse

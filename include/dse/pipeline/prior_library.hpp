@@ -5,9 +5,9 @@
 //
 // Construction generates every prior's dataset (cheap: ~0.15 s per 200 trajectories) and fits
 // the one min-max normaliser every policy of the pipeline shares, few-shot policies included, over
-// all of them, and the temporal basis' coefficient standardisation likewise; both therefore depend only on the library's options, never on which
-// priors or which novel skill an experiment uses, and a cached prior serves every experiment.
-// Dataset i is generated with seed options.seed * 1000 + i; the policy of prior i trains with seed
+// all of them, and the temporal basis' coefficient standardisation likewise; both therefore depend only on the
+// library's options, never on which priors or which novel skill an experiment uses, and a cached prior serves every
+// experiment. Dataset i is generated with seed options.seed * 1000 + i; the policy of prior i trains with seed
 // options.seed * 1000 + 500 + i.
 
 #include <algorithm>
@@ -42,8 +42,8 @@ class PriorLibrary {
  public:
   // The prior names, in a fixed order.
   static const std::vector<std::string>& names() {
-    static const std::vector<std::string> all = {"LineX",   "LineY", "LineZ", "CircleX",   "CircleY",  "CircleZ",
-                                                 "OscX",    "OscY",  "OscZ",  "Line+X/+Y", "Line+X/-Y"};
+    static const std::vector<std::string> all = {"LineX", "LineY", "LineZ", "CircleX",   "CircleY",  "CircleZ",
+                                                 "OscX",  "OscY",  "OscZ",  "Line+X/+Y", "Line+X/-Y"};
     return all;
   }
   static std::vector<std::string> baseNames() { return {names().begin(), names().begin() + 9}; }
@@ -86,8 +86,8 @@ class PriorLibrary {
     const ConfigText config = policyTrainingConfig(data_[i], normalizer_, basis_, schedule_, training);
     PipelinePolicy policy = cache_.getOrTrain<MlpDenoiser<float>>(name, config, [&] {
       if (options_.log)
-        *options_.log << "training prior " << name << " on " << data_[i].count() << " trajectories, "
-                      << training.steps << " steps\n";
+        *options_.log << "training prior " << name << " on " << data_[i].count() << " trajectories, " << training.steps
+                      << " steps\n";
       return trainPolicy(data_[i], normalizer_, basis_, schedule_, training, options_.log);
     });
     return policies_.emplace(i, std::move(policy)).first->second;
@@ -100,7 +100,7 @@ class PriorLibrary {
     if (it == all.end()) {
       std::string known;
       for (const auto& n : all) known += (known.empty() ? "" : ", ") + n;
-      throw InvalidArgument(detail::message("PriorLibrary: unknown prior '", name, "' (known: ", known, ")"));
+      throw InvalidArgument(formatMessage("PriorLibrary: unknown prior '", name, "' (known: ", known, ")"));
     }
     return static_cast<std::size_t>(it - all.begin());
   }

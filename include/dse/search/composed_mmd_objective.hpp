@@ -18,11 +18,10 @@
 //   df/dw_i     += <g_eps, eps_i(x_k)>
 //   g           <- g_x + sum_i w_i noiseVjp_i(x_k, g_eps)
 // seeded by back-propagating MMD^2_u through the FK features (the control points' Jacobians), the
-// normaliser and the basis (decodeTranspose). Its cost is one forward evaluation of all N+1 members plus one VJP per member with
-// a non-zero weight per step: a small constant times f, whatever N is (df/dw_i needs eps_i even
-// where w_i = 0, so gradients evaluate every member). It needs every member to be differentiable
-// (AnyScoreModel::isDifferentiable) and the chain to give Jacobians; otherwise
-// centralDifferenceGradient costs 2(N+1) evaluations of f.
+// normaliser and the basis (decodeTranspose). Its cost is one forward evaluation of all N+1 members plus one VJP per
+// member with a non-zero weight per step: a small constant times f, whatever N is (df/dw_i needs eps_i even where w_i =
+// 0, so gradients evaluate every member). It needs every member to be differentiable (AnyScoreModel::isDifferentiable)
+// and the chain to give Jacobians; otherwise centralDifferenceGradient costs 2(N+1) evaluations of f.
 //
 // The forward pass is dse::Sampler on a DynamicComposition of the members (one sampling loop in
 // the library), with a trace that keeps every state and every member's eps. Rows (samples) are
@@ -74,7 +73,7 @@ struct ComposedSamplingSetup {
 };
 
 template <class Scalar, KinematicChain Chain, Kernel Kern>
-  requires std::same_as<typename Chain::Scalar, double>
+requires std::same_as<typename Chain::Scalar, double>
 class ComposedMmdObjective {
  public:
   // Throws InvalidArgument / DimensionMismatch if the members disagree on shapes, the basis is not
@@ -112,8 +111,9 @@ class ComposedMmdObjective {
   // hasExactGradient() is false.
   double valueAndGradient(const Eigen::VectorXd& weights, Eigen::VectorXd& gradient) {
     if (!exact_gradient_)
-      throw InvalidArgument("ComposedMmdObjective::valueAndGradient: a member or the chain has no derivatives; use "
-                            "centralDifferenceGradient");
+      throw InvalidArgument(
+          "ComposedMmdObjective::valueAndGradient: a member or the chain has no derivatives; use "
+          "centralDifferenceGradient");
     gradient.resize(numWeights());
     return evaluate(weights, &gradient);
   }
@@ -121,7 +121,7 @@ class ComposedMmdObjective {
   // f(w) and the central-difference gradient, step h per weight: 2(N+1) + 1 evaluations of f.
   double centralDifferenceGradient(const Eigen::VectorXd& weights, Eigen::VectorXd& gradient, double h = 1e-4) {
     if (!(h > 0.0) || !std::isfinite(h))
-      throw InvalidArgument(detail::message("ComposedMmdObjective::centralDifferenceGradient: h = ", h, " is not > 0"));
+      throw InvalidArgument(formatMessage("ComposedMmdObjective::centralDifferenceGradient: h = ", h, " is not > 0"));
     const double f = value(weights);
     gradient.resize(numWeights());
     Eigen::VectorXd probe = weights;
@@ -154,37 +154,36 @@ class ComposedMmdObjective {
   }
   static Index checkedRows(const Batch<Scalar>& observations) {
     if (observations.rows() < 2)
-      throw InvalidArgument(detail::message("ComposedMmdObjective: MMD^2_u needs >= 2 samples, the observations have ",
-                                            observations.rows(), " rows"));
+      throw InvalidArgument(formatMessage("ComposedMmdObjective: MMD^2_u needs >= 2 samples, the observations have ",
+                                          observations.rows(), " rows"));
     return observations.rows();
   }
   static Index checkedCols(ComposedSamplingSetup<Scalar>& s, const DynamicComposition<Scalar>& members,
                            const Chain& chain) {
     const char* who = "ComposedMmdObjective";
     const Index action = members.actionDim(), obs = members.observationDim();
-    if (s.horizon < 1)
-      throw DimensionMismatch(detail::message(who, ": horizon = ", s.horizon, " must be >= 1"));
+    if (s.horizon < 1) throw DimensionMismatch(formatMessage(who, ": horizon = ", s.horizon, " must be >= 1"));
     if (s.basis.empty()) s.basis = TemporalBasis::identity(s.horizon);
     if (s.basis.horizon() != s.horizon)
-      throw DimensionMismatch(detail::message(who, ": the basis (", s.basis.describe(), ") is not of horizon ",
-                                              s.horizon));
+      throw DimensionMismatch(
+          formatMessage(who, ": the basis (", s.basis.describe(), ") is not of horizon ", s.horizon));
     if (action != s.basis.numCoefficients() * chain.dof())
-      throw DimensionMismatch(detail::message(who, ": action dimension ", action, " is not ", s.basis.numCoefficients(),
-                                              " coefficients (", s.basis.describe(), ") x dof ", chain.dof()));
+      throw DimensionMismatch(formatMessage(who, ": action dimension ", action, " is not ", s.basis.numCoefficients(),
+                                            " coefficients (", s.basis.describe(), ") x dof ", chain.dof()));
     if (s.normalizer.dim() != chain.dof())
-      throw DimensionMismatch(detail::message(who, ": the normaliser has dimension ", s.normalizer.dim(),
-                                              ", the chain ", chain.dof(), " joints"));
+      throw DimensionMismatch(formatMessage(who, ": the normaliser has dimension ", s.normalizer.dim(), ", the chain ",
+                                            chain.dof(), " joints"));
     // The samples are denormalised with s.normalizer: a member trained in other units would be
     // composed and read wrongly.
     for (Index i = 0; i < members.numMembers(); ++i) {
       if (const Normalizer* declared = members.member(i).declaredNormalizer())
-        s.normalizer.requireSame(*declared, detail::message(who, ": the setup and member ", i));
+        s.normalizer.requireSame(*declared, formatMessage(who, ": the setup and member ", i));
       if (const TemporalBasis* declared = members.member(i).declaredBasis())
-        s.basis.requireSame(*declared, detail::message(who, ": the setup and member ", i));
+        s.basis.requireSame(*declared, formatMessage(who, ": the setup and member ", i));
     }
     if (s.observations.cols() != obs)
-      throw DimensionMismatch(detail::message(who, ": observations have ", s.observations.cols(),
-                                              " columns, the members take ", obs));
+      throw DimensionMismatch(
+          formatMessage(who, ": observations have ", s.observations.cols(), " columns, the members take ", obs));
     return action;
   }
 
@@ -239,7 +238,8 @@ class ComposedMmdObjective {
         for (Index k = 0; k < H; ++k) {
           jw.q = joints_.row(r).segment(k * n, n).transpose();
           chain_->controlPointJacobians(jw.data, jw.q, jw.jacobian);
-          for (Index m = 0; m < M; ++m) jw.cotangent.template segment<3>(3 * m) = grad_features_.row(r).template segment<3>((m * H + k) * 3);
+          for (Index m = 0; m < M; ++m)
+            jw.cotangent.template segment<3>(3 * m) = grad_features_.row(r).template segment<3>((m * H + k) * 3);
           jw.g_q.noalias() = jw.jacobian.transpose() * jw.cotangent;
           for (Index j = 0; j < n; ++j) grad_joints_(r, k * n + j) = jw.g_q[j] * scale[j];
         }
@@ -253,10 +253,10 @@ class ComposedMmdObjective {
 
   double evaluate(const Eigen::VectorXd& w, Eigen::VectorXd* gradient) {
     if (w.size() != numWeights())
-      throw DimensionMismatch(detail::message("ComposedMmdObjective: ", w.size(), " weights for ", numWeights(),
-                                              " members"));
-    if (!w.allFinite()) throw InvalidArgument(detail::message("ComposedMmdObjective: weights (", w.transpose(),
-                                                              ") are not finite"));
+      throw DimensionMismatch(
+          formatMessage("ComposedMmdObjective: ", w.size(), " weights for ", numWeights(), " members"));
+    if (!w.allFinite())
+      throw InvalidArgument(formatMessage("ComposedMmdObjective: weights (", w.transpose(), ") are not finite"));
     composition_.setAnyWeights(w);
     const bool with_gradient = gradient != nullptr;
     samples_.resize(tape_.rows(), tape_.cols());
@@ -264,8 +264,8 @@ class ComposedMmdObjective {
     try {
       sampler_.sample(composition_, tape_, setup_.observations, samples_, with_gradient ? &trace_ : nullptr);
     } catch (const NumericalError& e) {
-      throw NumericalError(detail::message("ComposedMmdObjective: composed samples are not finite at weights (",
-                                           w.transpose(), "): ", e.what()));
+      throw NumericalError(formatMessage("ComposedMmdObjective: composed samples are not finite at weights (",
+                                         w.transpose(), "): ", e.what()));
     }
     ++evaluations_;
     const double f = metric(with_gradient);
@@ -292,7 +292,7 @@ class ComposedMmdObjective {
   DynamicComposition<Scalar> composition_;  // the members at the weights of the evaluation
   NoiseTape<Scalar> tape_;
   Sampler<DynamicComposition<Scalar>> sampler_;  // runs on the pool of evaluate()'s scope
-  SamplerTrace<Scalar> trace_;  // with the gradient: every state and every member's eps
+  SamplerTrace<Scalar> trace_;                   // with the gradient: every state and every member's eps
   FkFeatureWorkspace<Chain> fk_workspace_;
   typename MmdFkObjective<Kern>::Workspace mmd_workspace_;
   bool exact_gradient_ = false;

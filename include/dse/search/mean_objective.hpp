@@ -27,8 +27,8 @@ class MeanObjective {
     if (parts_.empty()) throw InvalidArgument("MeanObjective: no parts");
     for (std::size_t i = 0; i < parts_.size(); ++i)
       if (parts_[i].numWeights() != parts_.front().numWeights())
-        throw DimensionMismatch(detail::message("MeanObjective: part ", i, " has ", parts_[i].numWeights(),
-                                                " weights, part 0 has ", parts_.front().numWeights()));
+        throw DimensionMismatch(formatMessage("MeanObjective: part ", i, " has ", parts_[i].numWeights(),
+                                              " weights, part 0 has ", parts_.front().numWeights()));
   }
 
   [[nodiscard]] Index numWeights() const { return parts_.front().numWeights(); }

@@ -29,6 +29,7 @@
 #include <mutex>
 #include <string>
 #include <string_view>
+#include <type_traits>
 #include <unordered_set>
 #include <vector>
 
@@ -114,13 +115,20 @@ inline bool finite3(const urdf::Vector3& v) { return std::isfinite(v.x) && std::
 
 inline const char* urdfJointTypeName(int type) {
   switch (type) {
-    case urdf::Joint::REVOLUTE: return "revolute";
-    case urdf::Joint::CONTINUOUS: return "continuous";
-    case urdf::Joint::PRISMATIC: return "prismatic";
-    case urdf::Joint::FLOATING: return "floating";
-    case urdf::Joint::PLANAR: return "planar";
-    case urdf::Joint::FIXED: return "fixed";
-    default: return "unknown";
+    case urdf::Joint::REVOLUTE:
+      return "revolute";
+    case urdf::Joint::CONTINUOUS:
+      return "continuous";
+    case urdf::Joint::PRISMATIC:
+      return "prismatic";
+    case urdf::Joint::FLOATING:
+      return "floating";
+    case urdf::Joint::PLANAR:
+      return "planar";
+    case urdf::Joint::FIXED:
+      return "fixed";
+    default:
+      return "unknown";
   }
 }
 
@@ -135,8 +143,8 @@ inline std::vector<std::string> collectLeaves(const urdf::Link& root, std::strin
     const urdf::Link* link = stack.back();
     stack.pop_back();
     if (!visited.insert(link).second)
-      throw ParseError(message(source, ": link '", link->name, "' is reached twice below link '", root.name,
-                               "': a link with two parent joints, or a cycle"));
+      throw ParseError(formatMessage(source, ": link '", link->name, "' is reached twice below link '", root.name,
+                                     "': a link with two parent joints, or a cycle"));
     if (link->child_links.empty()) leaves.push_back(link->name);
     for (auto it = link->child_links.rbegin(); it != link->child_links.rend(); ++it) stack.push_back(it->get());
   }
@@ -221,7 +229,8 @@ inline void rejectJointCycles(const std::string& xml, std::string_view source) {
   const TiXmlElement* robot = doc.Error() ? nullptr : doc.FirstChildElement("robot");
   if (robot == nullptr) return;
   std::map<std::string, std::vector<std::string>, std::less<>> children;
-  for (const TiXmlElement* joint = robot->FirstChildElement("joint"); joint; joint = joint->NextSiblingElement("joint")) {
+  for (const TiXmlElement* joint = robot->FirstChildElement("joint"); joint;
+       joint = joint->NextSiblingElement("joint")) {
     const TiXmlElement* parent = joint->FirstChildElement("parent");
     const TiXmlElement* child = joint->FirstChildElement("child");
     const char* parent_link = parent ? parent->Attribute("link") : nullptr;
@@ -245,8 +254,8 @@ inline void rejectJointCycles(const std::string& xml, std::string_view source) {
       const std::string_view child = it->second[path.back().second++];
       int& seen = state[child];
       if (seen == 1)
-        throw ParseError(message(source, ": the joints form a cycle: link '", child, "' is its own ancestor (through '",
-                                 link, "')"));
+        throw ParseError(formatMessage(source, ": the joints form a cycle: link '", child,
+                                       "' is its own ancestor (through '", link, "')"));
       if (seen == 0) {
         seen = 1;
         path.emplace_back(child, 0);
@@ -260,16 +269,24 @@ inline constexpr double kMaxUrdfOriginMetres = 1e9;
 
 inline JointSpec jointSpecFromUrdf(const urdf::Joint& joint, const UrdfChainOptions& options, std::string_view source) {
   const auto fail = [&](auto&&... args) {
-    return ParseError(message(source, ": joint '", joint.name, "': ", std::forward<decltype(args)>(args)...));
+    return ParseError(formatMessage(source, ": joint '", joint.name, "': ", std::forward<decltype(args)>(args)...));
   };
   JointSpec spec;
   spec.name = joint.name;
   spec.child_link = joint.child_link_name;
   switch (joint.type) {
-    case urdf::Joint::REVOLUTE: spec.type = JointType::kRevolute; break;
-    case urdf::Joint::CONTINUOUS: spec.type = JointType::kContinuous; break;
-    case urdf::Joint::PRISMATIC: spec.type = JointType::kPrismatic; break;
-    case urdf::Joint::FIXED: spec.type = JointType::kFixed; break;
+    case urdf::Joint::REVOLUTE:
+      spec.type = JointType::kRevolute;
+      break;
+    case urdf::Joint::CONTINUOUS:
+      spec.type = JointType::kContinuous;
+      break;
+    case urdf::Joint::PRISMATIC:
+      spec.type = JointType::kPrismatic;
+      break;
+    case urdf::Joint::FIXED:
+      spec.type = JointType::kFixed;
+      break;
     default:
       throw fail("type ", urdfJointTypeName(joint.type),
                  " is not supported on a serial chain (revolute, continuous, prismatic, fixed)");
@@ -321,11 +338,13 @@ inline JointSpec jointSpecFromUrdf(const urdf::Joint& joint, const UrdfChainOpti
 
 }  // namespace detail
 
-// The chain of the URDF document `xml`; source_name names it in error messages. Errors: see above.
-inline SerialChain<double> parseUrdfChain(const std::string& xml, const UrdfChainOptions& options = {},
-                                          std::string_view source_name = "<string>") {
+// The chain of the URDF document `xml` in the scalar type Scalar (double, float or ceres::Jet; the
+// chain is built in double and cast); source_name names it in error messages. Errors: see above.
+template <class Scalar = double>
+SerialChain<Scalar> parseUrdfChain(const std::string& xml, const UrdfChainOptions& options = {},
+                                   std::string_view source_name = "<string>") {
   const auto fail = [&](auto&&... args) {
-    return ParseError(detail::message(source_name, ": ", std::forward<decltype(args)>(args)...));
+    return ParseError(formatMessage(source_name, ": ", std::forward<decltype(args)>(args)...));
   };
   if (const std::size_t depth = detail::xmlNestingDepth(xml); depth > detail::kMaxUrdfNesting)
     throw fail("elements nested ", depth, " deep, more than ", detail::kMaxUrdfNesting,
@@ -379,22 +398,26 @@ inline SerialChain<double> parseUrdfChain(const std::string& xml, const UrdfChai
   for (auto it = path.rbegin(); it != path.rend(); ++it)
     specs.push_back(detail::jointSpecFromUrdf(**it, options, source_name));
   try {
-    return SerialChain<double>::fromJoints(base->name, specs);
+    if constexpr (std::is_same_v<Scalar, double>)
+      return SerialChain<double>::fromJoints(base->name, specs);
+    else
+      return SerialChain<double>::fromJoints(base->name, specs).template cast<Scalar>();
   } catch (const InvalidArgument& error) {
     throw fail(error.what());
   }
 }
 
 // The chain of the URDF file at `path`. Errors: see above; an unreadable file is a ParseError too.
-inline SerialChain<double> loadUrdfChain(const std::filesystem::path& path, const UrdfChainOptions& options = {}) {
+template <class Scalar = double>
+SerialChain<Scalar> loadUrdfChain(const std::filesystem::path& path, const UrdfChainOptions& options = {}) {
   std::error_code error;
   if (!std::filesystem::is_regular_file(path, error))
-    throw ParseError(detail::message(path.string(), ": no such URDF file"));
+    throw ParseError(formatMessage(path.string(), ": no such URDF file"));
   std::ifstream in(path, std::ios::binary);
   std::string text;
   if (in) text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-  if (!in.is_open() || in.bad()) throw ParseError(detail::message(path.string(), ": the URDF file cannot be read"));
-  return parseUrdfChain(text, options, path.string());
+  if (!in.is_open() || in.bad()) throw ParseError(formatMessage(path.string(), ": the URDF file cannot be read"));
+  return parseUrdfChain<Scalar>(text, options, path.string());
 }
 
 }  // namespace dse

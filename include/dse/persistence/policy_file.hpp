@@ -44,10 +44,12 @@
 #include <cstdio>
 #include <filesystem>
 #include <limits>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
 #include <utility>
+#include <variant>
 #include <vector>
 
 #include <Eigen/Core>
@@ -68,21 +70,24 @@ namespace dse {
 // A model the policy file can hold: a TrainableModel in float or double whose architecture
 // round-trips through a list of integers and is enough to construct the model.
 template <class M>
-concept PersistentModel =
-    TrainableModel<M> && (std::same_as<typename M::Scalar, float> || std::same_as<typename M::Scalar, double>) &&
-    std::constructible_from<M, const typename M::Architecture&> &&
-    requires(const typename M::Architecture& a, std::span<const std::int64_t> values) {
-      { M::kArchitectureTag } -> std::convertible_to<std::string_view>;
-      { a.hyperParameters() } -> std::convertible_to<std::vector<std::int64_t>>;
-      { M::Architecture::fromHyperParameters(values) } -> std::convertible_to<typename M::Architecture>;
-      { a.numParameters() } -> std::convertible_to<Index>;
-    };
+concept PersistentModel = TrainableModel<M> &&
+    (std::same_as<typename M::Scalar, float> || std::same_as<typename M::Scalar, double>)&&std::constructible_from<
+        M, const typename M::Architecture&>&& requires(const typename M::Architecture& a,
+                                                       std::span<const std::int64_t> values) {
+  { M::kArchitectureTag } -> std::convertible_to<std::string_view>;
+  { a.hyperParameters() } -> std::convertible_to<std::vector<std::int64_t>>;
+  { M::Architecture::fromHyperParameters(values) } -> std::convertible_to<typename M::Architecture>;
+  { a.numParameters() } -> std::convertible_to<Index>;
+};
 
 inline constexpr std::uint32_t kPolicyFormatVersion = 2;
 
 namespace detail {
 
-inline constexpr std::string_view kPolicyMagic{"\x89" "DSEPOL\n", 8};
+inline constexpr std::string_view kPolicyMagic{
+    "\x89"
+    "DSEPOL\n",
+    8};
 inline constexpr std::uint32_t kMaxPolicyTagLength = 64;
 inline constexpr std::uint32_t kMaxPolicyHyperParameters = 64;
 // Sizes past 2^31 would overflow the products the format implies; no real policy comes near.
@@ -90,9 +95,12 @@ inline constexpr std::int64_t kMaxPolicyExtent = std::int64_t{1} << 31;
 
 inline std::uint32_t scheduleKindCode(BetaSchedule::Kind kind) {
   switch (kind) {
-    case BetaSchedule::Kind::kLinear: return 0;
-    case BetaSchedule::Kind::kCosine: return 1;
-    case BetaSchedule::Kind::kCustom: return 2;
+    case BetaSchedule::Kind::kLinear:
+      return 0;
+    case BetaSchedule::Kind::kCosine:
+      return 1;
+    case BetaSchedule::Kind::kCustom:
+      return 2;
   }
   return 2;
 }
@@ -116,15 +124,15 @@ template <PersistentModel M>
   const std::string_view tag = M::kArchitectureTag;
   const std::vector<std::int64_t> hyper = model.architecture().hyperParameters();
   if (hyper.size() > detail::kMaxPolicyHyperParameters)
-    throw InvalidArgument(detail::message("encodePolicy: ", hyper.size(), " hyper-parameters, the format holds ",
-                                          detail::kMaxPolicyHyperParameters));
+    throw InvalidArgument(formatMessage("encodePolicy: ", hyper.size(), " hyper-parameters, the format holds ",
+                                        detail::kMaxPolicyHyperParameters));
   const Normalizer& normalizer = policy.normalizer();
   const std::vector<double>& betas = policy.schedule().betas();
   const Vector<Scalar>& params = model.parameters();
 
   std::string out;
-  out.reserve(128 + tag.size() + 8 * hyper.size() + 16 * static_cast<std::size_t>(normalizer.dim()) +
-              8 * betas.size() + sizeof(Scalar) * static_cast<std::size_t>(params.size()));
+  out.reserve(128 + tag.size() + 8 * hyper.size() + 16 * static_cast<std::size_t>(normalizer.dim()) + 8 * betas.size() +
+              sizeof(Scalar) * static_cast<std::size_t>(params.size()));
   out.append(detail::kPolicyMagic);
   appendLittleEndian<std::uint32_t>(out, kPolicyFormatVersion);
   appendLittleEndian<std::uint32_t>(out, static_cast<std::uint32_t>(tag.size()));
@@ -157,12 +165,46 @@ template <PersistentModel M>
 
 // The policy in `bytes`; `source` names them in errors (the file name). ParseError as described in
 // the header comment.
+namespace detail {
+
+struct PolicyHeader {
+  std::uint32_t version;
+  std::string_view tag;  // the architecture tag, a view into the bytes
+};
+
+// Magic, format version and architecture tag: what every policy file starts with.
+inline PolicyHeader readPolicyHeader(ByteReader& in, std::string_view source) {
+  const auto fail = [&](std::string_view field, const auto&... what) {
+    return ParseError(formatMessage(source, ": field '", field, "': ", what...));
+  };
+  if (in.take(kPolicyMagic.size(), "field 'magic'") != kPolicyMagic)
+    throw ParseError(formatMessage(source, ": not a dse policy file (the magic bytes differ)"));
+  const auto version = in.read<std::uint32_t>("field 'format version'");
+  if (version < 1 || version > kPolicyFormatVersion)
+    throw fail("format version", version,
+               version > kPolicyFormatVersion ? " is newer than this build of dse reads (" : " is unknown (expected ",
+               "1 .. ", kPolicyFormatVersion, ")");
+  const auto tag_length = in.read<std::uint32_t>("field 'architecture.tag length'");
+  if (tag_length < 1 || tag_length > kMaxPolicyTagLength)
+    throw fail("architecture.tag length", tag_length, " is outside [1, ", kMaxPolicyTagLength, "]");
+  return {version, in.take(tag_length, "field 'architecture.tag'")};
+}
+
+}  // namespace detail
+
+// The architecture tag of the policy in `bytes` (e.g. "mlp"), read from its header only: which
+// model type decodes it. ParseError for a file that is not a policy file of a known version.
+[[nodiscard]] inline std::string policyArchitectureTag(std::string_view bytes, std::string_view source = "<memory>") {
+  ByteReader in(bytes, source);
+  return std::string(detail::readPolicyHeader(in, source).tag);
+}
+
 template <PersistentModel M>
 [[nodiscard]] DiffusionPolicy<M> decodePolicy(std::string_view bytes, std::string_view source = "<memory>") {
   using Scalar = typename M::Scalar;
   using Architecture = typename M::Architecture;
   const auto fail = [&](std::string_view field, const auto&... what) {
-    return ParseError(detail::message(source, ": field '", field, "': ", what...));
+    return ParseError(formatMessage(source, ": field '", field, "': ", what...));
   };
   // A count of `unit`-byte items that must fit in what remains of the file.
   const auto count = [&](ByteReader& in, std::string_view field, std::int64_t n, std::size_t unit) {
@@ -173,34 +215,21 @@ template <PersistentModel M>
   };
 
   ByteReader in(bytes, source);
-  if (in.take(detail::kPolicyMagic.size(), "field 'magic'") != detail::kPolicyMagic)
-    throw ParseError(detail::message(source, ": not a dse policy file (the magic bytes differ)"));
-  const auto version = in.read<std::uint32_t>("field 'format version'");
-  if (version < 1 || version > kPolicyFormatVersion)
-    throw fail("format version", version,
-               version > kPolicyFormatVersion ? " is newer than this build of dse reads (" : " is unknown (expected ",
-               "1 .. ", kPolicyFormatVersion, ")");
-
-  const auto tag_length = in.read<std::uint32_t>("field 'architecture.tag length'");
-  if (tag_length < 1 || tag_length > detail::kMaxPolicyTagLength)
-    throw fail("architecture.tag length", tag_length, " is outside [1, ", detail::kMaxPolicyTagLength, "]");
-  const std::string_view tag = in.take(tag_length, "field 'architecture.tag'");
+  const auto [version, tag] = detail::readPolicyHeader(in, source);
   const auto num_hyper = in.read<std::uint32_t>("field 'architecture.hyper-parameter count'");
   if (num_hyper > detail::kMaxPolicyHyperParameters)
     throw fail("architecture.hyper-parameter count", num_hyper, " exceeds ", detail::kMaxPolicyHyperParameters);
   std::vector<std::int64_t> hyper(num_hyper);
   for (auto& h : hyper) h = in.read<std::int64_t>("field 'architecture.hyper-parameters'");
   const auto scalar_size = in.read<std::uint32_t>("field 'architecture.scalar size'");
-  if (scalar_size != 4 && scalar_size != 8)
-    throw fail("architecture.scalar size", scalar_size, " is neither 4 nor 8");
+  if (scalar_size != 4 && scalar_size != 8) throw fail("architecture.scalar size", scalar_size, " is neither 4 nor 8");
 
   const auto horizon = in.read<std::int64_t>("field 'shapes.horizon'");
   const auto dof = in.read<std::int64_t>("field 'shapes.dof'");
   const auto obs_dim = in.read<std::int64_t>("field 'shapes.observation dim'");
 
   const auto normalizer_kind = in.read<std::uint32_t>("field 'normaliser.kind'");
-  const std::size_t dim =
-      count(in, "normaliser.dimension", in.read<std::int64_t>("field 'normaliser.dimension'"), 16);
+  const std::size_t dim = count(in, "normaliser.dimension", in.read<std::int64_t>("field 'normaliser.dimension'"), 16);
   const std::string_view shift_bytes = in.take(8 * dim, "field 'normaliser.shift'");
   const std::string_view scale_bytes = in.take(8 * dim, "field 'normaliser.scale'");
   std::uint32_t basis_kind = 0, standard_kind = 0;
@@ -228,7 +257,7 @@ template <PersistentModel M>
   const std::size_t checked = in.offset();
   const auto stored_crc = in.read<std::uint32_t>("field 'checksum'");
   if (in.remaining() != 0)
-    throw ParseError(detail::message(source, ": ", in.remaining(), " unexpected bytes after the checksum"));
+    throw ParseError(formatMessage(source, ": ", in.remaining(), " unexpected bytes after the checksum"));
   const std::uint32_t actual_crc = crc32(bytes.substr(0, checked));
   if (actual_crc != stored_crc)
     throw fail("checksum", "stored ", detail::hex32(stored_crc), ", computed ", detail::hex32(actual_crc),
@@ -316,8 +345,8 @@ template <PersistentModel M>
     return 0;
   });
   return build("shapes", [&] {
-    return DiffusionPolicy<M>(std::move(model), std::move(schedule), std::move(normalizer),
-                              static_cast<Index>(horizon), static_cast<Index>(dof), std::move(basis));
+    return DiffusionPolicy<M>(std::move(model), std::move(schedule), std::move(normalizer), static_cast<Index>(horizon),
+                              static_cast<Index>(dof), std::move(basis));
   });
 }
 
@@ -325,6 +354,24 @@ template <PersistentModel M>
 template <PersistentModel M>
 void savePolicy(const DiffusionPolicy<M>& policy, const std::filesystem::path& path) {
   writeFileAtomically(path, encodePolicy(policy));
+}
+
+// The policy in `bytes` as whichever of the model types Ms its architecture tag names. ParseError
+// for a tag none of them has, or as decodePolicy.
+template <PersistentModel... Ms>
+requires(sizeof...(Ms) >= 1)
+    [[nodiscard]] std::variant<DiffusionPolicy<Ms>...> decodePolicyOf(std::string_view bytes,
+                                                                      std::string_view source = "<memory>") {
+  const std::string tag = policyArchitectureTag(bytes, source);
+  std::optional<std::variant<DiffusionPolicy<Ms>...>> out;
+  ((tag == Ms::kArchitectureTag && !out ? (void)out.emplace(decodePolicy<Ms>(bytes, source)) : void()), ...);
+  if (!out) {
+    std::string known;
+    ((known += (known.empty() ? "'" : ", '") + std::string(Ms::kArchitectureTag) + "'"), ...);
+    throw ParseError(
+        formatMessage(source, ": field 'architecture.tag': '", tag, "' is not one of the model types ", known));
+  }
+  return std::move(*out);
 }
 
 // Reads the policy at `path` as model type M. IoError if it cannot be read, ParseError otherwise.

@@ -1,0 +1,3 @@
+#pragma once
+// Breaks the rule: data sits below models.
+#include "dse/models/mlp_denoiser.hpp"
