@@ -10,6 +10,8 @@ packages=(
   liborocos-kdl-dev libkdl-parser-dev   # test-only: the independent forward-kinematics oracle
   libcli11-dev                          # the command-line tools' argument parser
   gnuplot-nox                           # the examples' plots
+  clang-format                          # tests: the sources match .clang-format
+  pybind11-dev python3-dev python3-numpy python3-pytest   # the Python package dse (python/)
 )
 
 missing=()
