@@ -73,28 +73,19 @@ if(DSE_CLANG_FORMAT)
             -P ${CMAKE_CURRENT_SOURCE_DIR}/format/check_format.cmake)
 endif()
 
-# The package as a user gets it: installed into a prefix and found with find_package, and the
-# same consumer through add_subdirectory.
-add_test(NAME consumer.installed_package
-  COMMAND ${CMAKE_COMMAND}
-    -DDSE_BINARY_DIR=${PROJECT_BINARY_DIR}
-    -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
-    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-installed
-    -DMODE=installed
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-add_test(NAME consumer.add_subdirectory
-  COMMAND ${CMAKE_COMMAND}
-    -DDSE_BINARY_DIR=${PROJECT_BINARY_DIR}
-    -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
-    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-subdirectory
-    -DMODE=subdirectory
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-add_test(NAME consumer.core_component_alone
-  COMMAND ${CMAKE_COMMAND}
-    -DDSE_BINARY_DIR=${PROJECT_BINARY_DIR}
-    -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
-    -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-core
-    -DMODE=core
-    -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-set_tests_properties(consumer.installed_package consumer.add_subdirectory consumer.core_component_alone
-  PROPERTIES TIMEOUT 600)
+# The package as a user gets it (tests/consumer/run_consumer.cmake): installed into a prefix and
+# found with find_package, the same consumer through add_subdirectory, and a consumer of the core
+# component alone on a machine without Ceres or urdfdom. Entries are <test name>:<mode>.
+foreach(_consumer installed_package:installed add_subdirectory:subdirectory core_component_alone:core)
+  string(REPLACE ":" ";" _parts "${_consumer}")
+  list(GET _parts 0 _name)
+  list(GET _parts 1 _mode)
+  add_test(NAME consumer.${_name}
+    COMMAND ${CMAKE_COMMAND}
+      -DDSE_BINARY_DIR=${PROJECT_BINARY_DIR}
+      -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+      -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-${_mode}
+      -DMODE=${_mode}
+      -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+  set_tests_properties(consumer.${_name} PROPERTIES TIMEOUT 600)
+endforeach()
