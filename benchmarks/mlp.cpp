@@ -13,7 +13,12 @@
 
 #include "denoiser_benchmarks.hpp"
 #include "dse/batch.hpp"
+#include "dse/diffusion/any_score_model.hpp"
+#include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
+#include "dse/diffusion/noise_tape.hpp"
+#include "dse/diffusion/sampler.hpp"
+#include "dse/diffusion/sampling_plan.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/rng.hpp"
 #include "dse/training/ddpm_trainer.hpp"
@@ -102,6 +107,42 @@ void referenceArgs(benchmark::internal::Benchmark* b, bool train) {
   b->UseRealTime()->Unit(benchmark::kMicrosecond);
 }
 
+// Real-time replanning: one trajectory (batch 1) from a composition of `composition.models` MLPs
+// (the trained one, each member's parameters perturbed by 1e-3 so that they differ), DDIM with 10
+// steps, on one thread, one Sampler reused so that a call allocates nothing. The figure is the
+// latency of one replanning call.
+void BM_ComposedReplanBatch1(benchmark::State& state) {
+  Workload& w = workload();
+  using Model = Workload::Model;
+  const Index num_members = workloadValue("composition", "models");
+  std::vector<dse::AnyScoreModel<float>> members;
+  for (Index i = 0; i < num_members; ++i) {
+    Model member = w.trained();
+    dse::Rng rng(100, static_cast<std::uint64_t>(i));
+    dse::Vector<float> p = member.parameters();
+    for (Index k = 0; k < p.size(); ++k) p[k] += static_cast<float>(1e-3 * rng.normal());
+    member.setParameters(p);
+    members.emplace_back(std::move(member));
+  }
+  const dse::DynamicComposition<float> composition(
+      members, Eigen::VectorXd::Constant(num_members, 1.0 / static_cast<double>(num_members)));
+  const dse::SamplingPlan plan = dse::makeDdimPlan(w.schedule, {.num_inference_steps = 10});
+  static dse::ThreadPool one(1);
+  dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &one});
+  const dse::NoiseTape<float> tape(plan, 1, w.actionDim(), 7);
+  const Batch<float> obs = w.observations.topRows(1).cast<float>();
+  Batch<float> out(1, w.actionDim());
+  sampler.sample(composition, tape, obs, out);  // warm-up: buffers and workspaces
+  for (auto _ : state) {
+    sampler.sample(composition, tape, obs, out);
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["members"] = static_cast<double>(num_members);
+  state.counters["model_calls"] = static_cast<double>(num_members * plan.numSteps());
+  state.SetLabel(workloadSource());
+}
+
 BENCHMARK(BM_MlpForward)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, false); });
 // Smaller calls, as a sampler that splits the batch into row chunks makes them (per-row cost).
 BENCHMARK(BM_MlpForward)
@@ -112,6 +153,7 @@ BENCHMARK(BM_MlpForward)
     ->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_MlpNoiseVjp)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, false); });
 BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, true); });
+BENCHMARK(BM_ComposedReplanBatch1)->UseRealTime()->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 
