@@ -15,7 +15,24 @@
 #include "dse/kinematics/dls_ik.hpp"
 #include "dse/kinematics/fr3.hpp"
 
+// A sanitizer runtime intercepts malloc itself and calls it before this binary's globals exist:
+// the counting malloc is left out of sanitizer builds, whose tests then skip.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define DSE_COUNTS_MALLOC 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
+#define DSE_COUNTS_MALLOC 0
+#endif
+#endif
+#if !defined(DSE_COUNTS_MALLOC)
 #if defined(__GLIBC__)
+#define DSE_COUNTS_MALLOC 1
+#else
+#define DSE_COUNTS_MALLOC 0
+#endif
+#endif
+
+#if DSE_COUNTS_MALLOC
 namespace {
 std::atomic<long> g_allocations{0};
 }
@@ -61,7 +78,7 @@ namespace {
 
 template <class F>
 long allocationsOf(F&& f) {
-#if defined(__GLIBC__)
+#if DSE_COUNTS_MALLOC
   const long before = g_allocations.load();
   f();
   return g_allocations.load() - before;
@@ -74,7 +91,7 @@ long allocationsOf(F&& f) {
 // Keeps the compiler from removing an allocation whose result is unused.
 void escape(const void* pointer) { asm volatile("" : : "g"(pointer) : "memory"); }
 
-#if defined(__GLIBC__)
+#if DSE_COUNTS_MALLOC
 TEST(Allocation, TheCounterSeesEigenAndOperatorNew) {
   EXPECT_EQ(allocationsOf([] {
               Eigen::VectorXd v = Eigen::VectorXd::Zero(100);
@@ -107,10 +124,10 @@ void expectNoAllocationInKinematics(const SerialChain<Scalar>& chain,
       (void)chain.tipPose(data, q);
     }
   });
-#if defined(__GLIBC__)
+#if DSE_COUNTS_MALLOC
   EXPECT_EQ(count, 0);
 #else
-  GTEST_SKIP() << "allocation counting needs glibc";
+  GTEST_SKIP() << "allocation counting needs glibc and no sanitizer";
 #endif
 }
 
@@ -144,11 +161,11 @@ TEST(Allocation, IkStepsAllocateNothingAndSolveIkOnlyItsResult) {
   const long solves = allocationsOf([&] {
     for (int k = 0; k < 10; ++k) iterations += solveIk(chain, data, target, start, {}, workspace).iterations;
   });
-#if defined(__GLIBC__)
+#if DSE_COUNTS_MALLOC
   EXPECT_EQ(steps, 0);
   EXPECT_EQ(solves, 10) << "one result vector per solve, over " << iterations << " iterations";
 #else
-  GTEST_SKIP() << "allocation counting needs glibc";
+  GTEST_SKIP() << "allocation counting needs glibc and no sanitizer";
 #endif
 }
 
