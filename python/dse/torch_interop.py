@@ -54,6 +54,8 @@ def export_torch(policy: Policy, path: str) -> None:
         "dse.basis.standardization.shift": standardization.shift if standardization else np.zeros(0),
         "dse.basis.standardization.scale": standardization.scale if standardization else np.zeros(0),
     })
+    # The same atomic write as torch_modules.save_npz: that module imports torch and must stand
+    # alone in a PyTorch project, this one must not need torch, so neither can call the other.
     directory = os.path.dirname(os.path.abspath(path))
     fd, temporary = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=directory)
     try:
