@@ -24,6 +24,8 @@ option(DSE_INSTALL "Generate dse's install rules" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_LONG_TESTS "Also register the long-running tests (minutes each)" OFF)
 option(DSE_BUILD_FUZZERS "Build the libFuzzer targets in tests/fuzz (Clang only; scripts/fuzz.sh)" OFF)
 option(DSE_BUILD_PYTHON "Build the Python package dse (pybind11; python/) and its tests" OFF)
+# Sanitizer builds run 5-50x slower; their presets raise this.
+set(DSE_TEST_TIMEOUT 600 CACHE STRING "Timeout of one test in seconds")
 
 if(PROJECT_IS_TOP_LEVEL)
   set(CMAKE_CXX_EXTENSIONS OFF)

@@ -19,7 +19,7 @@ function(dse_add_test_suite name folder)
   # GCC 12 reports hundreds of false -Wmaybe-uninitialized inside Eigen's AVX-512 kernels.
   target_compile_options(${name} PRIVATE -Wall -Wextra -Wpedantic $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
   target_precompile_headers(${name} PRIVATE <gtest/gtest.h> <gmock/gmock.h> <Eigen/Dense> ${ARG_PRECOMPILE})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT})
 endfunction()
 
 dse_add_test_suite(dse_core_tests core LIBRARIES dse::core)
@@ -87,5 +87,5 @@ foreach(_consumer installed_package:installed add_subdirectory:subdirectory core
       -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer-${_mode}
       -DMODE=${_mode}
       -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-  set_tests_properties(consumer.${_name} PROPERTIES TIMEOUT 600)
+  set_tests_properties(consumer.${_name} PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT})
 endforeach()
