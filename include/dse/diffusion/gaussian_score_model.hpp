@@ -13,8 +13,9 @@
 // eps*(x, t) = sqrt(1 - abar_t) ubar, and its Jacobian is the symmetric
 //   d eps / dx = sqrt(1 - abar_t) (diag(sum_k r_k / s_tk) - sum_k r_k u_k (u_k - ubar)^T).
 //
-// Both models are DifferentiableScoreModels with exact noiseVjp. They hold the BetaSchedule they
-// are exact for and declare its numTrainSteps(). observationDim() is configurable (default 0);
+// Both models are DifferentiableScoreModels with exact noiseVjp. They hold the schedule they are
+// exact for (any NoiseSchedule, kept as its own type; BetaSchedule by default) and declare its
+// numTrainSteps(). observationDim() is configurable (default 0);
 // observations are checked for shape and otherwise ignored. Variances may be 0 (a point mass in
 // that coordinate): s_t >= 1 - abar_t > 0 keeps every step finite. Calls are const and thread-safe
 // (the mixture with one Workspace per thread). Per-step coefficients are tabulated in Scalar at
@@ -57,14 +58,14 @@ inline Index checkedObservationDim(const char* who, Index observation_dim) {
 }
 }  // namespace detail
 
-template <class Scalar_>
+template <class Scalar_, NoiseSchedule Schedule = BetaSchedule>
 class GaussianScoreModel {
  public:
   using Scalar = Scalar_;
 
   // Data N(mean, diag(variance)); mean and variance have actionDim entries, variance >= 0.
   // Throws DimensionMismatch / InvalidArgument naming the offending entry.
-  GaussianScoreModel(BetaSchedule schedule, Eigen::VectorXd mean, Eigen::VectorXd variance, Index observation_dim = 0)
+  GaussianScoreModel(Schedule schedule, Eigen::VectorXd mean, Eigen::VectorXd variance, Index observation_dim = 0)
       : schedule_(std::move(schedule)),
         mean_(std::move(mean)),
         variance_(std::move(variance)),
@@ -86,7 +87,7 @@ class GaussianScoreModel {
   [[nodiscard]] Index actionDim() const { return mean_.size(); }
   [[nodiscard]] Index observationDim() const { return observation_dim_; }
   [[nodiscard]] int numTrainSteps() const { return schedule_.numTrainSteps(); }
-  [[nodiscard]] const BetaSchedule& schedule() const { return schedule_; }
+  [[nodiscard]] const Schedule& schedule() const { return schedule_; }
   [[nodiscard]] const Eigen::VectorXd& mean() const { return mean_; }
   [[nodiscard]] const Eigen::VectorXd& variance() const { return variance_; }
 
@@ -113,12 +114,12 @@ class GaussianScoreModel {
   }
 
   template <class NewScalar>
-  [[nodiscard]] GaussianScoreModel<NewScalar> cast() const {
-    return GaussianScoreModel<NewScalar>(schedule_, mean_, variance_, observation_dim_);
+  [[nodiscard]] GaussianScoreModel<NewScalar, Schedule> cast() const {
+    return GaussianScoreModel<NewScalar, Schedule>(schedule_, mean_, variance_, observation_dim_);
   }
 
  private:
-  BetaSchedule schedule_;
+  Schedule schedule_;
   Eigen::VectorXd mean_;
   Eigen::VectorXd variance_;
   Index observation_dim_;
@@ -126,7 +127,7 @@ class GaussianScoreModel {
   Batch<Scalar> gain_;    // T x D: sqrt(1 - abar_t) / s_t
 };
 
-template <class Scalar_>
+template <class Scalar_, NoiseSchedule Schedule = BetaSchedule>
 class GaussianMixtureScoreModel {
  public:
   using Scalar = Scalar_;
@@ -143,7 +144,7 @@ class GaussianMixtureScoreModel {
 
   // weights: K entries, finite, > 0, summing to 1 within 1e-12; means, variances: K x D (row k
   // is component k), variances >= 0. Throws DimensionMismatch / InvalidArgument naming the entry.
-  GaussianMixtureScoreModel(BetaSchedule schedule, Eigen::VectorXd weights, Eigen::MatrixXd means,
+  GaussianMixtureScoreModel(Schedule schedule, Eigen::VectorXd weights, Eigen::MatrixXd means,
                             Eigen::MatrixXd variances, Index observation_dim = 0)
       : schedule_(std::move(schedule)),
         weights_(std::move(weights)),
@@ -191,7 +192,7 @@ class GaussianMixtureScoreModel {
   [[nodiscard]] Index observationDim() const { return observation_dim_; }
   [[nodiscard]] Index numComponents() const { return means_.rows(); }
   [[nodiscard]] int numTrainSteps() const { return schedule_.numTrainSteps(); }
-  [[nodiscard]] const BetaSchedule& schedule() const { return schedule_; }
+  [[nodiscard]] const Schedule& schedule() const { return schedule_; }
   [[nodiscard]] const Eigen::VectorXd& weights() const { return weights_; }
   [[nodiscard]] const Eigen::MatrixXd& means() const { return means_; }
   [[nodiscard]] const Eigen::MatrixXd& variances() const { return variances_; }
@@ -230,8 +231,8 @@ class GaussianMixtureScoreModel {
   }
 
   template <class NewScalar>
-  [[nodiscard]] GaussianMixtureScoreModel<NewScalar> cast() const {
-    return GaussianMixtureScoreModel<NewScalar>(schedule_, weights_, means_, variances_, observation_dim_);
+  [[nodiscard]] GaussianMixtureScoreModel<NewScalar, Schedule> cast() const {
+    return GaussianMixtureScoreModel<NewScalar, Schedule>(schedule_, weights_, means_, variances_, observation_dim_);
   }
 
  private:
@@ -255,7 +256,7 @@ class GaussianMixtureScoreModel {
     ws.ubar.array() = x * ws.mean_gain.array() - ws.ubar.array();
   }
 
-  BetaSchedule schedule_;
+  Schedule schedule_;
   Eigen::VectorXd weights_;
   Eigen::MatrixXd means_;
   Eigen::MatrixXd variances_;

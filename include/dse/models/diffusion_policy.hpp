@@ -10,6 +10,9 @@
 // K * dof entries: encode() maps joint trajectories to them and decode() back. With the identity
 // basis (the default) the actions are the normalised waypoints.
 //
+// The schedule is kept as the type given (any NoiseSchedule; BetaSchedule by default): a user's
+// schedule is sampled as it is, never re-derived from rounded betas.
+//
 // The policy is itself a ScoreModel (and a DifferentiableScoreModel when its model is one): it
 // forwards to the model and declares numTrainSteps(), so a sampler or a composition checks that
 // every policy agrees on T (a step outside [0, T) is an InvalidArgument). Immutable once built;
@@ -44,10 +47,11 @@ template <class M>
     return 0;
 }
 
-template <ScoreModel Model>
+template <ScoreModel Model, NoiseSchedule Schedule = BetaSchedule>
 class DiffusionPolicy {
  public:
   using Scalar = typename Model::Scalar;
+  using ScheduleType = Schedule;
   using Workspace = WorkspaceOf<Model>;
 
   // DimensionMismatch unless horizon, dof >= 1, the basis (the identity when empty) is of this
@@ -55,7 +59,7 @@ class DiffusionPolicy {
   // horizon (if any) == K, normalizer.dim() == dof and model.observationDim() is 0 or dof. The
   // horizon check is not implied by the others: a DiT of horizon 16 x dof 14 has the actionDim 224
   // of horizon 32 x dof 7, and the same observation and normaliser sizes.
-  DiffusionPolicy(Model model, BetaSchedule schedule, Normalizer normalizer, Index horizon, Index dof,
+  DiffusionPolicy(Model model, Schedule schedule, Normalizer normalizer, Index horizon, Index dof,
                   TemporalBasis basis = {})
       : model_(std::move(model)),
         schedule_(std::move(schedule)),
@@ -88,7 +92,7 @@ class DiffusionPolicy {
   }
 
   [[nodiscard]] const Model& model() const { return model_; }
-  [[nodiscard]] const BetaSchedule& schedule() const { return schedule_; }
+  [[nodiscard]] const Schedule& schedule() const { return schedule_; }
   [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
   [[nodiscard]] const TemporalBasis& basis() const { return basis_; }
   [[nodiscard]] Index horizon() const { return horizon_; }
@@ -128,7 +132,7 @@ class DiffusionPolicy {
 
  private:
   Model model_;
-  BetaSchedule schedule_;
+  Schedule schedule_;
   Normalizer normalizer_;
   TemporalBasis basis_;
   Index horizon_;

@@ -1,6 +1,7 @@
 #pragma once
 // The policy file: a DiffusionPolicy<M> (dse/models/diffusion_policy.hpp) as versioned
-// little-endian binary.
+// little-endian binary. A policy with a schedule of its own type is saved by its betas (custom) and
+// loads back with a BetaSchedule of the same betas.
 //
 // Format version 2. Integers are little-endian two's complement, floats IEEE-754 little-endian:
 //
@@ -93,14 +94,18 @@ inline constexpr std::uint32_t kMaxPolicyHyperParameters = 64;
 // Sizes past 2^31 would overflow the products the format implies; no real policy comes near.
 inline constexpr std::int64_t kMaxPolicyExtent = std::int64_t{1} << 31;
 
-inline std::uint32_t scheduleKindCode(BetaSchedule::Kind kind) {
-  switch (kind) {
-    case BetaSchedule::Kind::kLinear:
-      return 0;
-    case BetaSchedule::Kind::kCosine:
-      return 1;
-    case BetaSchedule::Kind::kCustom:
-      return 2;
+// A BetaSchedule's construction; any other schedule is stored by its betas as custom.
+template <NoiseSchedule S>
+std::uint32_t scheduleKindCode(const S& schedule) {
+  if constexpr (std::same_as<S, BetaSchedule>) {
+    switch (schedule.kind()) {
+      case BetaSchedule::Kind::kLinear:
+        return 0;
+      case BetaSchedule::Kind::kCosine:
+        return 1;
+      case BetaSchedule::Kind::kCustom:
+        return 2;
+    }
   }
   return 2;
 }
@@ -115,8 +120,8 @@ inline std::string hex32(std::uint32_t value) {
 
 // The bytes of `policy` in the format above. InvalidArgument if the model reports more
 // hyper-parameters than the format holds.
-template <PersistentModel M>
-[[nodiscard]] std::string encodePolicy(const DiffusionPolicy<M>& policy) {
+template <PersistentModel M, NoiseSchedule S>
+[[nodiscard]] std::string encodePolicy(const DiffusionPolicy<M, S>& policy) {
   using Scalar = typename M::Scalar;
   static_assert(!M::kArchitectureTag.empty() && M::kArchitectureTag.size() <= detail::kMaxPolicyTagLength,
                 "encodePolicy: the architecture tag must have 1 to 64 characters");
@@ -127,7 +132,8 @@ template <PersistentModel M>
     throw InvalidArgument(formatMessage("encodePolicy: ", hyper.size(), " hyper-parameters, the format holds ",
                                         detail::kMaxPolicyHyperParameters));
   const Normalizer& normalizer = policy.normalizer();
-  const std::vector<double>& betas = policy.schedule().betas();
+  std::vector<double> betas(static_cast<std::size_t>(policy.numTrainSteps()));
+  for (int t = 0; t < policy.numTrainSteps(); ++t) betas[static_cast<std::size_t>(t)] = policy.schedule().beta(t);
   const Vector<Scalar>& params = model.parameters();
 
   std::string out;
@@ -154,7 +160,7 @@ template <PersistentModel M>
   appendLittleEndian<std::int64_t>(out, standard.dim());
   for (Index i = 0; i < standard.dim(); ++i) appendLittleEndian<double>(out, standard.shift()[i]);
   for (Index i = 0; i < standard.dim(); ++i) appendLittleEndian<double>(out, standard.scale()[i]);
-  appendLittleEndian<std::uint32_t>(out, detail::scheduleKindCode(policy.schedule().kind()));
+  appendLittleEndian<std::uint32_t>(out, detail::scheduleKindCode(policy.schedule()));
   appendLittleEndian<std::int64_t>(out, static_cast<std::int64_t>(betas.size()));
   for (const double b : betas) appendLittleEndian<double>(out, b);
   appendLittleEndian<std::int64_t>(out, params.size());
@@ -351,8 +357,8 @@ template <PersistentModel M>
 }
 
 // Writes `policy` to `path` atomically. IoError if the file cannot be written.
-template <PersistentModel M>
-void savePolicy(const DiffusionPolicy<M>& policy, const std::filesystem::path& path) {
+template <PersistentModel M, NoiseSchedule S>
+void savePolicy(const DiffusionPolicy<M, S>& policy, const std::filesystem::path& path) {
   writeFileAtomically(path, encodePolicy(policy));
 }
 

@@ -29,7 +29,6 @@
 #include <optional>
 #include <sstream>
 #include <string>
-#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -54,7 +53,7 @@
 
 namespace dse {
 
-template <TrainableModel M>
+template <TrainableModel M, NoiseSchedule Schedule = BetaSchedule>
 class DdpmTrainer {
  public:
   using Scalar = typename M::Scalar;
@@ -63,11 +62,10 @@ class DdpmTrainer {
   // InvalidArgument / DimensionMismatch for options outside their documented domain, a dataset
   // whose columns differ from the model's actionDim / observationDim, row counts that differ, an
   // empty or non-finite dataset.
-  template <NoiseSchedule S>
-  DdpmTrainer(M& model, const S& schedule, ConstBatchRef<double> trajectories, ConstBatchRef<double> observations,
+  DdpmTrainer(M& model, Schedule schedule, ConstBatchRef<double> trajectories, ConstBatchRef<double> observations,
               DdpmTrainerOptions options = {})
       : model_(model),
-        schedule_(copySchedule(schedule)),
+        schedule_(std::move(schedule)),
         options_(checkedDdpmTrainerOptions(std::move(options))),
         learning_rate_(options_.learning_rate, options_.warmup_steps, std::max(options_.steps, 1),
                        options_.min_learning_rate),
@@ -202,17 +200,6 @@ class DdpmTrainer {
     double loss = 0.0;
   };
 
-  template <NoiseSchedule S>
-  static BetaSchedule copySchedule(const S& schedule) {
-    if constexpr (std::is_same_v<S, BetaSchedule>) {
-      return schedule;
-    } else {
-      std::vector<double> betas(static_cast<std::size_t>(schedule.numTrainSteps()));
-      for (int t = 0; t < schedule.numTrainSteps(); ++t) betas[static_cast<std::size_t>(t)] = schedule.beta(t);
-      return BetaSchedule(std::move(betas));
-    }
-  }
-
   template <class A>
   static std::string describe(const A& architecture) {
     if constexpr (requires(std::ostream & os) { os << architecture; }) {
@@ -236,7 +223,7 @@ class DdpmTrainer {
   }
 
   M& model_;
-  BetaSchedule schedule_;
+  Schedule schedule_;  // as given: a user's schedule is trained on as it is
   DdpmTrainerOptions options_;
   WarmupCosineSchedule learning_rate_;
   Adam<Scalar> adam_;
