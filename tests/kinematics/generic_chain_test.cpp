@@ -1,6 +1,6 @@
 // The IK and the demonstration generator take any ManipulatorChain, not only SerialChain: a chain
 // type of the user's (here one that forwards to a SerialChain through the concept's functions
-// alone) gives the same numbers to the bit.
+// alone, tests/forwarding_chain.hpp) gives the same numbers to the bit.
 #include <gtest/gtest.h>
 
 #include <ceres/jet.h>
@@ -11,6 +11,7 @@
 #include "dse/kinematics/serial_chain.hpp"
 #include "dse/motion/demonstration_generator.hpp"
 #include "dse/motion/skill_library.hpp"
+#include "forwarding_chain.hpp"
 
 namespace {
 
@@ -19,37 +20,7 @@ static_assert(dse::ManipulatorChain<dse::SerialChain<float>>);
 static_assert(dse::ManipulatorChain<dse::SerialChain<ceres::Jet<double, 7>>>);
 static_assert(dse::DifferentiableKinematicChain<dse::SerialChain<double>>);
 
-// A chain of its own type with exactly the ManipulatorChain members, no joint names.
-class ForwardingChain {
- public:
-  using Scalar = double;
-  using Data = dse::SerialChain<double>::Data;
-  using VectorX = Eigen::VectorXd;
-  using Pose = Eigen::Isometry3d;
-
-  explicit ForwardingChain(dse::SerialChain<double> chain) : chain_(std::move(chain)) {}
-
-  [[nodiscard]] dse::Index dof() const { return chain_.dof(); }
-  [[nodiscard]] dse::Index numControlPoints() const { return chain_.numControlPoints(); }
-  [[nodiscard]] const auto& controlPointWeights() const { return chain_.controlPointWeights(); }
-  [[nodiscard]] const auto& lowerLimits() const { return chain_.lowerLimits(); }
-  [[nodiscard]] const auto& upperLimits() const { return chain_.upperLimits(); }
-  [[nodiscard]] Data makeData() const { return chain_.makeData(); }
-  void controlPointPositions(Data& data, const Eigen::Ref<const VectorX>& q,
-                             Eigen::Ref<Eigen::Matrix3Xd> points) const {
-    chain_.controlPointPositions(data, q, points);
-  }
-  [[nodiscard]] Pose tipPose(Data& data, const Eigen::Ref<const VectorX>& q) const { return chain_.tipPose(data, q); }
-  Pose tipPoseAndJacobian(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<Eigen::MatrixXd> J) const {
-    return chain_.tipPoseAndJacobian(data, q, J);
-  }
-
- private:
-  dse::SerialChain<double> chain_;
-};
-
-static_assert(dse::ManipulatorChain<ForwardingChain>);
-static_assert(!dse::DifferentiableKinematicChain<ForwardingChain>);
+using dse::testing::ForwardingChain;  // exactly the ManipulatorChain members
 
 TEST(GenericChain, IkOnAnyManipulatorChainGivesTheSerialChainsBits) {
   const dse::SerialChain<double> serial = dse::fr3Chain<double>();

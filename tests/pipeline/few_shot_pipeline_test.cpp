@@ -14,6 +14,7 @@
 #include "dse/kinematics/fr3.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/persistence/trajectory_dataset_file.hpp"
+#include "tiny_pipeline.hpp"
 
 namespace {
 
@@ -26,26 +27,8 @@ std::filesystem::path freshDirectory(const std::string& name) {
   return dir;
 }
 
-dse::PriorLibraryOptions tinyLibrary(const std::filesystem::path& cache) {
-  dse::PriorLibraryOptions o;
-  o.demos_per_prior = 12;
-  o.training.width = 64;
-  o.training.depth = 2;
-  o.training.steps = 150;
-  o.training.batch_size = 64;
-  o.cache_directory = cache;
-  return o;
-}
-
-dse::FewShotOptions tinyExperiment() {
-  dse::FewShotOptions o;
-  o.rollouts = 8;
-  o.inference_steps = 5;
-  o.search.starts = 2;
-  o.search.restarts = 1;
-  o.search.max_iterations = 5;
-  return o;
-}
+using dse::testing::tinyExperiment;
+using dse::testing::tinyLibrary;
 
 dse::TrajectoryDataset skillData(const dse::SerialChain<double>& chain, const char* skill, dse::Index count,
                                  std::uint64_t seed) {

@@ -30,6 +30,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <concepts>
 #include <cstdint>
 #include <limits>
 #include <ostream>
@@ -43,7 +44,7 @@
 #include "dse/diffusion/any_score_model.hpp"
 #include "dse/diffusion/sampling_plan.hpp"
 #include "dse/error.hpp"
-#include "dse/kinematics/serial_chain.hpp"
+#include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/mmd/fk_features.hpp"
 #include "dse/mmd/fk_kernel.hpp"
 #include "dse/mmd/median_heuristic.hpp"
@@ -103,14 +104,19 @@ struct FewShotResult {
   double seconds = 0.0;
 };
 
+// Chain: any double-precision chain with control-point Jacobians (the search's gradient) and a
+// tip (the quality gate's flange paths), e.g. SerialChain<double>.
+template <class Chain>
+requires DifferentiableKinematicChain<Chain> && ManipulatorChain<Chain> && std::same_as<typename Chain::Scalar, double>
 class FewShotExperiment {
  public:
   using Kernel = RationalQuadraticKernel<double>;
-  using Objective = ComposedMmdObjective<float, SerialChain<double>, Kernel>;
+  using Objective = ComposedMmdObjective<float, Chain, Kernel>;
 
-  // The chain must outlive the experiment. InvalidArgument for bad options.
-  FewShotExperiment(const SerialChain<double>& chain, Normalizer normalizer, const BetaSchedule& schedule,
-                    FewShotOptions options)
+  // The chain must outlive the experiment; the schedule is the members' (it sets the plan).
+  // InvalidArgument for bad options.
+  template <NoiseSchedule S>
+  FewShotExperiment(const Chain& chain, Normalizer normalizer, const S& schedule, FewShotOptions options)
       : chain_(&chain), normalizer_(std::move(normalizer)), options_(std::move(options)) {
     if (options_.rollouts < 2)
       throw InvalidArgument(formatMessage("FewShotExperiment: rollouts = ", options_.rollouts, " < 2"));
@@ -262,7 +268,7 @@ class FewShotExperiment {
     }
   }
 
-  const SerialChain<double>* chain_;
+  const Chain* chain_;
   Normalizer normalizer_;
   FewShotOptions options_;
   SamplingPlan plan_;

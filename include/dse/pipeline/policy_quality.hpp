@@ -18,6 +18,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <concepts>
 #include <cstdint>
 #include <limits>
 #include <ostream>
@@ -26,7 +27,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
-#include "dse/kinematics/serial_chain.hpp"
+#include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/mmd/fk_features.hpp"
 #include "dse/mmd/fk_kernel.hpp"
 #include "dse/mmd/median_heuristic.hpp"
@@ -78,8 +79,9 @@ inline std::ostream& operator<<(std::ostream& os, const PolicyQuality& q) {
 }
 
 // The flange (tip) path of every trajectory relative to its first waypoint: count x (horizon * 3).
-[[nodiscard]] inline Batch<double> startRelativeTipPaths(const SerialChain<double>& chain,
-                                                         ConstBatchRef<double> trajectories) {
+template <ManipulatorChain Chain>
+requires std::same_as<typename Chain::Scalar, double>
+[[nodiscard]] Batch<double> startRelativeTipPaths(const Chain& chain, ConstBatchRef<double> trajectories) {
   const Index n = chain.dof();
   if (trajectories.cols() % n != 0 || trajectories.cols() == 0)
     throw DimensionMismatch(formatMessage("startRelativeTipPaths: ", trajectories.cols(),
@@ -113,10 +115,11 @@ inline std::ostream& operator<<(std::ostream& os, const PolicyQuality& q) {
 // The gate for `rollouts` (joint space, count x horizon * dof) against `reference`; `floor`, when
 // not null, is an independent set of the skill scored the same way. Throws DimensionMismatch for
 // shapes that do not fit the chain, InvalidArgument for fewer than 2 rows in a set.
-[[nodiscard]] inline PolicyQuality assessPolicyQuality(const SerialChain<double>& chain, ConstBatchRef<double> rollouts,
-                                                       ConstBatchRef<double> reference,
-                                                       const Batch<double>* floor = nullptr,
-                                                       const PolicyQualityOptions& o = {}) {
+template <ManipulatorChain Chain>
+requires std::same_as<typename Chain::Scalar, double>
+[[nodiscard]] PolicyQuality assessPolicyQuality(const Chain& chain, ConstBatchRef<double> rollouts,
+                                                ConstBatchRef<double> reference, const Batch<double>* floor = nullptr,
+                                                const PolicyQualityOptions& o = {}) {
   if (rollouts.rows() < 2 || reference.rows() < 2 || (floor && floor->rows() < 2))
     throw InvalidArgument(formatMessage("assessPolicyQuality: needs >= 2 rollouts and reference trajectories, got ",
                                         rollouts.rows(), " and ", reference.rows()));

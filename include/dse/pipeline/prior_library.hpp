@@ -11,6 +11,7 @@
 // options.seed * 1000 + 500 + i.
 
 #include <algorithm>
+#include <concepts>
 #include <cstdint>
 #include <map>
 #include <ostream>
@@ -20,7 +21,7 @@
 #include "dse/data/normalizer.hpp"
 #include "dse/data/trajectory_dataset.hpp"
 #include "dse/error.hpp"
-#include "dse/kinematics/serial_chain.hpp"
+#include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/motion/demonstration_generator.hpp"
 #include "dse/motion/skill_mixture.hpp"
 #include "dse/pipeline/model_cache.hpp"
@@ -49,7 +50,9 @@ class PriorLibrary {
   static std::vector<std::string> baseNames() { return {names().begin(), names().begin() + 9}; }
 
   // Throws as generateDemonstrations for bad demonstration options.
-  PriorLibrary(const SerialChain<double>& chain, const Eigen::VectorXd& home, PriorLibraryOptions options)
+  template <ManipulatorChain Chain>
+  requires std::same_as<typename Chain::Scalar, double> PriorLibrary(const Chain& chain, const Eigen::VectorXd& home,
+                                                                     PriorLibraryOptions options)
       : options_(std::move(options)),
         schedule_(BetaSchedule::cosine(options_.train_steps_T)),
         cache_(options_.cache_directory, options_.log) {
