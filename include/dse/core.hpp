@@ -33,7 +33,10 @@
 #include "dse/data/trajectory_dataset.hpp"
 
 // kinematics: kinematic chains, forward kinematics, IK
+#include "dse/kinematics/chain_geometry.hpp"
+#include "dse/kinematics/constant_rotation.hpp"
 #include "dse/kinematics/control_point.hpp"
+#include "dse/kinematics/control_point_selection.hpp"
 #include "dse/kinematics/dls_ik.hpp"
 #include "dse/kinematics/fr3.hpp"
 #include "dse/kinematics/joint_spec.hpp"
@@ -83,6 +86,7 @@
 #include "dse/models/denoiser_base.hpp"
 #include "dse/models/diffusion_policy.hpp"
 #include "dse/models/dit_architecture.hpp"
+#include "dse/models/dit_block.hpp"
 #include "dse/models/dit_denoiser.hpp"
 #include "dse/models/dit_workspace.hpp"
 #include "dse/models/elementwise_arguments.hpp"

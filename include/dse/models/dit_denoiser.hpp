@@ -10,7 +10,7 @@
 //   P[k]  = emb_C(k)                               fixed (not learned) sinusoidal position of waypoint k
 //   c     = W_t2 SiLU(W_t1 emb_E(t) + b_t1) + b_t2 + W_o o          the condition, C entries
 //   s     = SiLU(c)
-//   block l = 0 .. depth-1, with [sh1 sc1 g1 sh2 sc2 g2] = W_m s + b_m  (6 C entries):
+//   block l = 0 .. depth-1 (dse/models/dit_block.hpp), with [sh1 sc1 g1 sh2 sc2 g2] = W_m s + b_m:
 //     x  <- x + g1 * Attn(LN(x) (1 + sc1) + sh1)
 //     x  <- x + g2 * Mlp(LN(x) (1 + sc2) + sh2)
 //   [sh sc] = W_f s + b_f
@@ -70,11 +70,10 @@
 #include "dse/models/adaptive_layer_norm.hpp"
 #include "dse/models/denoiser_base.hpp"
 #include "dse/models/dit_architecture.hpp"
+#include "dse/models/dit_block.hpp"
 #include "dse/models/dit_workspace.hpp"
-#include "dse/models/gelu.hpp"
 #include "dse/models/layer_norm.hpp"
 #include "dse/models/linear_layout.hpp"
-#include "dse/models/multi_head_attention.hpp"
 #include "dse/models/silu.hpp"
 #include "dse/models/time_embedding.hpp"
 #include "dse/models/time_mlp.hpp"
@@ -105,14 +104,7 @@ class DitDenoiser : public DenoiserBase<DitDenoiser, DitArchitecture, Scalar> {
     time1_ = layout.linear(architecture_.time_embedding, c);
     time2_ = layout.linear(c, c);
     observation_ = layout.linear(architecture_.observation_dim, c, false);
-    blocks_.resize(static_cast<std::size_t>(architecture_.depth));
-    for (BlockLayers& b : blocks_) {
-      b.qkv = layout.linear(c, 3 * c);
-      b.proj = layout.linear(c, c);
-      b.fc1 = layout.linear(c, r);
-      b.fc2 = layout.linear(r, c);
-      b.modulation = layout.linear(c, 6 * c);
-    }
+    for (Index l = 0; l < architecture_.depth; ++l) blocks_.push_back(DitBlock<Scalar>::layOut(layout, c, r));
     output_ = layout.linear(c, architecture_.dof);
     final_modulation_ = layout.linear(c, 2 * c);
     DSE_ASSERT(layout.size() == params_.size());
@@ -124,8 +116,7 @@ class DitDenoiser : public DenoiserBase<DitDenoiser, DitArchitecture, Scalar> {
   DitDenoiser(const DitArchitecture& architecture, Rng& rng) : DitDenoiser(architecture) {
     initXavierUniform(params_, token_, rng);
     for (const LinearLayer* l : {&time1_, &time2_, &observation_}) initNormal(params_, *l, 0.02, rng);
-    for (const BlockLayers& b : blocks_)
-      for (const LinearLayer* l : {&b.qkv, &b.proj, &b.fc1, &b.fc2}) initXavierUniform(params_, *l, rng);
+    for (const DitBlock<Scalar>& b : blocks_) b.initialize(params_, rng);
   }
 
   [[nodiscard]] Index horizon() const { return architecture_.horizon; }
@@ -209,10 +200,6 @@ class DitDenoiser : public DenoiserBase<DitDenoiser, DitArchitecture, Scalar> {
   friend Base;
   static constexpr auto kSilu = [](ConstBatchRef<Scalar> z, BatchRef<Scalar> out) { silu<Scalar>(z, out); };
   static constexpr auto kSiluBackward = [](ConstBatchRef<Scalar> z, BatchRef<Scalar> d) { siluBackward<Scalar>(z, d); };
-
-  struct BlockLayers {
-    LinearLayer qkv, proj, fc1, fc2, modulation;
-  };
 
   std::pair<Index, Index> tokenRows(Index s0, Index n) const { return {s0 * horizon(), n * horizon()}; }
 
@@ -300,43 +287,13 @@ class DitDenoiser : public DenoiserBase<DitDenoiser, DitArchitecture, Scalar> {
   // ws.output. With `keep` every block's activations stay in ws.blocks[l] for backward.
   void forward(Index s0, Index n, bool keep, Workspace& ws) const {
     const auto [t0, nt] = tokenRows(s0, n);
-    const Index h = horizon(), c = architecture_.hidden, heads = architecture_.heads;
+    const Index h = horizon();
     auto x = ws.stream.middleRows(t0, nt);
     x.noalias() = ws.tokens.middleRows(t0, nt) * weight(token_).transpose();
     for (Index b = s0; b < s0 + n; ++b) ws.stream.middleRows(b * h, h) += ws.position;
     const auto s = ws.silu_condition.middleRows(s0, n);
-    for (std::size_t l = 0; l < blocks_.size(); ++l) {
-      const BlockLayers& layers = blocks_[l];
-      auto& a = ws.blocks[keep ? l : 0];
-      auto mod = a.modulation.middleRows(s0, n);
-      mod.noalias() = s * weight(layers.modulation).transpose();
-      mod.rowwise() += bias(layers.modulation);
-      // Attention branch.
-      layerNorm<Scalar>(x, a.normed_attention.middleRows(t0, nt), a.rstd_attention.segment(t0, nt));
-      adaln_.modulate(a.normed_attention, a.modulation, 0, s0, n, ws.modulated);
-      auto qkv = a.qkv.middleRows(t0, nt);
-      qkv.noalias() = ws.modulated.middleRows(t0, nt) * weight(layers.qkv).transpose();
-      qkv.rowwise() += bias(layers.qkv);
-      for (Index b = s0; b < s0 + n; ++b)
-        multiHeadAttention<Scalar>(a.qkv.middleRows(b * h, h), heads,
-                                   a.probabilities.middleRows(b * heads * h, heads * h),
-                                   a.attention.middleRows(b * h, h));
-      auto projected = a.projected.middleRows(t0, nt);
-      projected.noalias() = a.attention.middleRows(t0, nt) * weight(layers.proj).transpose();
-      projected.rowwise() += bias(layers.proj);
-      adaln_.addGated(a.projected, a.modulation, 2 * c, s0, n, ws.stream);
-      // MLP branch.
-      layerNorm<Scalar>(x, a.normed_mlp.middleRows(t0, nt), a.rstd_mlp.segment(t0, nt));
-      adaln_.modulate(a.normed_mlp, a.modulation, 3 * c, s0, n, ws.modulated);
-      auto expanded = a.expanded.middleRows(t0, nt);
-      expanded.noalias() = ws.modulated.middleRows(t0, nt) * weight(layers.fc1).transpose();
-      expanded.rowwise() += bias(layers.fc1);
-      gelu<Scalar>(expanded, ws.activated.middleRows(t0, nt));
-      auto mlp = a.mlp.middleRows(t0, nt);
-      mlp.noalias() = ws.activated.middleRows(t0, nt) * weight(layers.fc2).transpose();
-      mlp.rowwise() += bias(layers.fc2);
-      adaln_.addGated(a.mlp, a.modulation, 5 * c, s0, n, ws.stream);
-    }
+    for (std::size_t l = 0; l < blocks_.size(); ++l)
+      blocks_[l].forward(params_.data(), adaln_, architecture_.heads, s0, n, ws, keep ? l : 0);
     auto mod = ws.final_modulation.middleRows(s0, n);
     mod.noalias() = s * weight(final_modulation_).transpose();
     mod.rowwise() += bias(final_modulation_);
@@ -352,7 +309,7 @@ class DitDenoiser : public DenoiserBase<DitDenoiser, DitArchitecture, Scalar> {
   // to grad and dL/ds to ws.d_condition.
   void backward(Index s0, Index n, Scalar* grad, Workspace& ws) const {
     const auto [t0, nt] = tokenRows(s0, n);
-    const Index h = horizon(), c = architecture_.hidden, heads = architecture_.heads;
+    const Index c = architecture_.hidden;
     const bool g = grad != nullptr;
     const auto s = ws.silu_condition.middleRows(s0, n);
     const auto d_out = ws.d_output.middleRows(t0, nt);
@@ -376,58 +333,13 @@ class DitDenoiser : public DenoiserBase<DitDenoiser, DitArchitecture, Scalar> {
     }
     dx.setZero();
     layerNormBackward<Scalar>(ws.normed_final.middleRows(t0, nt), ws.rstd_final.segment(t0, nt), du, dx);
-    for (std::size_t l = blocks_.size(); l-- > 0;) {
-      const BlockLayers& layers = blocks_[l];
-      auto& a = ws.blocks[l];
-      // MLP branch: x += g2 * (GELU(u W_1^T + b_1) W_2^T + b_2), u = LN(x) (1 + sc2) + sh2.
-      adaln_.gatedBackward(a.mlp, a.modulation, 5 * c, s0, n, g, ws.d_stream, ws.d_modulation, ws.d_modulated);
-      auto d_expanded = ws.d_expanded.middleRows(t0, nt);
-      if (g) {
-        gelu<Scalar>(a.expanded.middleRows(t0, nt), ws.activated.middleRows(t0, nt));
-        gradWeight(grad, layers.fc2).noalias() += du.transpose() * ws.activated.middleRows(t0, nt);
-        gradBias(grad, layers.fc2) += du.colwise().sum();
-      }
-      d_expanded.noalias() = du * weight(layers.fc2);
-      geluBackward<Scalar>(a.expanded.middleRows(t0, nt), d_expanded);
-      if (g) {
-        adaln_.modulate(a.normed_mlp, a.modulation, 3 * c, s0, n, ws.modulated);
-        gradWeight(grad, layers.fc1).noalias() += d_expanded.transpose() * ws.modulated.middleRows(t0, nt);
-        gradBias(grad, layers.fc1) += d_expanded.colwise().sum();
-      }
-      du.noalias() = d_expanded * weight(layers.fc1);
-      adaln_.modulateBackward(a.normed_mlp, a.modulation, 3 * c, s0, n, g, ws.d_modulation, 3 * c, ws.d_modulated);
-      layerNormBackward<Scalar>(a.normed_mlp.middleRows(t0, nt), a.rstd_mlp.segment(t0, nt), du, dx);
-      // Attention branch: x += g1 * (MHA(u W_qkv^T + b_qkv) W_proj^T + b_proj), u = LN(x) (1 + sc1) + sh1.
-      adaln_.gatedBackward(a.projected, a.modulation, 2 * c, s0, n, g, ws.d_stream, ws.d_modulation, ws.d_modulated);
-      if (g) {
-        gradWeight(grad, layers.proj).noalias() += du.transpose() * a.attention.middleRows(t0, nt);
-        gradBias(grad, layers.proj) += du.colwise().sum();
-      }
-      ws.d_attention.middleRows(t0, nt).noalias() = du * weight(layers.proj);
-      for (Index b = s0; b < s0 + n; ++b)
-        multiHeadAttentionBackward<Scalar>(
-            a.qkv.middleRows(b * h, h), heads, a.probabilities.middleRows(b * heads * h, heads * h),
-            ws.d_attention.middleRows(b * h, h), ws.d_qkv.middleRows(b * h, h), ws.d_scores.middleRows(b * h, h));
-      const auto d_qkv = ws.d_qkv.middleRows(t0, nt);
-      if (g) {
-        adaln_.modulate(a.normed_attention, a.modulation, 0, s0, n, ws.modulated);
-        gradWeight(grad, layers.qkv).noalias() += d_qkv.transpose() * ws.modulated.middleRows(t0, nt);
-        gradBias(grad, layers.qkv) += d_qkv.colwise().sum();
-      }
-      du.noalias() = d_qkv * weight(layers.qkv);
-      adaln_.modulateBackward(a.normed_attention, a.modulation, 0, s0, n, g, ws.d_modulation, 0, ws.d_modulated);
-      layerNormBackward<Scalar>(a.normed_attention.middleRows(t0, nt), a.rstd_attention.segment(t0, nt), du, dx);
-      if (g) {
-        gradWeight(grad, layers.modulation).noalias() += d_mod.transpose() * s;
-        gradBias(grad, layers.modulation) += d_mod.colwise().sum();
-        d_s.noalias() += d_mod * weight(layers.modulation);
-      }
-    }
+    for (std::size_t l = blocks_.size(); l-- > 0;)
+      blocks_[l].backward(params_.data(), adaln_, architecture_.heads, s0, n, grad, ws, l);
   }
 
   AdaLnModulation adaln_;
   LinearLayer token_, time1_, time2_, observation_, output_, final_modulation_;
-  std::vector<BlockLayers> blocks_;
+  std::vector<DitBlock<Scalar>> blocks_;
   Batch<Scalar> position_;  // horizon x C: emb_C(k), k = 0 .. horizon-1
 };
 
