@@ -4,129 +4,30 @@ benchmarks/dit.cpp (forward and noise VJP at the composition batch, one DDPM tra
 training batch), default size (hidden 128, depth 4, 4 heads, MLP ratio 4, time embedding 64) on the
 shapes of shared/bench/reference.json, float32, torch.set_num_threads(2).
 
-    /usr/bin/python3 benchmarks/compare/torch_dit_reference.py [path/to/reference.json] [--threads N]
+    benchmarks/compare/with_openblas.sh /usr/bin/python3 benchmarks/compare/torch_dit_reference.py \
+        [path/to/reference.json] [--threads N] [--allow-atlas]
 
 --threads overrides the 2 threads (1 gives a figure that other work on a shared machine disturbs
 less: OpenMP's barriers stall whenever one of its threads is descheduled).
 
-The module mirrors the C++ definition and parameter layout: DiT's adaLN-Zero blocks over the
-horizon's waypoints as tokens, a fixed sinusoidal position embedding, c = MLP(emb(t)) + W_o obs,
-and modules registered in the order of the C++ flat parameter vector, so that
-torch.cat([p.flatten() for p in model.parameters()]) is that vector. Like the C++ benchmark it
-first trains for 20 Adam steps (lr 1e-3, batch 256) on synthetic minimum-jerk motions. The timing,
-schedule and BLAS helpers are those of torch_reference.py (the MLP comparison).
+The module is python/dse/torch_modules.py's DitDenoiser, the torch twin of the C++ definition and
+parameter layout (DiT's adaLN-Zero blocks over the horizon's waypoints as tokens, a fixed
+sinusoidal position embedding, c = MLP(emb(t)) + W_o obs, modules registered in the order of the
+C++ flat parameter vector), whose parity with dse tests/python/test_torch_dit.py checks. Like the
+C++ benchmark it first trains for 20 Adam steps (lr 1e-3, batch 256) on synthetic minimum-jerk
+motions. The timing, schedule and BLAS helpers are those of torch_reference.py (the MLP
+comparison).
 """
 
-import json
-import math
-import pathlib
-import sys
 import time
 
 import torch
 
-from torch_reference import DEFAULT_WORKLOAD, cosine_alpha_bars, print_blas, time_denoiser, training_step
+from torch_reference import (cosine_alpha_bars, read_workload, require_blas, time_denoiser, torch_modules, training_step,
+                             workload_parser)
 
 
-def sinusoid(positions, size):
-    """emb(p) = [sin(p f_k), cos(p f_k)], f_k = exp(-ln(10000) k / (size / 2)): (len, size), sine half first."""
-    half = size // 2
-    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float64) / half)
-    angles = positions.to(torch.float64)[:, None] * freqs[None, :]
-    return torch.cat([angles.sin(), angles.cos()], dim=1)
-
-
-def modulate(x, shift, scale):
-    return x * (1 + scale.unsqueeze(1)) + shift.unsqueeze(1)
-
-
-class Attention(torch.nn.Module):
-    def __init__(self, hidden, heads):
-        super().__init__()
-        self.heads, self.scale = heads, (hidden // heads) ** -0.5
-        self.qkv = torch.nn.Linear(hidden, 3 * hidden)
-        self.proj = torch.nn.Linear(hidden, hidden)
-
-    def forward(self, x):
-        b, n, c = x.shape
-        q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, c // self.heads).permute(2, 0, 3, 1, 4)
-        attention = ((q @ k.transpose(-2, -1)) * self.scale).softmax(dim=-1)
-        return self.proj((attention @ v).transpose(1, 2).reshape(b, n, c))
-
-
-class Mlp(torch.nn.Module):
-    def __init__(self, hidden, width):
-        super().__init__()
-        self.fc1 = torch.nn.Linear(hidden, width)
-        self.fc2 = torch.nn.Linear(width, hidden)
-
-    def forward(self, x):
-        return self.fc2(torch.nn.functional.gelu(self.fc1(x), approximate="tanh"))
-
-
-class DitBlock(torch.nn.Module):
-    def __init__(self, hidden, heads, mlp_ratio):
-        super().__init__()
-        self.norm1 = torch.nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
-        self.attn = Attention(hidden, heads)
-        self.norm2 = torch.nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
-        self.mlp = Mlp(hidden, mlp_ratio * hidden)
-        self.adaLN_modulation = torch.nn.Sequential(torch.nn.SiLU(), torch.nn.Linear(hidden, 6 * hidden))
-
-    def forward(self, x, c):
-        sh1, sc1, g1, sh2, sc2, g2 = self.adaLN_modulation(c).chunk(6, dim=1)
-        x = x + g1.unsqueeze(1) * self.attn(modulate(self.norm1(x), sh1, sc1))
-        return x + g2.unsqueeze(1) * self.mlp(modulate(self.norm2(x), sh2, sc2))
-
-
-class FinalLayer(torch.nn.Module):
-    def __init__(self, hidden, dof):
-        super().__init__()
-        self.norm_final = torch.nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
-        self.linear = torch.nn.Linear(hidden, dof)
-        self.adaLN_modulation = torch.nn.Sequential(torch.nn.SiLU(), torch.nn.Linear(hidden, 2 * hidden))
-
-    def forward(self, x, c):
-        shift, scale = self.adaLN_modulation(c).chunk(2, dim=1)
-        return self.linear(modulate(self.norm_final(x), shift, scale))
-
-
-class DitDenoiser(torch.nn.Module):
-    def __init__(self, horizon, dof, obs_dim, hidden=128, depth=4, heads=4, mlp_ratio=4, time_embedding=64):
-        super().__init__()
-        self.horizon, self.dof, self.time_embedding = horizon, dof, time_embedding
-        self.x_embedder = torch.nn.Linear(dof, hidden)
-        self.t_embedder = torch.nn.Sequential(torch.nn.Linear(time_embedding, hidden), torch.nn.SiLU(),
-                                              torch.nn.Linear(hidden, hidden))
-        self.o_embedder = torch.nn.Linear(obs_dim, hidden, bias=False)
-        self.blocks = torch.nn.ModuleList(DitBlock(hidden, heads, mlp_ratio) for _ in range(depth))
-        self.final_layer = FinalLayer(hidden, dof)
-        self.hidden = hidden
-        # Kept in float64 and rounded once to the input's type, as the C++ model does.
-        self.register_buffer("pos", sinusoid(torch.arange(horizon), hidden), persistent=False)
-        self.initialize_weights()
-
-    def initialize_weights(self):
-        """DiT's: Xavier-uniform weights, zero biases; embedders N(0, 0.02^2); adaLN and output zero."""
-        for m in self.modules():
-            if isinstance(m, torch.nn.Linear):
-                torch.nn.init.xavier_uniform_(m.weight)
-                if m.bias is not None:
-                    torch.nn.init.zeros_(m.bias)
-        for m in (self.t_embedder[0], self.t_embedder[2], self.o_embedder):
-            torch.nn.init.normal_(m.weight, std=0.02)
-        for m in [b.adaLN_modulation[1] for b in self.blocks] + [self.final_layer.adaLN_modulation[1],
-                                                                  self.final_layer.linear]:
-            torch.nn.init.zeros_(m.weight)
-            torch.nn.init.zeros_(m.bias)
-
-    def forward(self, a_t, t, obs):  # a_t: (B, horizon * dof), t: (B,) integer steps, obs: (B, obs_dim)
-        b = a_t.shape[0]
-        x = self.x_embedder(a_t.reshape(b, self.horizon, self.dof)) + self.pos.to(a_t.dtype)
-        c = self.t_embedder(sinusoid(t, self.time_embedding).to(a_t.dtype)) + self.o_embedder(obs)
-        for block in self.blocks:
-            x = block(x, c)
-        return self.final_layer(x, c).reshape(b, self.horizon * self.dof)
+DitDenoiser = torch_modules.DitDenoiser
 
 
 def minimum_jerk_data(n, horizon, dof, generator):
@@ -148,16 +49,12 @@ def forward_flops(model, rows):
 
 
 def main():
-    args = sys.argv[1:]
-    threads = 2
-    if "--threads" in args:
-        at = args.index("--threads")
-        threads = int(args[at + 1])
-        del args[at:at + 2]
-    workload = json.loads(pathlib.Path(args[0] if args else DEFAULT_WORKLOAD).read_text())
+    args = workload_parser(__doc__).parse_args()
+    workload = read_workload(args)
     horizon, dof, obs_dim = workload["horizon"], workload["dof"], workload["obs_dim"]
     sample_batch, train_batch = workload["composition"]["batch"], workload["training"]["batch"]
-    torch.set_num_threads(threads)
+    torch.set_num_threads(args.threads)
+    require_blas(args.allow_atlas)
     torch.manual_seed(1)
     generator = torch.Generator().manual_seed(2024)
 
@@ -181,7 +78,6 @@ def main():
     print(f"noiseVjp  batch {sample_batch:4d}: {seconds_vjp * 1e3:9.2f} ms")
     print(f"train     batch {train_batch:4d}: {seconds_step * 1e3:9.2f} ms  "
           f"{3 * forward_flops(model, train_batch) / seconds_step * 1e-9:6.1f} GFLOP/s (3 x forward products)")
-    print_blas()
 
 
 if __name__ == "__main__":

@@ -9,10 +9,11 @@ radians; errors are exceptions derived from dse.Error carrying the C++ message.
     gamma = dse.median_heuristic_gamma(chain, demos.trajectories)
     dse.mmd_fk(chain, samples, demos.trajectories, gamma)
 
-Policies (dse.Policy, dse.ComposedPolicy) load, save and sample; dse.train_policy trains one;
-dse.ComposedMmdObjective and dse.search_weights find composition weights (DSE: priors + a few-shot
-policy; vanilla composition: the priors). dse.torch_modules holds the equivalent torch.nn.Module
-and dse.export_torch / dse.import_torch move policies to and from PyTorch as a state_dict .npz.
+Policies (dse.Policy, dse.ComposedPolicy; dse.DitPolicy over the DiT) load, save and sample;
+dse.train_policy trains one; dse.ComposedMmdObjective and dse.search_weights find composition
+weights (DSE: priors + a few-shot policy; vanilla composition: the priors). dse.torch_modules holds
+the equivalent torch.nn.Modules (MLP and DiT) and dse.export_torch / dse.import_torch move policies
+to and from PyTorch as a state_dict .npz.
 """
 
 from ._dse import (  # noqa: F401  (the public API, re-exported)
@@ -43,6 +44,7 @@ from ._dse import (  # noqa: F401  (the public API, re-exported)
     sampling_plan,
     NoiseTape,
     Policy,
+    DitPolicy,
     ComposedPolicy,
     TrainingProgress,
     TrainingOptions,

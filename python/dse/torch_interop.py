@@ -1,46 +1,85 @@
 """dse policies to and from PyTorch: the policy .npz of dse.torch_modules (a state_dict of its
-MlpDenoiser plus the rest of the policy under "dse." keys), read and written with NumPy alone, so
-neither direction needs torch installed."""
+MlpDenoiser or DitDenoiser plus the rest of the policy under "dse." keys; the layout is in that
+module's docstring), read and written with NumPy alone, so neither direction needs torch installed.
+dse.Policy is the "mlp" model of the file, dse.DitPolicy the "dit" one."""
 
 import os
 import tempfile
 
 import numpy as np
 
-from ._dse import BetaSchedule, IoError, Normalizer, ParseError, Policy, TemporalBasis
+from ._dse import BetaSchedule, DitPolicy, InvalidArgument, IoError, Normalizer, ParseError, Policy, TemporalBasis
 
 _FORMAT = 1  # dse.torch_modules.FORMAT (that module imports torch, this one must not)
 
+# dse.model -> the policy class and its architecture's fields in dse's order (the C++
+# Architecture::kFieldNames, which is also the order of Policy.architecture's keys).
+_MODELS = {
+    "mlp": (Policy, ("action_dim", "observation_dim", "width", "depth", "time_embedding")),
+    "dit": (DitPolicy, ("horizon", "dof", "observation_dim", "hidden", "depth", "heads", "mlp_ratio",
+                        "time_embedding")),
+}
+_DEFAULT_MODEL = "mlp"  # files written before dse.model existed hold MLPs
 
-def _state_dict(policy: Policy):
-    """dse's flat parameter vector as torch_modules.MlpDenoiser's state_dict: per linear layer
-    net.{2l}.weight (out x in) then net.{2l}.bias, in dse's order."""
-    a = policy.architecture
+
+def _linear(prefix, outputs, inputs, bias=True):
+    """The state_dict entries of one torch.nn.Linear, in dse's order: weight (out x in), then bias."""
+    return [(f"{prefix}.weight", (outputs, inputs))] + ([(f"{prefix}.bias", (outputs,))] if bias else [])
+
+
+def _layout(model, a):
+    """[(state_dict key, shape)] of torch_modules' network for the architecture dict `a`, in the order
+    of dse's flat parameter vector (dse/models/mlp_denoiser.hpp, dse/models/dit_denoiser.hpp)."""
+    entries = []
+    if model == "mlp":
+        inputs = a["action_dim"] + a["time_embedding"] + a["observation_dim"]
+        for layer in range(a["depth"] + 1):
+            outputs = a["action_dim"] if layer == a["depth"] else a["width"]
+            entries += _linear(f"net.{2 * layer}", outputs, inputs)
+            inputs = outputs
+        return entries
+    c, dof, r = a["hidden"], a["dof"], a["mlp_ratio"] * a["hidden"]
+    entries += _linear("x_embedder", c, dof)
+    entries += _linear("t_embedder.0", c, a["time_embedding"]) + _linear("t_embedder.2", c, c)
+    entries += _linear("o_embedder", c, a["observation_dim"], bias=False)
+    for block in range(a["depth"]):
+        for name, outputs, inputs in (("attn.qkv", 3 * c, c), ("attn.proj", c, c), ("mlp.fc1", r, c),
+                                      ("mlp.fc2", c, r), ("adaLN_modulation.1", 6 * c, c)):
+            entries += _linear(f"blocks.{block}.{name}", outputs, inputs)
+    return entries + _linear("final_layer.linear", dof, c) + _linear("final_layer.adaLN_modulation.1", 2 * c, c)
+
+
+def _model_of(policy):
+    for model, (cls, _) in _MODELS.items():
+        if isinstance(policy, cls):
+            return model
+    raise TypeError(f"export_torch: a {type(policy).__name__} is neither a dse.Policy nor a dse.DitPolicy")
+
+
+def _state_dict(policy, model):
+    """dse's flat parameter vector as the state_dict of torch_modules' network (see _layout)."""
     flat = policy.parameters
     arrays, offset = {}, 0
-    inputs = a["action_dim"] + a["time_embedding"] + a["observation_dim"]
-    for layer in range(a["depth"] + 1):
-        outputs = a["action_dim"] if layer == a["depth"] else a["width"]
-        for name, shape in (("weight", (outputs, inputs)), ("bias", (outputs,))):
-            size = int(np.prod(shape))
-            arrays[f"net.{2 * layer}.{name}"] = flat[offset:offset + size].reshape(shape).copy()
-            offset += size
-        inputs = outputs
+    for key, shape in _layout(model, policy.architecture):
+        size = int(np.prod(shape))
+        arrays[key] = flat[offset:offset + size].reshape(shape).copy()
+        offset += size
     assert offset == flat.size
     return arrays
 
 
-def export_torch(policy: Policy, path: str) -> None:
-    """Writes `policy` as a policy .npz that dse.torch_modules.load_npz (or numpy.load and
-    MlpDenoiser.load_state_dict) reads; atomically."""
+def export_torch(policy, path: str) -> None:
+    """Writes a dse.Policy or dse.DitPolicy as a policy .npz that dse.torch_modules.load_npz (or
+    numpy.load and the network's load_state_dict) reads; atomically."""
+    model = _model_of(policy)
     a = policy.architecture
     basis = policy.basis
     standardization = basis.standardization
-    arrays = _state_dict(policy)
+    arrays = _state_dict(policy, model)
     arrays.update({
         "dse.format": np.array(_FORMAT, np.int64),
-        "dse.architecture": np.array([a["action_dim"], a["observation_dim"], a["width"], a["depth"],
-                                      a["time_embedding"]], np.int64),
+        "dse.model": np.array(model),
+        "dse.architecture": np.array([a[name] for name in _MODELS[model][1]], np.int64),
         "dse.horizon": np.array(policy.horizon, np.int64),
         "dse.dof": np.array(policy.dof, np.int64),
         "dse.schedule.betas": policy.schedule.betas,
@@ -70,9 +109,10 @@ def export_torch(policy: Policy, path: str) -> None:
         raise
 
 
-def import_torch(path: str) -> Policy:
-    """The dse.Policy of a policy .npz written by dse.torch_modules.save_npz or export_torch.
-    dse.ParseError naming the file and the key for a missing or malformed entry; dse.IoError
+def import_torch(path: str):
+    """The dse.Policy ("mlp") or dse.DitPolicy ("dit"), as the file's dse.model says, of a policy .npz
+    written by dse.torch_modules.save_npz or export_torch. dse.ParseError naming the file and the key
+    for a missing or malformed entry (and naming the file for a policy dse rejects); dse.IoError
     (also an OSError) if the file cannot be read."""
     try:
         arrays = np.load(path, allow_pickle=False)
@@ -90,21 +130,23 @@ def import_torch(path: str) -> Policy:
         fmt = int(get("dse.format"))
         if fmt != _FORMAT:
             raise ParseError(f"{path}: dse.format = {fmt}, this reader knows {_FORMAT}")
-        architecture = [int(v) for v in get("dse.architecture")]
-        if len(architecture) != 5:
-            raise ParseError(f"{path}: dse.architecture has {len(architecture)} entries, expected 5")
-        action_dim, observation_dim, width, depth, time_embedding = architecture
+        model = str(get("dse.model")) if "dse.model" in arrays.files else _DEFAULT_MODEL
+        if model not in _MODELS:
+            raise ParseError(f"{path}: dse.model = '{model}' is not one of " +
+                             ", ".join(f"'{m}'" for m in _MODELS))
+        cls, fields = _MODELS[model]
+        values = [int(v) for v in np.atleast_1d(get("dse.architecture"))]
+        if len(values) != len(fields):
+            raise ParseError(f"{path}: dse.architecture has {len(values)} entries, the {model} model has "
+                             f"{len(fields)} ({', '.join(fields)})")
+        architecture = dict(zip(fields, values))
         horizon, dof = int(get("dse.horizon")), int(get("dse.dof"))
-        parts, inputs = [], action_dim + time_embedding + observation_dim
-        for layer in range(depth + 1):
-            outputs = action_dim if layer == depth else width
-            for name, shape in (("weight", (outputs, inputs)), ("bias", (outputs,))):
-                key = f"net.{2 * layer}.{name}"
-                value = get(key)
-                if value.shape != shape:
-                    raise ParseError(f"{path}: {key} has shape {value.shape}, the architecture needs {shape}")
-                parts.append(np.asarray(value, np.float32).ravel())
-            inputs = outputs
+        parts = []
+        for key, shape in _layout(model, architecture):
+            value = get(key)
+            if value.shape != shape:
+                raise ParseError(f"{path}: {key} has shape {value.shape}, the architecture needs {shape}")
+            parts.append(np.asarray(value, np.float32).ravel())
         parameters = np.concatenate(parts)
         schedule = BetaSchedule([float(b) for b in get("dse.schedule.betas")])
         normalizer = Normalizer(str(get("dse.normalizer.kind")), get("dse.normalizer.shift"),
@@ -118,6 +160,7 @@ def import_torch(path: str) -> Policy:
         if synthesis.shape != basis.synthesis.shape or not np.allclose(synthesis, basis.synthesis, rtol=0, atol=1e-12):
             raise ParseError(f"{path}: dse.basis.synthesis is not the {kind} basis of {coefficients} coefficients "
                              f"over {horizon} waypoints")
-    return Policy.from_parameters(
-        {"action_dim": action_dim, "observation_dim": observation_dim, "width": width, "depth": depth,
-         "time_embedding": time_embedding}, parameters, schedule, normalizer, horizon, dof, basis)
+    try:
+        return cls.from_parameters(architecture, parameters, schedule, normalizer, horizon, dof, basis)
+    except InvalidArgument as e:  # an invalid architecture, or one that does not fit the policy's shapes
+        raise ParseError(f"{path}: {e}") from None

@@ -3,29 +3,58 @@ and sample in dse, or the other way round.
 
 This file needs only numpy and torch, never dse itself: copy it into a PyTorch project as it is.
 
-The policy file is a NumPy .npz whose arrays are
-  the state_dict of MlpDenoiser below   "net.0.weight", "net.0.bias", "net.2.weight", ... (float32)
-  the rest of the policy, under "dse."   format, architecture, horizon, dof, schedule.betas,
-                                        normalizer.{kind,shift,scale}, basis.{kind,coefficients,
-                                        synthesis}, basis.standardization.{kind,shift,scale}
-so that PyTorch reads it without dse:
+The policy file is a NumPy .npz whose arrays are the state_dict of the network (float32, the
+names of MlpDenoiser or DitDenoiser below) and the rest of the policy under "dse." keys:
+  dse.format                           1
+  dse.model                            "mlp" (MlpDenoiser) or "dit" (DitDenoiser); absent: "mlp"
+  dse.architecture                     int64, the model's hyper-parameters in dse's order:
+                                         mlp: action_dim, observation_dim, width, depth, time_embedding
+                                         dit: horizon, dof, observation_dim, hidden, depth, heads,
+                                              mlp_ratio, time_embedding
+  dse.horizon, dse.dof                 the trajectory's waypoints and joints
+  dse.schedule.betas                   float64 (T,)
+  dse.normalizer.{kind,shift,scale}    per joint
+  dse.basis.{kind,coefficients,synthesis}          synthesis (horizon, K) float64
+  dse.basis.standardization.{kind,shift,scale}     K * dof entries, or empty
+The state_dicts (W: out x in, as torch's Linear.weight; every Linear has a .weight and a .bias
+unless said otherwise), in the order of dse's flat parameter vector, which is also the order of
+model.parameters():
+  mlp  net.{2l}.weight, net.{2l}.bias for l = 0 .. depth       layer l of the MLP
+  dit  x_embedder                      C x dof        token embedding
+       t_embedder.0, t_embedder.2      C x E, C x C   the step-embedding MLP (SiLU between)
+       o_embedder.weight               C x obs        observation embedding, no bias
+       blocks.{l}.attn.qkv             3C x C         for l = 0 .. depth-1
+       blocks.{l}.attn.proj            C x C
+       blocks.{l}.mlp.fc1, .mlp.fc2    RC x C, C x RC
+       blocks.{l}.adaLN_modulation.1   6C x C         shift, scale, gate of attention, then of MLP
+       final_layer.linear              dof x C        the output
+       final_layer.adaLN_modulation.1  2C x C         shift, scale
+  (C = hidden, E = time_embedding, R = mlp_ratio, obs = observation_dim). So PyTorch reads it
+without dse:
     model, meta = load_npz("policy.npz")         # or, by hand:
     arrays = numpy.load("policy.npz")
     model.load_state_dict({k: torch.from_numpy(arrays[k]) for k in arrays.files if not k.startswith("dse.")})
 
 MlpDenoiser is dse's reference network (dse/models/mlp_denoiser.hpp) layer for layer:
     x = [a_t, emb(t), obs];  h = SiLU(Linear(h)) `depth` times;  eps = Linear(h)
-with emb(t) the sinusoidal embedding, sine half first, evaluated in float64 and rounded to float32.
+DitDenoiser is dse's DiT (dse/models/dit_denoiser.hpp): the action row as `horizon` tokens of `dof`
+entries, x = x_embedder(tokens) + P with P the fixed sinusoidal position of each token; the
+condition c = t_embedder(emb(t)) + o_embedder(obs); `depth` adaLN-Zero blocks (attention and a
+tanh-GELU MLP over layer norms without affine parameters, eps 1e-6, modulated by SiLU(c)); the
+adaLN-modulated final layer back to `dof` entries per token. emb is the sinusoidal embedding, sine
+half first, evaluated in float64 and rounded to float32 (as P).
 A policy's actions are the K * dof basis coefficients (coefficient-major) of the normalised
-trajectory, standardised per coefficient; observations are the normalised initial configuration.
-sample() runs dse's samplers (DDIM with trailing steps, or DDPM) in the same order of operations.
+trajectory, standardised per coefficient (for the DiT: K tokens of dof entries, so its horizon is
+K); observations are the normalised initial configuration. sample() runs dse's samplers (DDIM with
+trailing steps, or DDPM) in the same order of operations, for either network.
 """
 
 import math
 import os
 import tempfile
+import warnings
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
@@ -35,6 +64,8 @@ FORMAT = 1
 
 class MlpDenoiser(torch.nn.Module):
     """The reference MLP: x = [a_t, emb(t), obs]; depth x (Linear, SiLU); Linear to the action."""
+
+    MODEL = "mlp"  # dse.model of the policy .npz
 
     def __init__(self, action_dim: int, observation_dim: int, width: int = 512, depth: int = 2,
                  time_embedding: int = 64):
@@ -68,6 +99,153 @@ class MlpDenoiser(torch.nn.Module):
     def forward(self, a_t: torch.Tensor, t: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
         parts = [a_t, self.embed(t)] + ([obs] if self.observation_dim > 0 else [])
         return self.net(torch.cat(parts, dim=1))
+
+
+def sinusoid(positions: torch.Tensor, size: int) -> torch.Tensor:
+    """(len,) steps or positions -> (len, size) float64: [sin(p f_k), cos(p f_k)] with
+    f_k = exp(-(ln(10000) / half) k), half = size / 2, sine half first, in the order of operations of
+    dse/models/time_embedding.hpp (round to float32 once, afterwards)."""
+    if size <= 0 or size % 2:
+        raise ValueError(f"sinusoid: size = {size} is not even and positive")
+    half = size // 2
+    freqs = torch.exp(-(math.log(10000.0) / half) * torch.arange(half, dtype=torch.float64))
+    angles = positions.to(torch.float64)[:, None] * freqs[None, :]
+    return torch.cat([angles.sin(), angles.cos()], dim=1)
+
+
+def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """x (B, tokens, C) * (1 + scale) + shift, per sample (B, C) broadcast over its tokens."""
+    return x * (1 + scale.unsqueeze(1)) + shift.unsqueeze(1)
+
+
+class Attention(torch.nn.Module):
+    """Multi-head self-attention over the tokens: qkv columns [Q | K | V], head h owning columns
+    [h d, (h + 1) d) of each (timm's layout, dse/models/multi_head_attention.hpp)."""
+
+    def __init__(self, hidden: int, heads: int):
+        super().__init__()
+        self.heads, self.scale = heads, (hidden // heads) ** -0.5
+        self.qkv = torch.nn.Linear(hidden, 3 * hidden)
+        self.proj = torch.nn.Linear(hidden, hidden)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, c = x.shape
+        q, k, v = self.qkv(x).reshape(b, n, 3, self.heads, c // self.heads).permute(2, 0, 3, 1, 4)
+        attention = ((q @ k.transpose(-2, -1)) * self.scale).softmax(dim=-1)
+        return self.proj((attention @ v).transpose(1, 2).reshape(b, n, c))
+
+
+class Mlp(torch.nn.Module):
+    """fc2(GELU_tanh(fc1(x)))."""
+
+    def __init__(self, hidden: int, width: int):
+        super().__init__()
+        self.fc1 = torch.nn.Linear(hidden, width)
+        self.fc2 = torch.nn.Linear(width, hidden)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.fc2(torch.nn.functional.gelu(self.fc1(x), approximate="tanh"))
+
+
+class DitBlock(torch.nn.Module):
+    """adaLN-Zero: [sh1 sc1 g1 sh2 sc2 g2] = Linear(SiLU(c)); x += g1 Attn(LN(x)(1 + sc1) + sh1);
+    x += g2 Mlp(LN(x)(1 + sc2) + sh2)."""
+
+    def __init__(self, hidden: int, heads: int, mlp_ratio: int):
+        super().__init__()
+        self.norm1 = torch.nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
+        self.attn = Attention(hidden, heads)
+        self.norm2 = torch.nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
+        self.mlp = Mlp(hidden, mlp_ratio * hidden)
+        self.adaLN_modulation = torch.nn.Sequential(torch.nn.SiLU(), torch.nn.Linear(hidden, 6 * hidden))
+
+    def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        sh1, sc1, g1, sh2, sc2, g2 = self.adaLN_modulation(c).chunk(6, dim=1)
+        x = x + g1.unsqueeze(1) * self.attn(modulate(self.norm1(x), sh1, sc1))
+        return x + g2.unsqueeze(1) * self.mlp(modulate(self.norm2(x), sh2, sc2))
+
+
+class FinalLayer(torch.nn.Module):
+    """[sh sc] = Linear(SiLU(c)); eps tokens = linear(LN(x)(1 + sc) + sh)."""
+
+    def __init__(self, hidden: int, dof: int):
+        super().__init__()
+        self.norm_final = torch.nn.LayerNorm(hidden, elementwise_affine=False, eps=1e-6)
+        self.linear = torch.nn.Linear(hidden, dof)
+        self.adaLN_modulation = torch.nn.Sequential(torch.nn.SiLU(), torch.nn.Linear(hidden, 2 * hidden))
+
+    def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        shift, scale = self.adaLN_modulation(c).chunk(2, dim=1)
+        return self.linear(modulate(self.norm_final(x), shift, scale))
+
+
+class DitDenoiser(torch.nn.Module):
+    """dse's DiT: a_t (B, horizon * dof) as `horizon` tokens of `dof` entries, adaLN-Zero blocks
+    conditioned on c = t_embedder(emb(t)) + o_embedder(obs). Modules are registered in the order of
+    dse's flat parameter vector: torch.cat([p.flatten() for p in model.parameters()]) is that vector."""
+
+    MODEL = "dit"  # dse.model of the policy .npz
+
+    def __init__(self, horizon: int, dof: int, observation_dim: int, hidden: int = 128, depth: int = 4,
+                 heads: int = 4, mlp_ratio: int = 4, time_embedding: int = 64):
+        super().__init__()
+        if hidden % 2 or heads < 1 or hidden % heads:
+            raise ValueError(f"hidden = {hidden} must be even and a multiple of heads = {heads}")
+        if time_embedding % 2:
+            raise ValueError(f"time_embedding = {time_embedding} is not even")
+        self.horizon, self.dof, self.observation_dim = horizon, dof, observation_dim
+        self.hidden, self.depth, self.heads = hidden, depth, heads
+        self.mlp_ratio, self.time_embedding = mlp_ratio, time_embedding
+        self.x_embedder = torch.nn.Linear(dof, hidden)
+        self.t_embedder = torch.nn.Sequential(torch.nn.Linear(time_embedding, hidden), torch.nn.SiLU(),
+                                              torch.nn.Linear(hidden, hidden))
+        # Present (C x 0) without observations too, so that the names and the layout do not change
+        # (torch warns that initialising its empty weight does nothing).
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Initializing zero-element tensors is a no-op")
+            self.o_embedder = torch.nn.Linear(observation_dim, hidden, bias=False)
+        self.blocks = torch.nn.ModuleList(DitBlock(hidden, heads, mlp_ratio) for _ in range(depth))
+        self.final_layer = FinalLayer(hidden, dof)
+        # Not persistent (the state_dict holds only the Linear layers, as dse's parameter vector);
+        # kept in float64 and rounded once to the input's type, as dse does.
+        self.register_buffer("pos", sinusoid(torch.arange(horizon), hidden), persistent=False)
+        self.initialize_weights()
+
+    @property
+    def architecture(self) -> List[int]:
+        """[horizon, dof, observation_dim, hidden, depth, heads, mlp_ratio, time_embedding], dse's order."""
+        return [self.horizon, self.dof, self.observation_dim, self.hidden, self.depth, self.heads,
+                self.mlp_ratio, self.time_embedding]
+
+    def initialize_weights(self) -> None:
+        """DiT's: Xavier-uniform weights, zero biases; embedders N(0, 0.02^2); adaLN and output zero
+        (so a fresh model predicts 0)."""
+        for m in self.modules():
+            if isinstance(m, torch.nn.Linear) and m.weight.numel():
+                torch.nn.init.xavier_uniform_(m.weight)
+                if m.bias is not None:
+                    torch.nn.init.zeros_(m.bias)
+        for m in (self.t_embedder[0], self.t_embedder[2], self.o_embedder):
+            torch.nn.init.normal_(m.weight, std=0.02)
+        for m in [b.adaLN_modulation[1] for b in self.blocks] + [self.final_layer.adaLN_modulation[1],
+                                                                  self.final_layer.linear]:
+            torch.nn.init.zeros_(m.weight)
+            torch.nn.init.zeros_(m.bias)
+
+    def forward(self, a_t: torch.Tensor, t: torch.Tensor, obs: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """a_t (B, horizon * dof), t (B,) integer steps, obs (B, observation_dim) -> eps (B, horizon * dof)."""
+        b = a_t.shape[0]
+        x = self.x_embedder(a_t.reshape(b, self.horizon, self.dof)) + self.pos.to(a_t.dtype)
+        c = self.t_embedder(sinusoid(t, self.time_embedding).to(a_t.dtype))
+        if self.observation_dim > 0:
+            c = c + self.o_embedder(obs)
+        for block in self.blocks:
+            x = block(x, c)
+        return self.final_layer(x, c).reshape(b, self.horizon * self.dof)
+
+
+Denoiser = Union[MlpDenoiser, DitDenoiser]
+MODELS = {MlpDenoiser.MODEL: MlpDenoiser, DitDenoiser.MODEL: DitDenoiser}  # dse.model -> class
 
 
 @dataclass
@@ -145,14 +323,16 @@ class PolicyMetadata:
             standardization_scale=np.asarray(arrays["dse.basis.standardization.scale"], np.float64))
 
 
-def state_dict_arrays(model: MlpDenoiser) -> Dict[str, np.ndarray]:
+def state_dict_arrays(model: Denoiser) -> Dict[str, np.ndarray]:
     """The model's state_dict as float32 NumPy arrays."""
     return {k: v.detach().cpu().to(torch.float32).numpy() for k, v in model.state_dict().items()}
 
 
-def save_npz(path: str, model: MlpDenoiser, metadata: PolicyMetadata) -> None:
-    """Writes the policy .npz atomically (a temporary file beside it, then renamed)."""
+def save_npz(path: str, model: Denoiser, metadata: PolicyMetadata) -> None:
+    """Writes the policy .npz of an MlpDenoiser or a DitDenoiser atomically (a temporary file beside
+    it, then renamed)."""
     arrays = state_dict_arrays(model)
+    arrays["dse.model"] = np.array(model.MODEL)
     arrays["dse.architecture"] = np.array(model.architecture, np.int64)
     arrays.update(metadata.to_arrays())
     directory = os.path.dirname(os.path.abspath(path))
@@ -169,11 +349,15 @@ def save_npz(path: str, model: MlpDenoiser, metadata: PolicyMetadata) -> None:
         raise
 
 
-def load_npz(path: str) -> Tuple[MlpDenoiser, PolicyMetadata]:
-    """The network (state_dict loaded, eval mode) and the rest of the policy from a policy .npz."""
+def load_npz(path: str) -> Tuple[Denoiser, PolicyMetadata]:
+    """The network (an MlpDenoiser or a DitDenoiser as dse.model says, state_dict loaded, eval mode)
+    and the rest of the policy from a policy .npz."""
     with np.load(path, allow_pickle=False) as arrays:
-        action_dim, observation_dim, width, depth, time_embedding = (int(v) for v in arrays["dse.architecture"])
-        model = MlpDenoiser(action_dim, observation_dim, width, depth, time_embedding)
+        kind = str(arrays["dse.model"]) if "dse.model" in arrays.files else MlpDenoiser.MODEL  # older files
+        if kind not in MODELS:
+            raise ValueError(f"{path}: dse.model = {kind!r}, this reader knows {sorted(MODELS)}")
+        # Each class takes its hyper-parameters positionally in dse's order.
+        model = MODELS[kind](*(int(v) for v in arrays["dse.architecture"]))
         model.load_state_dict({k: torch.from_numpy(arrays[k]) for k in arrays.files if not k.startswith("dse.")})
         return model.eval(), PolicyMetadata.from_arrays(arrays)
 
@@ -206,7 +390,7 @@ def plan(betas: Sequence[float], inference_steps: int = 10, clip: float = 4.0) -
 
 
 @torch.no_grad()
-def sample(model: MlpDenoiser, steps, observations: torch.Tensor, initial: torch.Tensor,
+def sample(model: Denoiser, steps, observations: torch.Tensor, initial: torch.Tensor,
            step_noise: Optional[Sequence[Optional[torch.Tensor]]] = None, clip: float = 4.0) -> torch.Tensor:
     """Runs a plan (rows of plan()) from x_T = initial (B, action_dim) float32 with the given step
     noise (one (B, action_dim) tensor or None per step), in float32 as dse does; returns the

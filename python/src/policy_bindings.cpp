@@ -1,5 +1,6 @@
 // Policies in Python: sampling plans and noise tapes, the pipeline's policy (the reference MLP with
-// its schedule, normaliser, basis and shape), composed policies, their files, and training.
+// its schedule, normaliser, basis and shape) and the DiT's (one class template for both), composed
+// policies, their files, and training.
 //
 // A policy samples as the pipeline does (dse/pipeline/few_shot_experiment.hpp): observations are
 // normalised in double and rounded to float; the sampler runs in float on a NoiseTape drawn from
@@ -9,10 +10,14 @@
 #include <pybind11/stl.h>
 #include <pybind11/stl/filesystem.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <exception>
 #include <optional>
 #include <sstream>
+#include <string>
+#include <string_view>
+#include <vector>
 
 #include "bindings.hpp"
 #include "dse/core.hpp"
@@ -97,16 +102,54 @@ ComposedPolicy makeComposed(std::vector<Policy> members, const Array<double>& we
   return c;
 }
 
-// ---- Training --------------------------------------------------------------------------------
+// ---- Policies of any model -------------------------------------------------------------------
 
-py::dict architectureDict(const dse::MlpArchitecture& a) {
+// An architecture as a dict {field: value}, in the order of Architecture::kFieldNames.
+template <class Architecture>
+py::dict architectureDict(const Architecture& a) {
+  const std::vector<std::int64_t> values = a.hyperParameters();
   py::dict d;
-  d["action_dim"] = a.action_dim;
-  d["observation_dim"] = a.observation_dim;
-  d["width"] = a.width;
-  d["depth"] = a.depth;
-  d["time_embedding"] = a.time_embedding;
+  for (std::size_t i = 0; i < Architecture::kFieldNames.size(); ++i) {
+    const std::string_view name = Architecture::kFieldNames[i];
+    d[py::str(name.data(), name.size())] = values[i];
+  }
   return d;
+}
+
+// "horizon, dof, ...": the fields of an architecture dict, for messages and docstrings.
+template <class Architecture>
+std::string fieldList() {
+  std::string out;
+  for (const std::string_view name : Architecture::kFieldNames)
+    out += dse::formatMessage(out.empty() ? "" : ", ", name);
+  return out;
+}
+
+// The inverse of architectureDict. InvalidArgument naming the key for an unknown or missing key or
+// a value that is not an integer; fromHyperParameters' InvalidArgument for an invalid value.
+template <class Architecture>
+Architecture architectureFromDict(const py::dict& d, const std::string& who) {
+  constexpr auto& names = Architecture::kFieldNames;
+  for (const auto& item : d) {
+    const std::string key = py::str(item.first);
+    if (std::find(names.begin(), names.end(), key) == names.end())
+      throw dse::InvalidArgument(dse::formatMessage(who, ": unknown architecture key '", key, "' (", Architecture::kTag,
+                                                    " has ", fieldList<Architecture>(), ")"));
+  }
+  std::vector<std::int64_t> values;
+  for (const std::string_view name : names) {
+    const py::str key(name.data(), name.size());
+    if (!d.contains(key))
+      throw dse::InvalidArgument(dse::formatMessage(who, ": the architecture has no '", name, "' (", Architecture::kTag,
+                                                    " needs ", fieldList<Architecture>(), ")"));
+    try {
+      values.push_back(d[key].cast<std::int64_t>());
+    } catch (const py::cast_error&) {
+      throw dse::InvalidArgument(dse::formatMessage(who, ": architecture '", name,
+                                                    "' = ", std::string(py::repr(d[key])), " is not an integer"));
+    }
+  }
+  return Architecture::fromHyperParameters(values);
 }
 
 const char* kSampleDoc =
@@ -114,6 +157,119 @@ const char* kSampleDoc =
     "(dof,) configuration gives (horizon, dof) [rad]. Deterministic in seed (the noise tape's). inference_steps: "
     "DDIM (eta 0) over that many trailing steps, 0 for DDPM over every training step; clip: x0 clipped to +-clip in "
     "the model's units (standardised coefficients; 0: off). The defaults are the pipeline's.";
+
+// What differs between the Python classes of DiffusionPolicy<Model>: the name and the docstrings.
+struct PolicyClassDocs {
+  const char* name;             // the Python class, e.g. "Policy"
+  const char* doc;              // the class' docstring
+  const char* parameter_order;  // the flat parameter vector's layout, for from_parameters
+};
+
+// The Python class of DiffusionPolicy<Model>: files, construction from an architecture dict and a
+// flat parameter vector, the policy's parts, sampling and the network itself. One definition for
+// every model, so that the classes cannot drift apart.
+template <class Model>
+void bindPolicyClass(py::module_& m, const PolicyClassDocs& docs) {
+  using P = dse::DiffusionPolicy<Model>;
+  using Architecture = typename Model::Architecture;
+  const std::string name = docs.name;
+  const std::string fields = fieldList<Architecture>();
+  const std::string from_parameters_doc = "A policy from an architecture dict (" + fields +
+                                          ") and the flat float32 parameters in dse's order: " + docs.parameter_order +
+                                          ". Basis None: the identity.";
+  const std::string architecture_doc = dse::formatMessage("dict of ", fields, ".");
+  py::class_<P>(m, docs.name, docs.doc)
+      .def_static(
+          "load", [](const std::filesystem::path& path) { return dse::loadPolicy<Model>(path); }, py::arg("path"),
+          "Reads a .dsepol file; dse.IoError if unreadable, dse.ParseError naming the file and field otherwise.")
+      .def(
+          "save", [](const P& p, const std::filesystem::path& path) { dse::savePolicy(p, path); }, py::arg("path"),
+          "Writes the policy file atomically.")
+      .def_static(
+          "from_parameters",
+          [name](const py::dict& architecture, const Array<float>& parameters, const dse::BetaSchedule& schedule,
+                 const dse::Normalizer& normalizer, Index horizon, Index dof, std::optional<dse::TemporalBasis> basis) {
+            Model model(architectureFromDict<Architecture>(architecture, name + ".from_parameters"));
+            if (parameters.ndim() != 1)
+              throw dse::DimensionMismatch(name + ".from_parameters: parameters must be one flat float32 vector");
+            model.setParameters(Eigen::Map<const Eigen::VectorXf>(parameters.data(), parameters.shape(0)));
+            return P(std::move(model), schedule, normalizer, horizon, dof, basis.value_or(dse::TemporalBasis{}));
+          },
+          py::arg("architecture"), py::arg("parameters"), py::arg("schedule"), py::arg("normalizer"),
+          py::arg("horizon"), py::arg("dof"), py::arg("basis") = py::none(), from_parameters_doc.c_str())
+      .def_property_readonly("horizon", &P::horizon)
+      .def_property_readonly("dof", &P::dof)
+      .def_property_readonly("action_dim", &P::actionDim, "K * dof: the model's action entries.")
+      .def_property_readonly("observation_dim", &P::observationDim)
+      .def_property_readonly("num_train_steps", &P::numTrainSteps, "T of the schedule.")
+      .def_property_readonly("schedule", &P::schedule)
+      .def_property_readonly("normalizer", &P::normalizer)
+      .def_property_readonly("basis", &P::basis)
+      .def_property_readonly(
+          "architecture", [](const P& p) { return architectureDict(p.model().architecture()); },
+          architecture_doc.c_str())
+      .def_property_readonly(
+          "parameters",
+          [](const P& p) {
+            Eigen::VectorXf v = p.model().parameters();
+            const auto n = static_cast<py::ssize_t>(v.size());
+            return ownedArray(std::move(v), {n});
+          },
+          "The flat float32 parameter vector (a copy), in dse's order (see from_parameters).")
+      .def(
+          "sample",
+          [](const P& p, const Array<double>& observations, std::uint64_t seed, int inference_steps, double clip) {
+            bool single = false;
+            const Batch<double> obs = observationBatch(observations, p.dof(), &single);
+            const dse::SamplingPlan plan = pipelinePlan(p.schedule(), inference_steps, clip);
+            Batch<double> joints;
+            {
+              py::gil_scoped_release release;
+              joints = sampleJoints(p, p.normalizer(), p.basis(), p.horizon(), p.dof(), obs, plan, seed, nullptr);
+            }
+            return samplesFor(std::move(joints), p.horizon(), p.dof(), single);
+          },
+          py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
+          py::arg("clip") = 4.0, kSampleDoc)
+      .def(
+          "sample_actions",
+          [](const P& p, const Array<double>& observations, std::uint64_t seed, int inference_steps, double clip) {
+            bool single = false;
+            const Batch<double> obs = observationBatch(observations, p.dof(), &single);
+            const dse::SamplingPlan plan = pipelinePlan(p.schedule(), inference_steps, clip);
+            Batch<float> actions;
+            {
+              py::gil_scoped_release release;
+              (void)sampleJoints(p, p.normalizer(), p.basis(), p.horizon(), p.dof(), obs, plan, seed, &actions);
+            }
+            const py::ssize_t rows = actions.rows(), cols = actions.cols();
+            return ownedArray(std::move(actions), {rows, cols});
+          },
+          py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
+          py::arg("clip") = 4.0,
+          "As sample, the model-space result before decoding: (count, action_dim) float32 (normalised, standardised "
+          "basis coefficients, coefficient-major).")
+      .def(
+          "predict_noise",
+          [](const P& p, const Array<float>& actions, int t, const Array<float>& observations) {
+            const auto a = viewRows(actions, 1, "predict_noise actions");
+            const auto o = viewRows(observations, 1, "predict_noise observations");
+            Batch<float> eps(a.rows(), p.actionDim());
+            typename P::Workspace ws;
+            p.predictNoise(a, t, o, eps, ws);
+            const py::ssize_t rows = eps.rows(), cols = eps.cols();
+            return ownedArray(std::move(eps), {rows, cols});
+          },
+          py::arg("actions"), py::arg("t"), py::arg("observations"),
+          "The network itself: eps(a_t, t, obs) for model-space float32 actions (B, action_dim) and normalised "
+          "observations (B, observation_dim).")
+      .def("__repr__", [name](const P& p) {
+        std::ostringstream out;
+        out << "dse." << name << "(" << p.model().architecture() << ", horizon " << p.horizon() << ", dof " << p.dof()
+            << ", " << p.basis().describe() << ", T " << p.numTrainSteps() << ")";
+        return out.str();
+      });
+}
 
 }  // namespace
 
@@ -166,107 +322,23 @@ void bindPolicies(py::module_& m) {
       .def_property_readonly("rows", &dse::NoiseTape<float>::rows)
       .def_property_readonly("cols", &dse::NoiseTape<float>::cols);
 
-  py::class_<Policy>(m, "Policy",
-                     "A trained diffusion policy: the reference MLP (float32) with its noise schedule, normaliser, "
-                     "temporal basis and trajectory shape, conditioned on the initial configuration.")
-      .def_static(
-          "load", [](const std::filesystem::path& path) { return dse::loadPolicy<dse::MlpDenoiser<float>>(path); },
-          py::arg("path"),
-          "Reads a .dsepol file; dse.IoError if unreadable, dse.ParseError naming the file and field otherwise.")
-      .def(
-          "save", [](const Policy& p, const std::filesystem::path& path) { dse::savePolicy(p, path); }, py::arg("path"),
-          "Writes the policy file atomically.")
-      .def_static(
-          "from_parameters",
-          [](const py::dict& architecture, const Array<float>& parameters, const dse::BetaSchedule& schedule,
-             const dse::Normalizer& normalizer, Index horizon, Index dof, std::optional<dse::TemporalBasis> basis) {
-            const std::vector<std::int64_t> values{
-                architecture["action_dim"].cast<std::int64_t>(), architecture["observation_dim"].cast<std::int64_t>(),
-                architecture["width"].cast<std::int64_t>(), architecture["depth"].cast<std::int64_t>(),
-                architecture["time_embedding"].cast<std::int64_t>()};
-            dse::MlpDenoiser<float> model(dse::MlpArchitecture::fromHyperParameters(values));
-            if (parameters.ndim() != 1)
-              throw dse::DimensionMismatch("Policy.from_parameters: parameters must be one flat float32 vector");
-            model.setParameters(Eigen::Map<const Eigen::VectorXf>(parameters.data(), parameters.shape(0)));
-            return Policy(std::move(model), schedule, normalizer, horizon, dof, basis.value_or(dse::TemporalBasis{}));
-          },
-          py::arg("architecture"), py::arg("parameters"), py::arg("schedule"), py::arg("normalizer"),
-          py::arg("horizon"), py::arg("dof"), py::arg("basis") = py::none(),
-          "A policy from an architecture dict (action_dim, observation_dim, width, depth, time_embedding) and the "
-          "flat float32 parameters in dse's order: per linear layer W (out x in, row-major, = torch's "
-          "Linear.weight) then b. Basis None: the identity.")
-      .def_property_readonly("horizon", &Policy::horizon)
-      .def_property_readonly("dof", &Policy::dof)
-      .def_property_readonly("action_dim", &Policy::actionDim, "K * dof: the model's action entries.")
-      .def_property_readonly("observation_dim", &Policy::observationDim)
-      .def_property_readonly("num_train_steps", &Policy::numTrainSteps, "T of the schedule.")
-      .def_property_readonly("schedule", &Policy::schedule)
-      .def_property_readonly("normalizer", &Policy::normalizer)
-      .def_property_readonly("basis", &Policy::basis)
-      .def_property_readonly(
-          "architecture", [](const Policy& p) { return architectureDict(p.model().architecture()); },
-          "dict of action_dim, observation_dim, width, depth, time_embedding.")
-      .def_property_readonly(
-          "parameters",
-          [](const Policy& p) {
-            Eigen::VectorXf v = p.model().parameters();
-            const auto n = static_cast<py::ssize_t>(v.size());
-            return ownedArray(std::move(v), {n});
-          },
-          "The flat float32 parameter vector (a copy), in dse's order (see from_parameters).")
-      .def(
-          "sample",
-          [](const Policy& p, const Array<double>& observations, std::uint64_t seed, int inference_steps, double clip) {
-            bool single = false;
-            const Batch<double> obs = observationBatch(observations, p.dof(), &single);
-            const dse::SamplingPlan plan = pipelinePlan(p.schedule(), inference_steps, clip);
-            Batch<double> joints;
-            {
-              py::gil_scoped_release release;
-              joints = sampleJoints(p, p.normalizer(), p.basis(), p.horizon(), p.dof(), obs, plan, seed, nullptr);
-            }
-            return samplesFor(std::move(joints), p.horizon(), p.dof(), single);
-          },
-          py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
-          py::arg("clip") = 4.0, kSampleDoc)
-      .def(
-          "sample_actions",
-          [](const Policy& p, const Array<double>& observations, std::uint64_t seed, int inference_steps, double clip) {
-            bool single = false;
-            const Batch<double> obs = observationBatch(observations, p.dof(), &single);
-            const dse::SamplingPlan plan = pipelinePlan(p.schedule(), inference_steps, clip);
-            Batch<float> actions;
-            {
-              py::gil_scoped_release release;
-              (void)sampleJoints(p, p.normalizer(), p.basis(), p.horizon(), p.dof(), obs, plan, seed, &actions);
-            }
-            const py::ssize_t rows = actions.rows(), cols = actions.cols();
-            return ownedArray(std::move(actions), {rows, cols});
-          },
-          py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
-          py::arg("clip") = 4.0,
-          "As sample, the model-space result before decoding: (count, action_dim) float32 (normalised, standardised "
-          "basis coefficients, coefficient-major).")
-      .def(
-          "predict_noise",
-          [](const Policy& p, const Array<float>& actions, int t, const Array<float>& observations) {
-            const auto a = viewRows(actions, 1, "predict_noise actions");
-            const auto o = viewRows(observations, 1, "predict_noise observations");
-            Batch<float> eps(a.rows(), p.actionDim());
-            typename Policy::Workspace ws;
-            p.predictNoise(a, t, o, eps, ws);
-            const py::ssize_t rows = eps.rows(), cols = eps.cols();
-            return ownedArray(std::move(eps), {rows, cols});
-          },
-          py::arg("actions"), py::arg("t"), py::arg("observations"),
-          "The network itself: eps(a_t, t, obs) for model-space float32 actions (B, action_dim) and normalised "
-          "observations (B, observation_dim).")
-      .def("__repr__", [](const Policy& p) {
-        std::ostringstream out;
-        out << "dse.Policy(" << p.model().architecture() << ", horizon " << p.horizon() << ", dof " << p.dof() << ", "
-            << p.basis().describe() << ", T " << p.numTrainSteps() << ")";
-        return out.str();
-      });
+  bindPolicyClass<dse::MlpDenoiser<float>>(
+      m,
+      {.name = "Policy",
+       .doc = "A trained diffusion policy: the reference MLP (float32) with its noise schedule, normaliser, temporal "
+              "basis and trajectory shape, conditioned on the initial configuration.",
+       .parameter_order = "per linear layer W (out x in, row-major, = torch's Linear.weight) then b"});
+  bindPolicyClass<dse::DitDenoiser<float>>(
+      m, {.name = "DitPolicy",
+          .doc = "A trained diffusion policy over the DiT denoiser (float32; dse/models/dit_denoiser.hpp) with its "
+                 "noise schedule, normaliser, temporal basis and trajectory shape, conditioned on the initial "
+                 "configuration. Its tokens are the basis' K coefficients of dof entries, so the architecture's "
+                 "horizon is K (the policy's horizon with the identity basis).",
+          .parameter_order =
+              "every W (out x in, row-major, = torch's Linear.weight) then its b, in the order of "
+              "dse.torch_modules.DitDenoiser.parameters(): x_embedder, t_embedder.0, t_embedder.2, o_embedder (no "
+              "bias), per block attn.qkv, attn.proj, mlp.fc1, mlp.fc2, adaLN_modulation.1, then final_layer.linear, "
+              "final_layer.adaLN_modulation.1"});
 
   py::class_<ComposedPolicy>(m, "ComposedPolicy",
                              "Policies sampled together through the weighted sum of their noise predictions (weights "

@@ -9,6 +9,7 @@ torch = pytest.importorskip("torch", reason="python3-torch is not installed (apt
 
 import dse  # noqa: E402
 import dse.torch_modules as tm  # noqa: E402
+from torch_training import ddpm_train, policy_metadata  # noqa: E402
 
 
 def test_torch_trained_policy_samples_the_same_in_dse(tmp_path, circle, normalizer, basis, schedule):
@@ -18,24 +19,8 @@ def test_torch_trained_policy_samples_the_same_in_dse(tmp_path, circle, normaliz
     actions = torch.from_numpy(basis.encode(normalized).reshape(circle.count, -1).astype(np.float32))
     observations = torch.from_numpy(normalized[:, 0, :].astype(np.float32))
     model = tm.MlpDenoiser(actions.shape[1], 7, width=64, depth=2)
-    optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
-    alpha_bars = torch.from_numpy(schedule.alpha_bars)
-    for _ in range(40):  # DDPM training steps
-        t = torch.randint(0, 100, (32,))
-        idx = torch.randint(0, circle.count, (32,))
-        eps = torch.randn(32, actions.shape[1])
-        ab = alpha_bars[t].float()[:, None]
-        loss = torch.nn.functional.mse_loss(model(ab.sqrt() * actions[idx] + (1 - ab).sqrt() * eps, t,
-                                                  observations[idx]), eps)
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-    model.eval()
-    s = basis.standardization
-    meta = tm.PolicyMetadata(horizon=32, dof=7, betas=schedule.betas, normalizer_kind=normalizer.kind,
-                             normalizer_shift=normalizer.shift, normalizer_scale=normalizer.scale,
-                             basis_kind=basis.kind, basis_synthesis=basis.synthesis, standardization_kind=s.kind,
-                             standardization_shift=s.shift, standardization_scale=s.scale)
+    ddpm_train(model, actions, observations, schedule, steps=40, lr=1e-3)
+    meta = policy_metadata(normalizer, basis, schedule)
     path = str(tmp_path / "torch_policy.npz")
     tm.save_npz(path, model, meta)
 
