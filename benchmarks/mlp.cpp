@@ -4,12 +4,20 @@
 // that the timings see realistic activations (reference.json: not a random initialisation).
 // benchmarks/compare/torch_reference.py measures the same three figures in PyTorch. On a shared
 // machine run with --benchmark_repetitions=5 and read the medians.
+//
+// Composed sampling: BM_ComposedReplanBatch1 is the real-time replanning latency (DDIM, batch 1);
+// BM_ComposedSampling the pinned composed run, `composition.models` members at the composition batch
+// over every DDPM step, which benchmarks/compare/torch_composed_reference.py measures in PyTorch
+// (loop and stacked bmm). BM_EigenSgemm is sgemm 2048^3, the matrix-product rate that gives the
+// run's floor (its FLOPs at that rate).
 
 #include <benchmark/benchmark.h>
 
 #include <cmath>
 #include <cstdio>
 #include <numbers>
+#include <utility>
+#include <vector>
 
 #include "denoiser_benchmarks.hpp"
 #include "dse/batch.hpp"
@@ -107,12 +115,9 @@ void referenceArgs(benchmark::internal::Benchmark* b, bool train) {
   b->UseRealTime()->Unit(benchmark::kMicrosecond);
 }
 
-// Real-time replanning: one trajectory (batch 1) from a composition of `composition.models` MLPs
-// (the trained one, each member's parameters perturbed by 1e-3 so that they differ), DDIM with 10
-// steps, on one thread, one Sampler reused so that a call allocates nothing. The figure is the
-// latency of one replanning call.
-void BM_ComposedReplanBatch1(benchmark::State& state) {
-  Workload& w = workload();
+// The composition of `composition.models` MLPs with equal weights: the trained one, each member's
+// parameters perturbed by 1e-3 so that they differ.
+dse::DynamicComposition<float> composedMembers(Workload& w) {
   using Model = Workload::Model;
   const Index num_members = workloadValue("composition", "models");
   std::vector<dse::AnyScoreModel<float>> members;
@@ -124,8 +129,16 @@ void BM_ComposedReplanBatch1(benchmark::State& state) {
     member.setParameters(p);
     members.emplace_back(std::move(member));
   }
-  const dse::DynamicComposition<float> composition(
-      members, Eigen::VectorXd::Constant(num_members, 1.0 / static_cast<double>(num_members)));
+  return {std::move(members), Eigen::VectorXd::Constant(num_members, 1.0 / static_cast<double>(num_members))};
+}
+
+// Real-time replanning: one trajectory (batch 1) from the composition, DDIM with 10 steps, on one
+// thread, one Sampler reused so that a call allocates nothing. The figure is the latency of one
+// replanning call.
+void BM_ComposedReplanBatch1(benchmark::State& state) {
+  Workload& w = workload();
+  const dse::DynamicComposition<float> composition = composedMembers(w);
+  const Index num_members = composition.numMembers();
   const dse::SamplingPlan plan = dse::makeDdimPlan(w.schedule, {.num_inference_steps = 10});
   static dse::ThreadPool one(1);
   dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &one});
@@ -143,6 +156,74 @@ void BM_ComposedReplanBatch1(benchmark::State& state) {
   state.SetLabel(workloadSource());
 }
 
+// The pinned composed run: the composition at the composition batch, DDPM (fixed_small) over every
+// training step, on state.range(0) threads (the batch's row chunks shared among them), one Sampler
+// reused. GFLOP/s counts the matrix products, 2 B sum_l in_l out_l a model call (26.39 MFLOP at
+// B = 50), models x steps calls: the FLOPs torch_composed_reference.py counts.
+void BM_ComposedSampling(benchmark::State& state) {
+  Workload& w = workload();
+  const dse::DynamicComposition<float> composition = composedMembers(w);
+  const Index num_members = composition.numMembers(), rows = w.sample_batch;
+  const dse::SamplingPlan plan = dse::makeDdpmPlan(w.schedule);
+  dse::ThreadPool pool(static_cast<int>(state.range(0)));
+  dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &pool});
+  const dse::NoiseTape<float> tape(plan, rows, w.actionDim(), 7);
+  const Batch<float> obs = w.observations.topRows(rows).cast<float>();
+  Batch<float> out(rows, w.actionDim());
+  sampler.sample(composition, tape, obs, out);  // warm-up: buffers and workspaces
+  for (auto _ : state) {
+    sampler.sample(composition, tape, obs, out);
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+  const double flops = w.forwardFlops(rows) * static_cast<double>(num_members * plan.numSteps());
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["GFLOP"] = flops * 1e-9;
+  state.counters["batch"] = static_cast<double>(rows);
+  state.counters["members"] = static_cast<double>(num_members);
+  state.counters["steps"] = static_cast<double>(plan.numSteps());
+  // Near the data's range (about 1.2) when the members predict the noise well; ~1e3 means they do
+  // not and the timing sees the activations of reference.json's notes.
+  state.counters["max_abs_sample"] = static_cast<double>(out.cwiseAbs().maxCoeff());
+  state.SetLabel(workloadSource());
+}
+
+// sgemm n^3 in Eigen (float, column-major, C = A B by noalias()): the matrix-product rate of this
+// machine, whose inverse times a run's FLOPs is its floor. Eigen threads its GEMM only with OpenMP,
+// which dse does not use; so on threads > 1 the product is split into `threads` column blocks of C
+// run on a dse::ThreadPool, each block a single-threaded Eigen GEMM (the way dse's own parallel
+// loops share work).
+void BM_EigenSgemm(benchmark::State& state) {
+  const Index n = state.range(0);
+  const int threads = static_cast<int>(state.range(1));
+#ifdef EIGEN_HAS_OPENMP
+  Eigen::setNbThreads(1);
+#endif
+  const Eigen::MatrixXf a = Eigen::MatrixXf::Random(n, n), b = Eigen::MatrixXf::Random(n, n);
+  Eigen::MatrixXf c(n, n);
+  dse::ThreadPool pool(threads);
+  const auto product = [&] {
+    if (threads == 1) {
+      c.noalias() = a * b;
+      return;
+    }
+    pool.parallelFor(threads, [&](Index i, int) {
+      const Index begin = i * n / threads, end = (i + 1) * n / threads;
+      c.middleCols(begin, end - begin).noalias() = a * b.middleCols(begin, end - begin);
+    });
+  };
+  product();
+  for (auto _ : state) {
+    product();
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+  }
+  const double flops = 2.0 * static_cast<double>(n) * static_cast<double>(n) * static_cast<double>(n);
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  state.SetLabel(threads == 1 ? "Eigen GEMM, one thread"
+                              : "column blocks of single-threaded Eigen GEMMs on a dse::ThreadPool");
+}
+
 BENCHMARK(BM_MlpForward)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, false); });
 // Smaller calls, as a sampler that splits the batch into row chunks makes them (per-row cost).
 BENCHMARK(BM_MlpForward)
@@ -154,6 +235,13 @@ BENCHMARK(BM_MlpForward)
 BENCHMARK(BM_MlpNoiseVjp)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, false); });
 BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, true); });
 BENCHMARK(BM_ComposedReplanBatch1)->UseRealTime()->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_ComposedSampling)->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_EigenSgemm)
+    ->ArgNames({"n", "threads"})
+    ->Args({2048, 1})
+    ->Args({2048, 2})
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -3,19 +3,25 @@
 benchmarks/mlp.cpp (forward and noise VJP at the composition batch, one DDPM training step at the
 training batch), float32, torch.set_num_threads(2) unless --threads says otherwise.
 
-    /usr/bin/python3 benchmarks/compare/torch_reference.py [--threads N] [path/to/reference.json]
+    benchmarks/compare/with_openblas.sh /usr/bin/python3 benchmarks/compare/torch_reference.py \
+        [--threads N] [--allow-atlas] [path/to/reference.json]
 
 Like the C++ benchmark it first trains the model for 300 Adam steps (lr 1e-3) on synthetic smooth
 trajectories, so that the timings see realistic activations. It prints the BLAS torch was built
 with (torch.__config__.show()) and the library it loaded, since that decides the matrix-product
-speed.
+speed, and refuses to measure on ATLAS (what Debian's libblas.so.3 resolves to when Ceres is
+installed, 2-4x slower than the BLAS of torch's users) unless --allow-atlas is given: run it
+through with_openblas.sh, which puts Debian's OpenMP OpenBLAS in front for this command only.
 """
 
 import argparse
+import ctypes
+import importlib.util
 import json
 import math
 import os
 import pathlib
+import sys
 import time
 
 import torch
@@ -34,27 +40,19 @@ def cosine_alpha_bars(steps, max_beta=0.999):
     return torch.tensor(alpha_bars, dtype=torch.float64)
 
 
-class MlpDenoiser(torch.nn.Module):
-    """x = [a_t, emb(t), obs]; depth x (Linear, SiLU); Linear to the action."""
+def load_torch_modules():
+    """python/dse/torch_modules.py (the torch twins of dse's networks), loaded from its file: it
+    needs only torch and numpy, so the benchmarks run without the dse package built or installed."""
+    path = HERE.parents[1] / "python" / "dse" / "torch_modules.py"
+    spec = importlib.util.spec_from_file_location("dse_torch_modules", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # before running it, as its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
 
-    def __init__(self, action_dim, obs_dim, width, depth, time_embedding):
-        super().__init__()
-        half = time_embedding // 2
-        k = torch.arange(half, dtype=torch.float64)
-        self.register_buffer("freqs", torch.exp(-math.log(10000.0) * k / half))
-        layers, inputs = [], action_dim + time_embedding + obs_dim
-        for _ in range(depth):
-            layers += [torch.nn.Linear(inputs, width), torch.nn.SiLU()]
-            inputs = width
-        layers.append(torch.nn.Linear(width, action_dim))
-        self.net = torch.nn.Sequential(*layers)
 
-    def embed(self, t):  # t: (B,) integer steps -> (B, E), sine half first
-        angles = t.to(torch.float64)[:, None] * self.freqs[None, :]
-        return torch.cat([angles.sin(), angles.cos()], dim=1).to(torch.float32)
-
-    def forward(self, a_t, t, obs):
-        return self.net(torch.cat([a_t, self.embed(t), obs], dim=1))
+torch_modules = load_torch_modules()
+MlpDenoiser = torch_modules.MlpDenoiser
 
 
 def synthetic_data(n, horizon, dof, generator):
@@ -98,13 +96,36 @@ def time_it(fn, blocks=5, block_seconds=0.5, warmup=10):
     return sorted(per_call)[len(per_call) // 2]
 
 
-def loaded_blas():
+def loaded_blas_paths():
+    """Full paths of the BLAS-like libraries mapped into this process (/proc/self/maps)."""
     try:
         with open("/proc/self/maps") as maps:
             libs = {line.split()[-1] for line in maps if ".so" in line}
-        return sorted(os.path.basename(p) for p in libs if any(s in p for s in ("blas", "atlas", "mkl", "openblas")))
+        return sorted(p for p in libs if any(s in os.path.basename(p) for s in ("blas", "atlas", "mkl")))
     except OSError:
         return []
+
+
+def loaded_blas():
+    return [os.path.basename(p) for p in loaded_blas_paths()]
+
+
+def openblas_info(paths):
+    """OpenBLAS's configuration line (with the kernels it chose) and threading, when one is loaded.
+    An OpenMP build takes omp_get_max_threads() at each call, i.e. torch.set_num_threads (torch and
+    Debian's libopenblas0-openmp share libgomp); its own thread setting is reported otherwise."""
+    for path in paths:
+        if "openblas" in os.path.basename(path):
+            try:
+                lib = ctypes.CDLL(path)  # the library already mapped: the same handle
+                lib.openblas_get_config.restype = ctypes.c_char_p
+                config = lib.openblas_get_config().decode().strip()
+                if "USE_OPENMP" in config:
+                    return f"{config}; OpenMP build: threads follow torch.set_num_threads"
+                return f"{config}; {lib.openblas_get_num_threads()} threads"
+            except (OSError, AttributeError):
+                return None
+    return None
 
 
 def time_denoiser(model, optimiser, trajectories, observations, alpha_bars, sample_batch, train_batch, generator):
@@ -133,21 +154,52 @@ def time_denoiser(model, optimiser, trajectories, observations, alpha_bars, samp
 
 
 def print_blas():
-    print("BLAS loaded:", ", ".join(loaded_blas()) or "(none found in /proc/self/maps)")
+    paths = loaded_blas_paths()
+    print("BLAS loaded:", ", ".join(paths) or "(none found in /proc/self/maps)")
+    if info := openblas_info(paths):
+        print("OpenBLAS:", info)
     blas = [line.strip() for line in torch.__config__.show().splitlines() if "BLAS" in line or "LAPACK" in line]
     print("torch build:", " | ".join(blas))
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def require_blas(allow_atlas):
+    """Prints the BLAS torch loaded and exits with status 2 if it is ATLAS and allow_atlas is not
+    set. A first matrix product runs before /proc/self/maps is read, so that a lazily loaded BLAS
+    is mapped. Returns the loaded libraries' paths."""
+    a = torch.ones(64, 64)
+    torch.mm(a, a)
+    print_blas()
+    paths = loaded_blas_paths()
+    atlas = [p for p in paths if "atlas" in os.path.basename(p) or "/atlas/" in p]
+    if atlas and not allow_atlas:
+        print(f"{sys.argv[0]}: torch loaded ATLAS ({', '.join(atlas)}), 2-4x slower than the OpenBLAS or MKL of "
+              "torch's users; run this through benchmarks/compare/with_openblas.sh, or pass --allow-atlas to "
+              "measure on ATLAS anyway", file=sys.stderr)
+        sys.exit(2)
+    return paths
+
+
+def workload_parser(doc):
+    """The command line the comparison scripts share: the workload file, --threads, --allow-atlas."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("workload", nargs="?", default=str(DEFAULT_WORKLOAD), help="reference.json")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
-    args = parser.parse_args()
-    workload = json.loads(pathlib.Path(args.workload).read_text())
+    parser.add_argument("--allow-atlas", action="store_true", help="measure even if torch loaded ATLAS")
+    return parser
+
+
+def read_workload(args):
+    return json.loads(pathlib.Path(args.workload).read_text())
+
+
+def main():
+    args = workload_parser(__doc__).parse_args()
+    workload = read_workload(args)
     den = workload["denoiser"]
     horizon, dof, obs_dim = workload["horizon"], workload["dof"], workload["obs_dim"]
     sample_batch, train_batch = workload["composition"]["batch"], workload["training"]["batch"]
     torch.set_num_threads(args.threads)
+    require_blas(args.allow_atlas)
     torch.manual_seed(1)
     generator = torch.Generator().manual_seed(2024)
 
@@ -173,7 +225,6 @@ def main():
     print(f"noiseVjp  batch {sample_batch:4d}: {seconds_vjp * 1e6:9.1f} us")
     print(f"train     batch {train_batch:4d}: {seconds_step * 1e6:9.1f} us  "
           f"{train_flops / seconds_step * 1e-9:6.1f} GFLOP/s ({train_flops * 1e-6:.1f} MFLOP)")
-    print_blas()
 
 
 if __name__ == "__main__":
