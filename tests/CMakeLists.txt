@@ -39,10 +39,12 @@ endif()
 
 dse_add_test_suite(dse_ceres_tests ceres LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
 dse_add_test_suite(dse_pipeline_tests pipeline LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
-# The pipeline tests also run the dse-fewshot tool on files, when the examples are built.
+# The pipeline tests also run the dse-fewshot tool on files, and dse-replan on its composed
+# policy, when the examples are built.
 if(TARGET dse_pipeline_tests AND DSE_BUILD_EXAMPLES)
-  add_dependencies(dse_tests dse_fewshot)
-  target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>")
+  add_dependencies(dse_tests dse_fewshot dse_replan)
+  target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>"
+                                                        DSE_REPLAN_TOOL="$<TARGET_FILE:dse_replan>")
 endif()
 
 # The crash-safety tests' child process (tests/pipeline/crash_safety_test.cpp).

@@ -1,7 +1,1 @@
-find_package(CLI11 REQUIRED)
-add_executable(dse_fewshot main.cpp)
-set_target_properties(dse_fewshot PROPERTIES OUTPUT_NAME dse-fewshot)
-target_link_libraries(dse_fewshot PRIVATE dse::dse CLI11::CLI11)
-if(DSE_INSTALL)
-  install(TARGETS dse_fewshot RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-endif()
+dse_add_tool(dse_fewshot dse-fewshot)

@@ -1,97 +1,33 @@
 // The kinematics hot paths do not allocate after makeData() / IkWorkspace construction.
 //
-// Eigen allocates with malloc, not operator new, and EIGEN_RUNTIME_NO_MALLOC cannot be switched on
-// in a binary whose precompiled header already includes Eigen. So this test binary counts calls to
-// malloc itself: the definitions below replace glibc's for the whole executable and forward to
-// glibc's own entry points (__libc_*), which glibc exports for exactly this purpose.
+// This test binary counts calls to malloc (dse/testing/heap_allocation_counter.hpp, included here
+// and in no other file of the binary).
 
 #include <ceres/jet.h>
 #include <gtest/gtest.h>
 
-#include <atomic>
-#include <cerrno>
-#include <cstddef>
-
 #include "dse/kinematics/dls_ik.hpp"
 #include "dse/kinematics/fr3.hpp"
-
-// A sanitizer runtime intercepts malloc itself and calls it before this binary's globals exist:
-// the counting malloc is left out of sanitizer builds, whose tests then skip.
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-#define DSE_COUNTS_MALLOC 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
-#define DSE_COUNTS_MALLOC 0
-#endif
-#endif
-#if !defined(DSE_COUNTS_MALLOC)
-#if defined(__GLIBC__)
-#define DSE_COUNTS_MALLOC 1
-#else
-#define DSE_COUNTS_MALLOC 0
-#endif
-#endif
-
-#if DSE_COUNTS_MALLOC
-namespace {
-std::atomic<long> g_allocations{0};
-}
-
-extern "C" {
-void* __libc_malloc(std::size_t size);
-void* __libc_calloc(std::size_t count, std::size_t size);
-void* __libc_realloc(void* pointer, std::size_t size);
-void* __libc_memalign(std::size_t alignment, std::size_t size);
-void __libc_free(void* pointer);
-
-void* malloc(std::size_t size) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_malloc(size);
-}
-void* calloc(std::size_t count, std::size_t size) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_calloc(count, size);
-}
-void* realloc(void* pointer, std::size_t size) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_realloc(pointer, size);
-}
-void* memalign(std::size_t alignment, std::size_t size) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_memalign(alignment, size);
-}
-void* aligned_alloc(std::size_t alignment, std::size_t size) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  return __libc_memalign(alignment, size);
-}
-int posix_memalign(void** pointer, std::size_t alignment, std::size_t size) noexcept {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  *pointer = __libc_memalign(alignment, size);
-  return *pointer != nullptr ? 0 : ENOMEM;
-}
-void free(void* pointer) noexcept { __libc_free(pointer); }
-}
-#endif
+#include "dse/testing/heap_allocation_counter.hpp"
 
 namespace dse {
 namespace {
 
 template <class F>
 long allocationsOf(F&& f) {
-#if DSE_COUNTS_MALLOC
-  const long before = g_allocations.load();
+  if constexpr (!testing::kCountsHeapAllocations) {
+    f();
+    return -1;
+  }
+  const long before = testing::heapAllocations();
   f();
-  return g_allocations.load() - before;
-#else
-  f();
-  return -1;
-#endif
+  return testing::heapAllocations() - before;
 }
 
 // Keeps the compiler from removing an allocation whose result is unused.
 void escape(const void* pointer) { asm volatile("" : : "g"(pointer) : "memory"); }
 
-#if DSE_COUNTS_MALLOC
+#if DSE_COUNTS_HEAP_ALLOCATIONS
 TEST(Allocation, TheCounterSeesEigenAndOperatorNew) {
   EXPECT_EQ(allocationsOf([] {
               Eigen::VectorXd v = Eigen::VectorXd::Zero(100);
@@ -124,7 +60,7 @@ void expectNoAllocationInKinematics(const SerialChain<Scalar>& chain,
       (void)chain.tipPose(data, q);
     }
   });
-#if DSE_COUNTS_MALLOC
+#if DSE_COUNTS_HEAP_ALLOCATIONS
   EXPECT_EQ(count, 0);
 #else
   GTEST_SKIP() << "allocation counting needs glibc and no sanitizer";
@@ -161,7 +97,7 @@ TEST(Allocation, IkStepsAllocateNothingAndSolveIkOnlyItsResult) {
   const long solves = allocationsOf([&] {
     for (int k = 0; k < 10; ++k) iterations += solveIk(chain, data, target, start, {}, workspace).iterations;
   });
-#if DSE_COUNTS_MALLOC
+#if DSE_COUNTS_HEAP_ALLOCATIONS
   EXPECT_EQ(steps, 0);
   EXPECT_EQ(solves, 10) << "one result vector per solve, over " << iterations << " iterations";
 #else

@@ -263,6 +263,116 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   EXPECT_NE(std::system(fail.c_str()), 0);
   EXPECT_NE(dse::readFile(tiny.dir / "fail.txt").find("bad.npy"), std::string::npos)
       << dse::readFile(tiny.dir / "fail.txt");
+
+#ifdef DSE_REPLAN_TOOL
+  // dse-replan on the composed policy just written: batch-1 replanning from the FR3 ready pose.
+  const auto replan = [&](const std::string& args, const std::string& log) {
+    const std::string command =
+        "'" + std::string(DSE_REPLAN_TOOL) + "' " + args + " > '" + (tiny.dir / log).string() + "' 2>&1";
+    return std::system(command.c_str());
+  };
+  const int ticks = 6, execute = 4;
+  const dse::Index dof = 7;
+  const std::uint64_t seed = 5;
+  const std::string policy = "--policy '" + (out / "dse.composed").string() + "' --ticks 6 --execute 4 --seed 5";
+  ASSERT_EQ(
+      replan(policy + " --out '" + (out / "replan.npy").string() + "' --plans '" + (out / "plans.npy").string() + "'",
+             "replan.txt"),
+      0)
+      << dse::readFile(tiny.dir / "replan.txt");
+  const std::string replan_log = dse::readFile(tiny.dir / "replan.txt");
+  EXPECT_NE(replan_log.find("over 6 ticks: p50 "), std::string::npos) << replan_log;
+  // The loop allocates nothing (counted on glibc builds without a sanitizer).
+  EXPECT_TRUE(replan_log.find("heap allocations in the loop: 0\n") != std::string::npos ||
+              replan_log.find("heap allocations in the loop: not counted") != std::string::npos)
+      << replan_log;
+  const auto path = dse::loadTrajectoryDataset(out / "replan.npy");
+  const auto plans = dse::loadTrajectoryDataset(out / "plans.npy");
+  ASSERT_EQ(path.count(), 1);
+  ASSERT_EQ(path.horizon(), ticks * execute + 1);
+  ASSERT_EQ(path.dof(), dof);
+  ASSERT_EQ(plans.count(), ticks);
+  ASSERT_EQ(plans.horizon(), 32);
+  ASSERT_EQ(plans.dof(), dof);
+  const auto waypoint = [&](const dse::TrajectoryDataset& set, dse::Index i, dse::Index k) {
+    return set.trajectories().row(i).segment(k * dof, dof).transpose();
+  };
+  for (dse::Index j = 0; j < dof; ++j)  // exactly the start
+    EXPECT_EQ(path.trajectories()(0, j), dse::fr3ReadyPose()[j]) << "joint " << j;
+  EXPECT_TRUE(path.trajectories().allFinite());
+  int outside = 0;
+  for (dse::Index k = 0; k < path.horizon(); ++k)
+    for (dse::Index j = 0; j < dof; ++j) {
+      const double x = path.trajectories()(0, k * dof + j);
+      outside += x < tiny.chain.lowerLimits()[j] || x > tiny.chain.upperLimits()[j];
+    }
+  EXPECT_EQ(outside, 0) << "executed waypoint entries outside the FR3's joint limits";
+  // Executing: tick t moves the robot along waypoints 1..K of its plan, and the next tick plans
+  // from waypoint K.
+  for (int t = 0; t < ticks; ++t)
+    for (int k = 1; k <= execute; ++k)
+      ASSERT_EQ(Eigen::VectorXd(waypoint(path, 0, t * execute + k)), Eigen::VectorXd(waypoint(plans, t, k)))
+          << "tick " << t << ", waypoint " << k;
+  // Replanning: tick t's plan is the composed policy's batch-1 sample conditioned on where the
+  // executed path is at tick t (waypoint t K), drawn as the pipeline draws it (observation
+  // normalised in double then float, DDIM 10 trailing, clip 4, decoded, denormalised) on the tape
+  // of seed Rng(seed, t)().
+  {
+    const dse::PipelinePolicy& first = composed.members.front();
+    const dse::FewShotExperiment experiment(tiny.chain, first.normalizer(), first.schedule(), dse::FewShotOptions{});
+    const dse::DynamicComposition<float> composition = composed.composition();
+    for (int t = 0; t < ticks; ++t) {
+      const dse::NoiseTape<float> tape(experiment.plan(), 1, first.actionDim(),
+                                       dse::Rng(seed, static_cast<std::uint64_t>(t))());
+      dse::Batch<double> obs = waypoint(path, 0, t * execute).transpose();
+      first.normalizer().normalize<double>(obs);
+      const dse::Batch<float> obs_f = obs.cast<float>();
+      dse::Batch<float> x(1, first.actionDim());
+      dse::sample(composition, experiment.plan(), tape, obs_f, x);
+      dse::Batch<double> joints = first.basis().decode<double>(x.cast<double>());
+      first.normalizer().denormalize<double>(joints);
+      EXPECT_LE((joints.row(0) - plans.trajectories().row(t)).cwiseAbs().maxCoeff(), 1e-12) << "tick " << t;
+    }
+  }
+  // Smoothness. Within a plan the steps are the policy's imitation of its data's: at most 1.5 times
+  // the largest per-waypoint step of the priors' data and the demos (this run: 0.073 rad, the
+  // data's largest 0.121; 0.091 at most over seeds 1..40). Across a replan the robot goes from q
+  // to the new plan's waypoint 1, which adds how far the plan's waypoint 0 is from q. These members
+  // are trained for 100 (few-shot: 50) steps and barely condition on q (waypoint 0 a median 0.5 rad
+  // off; across-replan steps 0.72 rad here, up to 1.02 over seeds 1..40 of these 6 ticks; 10 of
+  // the pipeline's 6000-step priors composed: median 0.04 rad), so that bound, 1.5 rad, catches
+  // divergence, not drift.
+  double data_step = 0.0;
+  for (const char* file : {"linex.npy", "circlex.npy", "demos.npy"}) {
+    const auto data = dse::loadTrajectoryDataset(in / file);
+    for (dse::Index i = 0; i < data.count(); ++i)
+      for (dse::Index k = 0; k + 1 < data.horizon(); ++k)
+        data_step = std::max(data_step, (waypoint(data, i, k + 1) - waypoint(data, i, k)).cwiseAbs().maxCoeff());
+  }
+  double within = 0.0, across = 0.0;
+  for (dse::Index k = 0; k + 1 < path.horizon(); ++k) {
+    const double step = (waypoint(path, 0, k + 1) - waypoint(path, 0, k)).cwiseAbs().maxCoeff();
+    double& largest = k % execute == 0 ? across : within;
+    largest = std::max(largest, step);
+  }
+  EXPECT_GT(data_step, 0.05);
+  EXPECT_LE(within, 1.5 * data_step) << "the data's largest step " << data_step;
+  EXPECT_LE(across, 1.5);
+  // Bit-identical on two threads.
+  ASSERT_EQ(replan(policy + " --threads 2 --out '" + (out / "replan2.npy").string() + "'", "replan2.txt"), 0)
+      << dse::readFile(tiny.dir / "replan2.txt");
+  EXPECT_EQ(dse::loadTrajectoryDataset(out / "replan2.npy").trajectories(), path.trajectories());
+
+  // A start of the wrong number of joints: a clear error naming the file.
+  dse::saveTrajectoryDataset(dse::TrajectoryDataset(dse::Batch<double>::Zero(1, 2 * 6), 2), in / "start6.npy");
+  EXPECT_NE(replan(policy + " --start '" + (in / "start6.npy").string() + "'", "replan_bad.txt"), 0);
+  const std::string bad_log = dse::readFile(tiny.dir / "replan_bad.txt");
+  EXPECT_NE(bad_log.find("dse-replan: " + (in / "start6.npy").string() + ": waypoints of 6 joints"), std::string::npos)
+      << bad_log;
+  EXPECT_EQ(replan("--help", "replan_help.txt"), 0);
+  EXPECT_NE(dse::readFile(tiny.dir / "replan_help.txt").find("--execute"), std::string::npos);
+  EXPECT_NE(replan(policy + " --no-such-option", "replan_unknown.txt"), 0);
+#endif
 }
 #endif
 
