@@ -120,11 +120,15 @@ TEST(CrashSafety, AFullDiskFailsTheSaveWithAnIoErrorAndKeepsTheOldFile) {
   const int status = runWriter({"save", path.string(), "2", "512", "--file-size-limit", "65536"});
   ASSERT_TRUE(WIFEXITED(status)) << status;
   EXPECT_EQ(WEXITSTATUS(status), 3) << "the writer did not report a dse::Error";
-  EXPECT_EQ(parametersOf(path), old_params);
+  // Sizes first: Eigen's == on vectors of different sizes is undefined (an assertion in debug).
+  const auto same = [](const dse::Vector<float>& a, const dse::Vector<float>& b) {
+    return a.size() == b.size() && a == b;
+  };
+  EXPECT_TRUE(same(parametersOf(path), old_params));
   EXPECT_EQ(strayTemporaries(dir), 0) << "a failed save removes its temporary";
   // The same save without the limit succeeds: the limit is what failed it.
   ASSERT_EQ(runWriter({"save", path.string(), "2", "512"}), 0);
-  EXPECT_NE(parametersOf(path), old_params);
+  EXPECT_FALSE(same(parametersOf(path), old_params));
   fs::remove_all(dir);
 }
 
