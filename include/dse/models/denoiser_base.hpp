@@ -53,6 +53,9 @@ class DenoiserBase {
           throw InvalidArgument(
               formatMessage(kName(), "::setParameters: parameter ", i, " = ", p[i], " is not finite"));
     params_ = p;
+    // A model that keeps a derived form of its weights (MlpDenoiser's packed copies) refreshes it.
+    auto& model = static_cast<Model<Scalar>&>(*this);
+    if constexpr (requires { model.parametersChanged(); }) model.parametersChanged();
   }
 
   // The same network in another scalar type (parameters rounded once). InvalidArgument if a

@@ -18,11 +18,15 @@
 // once per call. Rows are split into ceil(B / kRowsPerChunk) near-equal chunks (dse/row_chunks.hpp)
 // run on dse::currentThreadPool(): results are bit-identical for any number of threads.
 //
+// Every product with a weight matrix runs on weights packed once per parameter change
+// (dse/models/packed_weights.hpp), forward and transposed for the reverse passes, so that the
+// thousand model calls of a sampling run do not repack them each time.
+//
 // Models dse::ScoreModel, dse::DifferentiableScoreModel and dse::TrainableModel. The model is
 // immutable during evaluation; every method taking a Workspace is const and may be called from
 // several threads at once with distinct workspaces. A workspace grows to the largest batch seen and
-// is reused afterwards: dse allocates nothing per call (Eigen's matrix product may still take a
-// packing buffer from the heap for large operands, as it does for every dynamic-size product).
+// is reused afterwards: predictNoise and noiseVjp allocate nothing per call (trainingBackward's
+// weight-gradient products are Eigen's, which may take a packing buffer from the heap).
 
 #include <algorithm>
 #include <array>
@@ -41,10 +45,12 @@
 #include "dse/models/denoiser_base.hpp"
 #include "dse/models/linear_layout.hpp"
 #include "dse/models/mlp_architecture.hpp"
+#include "dse/models/packed_weights.hpp"
 #include "dse/models/silu.hpp"
 #include "dse/models/time_embedding.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
+#include "dse/thread_pool.hpp"
 #include "dse/training/trainable_model.hpp"
 
 namespace dse {
@@ -83,12 +89,14 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     LinearLayout layout;
     for (Index l = 0; l < architecture_.numLayers(); ++l)
       layers_.push_back(layout.linear(architecture_.layerInputs(l), architecture_.layerOutputs(l)));
+    parametersChanged();
   }
 
   // PyTorch's nn.Linear initialisation, drawn through `rng` in parameter order: every weight and
   // bias of layer l uniform in [-1/sqrt(in_l), 1/sqrt(in_l)).
   MlpDenoiser(const MlpArchitecture& architecture, Rng& rng) : MlpDenoiser(architecture) {
     for (const LinearLayer& layer : layers_) initPyTorchDefault(params_, layer.weight, layer.end(), layer.in, rng);
+    parametersChanged();
   }
 
   [[nodiscard]] Index numLayers() const { return architecture_.numLayers(); }
@@ -115,7 +123,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     detail::checkVjpCall("MlpDenoiser::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent, grad);
     forEachHiddenChunk(a_t, t, obs, true, ws, [&](Index r0, Index n) {
       Batch<Scalar>* last = backThroughHidden(cotangent.middleRows(r0, n), r0, n, ws, nullptr);
-      grad.middleRows(r0, n).noalias() = last->middleRows(r0, n) * weight(0).leftCols(actionDim());
+      auto out = grad.middleRows(r0, n);
+      multiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
     });
   }
 
@@ -145,13 +154,12 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       }
       ws.embeddings.row(i) = ws.embedding_table.row(step);
     }
-    const auto w0 = weight(0);
     auto h0 = ws.hidden[0].topRows(rows);
-    h0.noalias() = ws.actions.topRows(rows) * w0.leftCols(actionDim()).transpose();
-    h0.noalias() += ws.embeddings.topRows(rows) * w0.middleCols(actionDim(), e).transpose();
-    if (observationDim() > 0)
-      h0.noalias() += ws.observations.topRows(rows) * w0.rightCols(observationDim()).transpose();
-    h0.rowwise() += bias(0);
+    const std::array operands{packedOperand(ws.actions.topRows(rows), packed_.first_actions),
+                              packedOperand(ws.embeddings.topRows(rows), packed_.first_embedding),
+                              packedOperand(ws.observations.topRows(rows), packed_.first_observations)};
+    packedProduct(std::span(operands.data(), observationDim() > 0 ? 3 : 2), rows, bias(0).data(), h0.data(),
+                  h0.outerStride());
     hiddenLayers(0, rows, true, ws);
     output(0, rows, ws, eps);
     ws.training_rows = rows;
@@ -174,6 +182,45 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
 
  private:
   using Base::architecture_, Base::params_, Base::gradWeight, Base::gradBias, Base::grow;
+  friend Base;
+
+  // Every weight matrix packed for the products (dse/models/packed_weights.hpp): the first layer
+  // by input block, then layers 1 .. depth; and transposed for the reverse passes, where
+  // back[l] = W_l^T for l >= 1 and first_actions_back = W_0[:, actions]^T.
+  struct Packed {
+    PackedWeights<Scalar> first_actions, first_embedding, first_observations, first_actions_back;
+    std::vector<PackedWeights<Scalar>> forward, back;  // index l in [1, depth]; entry 0 unused
+  };
+
+  // Called by DenoiserBase::setParameters and the constructors: once per training step, so the
+  // matrices are packed in parallel on currentThreadPool().
+  void parametersChanged() {
+    const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim(), depth = architecture_.depth;
+    packed_.forward.resize(static_cast<std::size_t>(depth + 1));
+    packed_.back.resize(static_cast<std::size_t>(depth + 1));
+    currentThreadPool().parallelFor(2 * depth + 4, [&](Index task, int) {
+      const auto w0 = weight(0);
+      const Index l = (task - 4) / 2 + 1;  // tasks 4, 5: layer 1; 6, 7: layer 2; ...
+      switch (task) {
+        case 0: packed_.first_actions.pack(w0.leftCols(a)); break;
+        case 1: packed_.first_embedding.pack(w0.middleCols(a, e)); break;
+        case 2: packed_.first_observations.pack(w0.rightCols(o)); break;
+        case 3: packed_.first_actions_back.pack(w0.leftCols(a).transpose()); break;
+        default:
+          if (task % 2 == 0)
+            packed_.forward[static_cast<std::size_t>(l)].pack(weight(l));
+          else
+            packed_.back[static_cast<std::size_t>(l)].pack(weight(l).transpose());
+      }
+    });
+  }
+
+  // y = x W^T (+ bias) for the packed W^T of `weights`: rows of x and y are samples.
+  template <class X, class Y>
+  static void multiply(const X& x, const PackedWeights<Scalar>& weights, const Scalar* bias, Y& y) {
+    const std::array operands{packedOperand(x, weights)};
+    packedProduct(operands, x.rows(), bias, y.data(), y.outerStride());
+  }
 
   const LinearLayer& layerAt(Index l) const {
     if (l < 0 || l >= numLayers())
@@ -214,27 +261,29 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     ws.embedding.resize(e);
     sinusoidalTimeEmbedding(static_cast<double>(t), ws.embedding);
     ws.first_bias.resize(architecture_.width);
-    ws.first_bias.noalias() = weight(0).middleCols(actionDim(), e) * ws.embedding;
-    ws.first_bias += bias(0).transpose();
+    const std::array operand{PackedOperand<Scalar>{ws.embedding.data(), e, &packed_.first_embedding}};
+    packedProduct(operand, 1, bias(0).data(), ws.first_bias.data(), architecture_.width);
   }
 
   void firstLayerFolded(const ConstBatchRef<Scalar>& a_t, const ConstBatchRef<Scalar>& obs, Index r0, Index n,
                         Workspace& ws) const {
-    const auto w0 = weight(0);
     auto h0 = ws.hidden[0].middleRows(r0, n);
-    h0.noalias() = a_t.middleRows(r0, n) * w0.leftCols(actionDim()).transpose();
-    if (observationDim() > 0) h0.noalias() += obs.middleRows(r0, n) * w0.rightCols(observationDim()).transpose();
-    h0.rowwise() += ws.first_bias.transpose();
+    if (observationDim() > 0) {
+      const std::array operands{packedOperand(a_t.middleRows(r0, n), packed_.first_actions),
+                                packedOperand(obs.middleRows(r0, n), packed_.first_observations)};
+      packedProduct(operands, n, ws.first_bias.data(), h0.data(), h0.outerStride());
+    } else {
+      multiply(a_t.middleRows(r0, n), packed_.first_actions, ws.first_bias.data(), h0);
+    }
   }
 
   // hidden[0] holds the first pre-activation; leaves h_1 .. h_depth (and sigmoids if asked).
   void hiddenLayers(Index r0, Index n, bool with_sigmoid, Workspace& ws) const {
     for (Index l = 0; l < architecture_.depth; ++l) {
       auto h = ws.hidden[static_cast<std::size_t>(l)].middleRows(r0, n);
-      if (l > 0) {
-        h.noalias() = ws.hidden[static_cast<std::size_t>(l - 1)].middleRows(r0, n) * weight(l).transpose();
-        h.rowwise() += bias(l);
-      }
+      if (l > 0)
+        multiply(ws.hidden[static_cast<std::size_t>(l - 1)].middleRows(r0, n), packed_.forward[static_cast<std::size_t>(l)],
+                 bias(l).data(), h);
       if (with_sigmoid)
         silu<Scalar>(h, h, ws.sigmoid[static_cast<std::size_t>(l)].middleRows(r0, n));
       else
@@ -245,8 +294,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   void output(Index r0, Index n, Workspace& ws, BatchRef<Scalar>& eps) const {
     const Index depth = architecture_.depth;
     auto out = eps.middleRows(r0, n);
-    out.noalias() = ws.hidden[static_cast<std::size_t>(depth - 1)].middleRows(r0, n) * weight(depth).transpose();
-    out.rowwise() += bias(depth);
+    multiply(ws.hidden[static_cast<std::size_t>(depth - 1)].middleRows(r0, n),
+             packed_.forward[static_cast<std::size_t>(depth)], bias(depth).data(), out);
   }
 
   // Back-propagates d_out (n x actionDim, rows r0 .. r0+n of the workspace) through the output and
@@ -261,7 +310,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       gradBias(grad, layer(depth)) += d_out.colwise().sum();
     }
     Batch<Scalar>* current = &ws.back[0];
-    current->middleRows(r0, n).noalias() = d_out * weight(depth);
+    auto first = current->middleRows(r0, n);
+    multiply(d_out, packed_.back[static_cast<std::size_t>(depth)], nullptr, first);
     for (Index l = depth - 1; l >= 0; --l) {
       const auto idx = static_cast<std::size_t>(l);
       auto dz = current->middleRows(r0, n);
@@ -272,13 +322,15 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
         gradBias(grad, layer(l)) += dz.colwise().sum();
       }
       Batch<Scalar>* next = current == &ws.back[0] ? &ws.back[1] : &ws.back[0];
-      next->middleRows(r0, n).noalias() = dz * weight(l);
+      auto back = next->middleRows(r0, n);
+      multiply(dz, packed_.back[static_cast<std::size_t>(l)], nullptr, back);
       current = next;
     }
     return current;
   }
 
   std::vector<LinearLayer> layers_;
+  Packed packed_;
 };
 
 static_assert(DifferentiableScoreModel<MlpDenoiser<float>>);

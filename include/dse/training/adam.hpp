@@ -16,6 +16,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/row_chunks.hpp"
 
 namespace dse {
 
@@ -68,19 +69,22 @@ class Adam {
     const auto inv_correction2 = static_cast<Scalar>(1.0 / (1.0 - std::pow(options_.beta2, k)));
     const auto eps = static_cast<Scalar>(options_.epsilon);
     const auto decay = static_cast<Scalar>(1.0 - learning_rate * options_.weight_decay);
-    // Block by block, so that the four vector passes over a block run while it is in L1 cache.
+    // Block by block, so that the four vector passes over a block run while it is in L1 cache; the
+    // blocks are shared out on currentThreadPool() (element-wise: the same bits on any pool).
     const Index size = m_.size();
-    for (Index begin = 0; begin < size; begin += kBlock) {
-      const Index n = std::min(kBlock, size - begin);
-      auto p = params.segment(begin, n).array();
-      const auto g = grad.segment(begin, n).array();
-      auto m = m_.segment(begin, n).array();
-      auto v = v_.segment(begin, n).array();
-      if (options_.weight_decay > 0.0) p *= decay;
-      m = b1 * m + (Scalar(1) - b1) * g;
-      v = b2 * v + (Scalar(1) - b2) * g.square();
-      p -= step_size * m / ((v * inv_correction2).sqrt() + eps);
-    }
+    forEachRowChunk(RowChunks::of(size, kParallelSegment), [&](Index, Index first, Index length, int) {
+      for (Index begin = first; begin < first + length; begin += kBlock) {
+        const Index n = std::min(kBlock, first + length - begin);
+        auto p = params.segment(begin, n).array();
+        const auto g = grad.segment(begin, n).array();
+        auto m = m_.segment(begin, n).array();
+        auto v = v_.segment(begin, n).array();
+        if (options_.weight_decay > 0.0) p *= decay;
+        m = b1 * m + (Scalar(1) - b1) * g;
+        v = b2 * v + (Scalar(1) - b2) * g.square();
+        p -= step_size * m / ((v * inv_correction2).sqrt() + eps);
+      }
+    });
   }
 
   // Zeroes the moments and the step count.
@@ -98,6 +102,7 @@ class Adam {
 
  private:
   static constexpr Index kBlock = 2048;
+  static constexpr Index kParallelSegment = Index{1} << 15;  // a thread's share is worth a hand-off
 
   static void checkRate(double rate) {
     if (!std::isfinite(rate) || rate < 0.0)

@@ -1,0 +1,195 @@
+#pragma once
+// PackedWeights: a weight matrix laid out once for the batch product Y = sum_s X_s M_s^T + b that a
+// model makes many times with the same weights (every step of a sampling run, every row chunk of a
+// training step), and that product, packedProduct.
+//
+// Eigen's general product packs both operands again on every call. For the denoisers' shapes (a
+// chunk of <= 32 rows, K <= 300, N <= 256) packing the weights took a third of a composed sampling
+// run (docs/performance.md, "Against PyTorch on OpenBLAS"). Here M (N outputs x K inputs) is packed
+// once, in panels of kPanelPackets SIMD packets of outputs: panel p holds, for k = 0 .. K-1, the
+// entries M(p P + j, k), j < P, contiguously (P = kPanelPackets * packet size; zero past N; the
+// last panel has only the packets it needs). The product keeps a block of up to kMaxRows rows x one
+// panel of accumulators in registers, broadcasts X's entries straight from the caller's row-major
+// batch (X is never copied) and streams the panel.
+//
+// Rounding: every output is the sum over the segments s in order and k in order, one fused
+// multiply-add per term where the CPU has them, then plus the bias. A row's result depends on that
+// row alone: not on the number of rows, their split into blocks or the thread that computes them.
+//
+// Eigen::internal's packet functions (pset1, pload, pmadd, ...) are the same ones Eigen's own
+// kernels are written with; they select SSE, AVX, AVX-512, NEON or plain scalars at compile time.
+
+#include <algorithm>
+#include <array>
+#include <span>
+#include <type_traits>
+
+#include <Eigen/Core>
+
+#include "dse/assert.hpp"
+#include "dse/batch.hpp"
+
+namespace dse {
+
+template <class Scalar>
+class PackedWeights {
+ public:
+  using Packet = typename Eigen::internal::packet_traits<Scalar>::type;
+  static constexpr int kPacketSize = Eigen::internal::unpacket_traits<Packet>::size;
+  // Three packets of outputs per panel; the row block is as tall as the registers allow: with
+  // 32 vector registers, 8 rows x 3 accumulators + 3 weights + 1 broadcast; with 16, 4 rows.
+  static constexpr int kPanelPackets = 3;
+  static constexpr int kPanel = kPanelPackets * kPacketSize;
+  static constexpr int kMaxRows = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 8 : 4;
+
+  PackedWeights() = default;
+  // Packs m (N x K): the product then computes X m^T.
+  template <class Derived>
+  explicit PackedWeights(const Eigen::MatrixBase<Derived>& m) {
+    pack(m);
+  }
+
+  // Re-packs from m (N x K), reusing the storage when the size is unchanged.
+  template <class Derived>
+  void pack(const Eigen::MatrixBase<Derived>& m) {
+    outputs_ = m.rows();
+    depth_ = m.cols();
+    const Index panels = numPanels();
+    data_.resize(panels * depth_ * kPanel);
+    for (Index p = 0; p < panels; ++p) {
+      const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize;
+      Scalar* panel = data_.data() + p * depth_ * kPanel;
+      for (Index k = 0; k < depth_; ++k)
+        for (Index j = 0; j < width; ++j) panel[k * width + j] = j0 + j < outputs_ ? Scalar(m(j0 + j, k)) : Scalar(0);
+    }
+  }
+
+  // N and K of the packed matrix.
+  [[nodiscard]] Index outputs() const { return outputs_; }
+  [[nodiscard]] Index depth() const { return depth_; }
+
+  [[nodiscard]] Index numPanels() const { return (outputs_ + kPanel - 1) / kPanel; }
+  // Packets in panel p: kPanelPackets except possibly in the last one.
+  [[nodiscard]] int panelPackets(Index p) const {
+    const Index rest = outputs_ - p * kPanel;
+    return rest >= kPanel ? kPanelPackets : static_cast<int>((rest + kPacketSize - 1) / kPacketSize);
+  }
+  // Panel p, aligned to the packet: depth() rows of panelPackets(p) packets.
+  [[nodiscard]] const Scalar* panel(Index p) const { return data_.data() + p * depth_ * kPanel; }
+
+ private:
+  Index outputs_ = 0, depth_ = 0;
+  Vector<Scalar> data_;  // aligned by Eigen to its widest packet
+};
+
+// One term X M^T of a packed product: X is rows x weights->depth(), row-major with row stride
+// `stride`, starting at `x`.
+template <class Scalar>
+struct PackedOperand {
+  const Scalar* x;
+  Index stride;
+  const PackedWeights<Scalar>* weights;
+};
+
+// The operand for rows [r0, r0 + n) of a row-major Eigen block or Ref and packed weights.
+template <class Rows, class Scalar = typename Rows::Scalar>
+PackedOperand<Scalar> packedOperand(const Rows& x, const PackedWeights<Scalar>& weights) {
+  static_assert(bool(Rows::IsRowMajor), "packedOperand needs row-major rows");
+  DSE_ASSERT(x.cols() == weights.depth() && x.innerStride() == 1);
+  return {x.data(), x.outerStride(), &weights};
+}
+
+namespace detail {
+
+// One block of Rows rows by one panel of Packets packets: y = sum of the operands + bias.
+// `valid` outputs of the panel are stored (the rest is zero padding).
+template <class Scalar, int Rows, int Packets>
+void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0, const Scalar* bias,
+                Index valid, Scalar* y, Index y_stride) {
+  using Weights = PackedWeights<Scalar>;
+  using Packet = typename Weights::Packet;
+  using namespace Eigen::internal;
+  constexpr int S = Weights::kPacketSize, width = Packets * S;
+  Packet acc[Rows][Packets];
+  for (int r = 0; r < Rows; ++r)
+    for (int j = 0; j < Packets; ++j) acc[r][j] = pset1<Packet>(Scalar(0));
+  for (const PackedOperand<Scalar>& op : operands) {
+    const Scalar* w = op.weights->panel(panel);
+    const Scalar* x = op.x + r0 * op.stride;
+    const Index depth = op.weights->depth(), stride = op.stride;
+    for (Index k = 0; k < depth; ++k, w += width) {
+      Packet b[Packets];
+      for (int j = 0; j < Packets; ++j) b[j] = pload<Packet>(w + j * S);
+      for (int r = 0; r < Rows; ++r) {
+        const Packet a = pset1<Packet>(x[r * stride + k]);
+        for (int j = 0; j < Packets; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
+      }
+    }
+  }
+  const Index c0 = panel * Weights::kPanel;
+  for (int r = 0; r < Rows; ++r) {
+    Scalar* out = y + (r0 + r) * y_stride + c0;
+    for (int j = 0; j < Packets; ++j) {
+      const Index col = j * S;
+      if (valid - col >= S) {
+        pstoreu(out + col, bias ? padd(acc[r][j], ploadu<Packet>(bias + c0 + col)) : acc[r][j]);
+      } else if (valid > col) {
+        alignas(64) Scalar tail[S];
+        pstore(tail, acc[r][j]);
+        for (Index i = 0; i < valid - col; ++i) out[col + i] = bias ? tail[i] + bias[c0 + col + i] : tail[i];
+      }
+    }
+  }
+}
+
+template <class Scalar, int Packets, int Rows = PackedWeights<Scalar>::kMaxRows>
+void packedTileOfRows(int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
+                      const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
+  if constexpr (Rows >= 1) {
+    if (rows == Rows) return packedTile<Scalar, Rows, Packets>(operands, panel, r0, bias, valid, y, y_stride);
+    packedTileOfRows<Scalar, Packets, Rows - 1>(rows, operands, panel, r0, bias, valid, y, y_stride);
+  }
+}
+
+template <class Scalar, int Packets = PackedWeights<Scalar>::kPanelPackets>
+void packedTileOf(int packets, int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
+                  const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
+  if constexpr (Packets >= 1) {
+    if (packets == Packets)
+      return packedTileOfRows<Scalar, Packets>(rows, operands, panel, r0, bias, valid, y, y_stride);
+    packedTileOf<Scalar, Packets - 1>(packets, rows, operands, panel, r0, bias, valid, y, y_stride);
+  }
+}
+
+}  // namespace detail
+
+// y (rows x N, row-major, row stride y_stride) = sum_s X_s M_s^T + bias, with bias a row of N (or
+// null for none). Every operand's weights have the same N; y must not alias an X. Runs on the
+// calling thread and allocates nothing.
+template <class Scalar>
+void packedProduct(std::span<const PackedOperand<Scalar>> operands, Index rows,
+                   std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
+  using Weights = PackedWeights<Scalar>;
+  if (rows == 0 || operands.empty()) return;
+  const Weights& first = *operands.front().weights;
+  for ([[maybe_unused]] const PackedOperand<Scalar>& op : operands) DSE_ASSERT(op.weights->outputs() == first.outputs());
+  // Near-equal row blocks of at most kMaxRows: 25 rows are 7 + 6 + 6 + 6, not 8 + 8 + 8 + 1.
+  const Index blocks = (rows + Weights::kMaxRows - 1) / Weights::kMaxRows;
+  const Index base = rows / blocks, taller = rows % blocks;
+  for (Index b = 0, r0 = 0; b < blocks; ++b) {
+    const int block_rows = static_cast<int>(base + (b < taller ? 1 : 0));
+    for (Index p = 0; p < first.numPanels(); ++p) {
+      const Index valid = std::min<Index>(Weights::kPanel, first.outputs() - p * Weights::kPanel);
+      detail::packedTileOf<Scalar>(first.panelPackets(p), block_rows, operands, p, r0, bias, valid, y, y_stride);
+    }
+    r0 += block_rows;
+  }
+}
+
+template <class Scalar, std::size_t N>
+void packedProduct(const std::array<PackedOperand<Scalar>, N>& operands, Index rows,
+                   std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
+  packedProduct(std::span<const PackedOperand<Scalar>>(operands), rows, bias, y, y_stride);
+}
+
+}  // namespace dse

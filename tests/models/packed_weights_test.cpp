@@ -1,0 +1,128 @@
+#include "dse/models/packed_weights.hpp"
+
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <cstring>
+#include <limits>
+
+#include "random_batch.hpp"
+
+namespace {
+
+using dse::Batch;
+using dse::Index;
+using dse::PackedOperand;
+using dse::PackedWeights;
+using dse::Vector;
+using dse::test::randomBatch;
+
+// y = x1 m1^T + x2 m2^T + bias in long double, and the bound sum |x| |m| that rounding error
+// scales with.
+template <class Scalar>
+void reference(const Batch<Scalar>& x1, const Batch<Scalar>& m1, const Batch<Scalar>& x2, const Batch<Scalar>& m2,
+               const Scalar* bias, Batch<long double>& exact, Batch<long double>& magnitude) {
+  const Index rows = x1.rows(), n = m1.rows();
+  exact.setZero(rows, n);
+  magnitude.setZero(rows, n);
+  for (Index i = 0; i < rows; ++i)
+    for (Index j = 0; j < n; ++j) {
+      long double s = bias ? bias[j] : 0.0L, a = bias ? std::fabs(static_cast<long double>(bias[j])) : 0.0L;
+      for (Index k = 0; k < x1.cols(); ++k) {
+        s += static_cast<long double>(x1(i, k)) * m1(j, k);
+        a += std::fabs(static_cast<long double>(x1(i, k)) * m1(j, k));
+      }
+      for (Index k = 0; k < x2.cols(); ++k) {
+        s += static_cast<long double>(x2(i, k)) * m2(j, k);
+        a += std::fabs(static_cast<long double>(x2(i, k)) * m2(j, k));
+      }
+      exact(i, j) = s;
+      magnitude(i, j) = a;
+    }
+}
+
+// Every remainder: rows 0 .. 2 kMaxRows + 1 and around 25 and 50; outputs below, at and past a
+// packet and a panel; depths 1 .. 231; one and two operands; with and without a bias; an output
+// stride wider than N, whose extra columns must stay untouched.
+template <class Scalar>
+void checkShapes() {
+  using Weights = PackedWeights<Scalar>;
+  constexpr int S = Weights::kPacketSize, P = Weights::kPanel;
+  const Index outputs[] = {1, S - 1 > 0 ? S - 1 : 1, S, S + 1, P - 1, P, P + 1, 2 * P + S + 3, 224, 256};
+  const Index depths[] = {1, 7, 64, 231};
+  const Index rows_list[] = {0, 1, 2, 3, 5, 7, 8, 9, 16, 17, 25, 32, 50};
+  std::uint64_t seed = 1;
+  const Scalar sentinel = Scalar(-12345.5);
+  for (Index n : outputs)
+    for (Index k : depths)
+      for (Index rows : rows_list)
+        for (int two = 0; two < 2; ++two)
+          for (int with_bias = 0; with_bias < 2; ++with_bias) {
+            const Index k2 = two ? 7 : 0;
+            const Batch<Scalar> m1 = randomBatch<Scalar>(n, k, ++seed), m2 = randomBatch<Scalar>(n, k2, ++seed);
+            // Inputs inside wider buffers: the operands' row strides differ from their widths.
+            const Batch<Scalar> x1_buffer = randomBatch<Scalar>(rows, k + 3, ++seed);
+            const Batch<Scalar> x2_buffer = randomBatch<Scalar>(rows, k2 + 5, ++seed);
+            const Batch<Scalar> x1 = x1_buffer.leftCols(k), x2 = x2_buffer.leftCols(k2);
+            const Vector<Scalar> bias = randomBatch<Scalar>(n, 1, ++seed).col(0);
+            const Weights w1(m1), w2(m2);
+            const std::array operands{PackedOperand<Scalar>{x1_buffer.data(), k + 3, &w1},
+                                      PackedOperand<Scalar>{x2_buffer.data(), k2 + 5, &w2}};
+            Batch<Scalar> y = Batch<Scalar>::Constant(rows, n + 2, sentinel);
+            dse::packedProduct(std::span(operands.data(), two ? 2 : 1), rows, with_bias ? bias.data() : nullptr,
+                               y.data(), n + 2);
+            Batch<long double> exact, magnitude;
+            reference<Scalar>(x1, m1, x2, m2, with_bias ? bias.data() : nullptr, exact, magnitude);
+            const long double eps = std::numeric_limits<Scalar>::epsilon();
+            for (Index i = 0; i < rows; ++i) {
+              for (Index j = 0; j < n; ++j) {
+                const long double error = std::fabs(static_cast<long double>(y(i, j)) - exact(i, j));
+                // The standard bound for a sum of k + k2 + 1 products, in units of eps.
+                ASSERT_LE(error, static_cast<long double>(k + k2 + 2) * eps * magnitude(i, j))
+                    << "rows " << rows << " outputs " << n << " depth " << k << " two " << two << " bias "
+                    << with_bias << " at (" << i << ", " << j << ")";
+              }
+              ASSERT_EQ(y(i, n), sentinel) << "wrote past the outputs: rows " << rows << " outputs " << n;
+              ASSERT_EQ(y(i, n + 1), sentinel);
+            }
+          }
+}
+
+TEST(PackedWeights, ProductMatchesAnExactSumForEveryRemainderInFloat) { checkShapes<float>(); }
+TEST(PackedWeights, ProductMatchesAnExactSumForEveryRemainderInDouble) { checkShapes<double>(); }
+
+// A row's result depends on that row alone: the same row in a product of 1, 7, 25 or 50 rows, at
+// any position, has the same bits. This is what makes the models' results independent of the row
+// chunks and so of the thread count.
+TEST(PackedWeights, ARowsResultDoesNotDependOnTheOtherRows) {
+  const Batch<float> m = randomBatch<float>(224, 256, 3);
+  const PackedWeights<float> w(m);
+  const Batch<float> x = randomBatch<float>(50, 256, 4);
+  const Vector<float> bias = randomBatch<float>(224, 1, 5).col(0);
+  Batch<float> all(50, 224);
+  dse::packedProduct(std::array{PackedOperand<float>{x.data(), 256, &w}}, 50, bias.data(), all.data(), 224);
+  for (Index rows : {1, 7, 25}) {
+    for (Index r0 = 0; r0 + rows <= 50; r0 += rows) {
+      Batch<float> part(rows, 224);
+      dse::packedProduct(std::array{PackedOperand<float>{x.data() + r0 * 256, 256, &w}}, rows, bias.data(),
+                         part.data(), 224);
+      ASSERT_EQ(std::memcmp(part.data(), all.data() + r0 * 224, sizeof(float) * rows * 224), 0)
+          << rows << " rows from " << r0;
+    }
+  }
+}
+
+// pack() reuses its storage and replaces the old weights entirely, also when the shape changes.
+TEST(PackedWeights, RepackingReplacesTheWeights) {
+  PackedWeights<double> w(randomBatch<double>(20, 9, 6));
+  const Batch<double> m = randomBatch<double>(17, 5, 7), x = randomBatch<double>(3, 5, 8);
+  w.pack(m);
+  EXPECT_EQ(w.outputs(), 17);
+  EXPECT_EQ(w.depth(), 5);
+  Batch<double> y(3, 17);
+  dse::packedProduct(std::array{PackedOperand<double>{x.data(), 5, &w}}, 3, nullptr, y.data(), 17);
+  EXPECT_LT((y - x * m.transpose()).cwiseAbs().maxCoeff(), 1e-14);
+}
+
+}  // namespace
