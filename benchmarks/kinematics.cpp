@@ -12,6 +12,7 @@
 #include <array>
 #include <vector>
 
+#include "dse/batch.hpp"
 #include "dse/kinematics/dls_ik.hpp"
 #include "dse/kinematics/fr3.hpp"
 #include "dse/rng.hpp"
@@ -78,6 +79,27 @@ void BM_DseControlPoints(benchmark::State& state) {
 BENCHMARK(BM_DseControlPoints<float>)->Name("ControlPoints/dse_float");
 BENCHMARK(BM_DseControlPoints<double>)->Name("ControlPoints/dse_double");
 BENCHMARK(BM_DseControlPoints<ceres::Jet<double, 7>>)->Name("ControlPoints/dse_jet7");
+
+// The batched call (SIMD lanes over configurations), one thread: `configurations` rows of the same
+// 1024 configurations per iteration; per_configuration is the time of one.
+template <class Scalar>
+void BM_DseControlPointsBatched(benchmark::State& state) {
+  const auto chain = dse::fr3Chain<Scalar>();
+  const auto count = static_cast<dse::Index>(state.range(0));
+  const auto qs = configurationsAs<Scalar>();
+  dse::Batch<Scalar> q(count, 7), points(count, 3 * chain.numControlPoints());
+  for (dse::Index c = 0; c < count; ++c) q.row(c) = qs[std::size_t(c) & (kConfigurations - 1)].transpose();
+  for (auto _ : state) {
+    chain.controlPointPositions(q, points);
+    benchmark::DoNotOptimize(points.data());
+    benchmark::ClobberMemory();
+  }
+  state.SetItemsProcessed(state.iterations() * count);
+  state.counters["per_configuration"] = benchmark::Counter(static_cast<double>(state.iterations() * count),
+                                                           benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_DseControlPointsBatched<float>)->Name("ControlPointsBatched/dse_float")->ArgName("configurations")->Arg(8)->Arg(1600);
+BENCHMARK(BM_DseControlPointsBatched<double>)->Name("ControlPointsBatched/dse_double")->ArgName("configurations")->Arg(8)->Arg(32)->Arg(1600);
 
 template <class Scalar>
 void BM_DseTipJacobian(benchmark::State& state) {

@@ -14,7 +14,7 @@
 
 namespace dse::testing {
 
-// Exactly the ManipulatorChain members.
+// Exactly the ManipulatorChain members, and the batched control points of BatchedKinematicChain.
 class ForwardingChain {
  public:
   using Scalar = double;
@@ -33,6 +33,10 @@ class ForwardingChain {
   void controlPointPositions(Data& data, const Eigen::Ref<const VectorX>& q,
                              Eigen::Ref<Eigen::Matrix3Xd> points) const {
     chain_.controlPointPositions(data, q, points);
+  }
+  // The batched control points too, so that computeFkFeatures takes the same path for both.
+  void controlPointPositions(const Eigen::Ref<const Batch<double>>& q, Eigen::Ref<Batch<double>> points) const {
+    chain_.controlPointPositions(q, points);
   }
   [[nodiscard]] Pose tipPose(Data& data, const Eigen::Ref<const VectorX>& q) const { return chain_.tipPose(data, q); }
   Pose tipPoseAndJacobian(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<Eigen::MatrixXd> J) const {

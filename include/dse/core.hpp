@@ -33,6 +33,7 @@
 #include "dse/data/trajectory_dataset.hpp"
 
 // kinematics: kinematic chains, forward kinematics, IK
+#include "dse/kinematics/batched_control_points.hpp"
 #include "dse/kinematics/chain_geometry.hpp"
 #include "dse/kinematics/constant_rotation.hpp"
 #include "dse/kinematics/control_point.hpp"
@@ -41,6 +42,7 @@
 #include "dse/kinematics/fr3.hpp"
 #include "dse/kinematics/joint_spec.hpp"
 #include "dse/kinematics/kinematic_chain.hpp"
+#include "dse/kinematics/lane_sincos.hpp"
 #include "dse/kinematics/serial_chain.hpp"
 
 // mmd: kernels, MMD-FK, the permutation test
@@ -99,6 +101,7 @@
 #include "dse/models/mlp_architecture.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/models/multi_head_attention.hpp"
+#include "dse/models/packed_weights.hpp"
 #include "dse/models/silu.hpp"
 #include "dse/models/subnormal_floor.hpp"
 #include "dse/models/time_embedding.hpp"

@@ -4,6 +4,7 @@
 // samples) can name it.
 
 #include <cmath>
+#include <limits>
 #include <optional>
 #include <type_traits>
 
@@ -23,8 +24,16 @@ struct MatrixEntry {
 template <class Derived>
 [[nodiscard]] std::optional<MatrixEntry> firstNonFinite(const Eigen::DenseBase<Derived>& m) {
   using Scalar = typename Derived::Scalar;
-  if constexpr (std::is_floating_point_v<Scalar>)
-    if (m.allFinite()) return std::nullopt;
+  if constexpr (std::is_floating_point_v<Scalar>) {
+    // Counting |x| <= max along the storage order vectorises; NaN and infinity are not counted.
+    const Derived& d = m.derived();
+    const Index outer = Derived::IsRowMajor ? d.rows() : d.cols(), inner = Derived::IsRowMajor ? d.cols() : d.rows();
+    Index finite = 0;
+    for (Index o = 0; o < outer; ++o)
+      for (Index i = 0; i < inner; ++i)
+        finite += std::abs(Derived::IsRowMajor ? d.coeff(o, i) : d.coeff(i, o)) <= std::numeric_limits<Scalar>::max();
+    if (finite == d.size()) return std::nullopt;
+  }
   using std::isfinite;
   for (Index i = 0; i < m.rows(); ++i)
     for (Index j = 0; j < m.cols(); ++j)

@@ -26,6 +26,12 @@
 //                                          Jacobian: rows 0-2 the linear velocity of the tip
 //                                          origin, rows 3-5 the angular velocity, base frame
 // One call gives both because the IK needs both at every step and one forward pass computes them.
+//
+// BatchedKinematicChain refines it with the control points of many configurations in one call
+//   c.controlPointPositions(q, points)   q: count x n (row-major, one configuration a row);
+//                                        points: count x 3M, row c = [x_0 y_0 z_0 x_1 ...]
+// which computeFkFeatures (dse/mmd/fk_features.hpp) uses when a chain has it; SerialChain's runs
+// the configurations side by side in SIMD lanes (dse/kinematics/batched_control_points.hpp).
 
 #include <concepts>
 
@@ -64,6 +70,12 @@ concept ManipulatorChain = KinematicChain<C> &&
              Eigen::Matrix<typename C::Scalar, 6, Eigen::Dynamic>& J) {
   { c.tipPose(data, q) } -> std::convertible_to<Eigen::Transform<typename C::Scalar, 3, Eigen::Isometry>>;
   { c.tipPoseAndJacobian(data, q, J) } -> std::convertible_to<Eigen::Transform<typename C::Scalar, 3, Eigen::Isometry>>;
+};
+
+template <class C>
+concept BatchedKinematicChain = KinematicChain<C> && requires(const C& c, const Batch<typename C::Scalar>& q,
+                                                              Batch<typename C::Scalar>& points) {
+  c.controlPointPositions(q, points);
 };
 
 }  // namespace dse

@@ -25,7 +25,9 @@
 // makeData().
 
 #include <cmath>
+#include <concepts>
 #include <numbers>
+#include <span>
 #include <string>
 #include <string_view>
 #include <type_traits>
@@ -38,6 +40,7 @@
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
 #include "dse/finite_scan.hpp"
+#include "dse/kinematics/batched_control_points.hpp"
 #include "dse/kinematics/chain_geometry.hpp"
 #include "dse/kinematics/control_point.hpp"
 #include "dse/kinematics/control_point_selection.hpp"
@@ -149,6 +152,26 @@ class SerialChain {
 
   // points (3 x M): column m = base-frame position of control point m at q. Runs forwardKinematics.
   void controlPointPositions(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<Matrix3X> points) const;
+
+  // The control points of many configurations (the BatchedKinematicChain concept): q is count x n,
+  // one configuration a row; points is count x 3M, row c = [x_0 y_0 z_0 x_1 ...] at q.row(c).
+  // Configurations run side by side in SIMD lanes (dse/kinematics/batched_control_points.hpp);
+  // the result agrees with the one-configuration call to a few ulps. DimensionMismatch on wrong
+  // sizes, InvalidArgument for a non-finite entry (naming row and joint). Allocates nothing.
+  void controlPointPositions(const Eigen::Ref<const Batch<Scalar>>& q, Eigen::Ref<Batch<Scalar>> points) const
+    requires std::floating_point<Scalar>
+  {
+    const char* who = "SerialChain::controlPointPositions";
+    if (q.cols() != dof())
+      throw DimensionMismatch(formatMessage(who, ": q has ", q.cols(), " columns, the chain has ", dof(), " joints"));
+    if (points.rows() != q.rows() || points.cols() != 3 * numControlPoints())
+      throw DimensionMismatch(formatMessage(who, ": points is ", points.rows(), " x ", points.cols(), ", expected ",
+                                            q.rows(), " x ", 3 * numControlPoints()));
+    if (const auto bad = firstNonFinite(q))
+      throw InvalidArgument(formatMessage(who, ": q(", bad->row, ", ", bad->col, ") (",
+                                          jointNames()[static_cast<std::size_t>(bad->col)], ") is not finite"));
+    batchedControlPointPositions(geometry_, std::span<const Index>(point_frame_), point_offset_, q, points);
+  }
 
   // The geometric Jacobian of the tip at q, J (6 x n): rows 0-2 map qdot to the linear velocity of
   // the tip origin, rows 3-5 to the angular velocity, both in the base frame. Column i of a revolute

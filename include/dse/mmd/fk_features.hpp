@@ -50,6 +50,7 @@ class FkFeatureWorkspace {
     typename Chain::Data data;
     Eigen::Matrix<Scalar, Eigen::Dynamic, 1> q;
     Eigen::Matrix<Scalar, 3, Eigen::Dynamic> points;
+    Batch<Scalar> waypoint_points;  // H x 3M, for a BatchedKinematicChain
   };
 
   explicit FkFeatureWorkspace(const Chain& chain) : chain_(&chain) {}
@@ -60,7 +61,7 @@ class FkFeatureWorkspace {
   void reserveWorkers(int num_workers) {
     while (static_cast<int>(workers_.size()) < num_workers)
       workers_.push_back(Worker{chain_->makeData(), Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(chain_->dof()),
-                                Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints())});
+                                Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints()), Batch<Scalar>()});
   }
 
   [[nodiscard]] Worker& worker(int w) { return workers_[static_cast<std::size_t>(w)]; }
@@ -72,7 +73,8 @@ class FkFeatureWorkspace {
 
 // Writes the FK features of `trajectories` (count x horizon * chain.dof(), waypoint-major) into
 // `out`: out.positions as above, out.weights = chain.controlPointWeights(), out.horizon = horizon.
-// `out` is resized only when its shape changes. Runs in parallel over trajectories on the default
+// `out` is resized only when its shape changes. A BatchedKinematicChain maps each trajectory's
+// waypoints in one batched call, any other chain one waypoint at a time. Runs in parallel over trajectories on the default
 // pool, one chain Data per worker; every row is computed the same way on any thread, so the result
 // is bit-identical for any thread count.
 // Throws DimensionMismatch if the columns are not horizon * dof or the chain reports a weight
@@ -112,6 +114,18 @@ void computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar>
   workspace.reserveWorkers(pool.numThreads());
   pool.parallelFor(count, [&](Index i, int w) {
     auto& worker = workspace.worker(w);
+    if constexpr (BatchedKinematicChain<Chain>) {
+      // The trajectory's waypoints are an H x n row-major block: one batched call.
+      if (worker.waypoint_points.rows() != horizon || worker.waypoint_points.cols() != 3 * num_points)
+        worker.waypoint_points.resize(horizon, 3 * num_points);
+      const Eigen::Map<const Batch<typename Chain::Scalar>> waypoints(trajectories.row(i).data(), horizon, dof);
+      chain.controlPointPositions(waypoints, worker.waypoint_points);
+      for (Index m = 0; m < num_points; ++m)
+        for (Index k = 0; k < horizon; ++k)
+          out.positions.row(i).template segment<3>((m * horizon + k) * 3) =
+              worker.waypoint_points.row(k).template segment<3>(3 * m).template cast<double>();
+      return;
+    }
     for (Index k = 0; k < horizon; ++k) {
       worker.q = trajectories.row(i).segment(k * dof, dof).transpose();
       chain.controlPointPositions(worker.data, worker.q, worker.points);

@@ -1,0 +1,167 @@
+#pragma once
+// batchedControlPointPositions: the control points of many configurations of a serial chain at
+// once, kFkLanes configurations side by side (structure of arrays), so that every step of the
+// forward kinematics (the running rotation's column updates, the translations, the sines and
+// cosines) is one SIMD operation over the lanes. SerialChain::controlPointPositions evaluates one
+// configuration at a time with scalar libm calls; this is the same recursion
+// (dse/kinematics/serial_chain.hpp, "Frames") for the FK features of MMD-FK and any batch.
+//
+// It agrees with the per-configuration path to a few ulps: the two differ only in the sines and
+// cosines (dse/kinematics/lane_sincos.hpp) and in the order of a few additions. A configuration's
+// result does not depend on the other rows or on its lane, so any split of a batch (threads,
+// chunks) gives the same bits. Allocates nothing; thread-safe (reads only the geometry).
+
+#include <algorithm>
+#include <span>
+
+#include <Eigen/Core>
+
+#include "dse/assert.hpp"
+#include "dse/batch.hpp"
+#include "dse/kinematics/chain_geometry.hpp"
+#include "dse/kinematics/lane_sincos.hpp"
+
+namespace dse {
+
+inline constexpr int kFkLanes = 8;
+// Joints whose sines and cosines are computed in one call (dse/kinematics/lane_sincos.hpp).
+inline constexpr int kFkSinCosJoints = 8;
+
+namespace detail {
+
+// A rotation and a position per lane, each entry an Eigen array over the lanes (one SIMD register
+// for 8 doubles on AVX-512), so the updates below are packet operations whatever the compiler's
+// auto-vectoriser decides. Every entry is addressed by a compile-time index (the coordinate axes
+// by a switch), which lets the compiler keep the frame in registers across the joints.
+template <class Scalar>
+struct LaneFrame {
+  using Lanes = Eigen::Array<Scalar, kFkLanes, 1>;
+  Lanes r[3][3];
+  Lanes p[3];
+
+  void setIdentity() {
+    for (int a = 0; a < 3; ++a) {
+      for (int b = 0; b < 3; ++b) r[a][b].setConstant(a == b ? Scalar(1) : Scalar(0));
+      p[a].setZero();
+    }
+  }
+  // r v for a constant v, row a.
+  [[nodiscard]] Lanes rowTimes(int a, const Eigen::Matrix<Scalar, 3, 1>& v) const {
+    return r[a][0] * v[0] + r[a][1] * v[1] + r[a][2] * v[2];
+  }
+  // p += r t for a constant t.
+  void translate(const Eigen::Matrix<Scalar, 3, 1>& t) {
+    for (int a = 0; a < 3; ++a) p[a] += rowTimes(a, t);
+  }
+  // r <- r m for a constant rotation. A signed permutation goes through the same product: its
+  // products by 0 and +-1 and sums with 0 are exact, so it moves entries as the scalar path does.
+  void rotate(const ConstantRotation<Scalar>& m) {
+    if (m.kind == ConstantRotation<Scalar>::Kind::kIdentity) return;
+    for (int a = 0; a < 3; ++a) {
+      const Lanes r0 = r[a][0], r1 = r[a][1], r2 = r[a][2];
+      for (int c = 0; c < 3; ++c) r[a][c] = r0 * m.matrix(0, c) + r1 * m.matrix(1, c) + r2 * m.matrix(2, c);
+    }
+  }
+  // Rot(e_K, q): mixes only the two columns orthogonal to e_K.
+  template <int K>
+  void rotateAboutAxis(const Lanes& s, const Lanes& c) {
+    constexpr int ca = (K + 1) % 3, cb = (K + 2) % 3;
+    for (int a = 0; a < 3; ++a) {
+      const Lanes x = r[a][ca], y = r[a][cb];
+      r[a][ca] = c * x + s * y;
+      r[a][cb] = c * y - s * x;
+    }
+  }
+  template <int K>
+  void slideAlongAxis(const Lanes& q) {
+    for (int a = 0; a < 3; ++a) p[a] += r[a][K] * q;
+  }
+  // The motion of one joint by q (already signed for the fast path); s, c = sin q, cos q.
+  void move(const ChainJoint<Scalar>& j, const Lanes& q, const Lanes& s, const Lanes& c) {
+    if (j.type == JointType::kPrismatic) {
+      switch (j.axis_index) {
+        case 0: return slideAlongAxis<0>(q);
+        case 1: return slideAlongAxis<1>(q);
+        case 2: return slideAlongAxis<2>(q);
+        default:
+          for (int a = 0; a < 3; ++a) p[a] += rowTimes(a, j.axis) * q;
+          return;
+      }
+    }
+    switch (j.axis_index) {
+      case 0: return rotateAboutAxis<0>(s, c);
+      case 1: return rotateAboutAxis<1>(s, c);
+      case 2: return rotateAboutAxis<2>(s, c);
+      default: break;
+    }
+    // Rodrigues: Rot(u, q) = c I + s [u]x + (1 - c) u u^T.
+    const Scalar u0 = j.axis[0], u1 = j.axis[1], u2 = j.axis[2];
+    const Lanes v = Scalar(1) - c;
+    const Lanes m[3][3] = {{c + v * (u0 * u0), v * (u0 * u1) - s * u2, v * (u0 * u2) + s * u1},
+                           {v * (u1 * u0) + s * u2, c + v * (u1 * u1), v * (u1 * u2) - s * u0},
+                           {v * (u2 * u0) - s * u1, v * (u2 * u1) + s * u0, c + v * (u2 * u2)}};
+    for (int a = 0; a < 3; ++a) {
+      const Lanes row[3] = {r[a][0], r[a][1], r[a][2]};
+      for (int b = 0; b < 3; ++b) r[a][b] = row[0] * m[0][b] + row[1] * m[1][b] + row[2] * m[2][b];
+    }
+  }
+};
+
+}  // namespace detail
+
+// points (count x 3M, row c = [x_0 y_0 z_0 x_1 ...]) = the base-frame positions of the M control
+// points (frame point_frames[m] in [0, n], offset column m of `offsets`) at each row of q
+// (count x n joint positions). Inputs are checked by the caller (SerialChain).
+template <class Scalar>
+void batchedControlPointPositions(const ChainGeometry<Scalar>& geometry, std::span<const Index> point_frames,
+                                  const Eigen::Matrix<Scalar, 3, Eigen::Dynamic>& offsets,
+                                  const Eigen::Ref<const Batch<Scalar>>& q, Eigen::Ref<Batch<Scalar>> points) {
+  constexpr int L = kFkLanes;
+  using Lanes = typename detail::LaneFrame<Scalar>::Lanes;
+  const Index n = static_cast<Index>(geometry.joints.size()), count = q.rows();
+  const auto num_points = static_cast<Index>(point_frames.size());
+  DSE_ASSERT(q.cols() == n && points.rows() == count && points.cols() == 3 * num_points);
+  detail::LaneFrame<Scalar> frame;
+  Lanes angle[kFkSinCosJoints], sine[kFkSinCosJoints], cosine[kFkSinCosJoints];
+  static_assert(sizeof(Lanes) == L * sizeof(Scalar), "laneSinCos reads the arrays of lanes as one array");
+  const auto emitPoints = [&](Index frame_index, Index c0, int valid) {
+    for (Index m = 0; m < num_points; ++m) {
+      if (point_frames[static_cast<std::size_t>(m)] != frame_index) continue;
+      const Eigen::Matrix<Scalar, 3, 1> o = offsets.col(m);
+      for (int a = 0; a < 3; ++a) {
+        const Lanes out = frame.p[a] + frame.rowTimes(a, o);
+        for (int l = 0; l < valid; ++l) points(c0 + l, 3 * m + a) = out[l];
+      }
+    }
+  };
+  for (Index c0 = 0; c0 < count; c0 += L) {
+    const int valid = static_cast<int>(std::min<Index>(L, count - c0));
+    frame.setIdentity();
+    for (Index i = 0; i < n; ++i) {
+      const auto g = static_cast<int>(i % kFkSinCosJoints);
+      if (g == 0) {
+        // The next joints' signed angles and their sines and cosines, in one call. Lanes past the
+        // batch repeat its last row, so that every lane holds a valid angle.
+        const int joints = static_cast<int>(std::min<Index>(kFkSinCosJoints, n - i));
+        for (int k = 0; k < joints; ++k) {
+          const ChainJoint<Scalar>& jk = geometry.joints[static_cast<std::size_t>(i + k)];
+          for (int l = 0; l < L; ++l) {
+            const Scalar qi = q(c0 + std::min(l, valid - 1), i + k);
+            angle[k][l] = jk.axis_sign < 0 ? Scalar(-qi) : qi;
+          }
+        }
+        laneSinCos(angle[0].data(), sine[0].data(), cosine[0].data(), joints * L);
+      }
+      const ChainJoint<Scalar>& j = geometry.joints[static_cast<std::size_t>(i)];
+      frame.translate(j.translation);
+      frame.rotate(j.rotation);
+      frame.move(j, angle[g], sine[g], cosine[g]);
+      emitPoints(i, c0, valid);
+    }
+    frame.translate(geometry.tip_translation);
+    frame.rotate(geometry.tip_rotation);
+    emitPoints(n, c0, valid);
+  }
+}
+
+}  // namespace dse
