@@ -117,9 +117,9 @@ void referenceArgs(benchmark::internal::Benchmark* b, bool train) {
 
 // The composition of `composition.models` MLPs with equal weights: the trained one, each member's
 // parameters perturbed by 1e-3 so that they differ.
-dse::DynamicComposition<float> composedMembers(Workload& w) {
+dse::DynamicComposition<float> composedMembers(Workload& w, Index num_members = -1) {
   using Model = Workload::Model;
-  const Index num_members = workloadValue("composition", "models");
+  if (num_members < 0) num_members = workloadValue("composition", "models");
   std::vector<dse::AnyScoreModel<float>> members;
   for (Index i = 0; i < num_members; ++i) {
     Model member = w.trained();
@@ -188,6 +188,42 @@ void BM_ComposedSampling(benchmark::State& state) {
   state.SetLabel(workloadSource());
 }
 
+// Scaling of the composed sampler: state.range = (members, batch, DDIM steps, threads), the
+// members as in BM_ComposedSampling. Reports the time of one model call and the product rate.
+void BM_ComposedScaling(benchmark::State& state) {
+  Workload& w = workload();
+  const Index num_members = state.range(0), rows = state.range(1);
+  const dse::DynamicComposition<float> composition = composedMembers(w, num_members);
+  const dse::SamplingPlan plan =
+      dse::makeDdimPlan(w.schedule, {.num_inference_steps = static_cast<int>(state.range(2))});
+  dse::ThreadPool pool(static_cast<int>(state.range(3)));
+  dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &pool});
+  const dse::NoiseTape<float> tape(plan, rows, w.actionDim(), 7);
+  Batch<float> obs(rows, w.observations.cols());
+  for (Index r = 0; r < rows; ++r) obs.row(r) = w.observations.row(r % w.observations.rows()).cast<float>();
+  Batch<float> out(rows, w.actionDim());
+  sampler.sample(composition, tape, obs, out);
+  for (auto _ : state) {
+    sampler.sample(composition, tape, obs, out);
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+  const double calls = static_cast<double>(num_members * plan.numSteps());
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(w.forwardFlops(rows) * calls * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["per_model_call"] = benchmark::Counter(calls, benchmark::Counter::kIsIterationInvariantRate |
+                                                                   benchmark::Counter::kInvert);
+}
+
+void scalingArgs(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"members", "batch", "steps", "threads"});
+  for (const int members : {1, 2, 4, 8, 16}) b->Args({members, 50, 10, 2});
+  for (const int threads : {1, 2})
+    for (const int batch : {1, 8, 50, 256, 1024}) b->Args({10, batch, 10, threads});
+  for (const int steps : {25, 50, 100}) b->Args({10, 50, steps, 2});
+  b->UseRealTime()->Unit(benchmark::kMillisecond);
+}
+
 // sgemm n^3 in Eigen (float, column-major, C = A B by noalias()): the matrix-product rate of this
 // machine, whose inverse times a run's FLOPs is its floor. Eigen threads its GEMM only with OpenMP,
 // which dse does not use; so on threads > 1 the product is split into `threads` column blocks of C
@@ -236,6 +272,7 @@ BENCHMARK(BM_MlpNoiseVjp)->Apply([](benchmark::internal::Benchmark* b) { referen
 BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, true); });
 BENCHMARK(BM_ComposedReplanBatch1)->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_ComposedSampling)->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_ComposedScaling)->Apply(scalingArgs);
 BENCHMARK(BM_EigenSgemm)
     ->ArgNames({"n", "threads"})
     ->Args({2048, 1})

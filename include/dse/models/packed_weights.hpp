@@ -10,7 +10,7 @@
 // entries M(p P + j, k), j < P, contiguously (P = kPanelPackets * packet size; zero past N; the
 // last panel has only the packets it needs). The product keeps a block of up to kMaxRows rows x one
 // panel of accumulators in registers, broadcasts X's entries straight from the caller's row-major
-// batch (X is never copied) and streams the panel.
+// batch (X is never copied) and streams the panel, which stays in L1 for the next row blocks.
 //
 // Rounding: every output is the sum over the segments s in order and k in order, one fused
 // multiply-add per term where the CPU has them, then plus the bias. A row's result depends on that
@@ -174,15 +174,18 @@ void packedProduct(std::span<const PackedOperand<Scalar>> operands, Index rows,
   const Weights& first = *operands.front().weights;
   for ([[maybe_unused]] const PackedOperand<Scalar>& op : operands) DSE_ASSERT(op.weights->outputs() == first.outputs());
   // Near-equal row blocks of at most kMaxRows: 25 rows are 7 + 6 + 6 + 6, not 8 + 8 + 8 + 1.
+  // Panels outside, row blocks inside: each panel comes from memory once and is then reused from
+  // L1 by every row block, whereas rows outside streamed the whole matrix once per block (with ten
+  // composed members the weights do not stay in L2: the composed run took 1.3x as long).
   const Index blocks = (rows + Weights::kMaxRows - 1) / Weights::kMaxRows;
   const Index base = rows / blocks, taller = rows % blocks;
-  for (Index b = 0, r0 = 0; b < blocks; ++b) {
-    const int block_rows = static_cast<int>(base + (b < taller ? 1 : 0));
-    for (Index p = 0; p < first.numPanels(); ++p) {
-      const Index valid = std::min<Index>(Weights::kPanel, first.outputs() - p * Weights::kPanel);
+  for (Index p = 0; p < first.numPanels(); ++p) {
+    const Index valid = std::min<Index>(Weights::kPanel, first.outputs() - p * Weights::kPanel);
+    for (Index b = 0, r0 = 0; b < blocks; ++b) {
+      const int block_rows = static_cast<int>(base + (b < taller ? 1 : 0));
       detail::packedTileOf<Scalar>(first.panelPackets(p), block_rows, operands, p, r0, bias, valid, y, y_stride);
+      r0 += block_rows;
     }
-    r0 += block_rows;
   }
 }
 
