@@ -19,6 +19,7 @@
 #include "dse/batch.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
+#include "dse/finite_scan.hpp"
 #include "dse/models/linear_layout.hpp"
 #include "dse/row_chunks.hpp"
 
@@ -47,11 +48,9 @@ class DenoiserBase {
     if (p.size() != params_.size())
       throw DimensionMismatch(
           formatMessage(kName(), "::setParameters: got ", p.size(), " parameters, expected ", params_.size()));
-    if (!p.allFinite())
-      for (Index i = 0; i < p.size(); ++i)
-        if (!std::isfinite(p[i]))
-          throw InvalidArgument(
-              formatMessage(kName(), "::setParameters: parameter ", i, " = ", p[i], " is not finite"));
+    if (const auto bad = firstNonFinite(p))
+      throw InvalidArgument(
+          formatMessage(kName(), "::setParameters: parameter ", bad->row, " = ", p[bad->row], " is not finite"));
     params_ = p;
     // A model that keeps a derived form of its weights (MlpDenoiser's packed copies) refreshes it.
     auto& model = static_cast<Model<Scalar>&>(*this);

@@ -20,13 +20,13 @@
 //
 // Every product with a weight matrix runs on weights packed once per parameter change
 // (dse/models/packed_weights.hpp), forward and transposed for the reverse passes, so that the
-// thousand model calls of a sampling run do not repack them each time.
+// thousand model calls of a sampling run do not repack them each time; the weight gradients
+// dz^T x of training pack the layer's input x, once per chunk.
 //
 // Models dse::ScoreModel, dse::DifferentiableScoreModel and dse::TrainableModel. The model is
 // immutable during evaluation; every method taking a Workspace is const and may be called from
 // several threads at once with distinct workspaces. A workspace grows to the largest batch seen and
-// is reused afterwards: predictNoise and noiseVjp allocate nothing per call (trainingBackward's
-// weight-gradient products are Eigen's, which may take a packing buffer from the heap).
+// is reused afterwards: dse allocates nothing per call.
 
 #include <algorithm>
 #include <array>
@@ -81,6 +81,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     Batch<Scalar> embeddings;       // ... and emb(t_i) row by row
     Batch<Scalar> embedding_table;  // row t = emb(t), grown on demand
     Index training_rows = -1;       // rows of the last trainingForward, -1 if none
+    Batch<Scalar> cotangent_t;            // trainingBackward: a layer's d z transposed ...
+    PackedWeights<Scalar> activations_t;  // ... and its input packed, for the weight gradient
   };
   using TrainingWorkspace = Workspace;
 
@@ -89,14 +91,14 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     LinearLayout layout;
     for (Index l = 0; l < architecture_.numLayers(); ++l)
       layers_.push_back(layout.linear(architecture_.layerInputs(l), architecture_.layerOutputs(l)));
-    parametersChanged();
+    pack(false);
   }
 
   // PyTorch's nn.Linear initialisation, drawn through `rng` in parameter order: every weight and
   // bias of layer l uniform in [-1/sqrt(in_l), 1/sqrt(in_l)).
   MlpDenoiser(const MlpArchitecture& architecture, Rng& rng) : MlpDenoiser(architecture) {
     for (const LinearLayer& layer : layers_) initPyTorchDefault(params_, layer.weight, layer.end(), layer.in, rng);
-    parametersChanged();
+    pack(false);
   }
 
   [[nodiscard]] Index numLayers() const { return architecture_.numLayers(); }
@@ -173,15 +175,16 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     Batch<Scalar>* last = backThroughHidden(d_eps, 0, rows, ws, grad.data());
     const auto dz = last->topRows(rows);
     const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim();
-    auto g0 = gradWeight(grad.data(), layers_[0]);
-    g0.leftCols(a).noalias() += dz.transpose() * ws.actions.topRows(rows);
-    g0.middleCols(a, e).noalias() += dz.transpose() * ws.embeddings.topRows(rows);
-    if (o > 0) g0.rightCols(o).noalias() += dz.transpose() * ws.observations.topRows(rows);
+    Scalar* g0 = grad.data() + layers_[0].weight;
+    const Index stride = layers_[0].in;
+    addWeightGradient(dz, ws.actions.topRows(rows), g0, stride, ws);
+    addWeightGradient(dz, ws.embeddings.topRows(rows), g0 + a, stride, ws);
+    if (o > 0) addWeightGradient(dz, ws.observations.topRows(rows), g0 + a + e, stride, ws);
     gradBias(grad.data(), layers_[0]) += dz.colwise().sum();
   }
 
  private:
-  using Base::architecture_, Base::params_, Base::gradWeight, Base::gradBias, Base::grow;
+  using Base::architecture_, Base::params_, Base::gradBias, Base::grow;
   friend Base;
 
   // Every weight matrix packed for the products (dse/models/packed_weights.hpp): the first layer
@@ -192,27 +195,47 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     std::vector<PackedWeights<Scalar>> forward, back;  // index l in [1, depth]; entry 0 unused
   };
 
-  // Called by DenoiserBase::setParameters and the constructors: once per training step, so the
-  // matrices are packed in parallel on currentThreadPool().
-  void parametersChanged() {
+  // Called by DenoiserBase::setParameters, once per training step: the matrices are packed in
+  // parallel on currentThreadPool(). The constructors pack on the calling thread.
+  void parametersChanged() { pack(true); }
+
+  void pack(bool on_pool) {
     const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim(), depth = architecture_.depth;
     packed_.forward.resize(static_cast<std::size_t>(depth + 1));
     packed_.back.resize(static_cast<std::size_t>(depth + 1));
-    currentThreadPool().parallelFor(2 * depth + 4, [&](Index task, int) {
+    const auto task = [&](Index job, int) {
       const auto w0 = weight(0);
-      const Index l = (task - 4) / 2 + 1;  // tasks 4, 5: layer 1; 6, 7: layer 2; ...
-      switch (task) {
+      const Index l = (job - 4) / 2 + 1;  // jobs 4, 5: layer 1; 6, 7: layer 2; ...
+      switch (job) {
         case 0: packed_.first_actions.pack(w0.leftCols(a)); break;
         case 1: packed_.first_embedding.pack(w0.middleCols(a, e)); break;
         case 2: packed_.first_observations.pack(w0.rightCols(o)); break;
         case 3: packed_.first_actions_back.pack(w0.leftCols(a).transpose()); break;
         default:
-          if (task % 2 == 0)
+          if (job % 2 == 0)
             packed_.forward[static_cast<std::size_t>(l)].pack(weight(l));
           else
             packed_.back[static_cast<std::size_t>(l)].pack(weight(l).transpose());
       }
-    });
+    };
+    if (on_pool)
+      currentThreadPool().parallelFor(2 * depth + 4, task);
+    else
+      for (Index t = 0; t < 2 * depth + 4; ++t) task(t, 0);
+  }
+
+  // grad_w (out x in, row stride `stride`) += dz^T x for a chunk's dz (n x out) and layer input x
+  // (n x in): the packed product with dz^T as the rows and x^T packed (K = n).
+  template <class Dz, class X>
+  static void addWeightGradient(const Dz& dz, const X& x, Scalar* grad_w, Index stride, Workspace& ws) {
+    const Index n = dz.rows(), out = dz.cols();
+    const Index max_outputs = std::max<Index>(ws.hidden.empty() ? 0 : ws.hidden[0].cols(), out);
+    grow(ws.cotangent_t, max_outputs, n);
+    auto dz_t = ws.cotangent_t.topRows(out);
+    dz_t = dz.transpose();
+    ws.activations_t.pack(x.transpose());
+    const std::array operand{PackedOperand<Scalar>{dz_t.data(), n, &ws.activations_t}};
+    packedProductAdd(std::span<const PackedOperand<Scalar>>(operand), out, grad_w, stride);
   }
 
   // y = x W^T (+ bias) for the packed W^T of `weights`: rows of x and y are samples.
@@ -306,7 +329,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     const Index depth = architecture_.depth;
     const auto& h_last = ws.hidden[static_cast<std::size_t>(depth - 1)];
     if (grad) {
-      gradWeight(grad, layer(depth)).noalias() += d_out.transpose() * h_last.middleRows(r0, n);
+      addWeightGradient(d_out, h_last.middleRows(r0, n), grad + layer(depth).weight, layer(depth).in, ws);
       gradBias(grad, layer(depth)) += d_out.colwise().sum();
     }
     Batch<Scalar>* current = &ws.back[0];
@@ -318,7 +341,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       siluBackward<Scalar>(ws.sigmoid[idx].middleRows(r0, n), ws.hidden[idx].middleRows(r0, n), dz);
       if (l == 0) break;
       if (grad) {
-        gradWeight(grad, layer(l)).noalias() += dz.transpose() * ws.hidden[idx - 1].middleRows(r0, n);
+        addWeightGradient(dz, ws.hidden[idx - 1].middleRows(r0, n), grad + layer(l).weight, layer(l).in, ws);
         gradBias(grad, layer(l)) += dz.colwise().sum();
       }
       Batch<Scalar>* next = current == &ws.back[0] ? &ws.back[1] : &ws.back[0];

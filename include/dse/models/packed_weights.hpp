@@ -49,13 +49,14 @@ class PackedWeights {
     pack(m);
   }
 
-  // Re-packs from m (N x K), reusing the storage when the size is unchanged.
+  // Re-packs from m (N x K). The storage only grows, so one object can pack matrices of several
+  // shapes in turn without allocating again.
   template <class Derived>
   void pack(const Eigen::MatrixBase<Derived>& m) {
     outputs_ = m.rows();
     depth_ = m.cols();
     const Index panels = numPanels();
-    data_.resize(panels * depth_ * kPanel);
+    if (data_.size() < panels * depth_ * kPanel) data_.resize(panels * depth_ * kPanel);
     for (Index p = 0; p < panels; ++p) {
       const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize;
       Scalar* panel = data_.data() + p * depth_ * kPanel;
@@ -101,9 +102,9 @@ PackedOperand<Scalar> packedOperand(const Rows& x, const PackedWeights<Scalar>& 
 
 namespace detail {
 
-// One block of Rows rows by one panel of Packets packets: y = sum of the operands + bias.
-// `valid` outputs of the panel are stored (the rest is zero padding).
-template <class Scalar, int Rows, int Packets>
+// One block of Rows rows by one panel of Packets packets: y = sum of the operands + bias (y += with
+// Accumulate). `valid` outputs of the panel are stored (the rest is zero padding).
+template <class Scalar, bool Accumulate, int Rows, int Packets>
 void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0, const Scalar* bias,
                 Index valid, Scalar* y, Index y_stride) {
   using Weights = PackedWeights<Scalar>;
@@ -132,43 +133,47 @@ void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, In
     for (int j = 0; j < Packets; ++j) {
       const Index col = j * S;
       if (valid - col >= S) {
-        pstoreu(out + col, bias ? padd(acc[r][j], ploadu<Packet>(bias + c0 + col)) : acc[r][j]);
+        Packet v = bias ? padd(acc[r][j], ploadu<Packet>(bias + c0 + col)) : acc[r][j];
+        if constexpr (Accumulate) v = padd(ploadu<Packet>(out + col), v);
+        pstoreu(out + col, v);
       } else if (valid > col) {
         alignas(64) Scalar tail[S];
         pstore(tail, acc[r][j]);
-        for (Index i = 0; i < valid - col; ++i) out[col + i] = bias ? tail[i] + bias[c0 + col + i] : tail[i];
+        for (Index i = 0; i < valid - col; ++i) {
+          const Scalar v = bias ? tail[i] + bias[c0 + col + i] : tail[i];
+          if constexpr (Accumulate)
+            out[col + i] += v;
+          else
+            out[col + i] = v;
+        }
       }
     }
   }
 }
 
-template <class Scalar, int Packets, int Rows = PackedWeights<Scalar>::kMaxRows>
+template <class Scalar, bool Accumulate, int Packets, int Rows = PackedWeights<Scalar>::kMaxRows>
 void packedTileOfRows(int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
                       const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
   if constexpr (Rows >= 1) {
-    if (rows == Rows) return packedTile<Scalar, Rows, Packets>(operands, panel, r0, bias, valid, y, y_stride);
-    packedTileOfRows<Scalar, Packets, Rows - 1>(rows, operands, panel, r0, bias, valid, y, y_stride);
+    if (rows == Rows)
+      return packedTile<Scalar, Accumulate, Rows, Packets>(operands, panel, r0, bias, valid, y, y_stride);
+    packedTileOfRows<Scalar, Accumulate, Packets, Rows - 1>(rows, operands, panel, r0, bias, valid, y, y_stride);
   }
 }
 
-template <class Scalar, int Packets = PackedWeights<Scalar>::kPanelPackets>
+template <class Scalar, bool Accumulate, int Packets = PackedWeights<Scalar>::kPanelPackets>
 void packedTileOf(int packets, int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
                   const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
   if constexpr (Packets >= 1) {
     if (packets == Packets)
-      return packedTileOfRows<Scalar, Packets>(rows, operands, panel, r0, bias, valid, y, y_stride);
-    packedTileOf<Scalar, Packets - 1>(packets, rows, operands, panel, r0, bias, valid, y, y_stride);
+      return packedTileOfRows<Scalar, Accumulate, Packets>(rows, operands, panel, r0, bias, valid, y, y_stride);
+    packedTileOf<Scalar, Accumulate, Packets - 1>(packets, rows, operands, panel, r0, bias, valid, y, y_stride);
   }
 }
 
-}  // namespace detail
-
-// y (rows x N, row-major, row stride y_stride) = sum_s X_s M_s^T + bias, with bias a row of N (or
-// null for none). Every operand's weights have the same N; y must not alias an X. Runs on the
-// calling thread and allocates nothing.
-template <class Scalar>
-void packedProduct(std::span<const PackedOperand<Scalar>> operands, Index rows,
-                   std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
+template <bool Accumulate, class Scalar>
+void packedProductInto(std::span<const PackedOperand<Scalar>> operands, Index rows, const Scalar* bias, Scalar* y,
+                       Index y_stride) {
   using Weights = PackedWeights<Scalar>;
   if (rows == 0 || operands.empty()) return;
   const Weights& first = *operands.front().weights;
@@ -183,16 +188,32 @@ void packedProduct(std::span<const PackedOperand<Scalar>> operands, Index rows,
     const Index valid = std::min<Index>(Weights::kPanel, first.outputs() - p * Weights::kPanel);
     for (Index b = 0, r0 = 0; b < blocks; ++b) {
       const int block_rows = static_cast<int>(base + (b < taller ? 1 : 0));
-      detail::packedTileOf<Scalar>(first.panelPackets(p), block_rows, operands, p, r0, bias, valid, y, y_stride);
+      packedTileOf<Scalar, Accumulate>(first.panelPackets(p), block_rows, operands, p, r0, bias, valid, y, y_stride);
       r0 += block_rows;
     }
   }
 }
 
+}  // namespace detail
+
+// y (rows x N, row-major, row stride y_stride) = sum_s X_s M_s^T + bias, with bias a row of N (or
+// null for none). Every operand's weights have the same N; y must not alias an X. Runs on the
+// calling thread and allocates nothing.
+template <class Scalar>
+void packedProduct(std::span<const PackedOperand<Scalar>> operands, Index rows,
+                   std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
+  detail::packedProductInto<false>(operands, rows, bias, y, y_stride);
+}
 template <class Scalar, std::size_t N>
 void packedProduct(const std::array<PackedOperand<Scalar>, N>& operands, Index rows,
                    std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
   packedProduct(std::span<const PackedOperand<Scalar>>(operands), rows, bias, y, y_stride);
+}
+
+// y += sum_s X_s M_s^T, otherwise as packedProduct (a gradient accumulated over row chunks).
+template <class Scalar>
+void packedProductAdd(std::span<const PackedOperand<Scalar>> operands, Index rows, Scalar* y, Index y_stride) {
+  detail::packedProductInto<true>(operands, rows, static_cast<const Scalar*>(nullptr), y, y_stride);
 }
 
 }  // namespace dse

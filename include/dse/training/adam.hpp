@@ -16,6 +16,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/finite_scan.hpp"
 #include "dse/row_chunks.hpp"
 
 namespace dse {
@@ -60,7 +61,7 @@ class Adam {
       throw DimensionMismatch(formatMessage("Adam::step: params has ", params.size(), " and grad ", grad.size(),
                                             " entries, expected ", m_.size()));
     checkRate(learning_rate);
-    if (!grad.allFinite())
+    if (firstNonFinite(grad))
       throw NumericalError(formatMessage("Adam::step: the gradient of step ", steps_ + 1, " is not finite"));
     ++steps_;
     const double k = static_cast<double>(steps_);

@@ -44,7 +44,6 @@
 #include "dse/training/ddpm_loss.hpp"
 #include "dse/training/ddpm_trainer_options.hpp"
 #include "dse/training/ema.hpp"
-#include "dse/training/gradient_clipping.hpp"
 #include "dse/training/learning_rate_schedule.hpp"
 #include "dse/training/minibatch_sampler.hpp"
 #include "dse/training/plateau_detector.hpp"
@@ -88,6 +87,8 @@ class DdpmTrainer {
     if (options_.ema_decay > 0.0) ema_.emplace(params_, options_.ema_decay);
 
     row_chunks_ = RowChunks::of(options_.batch_size, kRowsPerChunk);
+    gradient_segments_ = RowChunks::of(model.numParameters(), kGradientSegment);
+    segment_squared_norms_.assign(static_cast<std::size_t>(gradient_segments_.count), 0.0);
     chunks_.resize(static_cast<std::size_t>(row_chunks_.count));
     for (Index c = 0; c < row_chunks_.count; ++c) {
       Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
@@ -130,11 +131,11 @@ class DdpmTrainer {
     for (const Chunk& chunk : chunks_) loss += chunk.loss;
     if (!std::isfinite(loss))
       throw NumericalError(formatMessage("DdpmTrainer: the loss of step ", steps_ + 1, " is ", loss));
-    reduceGradients();
-    last_gradient_norm_ = options_.clip_norm > 0.0 ? clipGradientNorm(grad_, options_.clip_norm)
-                                                   : std::sqrt(grad_.template cast<double>().squaredNorm());
+    last_gradient_norm_ = reduceGradients();
     if (!std::isfinite(last_gradient_norm_))
       throw NumericalError(formatMessage("DdpmTrainer: the gradient of step ", steps_ + 1, " is not finite"));
+    if (options_.clip_norm > 0.0 && last_gradient_norm_ > options_.clip_norm)
+      grad_ *= static_cast<Scalar>(options_.clip_norm / last_gradient_norm_);  // clipGradientNorm's rule
     last_learning_rate_ = learning_rate_(steps_);
     adam_.step(params_, grad_, last_learning_rate_);
     model_.setParameters(params_);
@@ -211,15 +212,19 @@ class DdpmTrainer {
     }
   }
 
-  // grad_ = sum of the chunk gradients in chunk order, element-wise; the parameter range is split
-  // in segments only to use every core.
-  void reduceGradients() {
-    constexpr Index kSegment = Index{1} << 14;
-    forEachRowChunk(RowChunks::of(grad_.size(), kSegment), [&](Index, Index begin, Index length, int) {
+  // grad_ = sum of the chunk gradients in chunk order, element-wise; returns its norm (in double:
+  // the segments' squared norms added in segment order). The parameter range is split in segments
+  // of a fixed size only to use every core, so the result has the same bits on any pool.
+  double reduceGradients() {
+    forEachRowChunk(gradient_segments_, [&](Index s, Index begin, Index length, int) {
       auto out = grad_.segment(begin, length);
       out = chunks_[0].grad.segment(begin, length);
       for (std::size_t c = 1; c < chunks_.size(); ++c) out += chunks_[c].grad.segment(begin, length);
+      segment_squared_norms_[static_cast<std::size_t>(s)] = out.template cast<double>().squaredNorm();
     });
+    double sum = 0.0;
+    for (const double v : segment_squared_norms_) sum += v;
+    return std::sqrt(sum);
   }
 
   M& model_;
@@ -231,6 +236,9 @@ class DdpmTrainer {
   Vector<Scalar> params_, grad_;
   MinibatchSampler<Scalar> sampler_;
   RowChunks row_chunks_;
+  static constexpr Index kGradientSegment = Index{1} << 14;
+  RowChunks gradient_segments_;
+  std::vector<double> segment_squared_norms_;  // one per gradient segment
   std::vector<Chunk> chunks_;  // one per row chunk
   PlateauDetector plateau_;
   long long steps_ = 0;
