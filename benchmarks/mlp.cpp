@@ -215,6 +215,46 @@ void BM_ComposedScaling(benchmark::State& state) {
                                                                    benchmark::Counter::kInvert);
 }
 
+// The few-shot pipeline's own search workload (dse/pipeline/policy_training.hpp and
+// few_shot_experiment.hpp defaults): N + 1 = 11 members of the pipeline MLP (width 512, depth 2,
+// embedding 64) over 12 DCT coefficients per joint of the FR3 (84 dims), observation 7, DDIM-10 with
+// x0 clipping at +-4, 50 rollouts: one objective evaluation's sampling. The members are PyTorch-
+// initialised (the timing does not depend on the weights' values: SiLU is floored, the clip bounds
+// the samples).
+void BM_PipelineComposedSampling(benchmark::State& state) {
+  using Model = dse::MlpDenoiser<float>;
+  const dse::MlpArchitecture arch{12 * 7, 7, 512, 2, 64};
+  constexpr Index kMembers = 11, kRows = 50;
+  std::vector<dse::AnyScoreModel<float>> members;
+  for (Index i = 0; i < kMembers; ++i) {
+    dse::Rng rng(300, static_cast<std::uint64_t>(i));
+    members.emplace_back(Model(arch, rng));
+  }
+  const dse::DynamicComposition<float> composition(
+      std::move(members), Eigen::VectorXd::Constant(kMembers, 1.0 / static_cast<double>(kMembers)));
+  const dse::SamplingPlan plan = dse::makeDdimPlan(dse::BetaSchedule::cosine(100),
+                                                   {.num_inference_steps = 10, .clip = {true, -4.0, 4.0}});
+  dse::ThreadPool pool(static_cast<int>(state.range(0)));
+  dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &pool});
+  const dse::NoiseTape<float> tape(plan, kRows, arch.actionDim(), 7);
+  Batch<float> obs(kRows, 7);
+  dse::Rng obs_rng(301);
+  for (Index k = 0; k < obs.size(); ++k) obs.data()[k] = static_cast<float>(obs_rng.uniform(-1.0, 1.0));
+  Batch<float> out(kRows, arch.actionDim());
+  sampler.sample(composition, tape, obs, out);
+  for (auto _ : state) {
+    sampler.sample(composition, tape, obs, out);
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+  double macs = 0.0;
+  for (Index l = 0; l < arch.numLayers(); ++l)
+    macs += static_cast<double>(arch.layerInputs(l) * arch.layerOutputs(l));
+  const double flops = 2.0 * kRows * macs * static_cast<double>(kMembers * plan.numSteps());
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["GFLOP"] = flops * 1e-9;
+}
+
 void scalingArgs(benchmark::internal::Benchmark* b) {
   b->ArgNames({"members", "batch", "steps", "threads"});
   for (const int members : {1, 2, 4, 8, 16}) b->Args({members, 50, 10, 2});
@@ -273,6 +313,7 @@ BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { ref
 BENCHMARK(BM_ComposedReplanBatch1)->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_ComposedSampling)->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_ComposedScaling)->Apply(scalingArgs);
+BENCHMARK(BM_PipelineComposedSampling)->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_EigenSgemm)
     ->ArgNames({"n", "threads"})
     ->Args({2048, 1})
