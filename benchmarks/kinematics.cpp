@@ -98,8 +98,17 @@ void BM_DseControlPointsBatched(benchmark::State& state) {
   state.counters["per_configuration"] = benchmark::Counter(static_cast<double>(state.iterations() * count),
                                                            benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
 }
-BENCHMARK(BM_DseControlPointsBatched<float>)->Name("ControlPointsBatched/dse_float")->ArgName("configurations")->Arg(8)->Arg(1600);
-BENCHMARK(BM_DseControlPointsBatched<double>)->Name("ControlPointsBatched/dse_double")->ArgName("configurations")->Arg(8)->Arg(32)->Arg(1600);
+BENCHMARK(BM_DseControlPointsBatched<float>)
+    ->Name("ControlPointsBatched/dse_float")
+    ->ArgName("configurations")
+    ->Arg(8)
+    ->Arg(1600);
+BENCHMARK(BM_DseControlPointsBatched<double>)
+    ->Name("ControlPointsBatched/dse_double")
+    ->ArgName("configurations")
+    ->Arg(8)
+    ->Arg(32)
+    ->Arg(1600);
 
 template <class Scalar>
 void BM_DseTipJacobian(benchmark::State& state) {

@@ -211,8 +211,8 @@ void BM_ComposedScaling(benchmark::State& state) {
   const double calls = static_cast<double>(num_members * plan.numSteps());
   state.counters["GFLOP/s"] =
       benchmark::Counter(w.forwardFlops(rows) * calls * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
-  state.counters["per_model_call"] = benchmark::Counter(calls, benchmark::Counter::kIsIterationInvariantRate |
-                                                                   benchmark::Counter::kInvert);
+  state.counters["per_model_call"] =
+      benchmark::Counter(calls, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
 
 // The few-shot pipeline's own search workload (dse/pipeline/policy_training.hpp and
@@ -232,8 +232,8 @@ void BM_PipelineComposedSampling(benchmark::State& state) {
   }
   const dse::DynamicComposition<float> composition(
       std::move(members), Eigen::VectorXd::Constant(kMembers, 1.0 / static_cast<double>(kMembers)));
-  const dse::SamplingPlan plan = dse::makeDdimPlan(dse::BetaSchedule::cosine(100),
-                                                   {.num_inference_steps = 10, .clip = {true, -4.0, 4.0}});
+  const dse::SamplingPlan plan =
+      dse::makeDdimPlan(dse::BetaSchedule::cosine(100), {.num_inference_steps = 10, .clip = {true, -4.0, 4.0}});
   dse::ThreadPool pool(static_cast<int>(state.range(0)));
   dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &pool});
   const dse::NoiseTape<float> tape(plan, kRows, arch.actionDim(), 7);
@@ -248,8 +248,7 @@ void BM_PipelineComposedSampling(benchmark::State& state) {
     benchmark::ClobberMemory();
   }
   double macs = 0.0;
-  for (Index l = 0; l < arch.numLayers(); ++l)
-    macs += static_cast<double>(arch.layerInputs(l) * arch.layerOutputs(l));
+  for (Index l = 0; l < arch.numLayers(); ++l) macs += static_cast<double>(arch.layerInputs(l) * arch.layerOutputs(l));
   const double flops = 2.0 * kRows * macs * static_cast<double>(kMembers * plan.numSteps());
   state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
   state.counters["GFLOP"] = flops * 1e-9;
@@ -313,7 +312,12 @@ BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { ref
 BENCHMARK(BM_ComposedReplanBatch1)->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_ComposedSampling)->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_ComposedScaling)->Apply(scalingArgs);
-BENCHMARK(BM_PipelineComposedSampling)->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_PipelineComposedSampling)
+    ->ArgNames({"threads"})
+    ->Arg(1)
+    ->Arg(2)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_EigenSgemm)
     ->ArgNames({"n", "threads"})
     ->Args({2048, 1})

@@ -263,12 +263,7 @@ void bindKinematics(py::module_& m) {
                   dse::formatMessage("control_point_positions: ", x.cols(), " joint values, the chain has ", c.dof()));
             const Index M = c.numControlPoints();
             Batch<double> out(x.rows(), 3 * M);
-            auto data = c.makeData();
-            Chain::Matrix3X points(3, M);
-            for (Index r = 0; r < x.rows(); ++r) {
-              c.controlPointPositions(data, x.row(r).transpose(), points);
-              for (Index p = 0; p < M; ++p) out.row(r).segment<3>(3 * p) = points.col(p).transpose();
-            }
+            c.controlPointPositions(x, out);  // the batched kernel, as fk_features uses it
             std::vector<py::ssize_t> shape(q.shape(), q.shape() + q.ndim() - 1);
             shape.push_back(M);
             shape.push_back(3);

@@ -47,8 +47,14 @@ TEST(LaneSinCos, AgreesWithLibmToAnUlp) {
     }
   EXPECT_LE(worst, std::numeric_limits<double>::epsilon()) << "worst absolute error";
   // The quadrant boundaries and exact multiples of pi/2 (as doubles).
-  double x[L] = {0.0, -0.0, std::numbers::pi / 4, -std::numbers::pi / 4, std::numbers::pi / 2, std::numbers::pi,
-                 -3 * std::numbers::pi / 2, 2 * std::numbers::pi};
+  double x[L] = {0.0,
+                 -0.0,
+                 std::numbers::pi / 4,
+                 -std::numbers::pi / 4,
+                 std::numbers::pi / 2,
+                 std::numbers::pi,
+                 -3 * std::numbers::pi / 2,
+                 2 * std::numbers::pi};
   double s[L], c[L];
   dse::laneSinCos(x, s, c, L);
   EXPECT_EQ(s[0], 0.0);

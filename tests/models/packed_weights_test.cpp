@@ -80,8 +80,8 @@ void checkShapes() {
                 const long double error = std::fabs(static_cast<long double>(y(i, j)) - exact(i, j));
                 // The standard bound for a sum of k + k2 + 1 products, in units of eps.
                 ASSERT_LE(error, static_cast<long double>(k + k2 + 2) * eps * magnitude(i, j))
-                    << "rows " << rows << " outputs " << n << " depth " << k << " two " << two << " bias "
-                    << with_bias << " at (" << i << ", " << j << ")";
+                    << "rows " << rows << " outputs " << n << " depth " << k << " two " << two << " bias " << with_bias
+                    << " at (" << i << ", " << j << ")";
               }
               ASSERT_EQ(y(i, n), sentinel) << "wrote past the outputs: rows " << rows << " outputs " << n;
               ASSERT_EQ(y(i, n + 1), sentinel);
@@ -105,8 +105,8 @@ TEST(PackedWeights, ARowsResultDoesNotDependOnTheOtherRows) {
   for (Index rows : {1, 7, 25}) {
     for (Index r0 = 0; r0 + rows <= 50; r0 += rows) {
       Batch<float> part(rows, 224);
-      dse::packedProduct(std::array{PackedOperand<float>{x.data() + r0 * 256, 256, &w}}, rows, bias.data(),
-                         part.data(), 224);
+      dse::packedProduct(std::array{PackedOperand<float>{x.data() + r0 * 256, 256, &w}}, rows, bias.data(), part.data(),
+                         224);
       ASSERT_EQ(std::memcmp(part.data(), all.data() + r0 * 224, sizeof(float) * rows * 224), 0)
           << rows << " rows from " << r0;
     }

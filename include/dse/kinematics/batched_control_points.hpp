@@ -80,19 +80,26 @@ struct LaneFrame {
   void move(const ChainJoint<Scalar>& j, const Lanes& q, const Lanes& s, const Lanes& c) {
     if (j.type == JointType::kPrismatic) {
       switch (j.axis_index) {
-        case 0: return slideAlongAxis<0>(q);
-        case 1: return slideAlongAxis<1>(q);
-        case 2: return slideAlongAxis<2>(q);
+        case 0:
+          return slideAlongAxis<0>(q);
+        case 1:
+          return slideAlongAxis<1>(q);
+        case 2:
+          return slideAlongAxis<2>(q);
         default:
           for (int a = 0; a < 3; ++a) p[a] += rowTimes(a, j.axis) * q;
           return;
       }
     }
     switch (j.axis_index) {
-      case 0: return rotateAboutAxis<0>(s, c);
-      case 1: return rotateAboutAxis<1>(s, c);
-      case 2: return rotateAboutAxis<2>(s, c);
-      default: break;
+      case 0:
+        return rotateAboutAxis<0>(s, c);
+      case 1:
+        return rotateAboutAxis<1>(s, c);
+      case 2:
+        return rotateAboutAxis<2>(s, c);
+      default:
+        break;
     }
     // Rodrigues: Rot(u, q) = c I + s [u]x + (1 - c) u u^T.
     const Scalar u0 = j.axis[0], u1 = j.axis[1], u2 = j.axis[2];

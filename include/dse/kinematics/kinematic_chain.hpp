@@ -73,8 +73,8 @@ concept ManipulatorChain = KinematicChain<C> &&
 };
 
 template <class C>
-concept BatchedKinematicChain = KinematicChain<C> && requires(const C& c, const Batch<typename C::Scalar>& q,
-                                                              Batch<typename C::Scalar>& points) {
+concept BatchedKinematicChain = KinematicChain<C> &&
+    requires(const C& c, const Batch<typename C::Scalar>& q, Batch<typename C::Scalar>& points) {
   c.controlPointPositions(q, points);
 };
 

@@ -158,9 +158,8 @@ class SerialChain {
   // Configurations run side by side in SIMD lanes (dse/kinematics/batched_control_points.hpp);
   // the result agrees with the one-configuration call to a few ulps. DimensionMismatch on wrong
   // sizes, InvalidArgument for a non-finite entry (naming row and joint). Allocates nothing.
-  void controlPointPositions(const Eigen::Ref<const Batch<Scalar>>& q, Eigen::Ref<Batch<Scalar>> points) const
-    requires std::floating_point<Scalar>
-  {
+  void controlPointPositions(const Eigen::Ref<const Batch<Scalar>>& q,
+                             Eigen::Ref<Batch<Scalar>> points) const requires std::floating_point<Scalar> {
     const char* who = "SerialChain::controlPointPositions";
     if (q.cols() != dof())
       throw DimensionMismatch(formatMessage(who, ": q has ", q.cols(), " columns, the chain has ", dof(), " joints"));

@@ -61,7 +61,8 @@ class FkFeatureWorkspace {
   void reserveWorkers(int num_workers) {
     while (static_cast<int>(workers_.size()) < num_workers)
       workers_.push_back(Worker{chain_->makeData(), Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(chain_->dof()),
-                                Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints()), Batch<Scalar>()});
+                                Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints()),
+                                Batch<Scalar>()});
   }
 
   [[nodiscard]] Worker& worker(int w) { return workers_[static_cast<std::size_t>(w)]; }
@@ -74,11 +75,10 @@ class FkFeatureWorkspace {
 // Writes the FK features of `trajectories` (count x horizon * chain.dof(), waypoint-major) into
 // `out`: out.positions as above, out.weights = chain.controlPointWeights(), out.horizon = horizon.
 // `out` is resized only when its shape changes. A BatchedKinematicChain maps each trajectory's
-// waypoints in one batched call, any other chain one waypoint at a time. Runs in parallel over trajectories on the default
-// pool, one chain Data per worker; every row is computed the same way on any thread, so the result
-// is bit-identical for any thread count.
-// Throws DimensionMismatch if the columns are not horizon * dof or the chain reports a weight
-// vector of the wrong size, InvalidArgument for horizon < 1, a chain without control points or a
+// waypoints in one batched call, any other chain one waypoint at a time. Runs in parallel over trajectories on the
+// default pool, one chain Data per worker; every row is computed the same way on any thread, so the result is
+// bit-identical for any thread count. Throws DimensionMismatch if the columns are not horizon * dof or the chain
+// reports a weight vector of the wrong size, InvalidArgument for horizon < 1, a chain without control points or a
 // non-finite joint value (naming row, waypoint and joint), and if `workspace` belongs to another
 // chain. Thread-safety: concurrent calls need distinct workspaces and output objects.
 template <KinematicChain Chain>

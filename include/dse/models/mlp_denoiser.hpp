@@ -78,9 +78,9 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     Vector<Scalar> first_bias;           // b_0 + W_0[:, emb] emb(t)
     Batch<Scalar> actions;               // trainingForward: copies of its inputs ...
     Batch<Scalar> observations;
-    Batch<Scalar> embeddings;       // ... and emb(t_i) row by row
-    Batch<Scalar> embedding_table;  // row t = emb(t), grown on demand
-    Index training_rows = -1;       // rows of the last trainingForward, -1 if none
+    Batch<Scalar> embeddings;             // ... and emb(t_i) row by row
+    Batch<Scalar> embedding_table;        // row t = emb(t), grown on demand
+    Index training_rows = -1;             // rows of the last trainingForward, -1 if none
     Batch<Scalar> cotangent_t;            // trainingBackward: a layer's d z transposed ...
     PackedWeights<Scalar> activations_t;  // ... and its input packed, for the weight gradient
   };
@@ -207,10 +207,18 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       const auto w0 = weight(0);
       const Index l = (job - 4) / 2 + 1;  // jobs 4, 5: layer 1; 6, 7: layer 2; ...
       switch (job) {
-        case 0: packed_.first_actions.pack(w0.leftCols(a)); break;
-        case 1: packed_.first_embedding.pack(w0.middleCols(a, e)); break;
-        case 2: packed_.first_observations.pack(w0.rightCols(o)); break;
-        case 3: packed_.first_actions_back.pack(w0.leftCols(a).transpose()); break;
+        case 0:
+          packed_.first_actions.pack(w0.leftCols(a));
+          break;
+        case 1:
+          packed_.first_embedding.pack(w0.middleCols(a, e));
+          break;
+        case 2:
+          packed_.first_observations.pack(w0.rightCols(o));
+          break;
+        case 3:
+          packed_.first_actions_back.pack(w0.leftCols(a).transpose());
+          break;
         default:
           if (job % 2 == 0)
             packed_.forward[static_cast<std::size_t>(l)].pack(weight(l));
@@ -305,8 +313,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     for (Index l = 0; l < architecture_.depth; ++l) {
       auto h = ws.hidden[static_cast<std::size_t>(l)].middleRows(r0, n);
       if (l > 0)
-        multiply(ws.hidden[static_cast<std::size_t>(l - 1)].middleRows(r0, n), packed_.forward[static_cast<std::size_t>(l)],
-                 bias(l).data(), h);
+        multiply(ws.hidden[static_cast<std::size_t>(l - 1)].middleRows(r0, n),
+                 packed_.forward[static_cast<std::size_t>(l)], bias(l).data(), h);
       if (with_sigmoid)
         silu<Scalar>(h, h, ws.sigmoid[static_cast<std::size_t>(l)].middleRows(r0, n));
       else

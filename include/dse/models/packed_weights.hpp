@@ -105,8 +105,8 @@ namespace detail {
 // One block of Rows rows by one panel of Packets packets: y = sum of the operands + bias (y += with
 // Accumulate). `valid` outputs of the panel are stored (the rest is zero padding).
 template <class Scalar, bool Accumulate, int Rows, int Packets>
-void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0, const Scalar* bias,
-                Index valid, Scalar* y, Index y_stride) {
+void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0, const Scalar* bias, Index valid,
+                Scalar* y, Index y_stride) {
   using Weights = PackedWeights<Scalar>;
   using Packet = typename Weights::Packet;
   using namespace Eigen::internal;
@@ -177,7 +177,8 @@ void packedProductInto(std::span<const PackedOperand<Scalar>> operands, Index ro
   using Weights = PackedWeights<Scalar>;
   if (rows == 0 || operands.empty()) return;
   const Weights& first = *operands.front().weights;
-  for ([[maybe_unused]] const PackedOperand<Scalar>& op : operands) DSE_ASSERT(op.weights->outputs() == first.outputs());
+  for ([[maybe_unused]] const PackedOperand<Scalar>& op : operands)
+    DSE_ASSERT(op.weights->outputs() == first.outputs());
   // Near-equal row blocks of at most kMaxRows: 25 rows are 7 + 6 + 6 + 6, not 8 + 8 + 8 + 1.
   // Panels outside, row blocks inside: each panel comes from memory once and is then reused from
   // L1 by every row block, whereas rows outside streamed the whole matrix once per block (with ten

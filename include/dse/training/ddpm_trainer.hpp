@@ -239,7 +239,7 @@ class DdpmTrainer {
   static constexpr Index kGradientSegment = Index{1} << 14;
   RowChunks gradient_segments_;
   std::vector<double> segment_squared_norms_;  // one per gradient segment
-  std::vector<Chunk> chunks_;  // one per row chunk
+  std::vector<Chunk> chunks_;                  // one per row chunk
   PlateauDetector plateau_;
   long long steps_ = 0;
   double last_loss_ = std::numeric_limits<double>::quiet_NaN();
