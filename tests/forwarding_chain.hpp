@@ -14,7 +14,7 @@
 
 namespace dse::testing {
 
-// Exactly the ManipulatorChain members, and the batched control points of BatchedKinematicChain.
+// Exactly the ManipulatorChain members.
 class ForwardingChain {
  public:
   using Scalar = double;
@@ -34,10 +34,6 @@ class ForwardingChain {
                              Eigen::Ref<Eigen::Matrix3Xd> points) const {
     chain_.controlPointPositions(data, q, points);
   }
-  // The batched control points too, so that computeFkFeatures takes the same path for both.
-  void controlPointPositions(const Eigen::Ref<const Batch<double>>& q, Eigen::Ref<Batch<double>> points) const {
-    chain_.controlPointPositions(q, points);
-  }
   [[nodiscard]] Pose tipPose(Data& data, const Eigen::Ref<const VectorX>& q) const { return chain_.tipPose(data, q); }
   Pose tipPoseAndJacobian(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<Eigen::MatrixXd> J) const {
     return chain_.tipPoseAndJacobian(data, q, J);
@@ -48,12 +44,17 @@ class ForwardingChain {
 };
 
 // ForwardingChain with the control points' Jacobians: what the weight search and the few-shot
-// pipeline need.
+// pipeline need; and the batched control points (BatchedKinematicChain), so that computeFkFeatures
+// takes the same path as for the SerialChain.
 class DifferentiableForwardingChain : public ForwardingChain {
  public:
   using ForwardingChain::ForwardingChain;
   void controlPointJacobians(Data& data, const Eigen::Ref<const VectorX>& q, Eigen::Ref<Eigen::MatrixXd> J) const {
     chain_.controlPointJacobians(data, q, J);
+  }
+  using ForwardingChain::controlPointPositions;
+  void controlPointPositions(const Eigen::Ref<const Batch<double>>& q, Eigen::Ref<Batch<double>> points) const {
+    chain_.controlPointPositions(q, points);
   }
 };
 
@@ -61,5 +62,7 @@ static_assert(ManipulatorChain<ForwardingChain>);
 static_assert(!DifferentiableKinematicChain<ForwardingChain>);
 static_assert(ManipulatorChain<DifferentiableForwardingChain>);
 static_assert(DifferentiableKinematicChain<DifferentiableForwardingChain>);
+static_assert(!BatchedKinematicChain<ForwardingChain>);
+static_assert(BatchedKinematicChain<DifferentiableForwardingChain>);
 
 }  // namespace dse::testing

@@ -11,6 +11,7 @@
 
 #include "dse/kinematics/fr3.hpp"
 #include "dse/mmd/fk_features.hpp"
+#include "forwarding_chain.hpp"
 #include "kinematics/chain_samples.hpp"
 
 namespace {
@@ -178,32 +179,12 @@ TEST(BatchedControlPoints, BadArgumentsAreTypedErrors) {
   EXPECT_NO_THROW(fr3.controlPointPositions(Batch<double>(0, 7), none));
 }
 
-// A chain with only the one-configuration member: computeFkFeatures takes the waypoint loop for it
-// and the batched call for SerialChain, and the two feature sets agree to rounding.
-class OneConfigurationChain {
- public:
-  using Scalar = double;
-  using Data = SerialChain<double>::Data;
-  explicit OneConfigurationChain(SerialChain<double> chain) : chain_(std::move(chain)) {}
-  [[nodiscard]] Index dof() const { return chain_.dof(); }
-  [[nodiscard]] Index numControlPoints() const { return chain_.numControlPoints(); }
-  [[nodiscard]] const auto& controlPointWeights() const { return chain_.controlPointWeights(); }
-  [[nodiscard]] const auto& lowerLimits() const { return chain_.lowerLimits(); }
-  [[nodiscard]] const auto& upperLimits() const { return chain_.upperLimits(); }
-  [[nodiscard]] Data makeData() const { return chain_.makeData(); }
-  void controlPointPositions(Data& data, const Eigen::Ref<const Eigen::VectorXd>& q,
-                             Eigen::Ref<Eigen::Matrix3Xd> points) const {
-    chain_.controlPointPositions(data, q, points);
-  }
-
- private:
-  SerialChain<double> chain_;
-};
-static_assert(dse::KinematicChain<OneConfigurationChain> && !dse::BatchedKinematicChain<OneConfigurationChain>);
-
+// A chain with only the one-configuration member (dse::testing::ForwardingChain): computeFkFeatures
+// takes the waypoint loop for it and the batched call for SerialChain, and the two feature sets
+// agree to rounding.
 TEST(BatchedControlPoints, FkFeaturesOfBothPathsAgree) {
   const auto fr3 = dse::fr3Chain<double>();
-  const OneConfigurationChain plain(fr3);
+  const dse::testing::ForwardingChain plain(fr3);
   constexpr Index kHorizon = 32;
   Batch<double> trajectories(12, kHorizon * 7);
   const Batch<double> q = randomConfigurations(fr3, 12 * kHorizon, 17, 50.0);
