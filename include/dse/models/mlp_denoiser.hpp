@@ -21,7 +21,8 @@
 // Every product with a weight matrix runs on weights packed once per parameter change
 // (dse/models/packed_weights.hpp), forward and transposed for the reverse passes, so that the
 // thousand model calls of a sampling run do not repack them each time; the weight gradients
-// dz^T x of training pack the layer's input x, once per chunk.
+// dz^T x of training pack the layer's input x, once per chunk. The two packed copies make a model
+// take three times its parameters' memory (3.2 MB for the reference MLP in float).
 //
 // Models dse::ScoreModel, dse::DifferentiableScoreModel and dse::TrainableModel. The model is
 // immutable during evaluation; every method taking a Workspace is const and may be called from
