@@ -132,6 +132,19 @@ dse::DynamicComposition<float> composedMembers(Workload& w, Index num_members = 
   return {std::move(members), Eigen::VectorXd::Constant(num_members, 1.0 / static_cast<double>(num_members))};
 }
 
+// The timed loop of the sampling benchmarks: one warm-up run (buffers and workspaces), then one
+// sampling run per iteration, reusing the sampler.
+template <class Composition>
+void timeSampling(benchmark::State& state, dse::Sampler<Composition>& sampler, const Composition& composition,
+                  const dse::NoiseTape<float>& tape, const Batch<float>& obs, Batch<float>& out) {
+  sampler.sample(composition, tape, obs, out);
+  for (auto _ : state) {
+    sampler.sample(composition, tape, obs, out);
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+}
+
 // Real-time replanning: one trajectory (batch 1) from the composition, DDIM with 10 steps, on one
 // thread, one Sampler reused so that a call allocates nothing. The figure is the latency of one
 // replanning call.
@@ -145,12 +158,7 @@ void BM_ComposedReplanBatch1(benchmark::State& state) {
   const dse::NoiseTape<float> tape(plan, 1, w.actionDim(), 7);
   const Batch<float> obs = w.observations.topRows(1).cast<float>();
   Batch<float> out(1, w.actionDim());
-  sampler.sample(composition, tape, obs, out);  // warm-up: buffers and workspaces
-  for (auto _ : state) {
-    sampler.sample(composition, tape, obs, out);
-    benchmark::DoNotOptimize(out.data());
-    benchmark::ClobberMemory();
-  }
+  timeSampling(state, sampler, composition, tape, obs, out);
   state.counters["members"] = static_cast<double>(num_members);
   state.counters["model_calls"] = static_cast<double>(num_members * plan.numSteps());
   state.SetLabel(workloadSource());
@@ -170,12 +178,7 @@ void BM_ComposedSampling(benchmark::State& state) {
   const dse::NoiseTape<float> tape(plan, rows, w.actionDim(), 7);
   const Batch<float> obs = w.observations.topRows(rows).cast<float>();
   Batch<float> out(rows, w.actionDim());
-  sampler.sample(composition, tape, obs, out);  // warm-up: buffers and workspaces
-  for (auto _ : state) {
-    sampler.sample(composition, tape, obs, out);
-    benchmark::DoNotOptimize(out.data());
-    benchmark::ClobberMemory();
-  }
+  timeSampling(state, sampler, composition, tape, obs, out);
   const double flops = w.forwardFlops(rows) * static_cast<double>(num_members * plan.numSteps());
   state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
   state.counters["GFLOP"] = flops * 1e-9;
@@ -202,12 +205,7 @@ void BM_ComposedScaling(benchmark::State& state) {
   Batch<float> obs(rows, w.observations.cols());
   for (Index r = 0; r < rows; ++r) obs.row(r) = w.observations.row(r % w.observations.rows()).cast<float>();
   Batch<float> out(rows, w.actionDim());
-  sampler.sample(composition, tape, obs, out);
-  for (auto _ : state) {
-    sampler.sample(composition, tape, obs, out);
-    benchmark::DoNotOptimize(out.data());
-    benchmark::ClobberMemory();
-  }
+  timeSampling(state, sampler, composition, tape, obs, out);
   const double calls = static_cast<double>(num_members * plan.numSteps());
   state.counters["GFLOP/s"] =
       benchmark::Counter(w.forwardFlops(rows) * calls * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
@@ -241,12 +239,7 @@ void BM_PipelineComposedSampling(benchmark::State& state) {
   dse::Rng obs_rng(301);
   for (Index k = 0; k < obs.size(); ++k) obs.data()[k] = static_cast<float>(obs_rng.uniform(-1.0, 1.0));
   Batch<float> out(kRows, arch.actionDim());
-  sampler.sample(composition, tape, obs, out);
-  for (auto _ : state) {
-    sampler.sample(composition, tape, obs, out);
-    benchmark::DoNotOptimize(out.data());
-    benchmark::ClobberMemory();
-  }
+  timeSampling(state, sampler, composition, tape, obs, out);
   double macs = 0.0;
   for (Index l = 0; l < arch.numLayers(); ++l) macs += static_cast<double>(arch.layerInputs(l) * arch.layerOutputs(l));
   const double flops = 2.0 * kRows * macs * static_cast<double>(kMembers * plan.numSteps());
