@@ -3,7 +3,8 @@
 // cosine schedule T = 100 (fixed_small, 100 steps), 50 composed samples against 15 demonstrations,
 // MMD-FK with the RQ kernel, gamma = 500, 6 control points.
 //
-// Measured: one objective evaluation, one exact gradient (adjoint through the sampler), one
+// Measured: one objective evaluation, one exact gradient (adjoint through the sampler; also with
+// the members' linearizations off, so that the reverse pass runs every forward pass again), one
 // central-difference gradient (2(N+1) + 1 evaluations), and a whole multi-start search.
 // The models are trained briefly in the set-up (reference.json: untrained models distort every
 // figure): DSE_BENCH_TRAIN_STEPS steps each (default 150), on generated demonstrations of the nine
@@ -62,6 +63,7 @@ std::filesystem::path exportDirectory() {
 struct Workload {
   dse::SerialChain<double> chain = dse::fr3Chain<double>();
   std::unique_ptr<Objective> objective;
+  std::unique_ptr<Objective> recomputing;  // linearize_members = false
   Eigen::VectorXd weights = Eigen::VectorXd::Constant(kModels, 1.0 / kModels);
   // What the export needs beyond the objective (AnyScoreModel hides the members' parameters).
   dse::MlpArchitecture architecture;
@@ -118,8 +120,12 @@ struct Workload {
     setup.seed = 7;
     const dse::FkFeatures demo_features = dse::computeFkFeatures(chain, demos, kHorizon);
     dse::FkKernel<Kernel> kernel(Kernel(kGamma), demo_features);
+    dse::ComposedSamplingSetup<float> recomputing_setup = setup;
+    recomputing_setup.linearize_members = false;
     objective = std::make_unique<Objective>(std::move(setup), chain,
                                             dse::MmdFkObjective<Kernel>(kernel, demo_features.positions));
+    recomputing = std::make_unique<Objective>(std::move(recomputing_setup), chain,
+                                              dse::MmdFkObjective<Kernel>(kernel, demo_features.positions));
   }
 };
 
@@ -232,11 +238,16 @@ void BM_Objective(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(w.objective->value(w.weights));
 }
 
-void BM_ExactGradient(benchmark::State& state) {
-  Workload& w = workload();
+// The first gradient sizes the trace (154 MB of linearizations here, first touched then): it runs
+// before the timed loop, as in a search, where it is one of about a hundred.
+void gradient(benchmark::State& state, Objective& f) {
+  const Eigen::VectorXd& w = workload().weights;
   Eigen::VectorXd g;
-  for (auto _ : state) benchmark::DoNotOptimize(w.objective->valueAndGradient(w.weights, g));
+  f.valueAndGradient(w, g);
+  for (auto _ : state) benchmark::DoNotOptimize(f.valueAndGradient(w, g));
 }
+void BM_ExactGradient(benchmark::State& state) { gradient(state, *workload().objective); }
+void BM_ExactGradientRecomputing(benchmark::State& state) { gradient(state, *workload().recomputing); }
 
 void BM_CentralDifferenceGradient(benchmark::State& state) {
   Workload& w = workload();
@@ -261,7 +272,8 @@ void BM_WeightSearchCentralDifference(benchmark::State& state) {
 }
 
 BENCHMARK(BM_Objective)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_ExactGradient)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ExactGradient)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2.0);
+BENCHMARK(BM_ExactGradientRecomputing)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2.0);
 BENCHMARK(BM_CentralDifferenceGradient)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK(BM_WeightSearchExact)->Unit(benchmark::kSecond)->UseRealTime()->Iterations(1);
 BENCHMARK(BM_WeightSearchCentralDifference)->Unit(benchmark::kSecond)->UseRealTime()->Iterations(1);

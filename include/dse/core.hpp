@@ -6,6 +6,7 @@
 // the base: errors, batches, weights, random numbers, the thread pool
 #include "dse/assert.hpp"
 #include "dse/batch.hpp"
+#include "dse/erased_value.hpp"
 #include "dse/error.hpp"
 #include "dse/finite_scan.hpp"
 #include "dse/rng.hpp"
@@ -59,6 +60,7 @@
 #include "dse/diffusion/any_score_model.hpp"
 #include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/gaussian_score_model.hpp"
+#include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampler.hpp"

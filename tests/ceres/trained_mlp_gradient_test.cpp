@@ -34,6 +34,7 @@ constexpr dse::Index kHorizon = 8, kDof = 7, kSamples = 32, kDemos = 12;
 struct TrainedComposition {
   dse::SerialChain<double> chain = dse::fr3Chain<double>();
   std::unique_ptr<Objective> objective;
+  std::unique_ptr<Objective> recomputing;  // the same without the members' linearizations
 
   TrainedComposition() {
     const dse::BetaSchedule schedule = dse::BetaSchedule::cosine(100);
@@ -91,8 +92,12 @@ struct TrainedComposition {
     // gradient are far from flat.
     const double gamma = dse::medianHeuristicGamma(dse::computeFkFeatures(chain, all, kHorizon), demo_features);
     dse::FkKernel<Kernel> kernel(Kernel(gamma), demo_features);
+    dse::ComposedSamplingSetup<double> recomputing_setup = setup;
+    recomputing_setup.linearize_members = false;
     objective = std::make_unique<Objective>(std::move(setup), chain,
                                             dse::MmdFkObjective<Kernel>(kernel, demo_features.positions));
+    recomputing = std::make_unique<Objective>(std::move(recomputing_setup), chain,
+                                              dse::MmdFkObjective<Kernel>(kernel, demo_features.positions));
   }
 };
 
@@ -123,6 +128,20 @@ void expectExactMatchesCentralDifferences(const Eigen::VectorXd& w) {
   EXPECT_GT(exact.norm(), 1e-2);
   EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm())
       << "at w = " << w.transpose() << "\nexact   " << exact.transpose() << "\nnumeric " << numeric.transpose();
+}
+
+TEST(TrainedMlpGradient, LinearizedMembersGiveTheRecomputedGradientBitForBit) {
+  // The reverse pass from the linearizations the forward pass kept, and the one that runs every
+  // member's forward pass again, are the same arithmetic.
+  Objective& f = *trained().objective;
+  Objective& g = *trained().recomputing;
+  const Eigen::Vector3d w(0.45, 0.35, 0.2);
+  Eigen::VectorXd a, b;
+  EXPECT_EQ(f.valueAndGradient(w, a), g.valueAndGradient(w, b));
+  EXPECT_TRUE(a == b) << a.transpose() << "\n" << b.transpose();
+  // The comparison can fail: the gradient elsewhere differs.
+  g.valueAndGradient(Eigen::Vector3d(0.3, 0.3, 0.4), b);
+  EXPECT_FALSE(a == b);
 }
 
 TEST(TrainedMlpGradient, ExactMatchesCentralDifferencesInside) {

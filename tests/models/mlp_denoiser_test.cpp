@@ -26,6 +26,7 @@ using dse::test::randomBatch;
 static_assert(dse::ScoreModel<MlpDenoiser<float>>);
 static_assert(dse::DifferentiableScoreModel<MlpDenoiser<double>>);
 static_assert(dse::TrainableModel<MlpDenoiser<double>>);
+static_assert(dse::LinearizingScoreModel<MlpDenoiser<float>>);
 
 const MlpArchitecture kReference{32 * 7, 7, 256, 3, 64};
 const MlpArchitecture kSmall{12, 3, 16, 3, 8};  // horizon 4 x dof 3, observation 3
@@ -297,6 +298,62 @@ TEST(MlpDenoiser, BitIdenticalForAnyThreadCount) {
   EXPECT_TRUE(dispatched) << "the two-thread pool ran nothing";
   EXPECT_EQ(std::memcmp(eps1.data(), eps2.data(), sizeof(float) * eps1.size()), 0);
   EXPECT_EQ(std::memcmp(vjp1.data(), vjp2.data(), sizeof(float) * vjp1.size()), 0);
+}
+
+// The VJP from a linearization is noiseVjp's to the bit, whatever the workspace did since the
+// recording, for a batch of several row chunks, on a two-thread pool.
+template <class Scalar>
+void expectLinearizedVjpIsNoiseVjp(const MlpArchitecture& arch) {
+  Rng rng(31);
+  const MlpDenoiser<Scalar> model(arch, rng);
+  const Index rows = 75, d = arch.action_dim;
+  const Batch<Scalar> a = randomBatch<Scalar>(rows, d, 1), other = randomBatch<Scalar>(rows, d, 4);
+  const Batch<Scalar> o = randomBatch<Scalar>(rows, arch.observation_dim, 2);
+  const Batch<Scalar> cot = randomBatch<Scalar>(rows, d, 3);
+  Batch<Scalar> eps(rows, d), eps_recorded(rows, d), expected(rows, d), grad(rows, d);
+  typename MlpDenoiser<Scalar>::Workspace ws, fresh;
+  typename MlpDenoiser<Scalar>::Linearization lin;
+  bool dispatched = false;
+  dse::test::onPool(
+      2,
+      [&] {
+        model.predictNoise(a, 17, o, eps, ws);
+        model.noiseVjp(a, 17, o, cot, expected, ws);
+        model.predictNoise(a, 17, o, eps_recorded, ws, lin);
+        model.predictNoise(other, 40, o, eps, ws);  // the workspace moves on; lin must not depend on it
+        model.noiseVjp(lin, a, 17, o, cot, grad, fresh);
+        return 0;
+      },
+      &dispatched);
+  EXPECT_TRUE(dispatched);
+  model.predictNoise(a, 17, o, eps, ws);
+  EXPECT_EQ(std::memcmp(eps.data(), eps_recorded.data(), sizeof(Scalar) * eps.size()), 0);
+  EXPECT_EQ(std::memcmp(grad.data(), expected.data(), sizeof(Scalar) * grad.size()), 0);
+  // The comparison can fail: the VJP at another point differs.
+  model.noiseVjp(other, 40, o, cot, grad, ws);
+  EXPECT_GT(maxAbs(grad - expected), 1e-3);
+}
+
+TEST(MlpDenoiser, VjpFromALinearizationIsNoiseVjpBitForBit) {
+  expectLinearizedVjpIsNoiseVjp<float>(kReference);
+  expectLinearizedVjpIsNoiseVjp<double>(kSmall);
+}
+
+TEST(MlpDenoiser, VjpFromALinearizationOfAnotherCallIsRejected) {
+  Rng rng(32);
+  const MlpDenoiser<double> model(kSmall, rng);
+  const Batch<double> a = randomBatch<double>(10, 12, 1), o = randomBatch<double>(10, 3, 2);
+  Batch<double> eps(10, 12), grad(10, 12);
+  MlpDenoiser<double>::Workspace ws;
+  MlpDenoiser<double>::Linearization lin;
+  EXPECT_THROW(model.noiseVjp(lin, a, 5, o, a, grad, ws), dse::InvalidArgument);  // never recorded
+  model.predictNoise(a, 5, o, eps, ws, lin);
+  EXPECT_NO_THROW(model.noiseVjp(lin, a, 5, o, a, grad, ws));
+  EXPECT_THROW(model.noiseVjp(lin, a, 6, o, a, grad, ws), dse::InvalidArgument);  // another step
+  EXPECT_THROW(model.noiseVjp(lin, a.topRows(4), 5, o.topRows(4), a.topRows(4), grad.topRows(4), ws),
+               dse::InvalidArgument);  // another batch
+  const MlpDenoiser<double> wider(MlpArchitecture{12, 3, 32, 3, 8}, rng);
+  EXPECT_THROW(wider.noiseVjp(lin, a, 5, o, a, grad, ws), dse::InvalidArgument);  // another model's
 }
 
 TEST(MlpDenoiser, WorkspaceIsReusedWithoutReallocation) {

@@ -12,6 +12,11 @@
 // wrapped model's declaration (0 if it declares none), declaredNormalizer() and declaredBasis() the
 // wrapped model's normaliser and temporal basis (nullptr if it declares none).
 //
+// It is also always a LinearizingScoreModel (dse/diffusion/linearizing_score_model.hpp): the
+// Linearization erases the wrapped model's, and for a model that records none the VJP from it
+// runs the forward pass again. noiseVjp from a Linearization that holds none of the wrapped
+// model's throws InvalidArgument.
+//
 // Thread-safety: const calls are safe from several threads with distinct Workspaces.
 
 #include <memory>
@@ -20,8 +25,10 @@
 #include <utility>
 
 #include "dse/batch.hpp"
+#include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/erased_value.hpp"
 #include "dse/error.hpp"
 
 namespace dse {
@@ -31,32 +38,9 @@ class AnyScoreModel {
  public:
   using Scalar = Scalar_;
 
-  class Workspace {
-   public:
-    Workspace() = default;
-
-   private:
-    friend class AnyScoreModel;
-    struct Erased {
-      virtual ~Erased() = default;
-    };
-    template <class W>
-    struct Holder final : Erased {
-      W value;
-    };
-
-    // The wrapped model's workspace, created on first use.
-    template <class W>
-    W& get() {
-      if (auto* holder = dynamic_cast<Holder<W>*>(impl_.get())) return holder->value;
-      auto fresh = std::make_unique<Holder<W>>();
-      W& value = fresh->value;
-      impl_ = std::move(fresh);
-      return value;
-    }
-
-    std::unique_ptr<Erased> impl_;
-  };
+  // The wrapped model's workspace and linearization, each created on first use.
+  using Workspace = ErasedValue;
+  using Linearization = ErasedValue;
 
   // Wraps a copy (or the moved value) of `model`.
   template <class M>
@@ -103,6 +87,19 @@ class AnyScoreModel {
     self_->noiseVjp(a_t, t, obs, cotangent, grad, ws);
   }
 
+  // predictNoise that also records the wrapped model's linearization in lin.
+  void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps, Workspace& ws,
+                    Linearization& lin) const {
+    self_->predictNoise(a_t, t, obs, eps, ws, lin);
+  }
+
+  // noiseVjp at the point where lin was recorded. Throws InvalidArgument if the wrapped model is
+  // not differentiable, or linearizes and lin holds no linearization of its type.
+  void noiseVjp(const Linearization& lin, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const {
+    self_->noiseVjp(lin, a_t, t, obs, cotangent, grad, ws);
+  }
+
  private:
   struct Concept {
     virtual ~Concept() = default;
@@ -116,6 +113,10 @@ class AnyScoreModel {
                               Workspace& ws) const = 0;
     virtual void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
                           BatchRef<Scalar> grad, Workspace& ws) const = 0;
+    virtual void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                              Workspace& ws, Linearization& lin) const = 0;
+    virtual void noiseVjp(const Linearization& lin, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                          ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const = 0;
   };
 
   template <class M>
@@ -139,12 +140,32 @@ class AnyScoreModel {
         throw InvalidArgument(
             formatMessage("AnyScoreModel::noiseVjp: the wrapped model (", typeid(M).name(), ") has no noiseVjp"));
     }
+    void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps, Workspace& ws,
+                      Linearization& lin) const override {
+      if constexpr (LinearizingScoreModel<M>)
+        dse::predictNoise(*model, a_t, t, obs, eps, ws.template get<WorkspaceOf<M>>(),
+                          lin.template get<LinearizationOf<M>>());
+      else
+        (void)lin, dse::predictNoise(*model, a_t, t, obs, eps, ws.template get<WorkspaceOf<M>>());
+    }
+    void noiseVjp(const Linearization& lin, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                  ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const override {
+      if constexpr (LinearizingScoreModel<M>) {
+        const LinearizationOf<M>* recorded = lin.template find<LinearizationOf<M>>();
+        if (!recorded)
+          throw InvalidArgument(formatMessage("AnyScoreModel::noiseVjp: no linearization of the wrapped model (",
+                                              typeid(M).name(), ") was recorded"));
+        dse::noiseVjp(*model, *recorded, a_t, t, obs, cotangent, grad, ws.template get<WorkspaceOf<M>>());
+      } else {
+        (void)lin, noiseVjp(a_t, t, obs, cotangent, grad, ws);
+      }
+    }
     std::shared_ptr<const M> model;
   };
 
   std::shared_ptr<const Concept> self_;
 };
 
-static_assert(DifferentiableScoreModel<AnyScoreModel<double>>);
+static_assert(LinearizingScoreModel<AnyScoreModel<double>>);
 
 }  // namespace dse

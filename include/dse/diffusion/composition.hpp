@@ -17,7 +17,10 @@
 // The weight search reads each member separately through predictMemberNoise / memberNoiseVjp,
 // which take the composition's Workspace (the ComposedScoreModel concept below). Its probes leave
 // the simplex (f(w) is defined for any real weights): DynamicComposition::setAnyWeights takes
-// finite weights without the simplex check.
+// finite weights without the simplex check. With an ErasedValue per call, predictMemberNoise also
+// records member i's linearization (dse/diffusion/linearizing_score_model.hpp) and memberNoiseVjp
+// reuses it, so that a reverse pass does not run the members' forward passes again (the
+// LinearizingComposition concept).
 //
 // Thread-safety: const calls are safe from several threads with distinct Workspaces; setWeights
 // must not run concurrently with any call.
@@ -34,8 +37,10 @@
 
 #include "dse/batch.hpp"
 #include "dse/diffusion/any_score_model.hpp"
+#include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/erased_value.hpp"
 #include "dse/error.hpp"
 #include "dse/weights.hpp"
 
@@ -125,6 +130,17 @@ concept ComposedScoreModel = ScoreModel<M> &&
   { m.numMembers() } -> std::convertible_to<Index>;
   { m.weights() } -> std::convertible_to<const Eigen::VectorXd&>;
   m.predictMemberNoise(i, a_t, t, obs, eps, ws);
+};
+
+// A composition whose members' VJPs can reuse the forward passes: lin, one per member and call,
+// keeps member i's linearization from predictMemberNoise for memberNoiseVjp.
+template <class M>
+concept LinearizingComposition = ComposedScoreModel<M> &&
+    requires(const M& m, Index i, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
+             BatchRef<typename M::Scalar> eps, ConstBatchRef<typename M::Scalar> cotangent,
+             BatchRef<typename M::Scalar> grad, WorkspaceOf<M>& ws, ErasedValue& lin) {
+  m.predictMemberNoise(i, a_t, t, obs, eps, ws, lin);
+  m.memberNoiseVjp(i, std::as_const(lin), a_t, t, obs, cotangent, grad, ws);
 };
 
 template <ScoreModel... Ms>
@@ -226,6 +242,43 @@ requires(sizeof...(Ms) >= 1) class Composition {
     detail::checkVjpCall("Composition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
                          cotangent, grad);
     visitMember(i, ws, [&](const auto& m, auto& mws) { dse::noiseVjp(m, a_t, t, obs, cotangent, grad, mws); });
+  }
+
+  // predictMemberNoise that also records member i's linearization in lin.
+  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                          Workspace& ws, ErasedValue& lin) const {
+    detail::checkMemberIndex("Composition::predictMemberNoise", i, kNumMembers);
+    detail::checkNoiseCall("Composition::predictMemberNoise", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                           obs, eps);
+    visitMember(i, ws, [&](const auto& m, auto& mws) {
+      using Member = std::remove_cvref_t<decltype(m)>;
+      if constexpr (DifferentiableScoreModel<Member>)
+        dse::predictNoise(m, a_t, t, obs, eps, mws, lin.template get<LinearizationOf<Member>>());
+      else
+        dse::predictNoise(m, a_t, t, obs, eps, mws);
+    });
+  }
+
+  // memberNoiseVjp at the point where lin was recorded; InvalidArgument if member i linearizes and
+  // lin holds no linearization of it.
+  void memberNoiseVjp(Index i, const ErasedValue& lin, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                      ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const
+      requires(DifferentiableScoreModel<Ms>&&...) {
+    detail::checkMemberIndex("Composition::memberNoiseVjp", i, kNumMembers);
+    detail::checkVjpCall("Composition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
+                         cotangent, grad);
+    visitMember(i, ws, [&](const auto& m, auto& mws) {
+      using Member = std::remove_cvref_t<decltype(m)>;
+      if constexpr (LinearizingScoreModel<Member>) {
+        const LinearizationOf<Member>* recorded = lin.template find<LinearizationOf<Member>>();
+        if (!recorded)
+          throw InvalidArgument(
+              formatMessage("Composition::memberNoiseVjp: no linearization of member ", i, " was recorded"));
+        dse::noiseVjp(m, *recorded, a_t, t, obs, cotangent, grad, mws);
+      } else {
+        dse::noiseVjp(m, a_t, t, obs, cotangent, grad, mws);
+      }
+    });
   }
 
  private:
@@ -357,6 +410,26 @@ class DynamicComposition {
     members_[i].noiseVjp(a_t, t, obs, cotangent, grad, ws.members[i]);
   }
 
+  // predictMemberNoise that also records member i's linearization in lin.
+  void predictMemberNoise(Index i, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
+                          Workspace& ws, ErasedValue& lin) const {
+    detail::checkMemberIndex("DynamicComposition::predictMemberNoise", i, numMembers());
+    detail::checkNoiseCall("DynamicComposition::predictMemberNoise", actionDim(), observationDim(), t, num_train_steps_,
+                           a_t, obs, eps);
+    prepare(ws);
+    members_[i].predictNoise(a_t, t, obs, eps, ws.members[i], lin);
+  }
+
+  // memberNoiseVjp at the point where lin was recorded (AnyScoreModel::noiseVjp's errors).
+  void memberNoiseVjp(Index i, const ErasedValue& lin, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                      ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const {
+    detail::checkMemberIndex("DynamicComposition::memberNoiseVjp", i, numMembers());
+    detail::checkVjpCall("DynamicComposition::memberNoiseVjp", actionDim(), observationDim(), t, num_train_steps_, a_t,
+                         obs, cotangent, grad);
+    prepare(ws);
+    members_[i].noiseVjp(lin, a_t, t, obs, cotangent, grad, ws.members[i]);
+  }
+
  private:
   void prepare(Workspace& ws) const {
     if (ws.members.size() != members_.size()) ws.members.resize(members_.size());
@@ -375,5 +448,7 @@ class DynamicComposition {
   const TemporalBasis* basis_ = nullptr;    // likewise
   bool differentiable_ = true;
 };
+
+static_assert(LinearizingComposition<DynamicComposition<double>>);
 
 }  // namespace dse

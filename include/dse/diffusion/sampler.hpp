@@ -15,8 +15,10 @@
 // With a SamplerTrace the sampler also records every state x entering a step and the model's eps
 // there: what a reverse-mode (adjoint) pass through the plan needs (denoisingStepVjp in
 // dse/diffusion/sampling_plan.hpp). For a composition (ComposedScoreModel) the trace can also keep
-// every member's eps at every step, weight 0 or not: what d/dw of the composed samples needs. The
-// weight search (dse/search/composed_mmd_objective.hpp) samples through this one loop.
+// every member's eps at every step, weight 0 or not: what d/dw of the composed samples needs; and,
+// for a LinearizingComposition, every member's linearization per step and row chunk, so that the
+// reverse pass does not run the members' forward passes again. The weight search
+// (dse/search/composed_mmd_objective.hpp) samples through this one loop.
 //
 // Errors: DimensionMismatch for shapes (tape B x D, out B x D, obs B x observationDim or empty
 // when observationDim is 0); InvalidArgument for a plan that fails validatePlan, a tape drawn for
@@ -37,6 +39,7 @@
 #include "dse/diffusion/sampling_plan.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/erased_value.hpp"
 #include "dse/error.hpp"
 #include "dse/finite_scan.hpp"
 #include "dse/row_chunks.hpp"
@@ -52,6 +55,20 @@ struct SamplerTrace {
   // member i's eps at step k. Every member is then evaluated, whatever its weight.
   bool record_member_noise = false;
   std::vector<Batch<Scalar>> member_noise;
+  // Set with record_member_noise for a LinearizingComposition to also keep member i's
+  // linearization at step k for row chunk c (the sampler's RowChunks) in
+  // memberLinearization(k, i, c). Their size is the model's: for MlpDenoiser depth x width
+  // scalars per row, member and step.
+  bool record_member_linearizations = false;
+  std::vector<ErasedValue> member_linearizations;  // (k * N + i) * chunks + c
+  Index linearization_members = 0, linearization_chunks = 0;
+
+  [[nodiscard]] ErasedValue& memberLinearization(Index k, Index i, Index c) {
+    return member_linearizations[static_cast<std::size_t>((k * linearization_members + i) * linearization_chunks + c)];
+  }
+  [[nodiscard]] const ErasedValue& memberLinearization(Index k, Index i, Index c) const {
+    return member_linearizations[static_cast<std::size_t>((k * linearization_members + i) * linearization_chunks + c)];
+  }
 };
 
 struct SamplerOptions {
@@ -93,13 +110,18 @@ class Sampler {
       for (auto& s : trace->states) s.resize(rows, cols);
       for (auto& e : trace->noise) e.resize(rows, cols);
       for (auto& e : trace->member_noise) e.resize(rows, cols);
+      const bool linearize = trace->record_member_noise && trace->record_member_linearizations;
+      trace->linearization_members = linearize ? numMembers(model) : 0;
+      trace->linearization_chunks = linearize ? row_chunks.count : 0;
+      trace->member_linearizations.resize(
+          linearize ? static_cast<std::size_t>(steps * numMembers(model) * row_chunks.count) : 0);
     }
     const ThreadPoolScope scope(options_.pool);
     forEachRowChunk(row_chunks, [&](Index c, Index begin, Index n, int) {
       const ConstBatchRef<Scalar> chunk_obs = empty_obs ? ConstBatchRef<Scalar>(no_obs_.middleRows(begin, n))
                                                         : ConstBatchRef<Scalar>(obs.middleRows(begin, n));
       Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
-      run(model, tape, chunk_obs, begin, n, chunk, trace);
+      run(model, tape, chunk_obs, c, begin, n, chunk, trace);
       out.middleRows(begin, n) = chunk.x;
       if (const auto bad = firstNonFinite(chunk.x)) bad_rows_[static_cast<std::size_t>(c)] = begin + bad->row;
     });
@@ -129,6 +151,10 @@ class Sampler {
     constexpr const char* kWho = "Sampler::sample";
     if (trace && trace->record_member_noise && !ComposedScoreModel<M>)
       throw InvalidArgument(formatMessage(kWho, ": the trace asks for member noise, the model is not a composition"));
+    if (trace && trace->record_member_linearizations && !(trace->record_member_noise && LinearizingComposition<M>))
+      throw InvalidArgument(formatMessage(kWho,
+                                          ": the trace asks for member linearizations, which need record_member_noise "
+                                          "and a LinearizingComposition"));
     detail::checkBatch(kWho, "out", out.rows(), out.cols(), tape.rows(), model.actionDim());
     detail::checkBatch(kWho, "tape", tape.rows(), tape.cols(), out.rows(), model.actionDim());
     detail::checkObservations(kWho, out.rows(), model.observationDim(), obs.rows(), obs.cols());
@@ -146,15 +172,15 @@ class Sampler {
                                             " stochastic in the plan (a tape drawn for another plan)"));
   }
 
-  void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index begin, Index n, Chunk& chunk,
-           SamplerTrace<Scalar>* trace) const {
+  void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index c, Index begin, Index n,
+           Chunk& chunk, SamplerTrace<Scalar>* trace) const {
     chunk.x = tape.initial().middleRows(begin, n);
     chunk.eps.resize(n, tape.cols());
     for (std::size_t k = 0; k < plan_.steps.size(); ++k) {
       const DenoisingStep& step = plan_.steps[k];
       if (trace) trace->states[k].middleRows(begin, n) = chunk.x;
       if (trace && trace->record_member_noise)
-        predictRecordingMembers(model, chunk, step.t, obs, trace->member_noise, k, begin, n);
+        predictRecordingMembers(model, chunk, step.t, obs, *trace, k, c, begin, n);
       else
         dse::predictNoise(model, chunk.x, step.t, obs, chunk.eps, chunk.workspace);
       if (trace) trace->noise[k].middleRows(begin, n) = chunk.eps;
@@ -167,16 +193,24 @@ class Sampler {
   }
 
   // chunk.eps = the composition's eps, summed as the composition sums it (bit for bit), from every
-  // member's eps written to member_noise[k * N + i].
+  // member's eps written to trace.member_noise[k * N + i] (with linearizations if asked for).
   static void predictRecordingMembers(const M& model, Chunk& chunk, int t, ConstBatchRef<Scalar> obs,
-                                      std::vector<Batch<Scalar>>& member_noise, std::size_t k, Index begin, Index n) {
+                                      SamplerTrace<Scalar>& trace, std::size_t k, Index c, Index begin, Index n) {
     if constexpr (ComposedScoreModel<M>) {
       const auto N = static_cast<std::size_t>(model.numMembers());
-      for (std::size_t i = 0; i < N; ++i)
-        model.predictMemberNoise(static_cast<Index>(i), chunk.x, t, obs, member_noise[k * N + i].middleRows(begin, n),
-                                 chunk.workspace);
+      for (std::size_t i = 0; i < N; ++i) {
+        auto eps_i = trace.member_noise[k * N + i].middleRows(begin, n);
+        if constexpr (LinearizingComposition<M>) {
+          if (trace.linearization_chunks > 0) {
+            model.predictMemberNoise(static_cast<Index>(i), chunk.x, t, obs, eps_i, chunk.workspace,
+                                     trace.memberLinearization(static_cast<Index>(k), static_cast<Index>(i), c));
+            continue;
+          }
+        }
+        model.predictMemberNoise(static_cast<Index>(i), chunk.x, t, obs, eps_i, chunk.workspace);
+      }
       detail::weightedSum<Scalar>(model.weights(), chunk.eps, chunk.buffer, [&](Index i, BatchRef<Scalar> dst) {
-        dst = member_noise[k * N + static_cast<std::size_t>(i)].middleRows(begin, n);
+        dst = trace.member_noise[k * N + static_cast<std::size_t>(i)].middleRows(begin, n);
       });
     }
   }

@@ -13,7 +13,8 @@
 // The schedule is kept as the type given (any NoiseSchedule; BetaSchedule by default): a user's
 // schedule is sampled as it is, never re-derived from rounded betas.
 //
-// The policy is itself a ScoreModel (and a DifferentiableScoreModel when its model is one): it
+// The policy is itself a ScoreModel (and a DifferentiableScoreModel or a LinearizingScoreModel when
+// its model is one): it
 // forwards to the model and declares numTrainSteps(), so a sampler or a composition checks that
 // every policy agrees on T (a step outside [0, T) is an InvalidArgument). Immutable once built;
 // thread-safety is the model's.
@@ -24,6 +25,7 @@
 #include "dse/batch.hpp"
 #include "dse/data/normalizer.hpp"
 #include "dse/data/temporal_basis.hpp"
+#include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
@@ -53,6 +55,7 @@ class DiffusionPolicy {
   using Scalar = typename Model::Scalar;
   using ScheduleType = Schedule;
   using Workspace = WorkspaceOf<Model>;
+  using Linearization = LinearizationOf<Model>;  // NoLinearization unless the model linearizes
 
   // DimensionMismatch unless horizon, dof >= 1, the basis (the identity when empty) is of this
   // horizon, model.actionDim() == K * dof for the basis' K coefficients, the model's declared
@@ -128,6 +131,19 @@ class DiffusionPolicy {
                 BatchRef<Scalar> grad, Workspace& ws) const requires DifferentiableScoreModel<Model> {
     detail::checkTrainStep("DiffusionPolicy::noiseVjp", t, numTrainSteps());
     dse::noiseVjp(model_, a_t, t, obs, cotangent, grad, ws);
+  }
+
+  void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps, Workspace& ws,
+                    Linearization& lin) const requires LinearizingScoreModel<Model> {
+    detail::checkTrainStep("DiffusionPolicy::predictNoise", t, numTrainSteps());
+    model_.predictNoise(a_t, t, obs, eps, ws, lin);
+  }
+
+  void noiseVjp(const Linearization& lin, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad,
+                Workspace& ws) const requires LinearizingScoreModel<Model> {
+    detail::checkTrainStep("DiffusionPolicy::noiseVjp", t, numTrainSteps());
+    model_.noiseVjp(lin, a_t, t, obs, cotangent, grad, ws);
   }
 
  private:

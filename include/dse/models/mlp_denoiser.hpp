@@ -24,7 +24,9 @@
 // dz^T x of training pack the layer's input x, once per chunk. The two packed copies make a model
 // take three times its parameters' memory (3.2 MB for the reference MLP in float).
 //
-// Models dse::ScoreModel, dse::DifferentiableScoreModel and dse::TrainableModel. The model is
+// Models dse::ScoreModel, dse::DifferentiableScoreModel, dse::LinearizingScoreModel (its
+// Linearization keeps the SiLU slopes of every hidden layer, depth x width scalars per row) and
+// dse::TrainableModel. The model is
 // immutable during evaluation; every method taking a Workspace is const and may be called from
 // several threads at once with distinct workspaces. A workspace grows to the largest batch seen and
 // is reused afterwards: dse allocates nothing per call.
@@ -40,6 +42,7 @@
 #include <Eigen/Core>
 
 #include "dse/batch.hpp"
+#include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
@@ -87,6 +90,13 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   };
   using TrainingWorkspace = Workspace;
 
+  // What noiseVjp needs of a forward pass: silu'(z_l) of every hidden layer, rows x width.
+  struct Linearization {
+    std::vector<Batch<Scalar>> slopes;
+    Index rows = -1;  // of the recording call, -1 if none
+    int t = -1;
+  };
+
   // A model with every parameter zero.
   explicit MlpDenoiser(const MlpArchitecture& architecture) : Base(architecture) {
     LinearLayout layout;
@@ -126,6 +136,44 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     detail::checkVjpCall("MlpDenoiser::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent, grad);
     forEachHiddenChunk(a_t, t, obs, true, ws, [&](Index r0, Index n) {
       Batch<Scalar>* last = backThroughHidden(cotangent.middleRows(r0, n), r0, n, ws, nullptr);
+      auto out = grad.middleRows(r0, n);
+      multiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
+    });
+  }
+
+  // predictNoise that also records in lin what noiseVjp(lin, ...) needs.
+  void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps, Workspace& ws,
+                    Linearization& lin) const {
+    detail::checkNoiseCall("MlpDenoiser::predictNoise", actionDim(), observationDim(), t, 0, a_t, obs, eps);
+    const Index rows = a_t.rows();
+    lin.rows = -1;
+    lin.slopes.resize(static_cast<std::size_t>(architecture_.depth));
+    for (auto& slope : lin.slopes) grow(slope, rows, architecture_.width);
+    forEachHiddenChunk(a_t, t, obs, true, ws, [&](Index r0, Index n) {
+      for (std::size_t l = 0; l < lin.slopes.size(); ++l)
+        lin.slopes[l].middleRows(r0, n).array() =
+            detail::siluSlope<Scalar>(ws.sigmoid[l].middleRows(r0, n).array(), ws.hidden[l].middleRows(r0, n).array());
+      output(r0, n, ws, eps);
+    });
+    lin.rows = rows;
+    lin.t = t;
+  }
+
+  // noiseVjp at the point where predictNoise recorded lin (a_t, t and obs are that call's), bit for
+  // bit, without the forward pass. InvalidArgument if lin holds no recording for this t and rows.
+  void noiseVjp(const Linearization& lin, ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs,
+                ConstBatchRef<Scalar> cotangent, BatchRef<Scalar> grad, Workspace& ws) const {
+    detail::checkVjpCall("MlpDenoiser::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent, grad);
+    if (lin.rows != a_t.rows() || lin.t != t || lin.slopes.size() != static_cast<std::size_t>(architecture_.depth) ||
+        (lin.rows > 0 && lin.slopes[0].cols() != architecture_.width))
+      throw InvalidArgument(formatMessage("MlpDenoiser::noiseVjp: the linearization was recorded for ", lin.rows,
+                                          " rows at t = ", lin.t, ", not ", a_t.rows(), " rows at t = ", t,
+                                          " of this model"));
+    const Index rows = a_t.rows();
+    prepare(ws, rows, true);
+    forEachRowChunk(RowChunks::of(rows, kRowsPerChunk), [&](Index, Index r0, Index n, int) {
+      const auto slope = [&](std::size_t l, auto& dz) { dz.array() *= lin.slopes[l].middleRows(r0, n).array(); };
+      Batch<Scalar>* last = backThroughHidden(cotangent.middleRows(r0, n), r0, n, ws, nullptr, slope);
       auto out = grad.middleRows(r0, n);
       multiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
     });
@@ -332,9 +380,17 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
 
   // Back-propagates d_out (n x actionDim, rows r0 .. r0+n of the workspace) through the output and
   // hidden layers to the first layer's pre-activation, which it returns (rows r0 .. r0+n of the
-  // buffer). With `grad` non-null, adds the gradients of layers 1 .. depth to it.
+  // buffer). With `grad` non-null, adds the gradients of layers 1 .. depth to it. slope(l, dz)
+  // multiplies dz by silu'(z_l); by default from the sigmoids and outputs the forward pass left in ws.
   template <class Cotangent>
   Batch<Scalar>* backThroughHidden(const Cotangent& d_out, Index r0, Index n, Workspace& ws, Scalar* grad) const {
+    return backThroughHidden(d_out, r0, n, ws, grad, [&](std::size_t l, auto& dz) {
+      siluBackward<Scalar>(ws.sigmoid[l].middleRows(r0, n), ws.hidden[l].middleRows(r0, n), dz);
+    });
+  }
+  template <class Cotangent, class Slope>
+  Batch<Scalar>* backThroughHidden(const Cotangent& d_out, Index r0, Index n, Workspace& ws, Scalar* grad,
+                                   const Slope& slope) const {
     const Index depth = architecture_.depth;
     const auto& h_last = ws.hidden[static_cast<std::size_t>(depth - 1)];
     if (grad) {
@@ -347,7 +403,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     for (Index l = depth - 1; l >= 0; --l) {
       const auto idx = static_cast<std::size_t>(l);
       auto dz = current->middleRows(r0, n);
-      siluBackward<Scalar>(ws.sigmoid[idx].middleRows(r0, n), ws.hidden[idx].middleRows(r0, n), dz);
+      slope(idx, dz);
       if (l == 0) break;
       if (grad) {
         addWeightGradient(dz, ws.hidden[idx - 1].middleRows(r0, n), grad + layer(l).weight, layer(l).in, ws);
@@ -365,8 +421,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   Packed packed_;
 };
 
-static_assert(DifferentiableScoreModel<MlpDenoiser<float>>);
-static_assert(DifferentiableScoreModel<MlpDenoiser<double>>);
+static_assert(LinearizingScoreModel<MlpDenoiser<float>>);
+static_assert(LinearizingScoreModel<MlpDenoiser<double>>);
 static_assert(TrainableModel<MlpDenoiser<float>>);
 static_assert(TrainableModel<MlpDenoiser<double>>);
 

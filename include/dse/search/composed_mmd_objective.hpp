@@ -18,18 +18,23 @@
 //   df/dw_i     += <g_eps, eps_i(x_k)>
 //   g           <- g_x + sum_i w_i noiseVjp_i(x_k, g_eps)
 // seeded by back-propagating MMD^2_u through the FK features (the control points' Jacobians), the
-// normaliser and the basis (decodeTranspose). Its cost is one forward evaluation of all N+1 members plus one VJP per
-// member with a non-zero weight per step: a small constant times f, whatever N is (df/dw_i needs eps_i even where w_i =
-// 0, so gradients evaluate every member). It needs every member to be differentiable (AnyScoreModel::isDifferentiable)
-// and the chain to give Jacobians; otherwise centralDifferenceGradient costs 2(N+1) evaluations of f.
+// normaliser and the basis (decodeTranspose). Its cost is one forward evaluation of all N+1
+// members plus one VJP per member with a non-zero weight per step: a small constant times f,
+// whatever N is (df/dw_i needs eps_i even where w_i = 0, so gradients evaluate every member).
+// Members that linearize (dse/diffusion/linearizing_score_model.hpp; the MLP does) keep what their
+// VJP needs during the forward pass, so the VJP does not run the forward pass again (about a third
+// of the gradient's cost). It needs every member to be differentiable
+// (AnyScoreModel::isDifferentiable) and the chain to give Jacobians; otherwise
+// centralDifferenceGradient costs 2(N+1) evaluations of f.
 //
 // The forward pass is dse::Sampler on a DynamicComposition of the members (one sampling loop in
 // the library), with a trace that keeps every state and every member's eps. Rows (samples) are
 // independent through the whole chain, so the backward pass runs on the sampler's row chunks
 // (SamplerOptions), each with its own member workspaces; per-chunk weight gradients are summed in
-// chunk order. Values and gradients are bit-identical for any thread count. Buffers are sized on
-// the first evaluation and reused; the trace holds (K + 1) states and K * (N + 1) member noises
-// per row.
+// chunk order. Values and gradients are bit-identical for any thread count, and with or without
+// the linearizations. Buffers are sized on the first evaluation and reused; the trace holds
+// (K + 1) states and K * (N + 1) member noises per row, and the members' linearizations (for the
+// MLP K * (N + 1) * depth * width scalars per row; ComposedSamplingSetup::linearize_members).
 //
 // Thread-safety: evaluation mutates the objective's buffers: one objective per thread.
 
@@ -70,6 +75,10 @@ struct ComposedSamplingSetup {
   Batch<Scalar> observations;                  // normalised, one row per sample (B rows)
   std::uint64_t seed = 0;                      // of the noise tape
   SamplerOptions sampler{};                    // row chunks and pool
+  // Keep the members' linearizations for the exact gradient (SamplerTrace): its reverse pass then
+  // skips the members' forward passes, at the memory the models state (the MLP: depth x width
+  // scalars per row, member and step). Off: the reverse pass runs each forward pass again.
+  bool linearize_members = true;
 };
 
 template <class Scalar, KinematicChain Chain, Kernel Kern>
@@ -91,6 +100,7 @@ class ComposedMmdObjective {
         fk_workspace_(chain) {
     exact_gradient_ = DifferentiableKinematicChain<Chain> && composition_.isDifferentiable();
     trace_.record_member_noise = exact_gradient_;
+    trace_.record_member_linearizations = exact_gradient_ && setup_.linearize_members;
   }
 
   [[nodiscard]] Index numWeights() const { return static_cast<Index>(setup_.members.size()); }
@@ -187,8 +197,9 @@ class ComposedMmdObjective {
     return action;
   }
 
-  // The reverse pass through the trace for rows [begin, begin + n), seeded by grad_samples_.
-  void backward(Chunk& ch, Index begin, Index n, const Eigen::VectorXd& w) {
+  // The reverse pass through the trace for row chunk c, rows [begin, begin + n), seeded by
+  // grad_samples_.
+  void backward(Chunk& ch, Index c, Index begin, Index n, const Eigen::VectorXd& w) {
     const Index N = numWeights(), D = tape_.cols();
     const auto obs = setup_.observations.middleRows(begin, n);
     ch.g.resize(n, D), ch.g_x.resize(n, D), ch.g_eps.resize(n, D), ch.vjp.resize(n, D);
@@ -205,7 +216,11 @@ class ComposedMmdObjective {
         ch.weight_gradient[i] +=
             (ch.g_eps.template cast<double>().cwiseProduct(eps_i.middleRows(begin, n).template cast<double>())).sum();
         if (w[i] == 0.0) continue;
-        composition_.memberNoiseVjp(i, x, step.t, obs, ch.g_eps, ch.vjp, ch.workspace);
+        if (trace_.linearization_chunks > 0)
+          composition_.memberNoiseVjp(i, trace_.memberLinearization(k, i, c), x, step.t, obs, ch.g_eps, ch.vjp,
+                                      ch.workspace);
+        else
+          composition_.memberNoiseVjp(i, x, step.t, obs, ch.g_eps, ch.vjp, ch.workspace);
         ch.g_x += static_cast<Scalar>(w[i]) * ch.vjp;
       }
       std::swap(ch.g, ch.g_x);
@@ -273,7 +288,7 @@ class ComposedMmdObjective {
     const RowChunks row_chunks = setup_.sampler.rowChunks(tape_.rows());
     chunks_.resize(static_cast<std::size_t>(row_chunks.count));
     forEachRowChunk(row_chunks, [&](Index c, Index begin, Index n, int) {
-      backward(chunks_[static_cast<std::size_t>(c)], begin, n, w);
+      backward(chunks_[static_cast<std::size_t>(c)], c, begin, n, w);
     });
     gradient->setZero();
     for (const Chunk& ch : chunks_) *gradient += ch.weight_gradient;
