@@ -36,11 +36,12 @@ class PackedWeights {
  public:
   using Packet = typename Eigen::internal::packet_traits<Scalar>::type;
   static constexpr int kPacketSize = Eigen::internal::unpacket_traits<Packet>::size;
-  // Three packets of outputs per panel; the row block is as tall as the registers allow: with
-  // 32 vector registers, 8 rows x 3 accumulators + 3 weights + 1 broadcast; with 16, 4 rows.
-  static constexpr int kPanelPackets = 3;
+  // The tile of accumulators as large as the vector registers allow: with 32 (AVX-512), 8 rows x
+  // 3 packets (24 accumulators + 3 weights + 1 broadcast); with 16 (AVX2, SSE), 6 rows x 2 packets
+  // (12 + 2 + 1), which on AVX2 ran the composed benchmark in 152 ms where 4 rows x 3 took 199 ms.
+  static constexpr int kPanelPackets = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 3 : 2;
   static constexpr int kPanel = kPanelPackets * kPacketSize;
-  static constexpr int kMaxRows = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 8 : 4;
+  static constexpr int kMaxRows = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 8 : 6;
 
   PackedWeights() = default;
   // Packs m (N x K): the product then computes X m^T.
