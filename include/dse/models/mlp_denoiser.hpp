@@ -150,6 +150,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     lin.slopes.resize(static_cast<std::size_t>(architecture_.depth));
     for (auto& slope : lin.slopes) grow(slope, rows, architecture_.width);
     forEachHiddenChunk(a_t, t, obs, true, ws, [&](Index r0, Index n) {
+      // From the stored sigmoid and output, as noiseVjp's backward pass computes the slope, so
+      // that the VJP from lin has its bits.
       for (std::size_t l = 0; l < lin.slopes.size(); ++l)
         lin.slopes[l].middleRows(r0, n).array() =
             detail::siluSlope<Scalar>(ws.sigmoid[l].middleRows(r0, n).array(), ws.hidden[l].middleRows(r0, n).array());
