@@ -125,4 +125,36 @@ TEST(PackedWeights, RepackingReplacesTheWeights) {
   EXPECT_LT((y - x * m.transpose()).cwiseAbs().maxCoeff(), 1e-14);
 }
 
+// The weight gradient's product, y += A M^T with A read from its transpose a (K x rows, row stride
+// wider than rows), has the bits of packedProductAdd on A copied out, for every remainder of rows
+// and outputs; and packing a transpose (contiguous copies) equals packing the same matrix copied.
+template <class Scalar>
+void checkTransposedProduct() {
+  using Weights = PackedWeights<Scalar>;
+  constexpr int P = Weights::kPanel;
+  std::uint64_t seed = 100;
+  for (const Index n : {Index{1}, Index{P - 1}, Index{P + 3}, Index{2 * P + 5}, Index{256}})
+    for (const Index k : {Index{1}, Index{13}, Index{128}})
+      for (const Index rows : {Index{1}, Index{5}, Index{9}, Index{25}, Index{224}}) {
+        const Batch<Scalar> x = randomBatch<Scalar>(k, n + 2, ++seed);     // the layer input: K samples x N
+        const Batch<Scalar> a = randomBatch<Scalar>(k, rows + 3, ++seed);  // dz: K samples x rows
+        Weights transposed, copied;
+        transposed.pack(x.leftCols(n).transpose());
+        const Batch<Scalar> x_t = x.leftCols(n).transpose();
+        copied.pack(x_t);
+        Batch<Scalar> y = randomBatch<Scalar>(rows, n + 1, ++seed), expected = y;
+        dse::packedProductAddTransposed(a.data(), rows + 3, transposed, rows, y.data(), n + 1);
+        const Batch<Scalar> a_rows = a.leftCols(rows).transpose();
+        const std::array operand{PackedOperand<Scalar>{a_rows.data(), k, &copied}};
+        dse::packedProductAdd(std::span<const PackedOperand<Scalar>>(operand), rows, expected.data(), n + 1);
+        ASSERT_EQ(std::memcmp(y.data(), expected.data(), sizeof(Scalar) * static_cast<std::size_t>(y.size())), 0)
+            << "rows " << rows << " outputs " << n << " depth " << k;
+      }
+}
+
+TEST(PackedWeights, TransposedProductHasTheBitsOfTheProductOnTheCopiedTranspose) {
+  checkTransposedProduct<float>();
+  checkTransposedProduct<double>();
+}
+
 }  // namespace

@@ -85,8 +85,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     Batch<Scalar> embeddings;             // ... and emb(t_i) row by row
     Batch<Scalar> embedding_table;        // row t = emb(t), grown on demand
     Index training_rows = -1;             // rows of the last trainingForward, -1 if none
-    Batch<Scalar> cotangent_t;            // trainingBackward: a layer's d z transposed ...
-    PackedWeights<Scalar> activations_t;  // ... and its input packed, for the weight gradient
+    PackedWeights<Scalar> activations_t;  // trainingBackward: a layer's input packed, for the weight gradient
   };
   using TrainingWorkspace = Workspace;
 
@@ -284,17 +283,13 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   }
 
   // grad_w (out x in, row stride `stride`) += dz^T x for a chunk's dz (n x out) and layer input x
-  // (n x in): the packed product with dz^T as the rows and x^T packed (K = n).
+  // (n x in): the packed product with dz^T as the rows, read from dz as it is, and x^T packed (K = n).
   template <class Dz, class X>
   static void addWeightGradient(const Dz& dz, const X& x, Scalar* grad_w, Index stride, Workspace& ws) {
-    const Index n = dz.rows(), out = dz.cols();
-    const Index max_outputs = std::max<Index>(ws.hidden.empty() ? 0 : ws.hidden[0].cols(), out);
-    grow(ws.cotangent_t, max_outputs, n);
-    auto dz_t = ws.cotangent_t.topRows(out);
-    dz_t = dz.transpose();
+    static_assert(bool(Dz::IsRowMajor));
+    DSE_ASSERT(dz.innerStride() == 1);
     ws.activations_t.pack(x.transpose());
-    const std::array operand{PackedOperand<Scalar>{dz_t.data(), n, &ws.activations_t}};
-    packedProductAdd(std::span<const PackedOperand<Scalar>>(operand), out, grad_w, stride);
+    packedProductAddTransposed(dz.data(), dz.outerStride(), ws.activations_t, dz.cols(), grad_w, stride);
   }
 
   // y = x W^T (+ bias) for the packed W^T of `weights`: rows of x and y are samples.

@@ -58,11 +58,21 @@ class PackedWeights {
     depth_ = m.cols();
     const Index panels = numPanels();
     if (data_.size() < panels * depth_ * kPanel) data_.resize(panels * depth_ * kPanel);
+    using PanelMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
     for (Index p = 0; p < panels; ++p) {
-      const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize;
-      Scalar* panel = data_.data() + p * depth_ * kPanel;
-      for (Index k = 0; k < depth_; ++k)
-        for (Index j = 0; j < width; ++j) panel[k * width + j] = j0 + j < outputs_ ? Scalar(m(j0 + j, k)) : Scalar(0);
+      const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize, valid = std::min(width, outputs_ - j0);
+      // Panel p is m's rows j0 .. j0 + width transposed (depth x width, row-major).
+      PanelMap panel(data_.data() + p * depth_ * kPanel, depth_, width);
+      if constexpr (kRowMajorInMemory<Derived>) {
+        if (m.derived().innerStride() == 1) {
+          transposeRows(m.derived().data() + j0 * m.derived().outerStride(), m.derived().outerStride(), valid, panel);
+          continue;
+        }
+      }
+      // A transpose in memory (the reverse passes' W^T, the trainer's activations): contiguous
+      // copies, which Eigen vectorises.
+      panel.leftCols(valid) = m.middleRows(j0, valid).transpose().template cast<Scalar>();
+      panel.rightCols(width - valid).setZero();
     }
   }
 
@@ -80,6 +90,39 @@ class PackedWeights {
   [[nodiscard]] const Scalar* panel(Index p) const { return data_.data() + p * depth_ * kPanel; }
 
  private:
+  template <class Derived>
+  static constexpr bool kRowMajorInMemory = (Derived::Flags & Eigen::DirectAccessBit) != 0 &&
+                                            Derived::IsRowMajor&& std::is_same_v<typename Derived::Scalar, Scalar>;
+
+  // panel (depth x width) = the `rows` rows of src (row stride ld, depth entries each) transposed,
+  // zero past them. A panel of a row-major matrix gathers a column per row of the panel: in blocks
+  // of kPacketSize x kPacketSize, transposed in registers (Eigen's ptranspose), that is a load and a
+  // store per packet instead of per entry (the forward weights are packed at every training step).
+  template <class Panel>
+  void transposeRows(const Scalar* src, Index ld, Index rows, Panel& panel) const {
+    using namespace Eigen::internal;
+    constexpr int S = kPacketSize;
+    const Index width = panel.cols();
+    Scalar* out = panel.data();
+    Index j = 0;
+    if constexpr (S > 1) {
+      for (; j + S <= rows; j += S) {
+        Index k = 0;
+        for (; k + S <= depth_; k += S) {
+          PacketBlock<Packet, S> block;
+          for (int i = 0; i < S; ++i) block.packet[i] = ploadu<Packet>(src + (j + i) * ld + k);
+          ptranspose(block);
+          for (int i = 0; i < S; ++i) pstoreu(out + (k + i) * width + j, block.packet[i]);
+        }
+        for (; k < depth_; ++k)
+          for (Index i = 0; i < S; ++i) out[k * width + j + i] = src[(j + i) * ld + k];
+      }
+    }
+    for (; j < rows; ++j)
+      for (Index k = 0; k < depth_; ++k) out[k * width + j] = src[j * ld + k];
+    panel.rightCols(width - rows).setZero();
+  }
+
   Index outputs_ = 0, depth_ = 0;
   Vector<Scalar> data_;  // aligned by Eigen to its widest packet
 };
@@ -104,8 +147,9 @@ PackedOperand<Scalar> packedOperand(const Rows& x, const PackedWeights<Scalar>& 
 namespace detail {
 
 // One block of Rows rows by one panel of Packets packets: y = sum of the operands + bias (y += with
-// Accumulate). `valid` outputs of the panel are stored (the rest is zero padding).
-template <class Scalar, bool Accumulate, int Rows, int Packets>
+// Accumulate). `valid` outputs of the panel are stored (the rest is zero padding). With KMajor an
+// operand's row r, entry k is x[k * stride + r] instead of x[r * stride + k].
+template <class Scalar, bool Accumulate, bool KMajor, int Rows, int Packets>
 void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0, const Scalar* bias, Index valid,
                 Scalar* y, Index y_stride) {
   using Weights = PackedWeights<Scalar>;
@@ -117,13 +161,13 @@ void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, In
     for (int j = 0; j < Packets; ++j) acc[r][j] = pset1<Packet>(Scalar(0));
   for (const PackedOperand<Scalar>& op : operands) {
     const Scalar* w = op.weights->panel(panel);
-    const Scalar* x = op.x + r0 * op.stride;
+    const Scalar* x = KMajor ? op.x + r0 : op.x + r0 * op.stride;
     const Index depth = op.weights->depth(), stride = op.stride;
     for (Index k = 0; k < depth; ++k, w += width) {
       Packet b[Packets];
       for (int j = 0; j < Packets; ++j) b[j] = pload<Packet>(w + j * S);
       for (int r = 0; r < Rows; ++r) {
-        const Packet a = pset1<Packet>(x[r * stride + k]);
+        const Packet a = pset1<Packet>(KMajor ? x[k * stride + r] : x[r * stride + k]);
         for (int j = 0; j < Packets; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
       }
     }
@@ -152,27 +196,28 @@ void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, In
   }
 }
 
-template <class Scalar, bool Accumulate, int Packets, int Rows = PackedWeights<Scalar>::kMaxRows>
+template <class Scalar, bool Accumulate, bool KMajor, int Packets, int Rows = PackedWeights<Scalar>::kMaxRows>
 void packedTileOfRows(int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
                       const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
   if constexpr (Rows >= 1) {
     if (rows == Rows)
-      return packedTile<Scalar, Accumulate, Rows, Packets>(operands, panel, r0, bias, valid, y, y_stride);
-    packedTileOfRows<Scalar, Accumulate, Packets, Rows - 1>(rows, operands, panel, r0, bias, valid, y, y_stride);
+      return packedTile<Scalar, Accumulate, KMajor, Rows, Packets>(operands, panel, r0, bias, valid, y, y_stride);
+    packedTileOfRows<Scalar, Accumulate, KMajor, Packets, Rows - 1>(rows, operands, panel, r0, bias, valid, y,
+                                                                    y_stride);
   }
 }
 
-template <class Scalar, bool Accumulate, int Packets = PackedWeights<Scalar>::kPanelPackets>
+template <class Scalar, bool Accumulate, bool KMajor, int Packets = PackedWeights<Scalar>::kPanelPackets>
 void packedTileOf(int packets, int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
                   const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
   if constexpr (Packets >= 1) {
     if (packets == Packets)
-      return packedTileOfRows<Scalar, Accumulate, Packets>(rows, operands, panel, r0, bias, valid, y, y_stride);
-    packedTileOf<Scalar, Accumulate, Packets - 1>(packets, rows, operands, panel, r0, bias, valid, y, y_stride);
+      return packedTileOfRows<Scalar, Accumulate, KMajor, Packets>(rows, operands, panel, r0, bias, valid, y, y_stride);
+    packedTileOf<Scalar, Accumulate, KMajor, Packets - 1>(packets, rows, operands, panel, r0, bias, valid, y, y_stride);
   }
 }
 
-template <bool Accumulate, class Scalar>
+template <bool Accumulate, bool KMajor = false, class Scalar>
 void packedProductInto(std::span<const PackedOperand<Scalar>> operands, Index rows, const Scalar* bias, Scalar* y,
                        Index y_stride) {
   using Weights = PackedWeights<Scalar>;
@@ -190,7 +235,8 @@ void packedProductInto(std::span<const PackedOperand<Scalar>> operands, Index ro
     const Index valid = std::min<Index>(Weights::kPanel, first.outputs() - p * Weights::kPanel);
     for (Index b = 0, r0 = 0; b < blocks; ++b) {
       const int block_rows = static_cast<int>(base + (b < taller ? 1 : 0));
-      packedTileOf<Scalar, Accumulate>(first.panelPackets(p), block_rows, operands, p, r0, bias, valid, y, y_stride);
+      packedTileOf<Scalar, Accumulate, KMajor>(first.panelPackets(p), block_rows, operands, p, r0, bias, valid, y,
+                                               y_stride);
       r0 += block_rows;
     }
   }
@@ -216,6 +262,17 @@ void packedProduct(const std::array<PackedOperand<Scalar>, N>& operands, Index r
 template <class Scalar>
 void packedProductAdd(std::span<const PackedOperand<Scalar>> operands, Index rows, Scalar* y, Index y_stride) {
   detail::packedProductInto<true>(operands, rows, static_cast<const Scalar*>(nullptr), y, y_stride);
+}
+
+// y (rows x N) += A M^T for A given by its transpose a (K x rows, row-major with row stride
+// a_stride): a layer's weight gradient dz^T X reads dz (rows of samples) as it is, with X^T packed.
+// Rounds as packedProductAdd on the transposed A, to the bit.
+template <class Scalar>
+void packedProductAddTransposed(const Scalar* a, Index a_stride, const PackedWeights<Scalar>& weights, Index rows,
+                                Scalar* y, Index y_stride) {
+  const std::array operand{PackedOperand<Scalar>{a, a_stride, &weights}};
+  detail::packedProductInto<true, true>(std::span<const PackedOperand<Scalar>>(operand), rows,
+                                        static_cast<const Scalar*>(nullptr), y, y_stride);
 }
 
 }  // namespace dse
