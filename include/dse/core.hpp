@@ -11,6 +11,7 @@
 #include "dse/finite_scan.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
+#include "dse/squared_norm.hpp"
 #include "dse/thread_pool.hpp"
 #include "dse/version.hpp"
 #include "dse/weights.hpp"

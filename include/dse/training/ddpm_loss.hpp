@@ -17,6 +17,7 @@
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/error.hpp"
+#include "dse/squared_norm.hpp"
 #include "dse/training/trainable_model.hpp"
 
 namespace dse {
@@ -61,7 +62,7 @@ double ddpmLoss(const M& model, const S& schedule, ConstBatchRef<typename M::Sca
   }
   model.trainingForward(ws.noisy, t, obs, ws.residual, ws.model);
   ws.residual -= eps;
-  const double loss = weight * ws.residual.template cast<double>().squaredNorm();
+  const double loss = weight * squaredNormInDouble(ws.residual.data(), ws.residual.size());
   if (grad) {
     ws.residual *= static_cast<Scalar>(2.0 * weight);
     model.trainingBackward(ws.residual, *grad, ws.model);

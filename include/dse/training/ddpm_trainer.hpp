@@ -39,6 +39,7 @@
 #include "dse/error.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
+#include "dse/squared_norm.hpp"
 #include "dse/thread_pool.hpp"
 #include "dse/training/adam.hpp"
 #include "dse/training/ddpm_loss.hpp"
@@ -218,9 +219,13 @@ class DdpmTrainer {
   double reduceGradients() {
     forEachRowChunk(gradient_segments_, [&](Index s, Index begin, Index length, int) {
       auto out = grad_.segment(begin, length);
-      out = chunks_[0].grad.segment(begin, length);
-      for (std::size_t c = 1; c < chunks_.size(); ++c) out += chunks_[c].grad.segment(begin, length);
-      segment_squared_norms_[static_cast<std::size_t>(s)] = out.template cast<double>().squaredNorm();
+      const auto chunk = [&](std::size_t c) { return chunks_[c].grad.segment(begin, length); };
+      if (chunks_.size() == 1)
+        out = chunk(0);
+      else
+        out = chunk(0) + chunk(1);  // one pass for the usual two chunks, with the same additions
+      for (std::size_t c = 2; c < chunks_.size(); ++c) out += chunk(c);
+      segment_squared_norms_[static_cast<std::size_t>(s)] = squaredNormInDouble(out.data(), length);
     });
     double sum = 0.0;
     for (const double v : segment_squared_norms_) sum += v;
