@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "dse/thread_pool.hpp"
@@ -401,6 +402,35 @@ TEST(MlpDenoiser, RejectsBadArguments) {
   const MlpDenoiser<double> model(kSmall, rng);
   dse::test::expectTrainableModelRejectsBadArguments(model);
   EXPECT_THROW(static_cast<void>(model.weight(4)), dse::InvalidArgument);
+}
+
+// setParameters checks and copies in segments on the pool: with non-finite entries in several
+// segments it names the first one, whichever thread finds it, and leaves the model unchanged.
+TEST(MlpDenoiser, SetParametersNamesTheFirstNonFiniteEntryOnAnyPool) {
+  const MlpArchitecture reference{224, 7, 256, 3, 64};  // 265 k parameters: 9 segments
+  Rng rng(12);
+  MlpDenoiser<float> model(reference, rng);
+  const Vector<float> before = model.parameters();
+  Vector<float> bad = before;
+  bad[200000] = std::numeric_limits<float>::quiet_NaN();
+  bad[40000] = std::numeric_limits<float>::infinity();
+  bad[250000] = std::numeric_limits<float>::quiet_NaN();
+  for (const int threads : {1, 2}) {
+    dse::ThreadPool pool(threads);
+    const dse::ThreadPoolScope scope(&pool);
+    try {
+      model.setParameters(bad);
+      ADD_FAILURE() << "no exception";
+    } catch (const dse::InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find("parameter 40000 = inf"), std::string::npos) << e.what();
+    }
+    EXPECT_EQ(std::memcmp(model.parameters().data(), before.data(), sizeof(float) * before.size()), 0);
+    Vector<float> good = before;
+    good[123456] = 0.5f;
+    model.setParameters(good);
+    EXPECT_EQ(model.parameters(), good);
+    model.setParameters(before);
+  }
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 // over the zero vector this one allocates.
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <span>
 #include <string_view>
@@ -48,10 +49,23 @@ class DenoiserBase {
     if (p.size() != params_.size())
       throw DimensionMismatch(
           formatMessage(kName(), "::setParameters: got ", p.size(), " parameters, expected ", params_.size()));
-    if (const auto bad = firstNonFinite(p))
+    // Checked, then copied, in segments on currentThreadPool(): a trainer calls this at every step,
+    // with a megabyte of parameters, and one thread took 4 % of the step.
+    const RowChunks segments = RowChunks::of(p.size(), kParameterSegment);
+    std::atomic<Index> first_bad = p.size();
+    forEachRowChunk(segments, [&](Index, Index begin, Index length, int) {
+      if (const auto bad = firstNonFinite(p.segment(begin, length))) {
+        Index seen = first_bad.load();
+        while (begin + bad->row < seen && !first_bad.compare_exchange_weak(seen, begin + bad->row)) {
+        }
+      }
+    });
+    if (const Index bad = first_bad.load(); bad < p.size())
       throw InvalidArgument(
-          formatMessage(kName(), "::setParameters: parameter ", bad->row, " = ", p[bad->row], " is not finite"));
-    params_ = p;
+          formatMessage(kName(), "::setParameters: parameter ", bad, " = ", p[bad], " is not finite"));
+    forEachRowChunk(segments, [&](Index, Index begin, Index length, int) {
+      params_.segment(begin, length) = p.segment(begin, length);
+    });
     // A model that keeps a derived form of its weights (MlpDenoiser's packed copies) refreshes it.
     auto& model = static_cast<Model<Scalar>&>(*this);
     if constexpr (requires { model.parametersChanged(); }) model.parametersChanged();
@@ -138,6 +152,7 @@ class DenoiserBase {
 
  private:
   static constexpr std::string_view kName() { return Model<Scalar>::kName; }
+  static constexpr Index kParameterSegment = Index{1} << 15;  // a thread's share is worth a hand-off
 };
 
 }  // namespace dse
