@@ -95,13 +95,19 @@ class PackedWeights {
                                             Derived::IsRowMajor&& std::is_same_v<typename Derived::Scalar, Scalar>;
 
   // panel (depth x width) = the `rows` rows of src (row stride ld, depth entries each) transposed,
-  // zero past them. A panel of a row-major matrix gathers a column per row of the panel: in blocks
-  // of kPacketSize x kPacketSize, transposed in registers (Eigen's ptranspose), that is a load and a
-  // store per packet instead of per entry (the forward weights are packed at every training step).
+  // zero past them. A panel of a row-major matrix gathers a column per row of the panel: in square
+  // blocks transposed in registers (Eigen's ptranspose), that is a load and a store per packet
+  // instead of per entry (the forward weights are packed at every training step). The blocks are
+  // 256-bit also on AVX-512, where GCC 12 warns inside Eigen's 512-bit transposes. (A packet type's
+  // alignment attribute does not survive as a template argument; Eigen silences the same warning.)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wignored-attributes"
   template <class Panel>
   void transposeRows(const Scalar* src, Index ld, Index rows, Panel& panel) const {
     using namespace Eigen::internal;
-    constexpr int S = kPacketSize;
+    using Block =
+        std::conditional_t<kPacketSize * sizeof(Scalar) == 64, typename unpacket_traits<Packet>::half, Packet>;
+    constexpr int S = unpacket_traits<Block>::size;
     const Index width = panel.cols();
     Scalar* out = panel.data();
     Index j = 0;
@@ -109,8 +115,8 @@ class PackedWeights {
       for (; j + S <= rows; j += S) {
         Index k = 0;
         for (; k + S <= depth_; k += S) {
-          PacketBlock<Packet, S> block;
-          for (int i = 0; i < S; ++i) block.packet[i] = ploadu<Packet>(src + (j + i) * ld + k);
+          PacketBlock<Block, S> block;
+          for (int i = 0; i < S; ++i) block.packet[i] = ploadu<Block>(src + (j + i) * ld + k);
           ptranspose(block);
           for (int i = 0; i < S; ++i) pstoreu(out + (k + i) * width + j, block.packet[i]);
         }
@@ -122,6 +128,7 @@ class PackedWeights {
       for (Index k = 0; k < depth_; ++k) out[k * width + j] = src[j * ld + k];
     panel.rightCols(width - rows).setZero();
   }
+#pragma GCC diagnostic pop
 
   Index outputs_ = 0, depth_ = 0;
   Vector<Scalar> data_;  // aligned by Eigen to its widest packet
