@@ -10,6 +10,9 @@
 // The first exception thrown by a task is rethrown in the caller after all tasks have stopped.
 // Nested calls from inside a task run inline (no oversubscription, no deadlock).
 //
+// Hand-offs spin briefly (detail::spinUntil) before they block: a training step makes six
+// parallelFor calls back to back, and a futex wake-up took about 10 us each in a VM.
+//
 // The default pool has DSE_NUM_THREADS threads if that environment variable is a positive integer,
 // otherwise std::thread::hardware_concurrency(). Library code runs on currentThreadPool(): the pool
 // of the innermost ThreadPoolScope on this thread, else the default. Every entry point that accepts
@@ -17,6 +20,7 @@
 // a scope, so the pool reaches everything the call does (models, FK, MMD), not only its own loop.
 
 #include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <cstdlib>
@@ -31,6 +35,31 @@
 #include "dse/error.hpp"
 
 namespace dse {
+
+namespace detail {
+inline void cpuRelax() {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#elif defined(__aarch64__)
+  asm volatile("yield");
+#endif
+}
+
+// True as soon as ready() is; false after about 50 us without it, when the caller should block.
+// Yields now and then, so that a spinning thread gives way on an oversubscribed machine.
+template <class Ready>
+bool spinUntil(const Ready& ready) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::microseconds(50);
+  for (unsigned i = 1;; ++i) {
+    if (ready()) return true;
+    cpuRelax();
+    if (i % 64 == 0) {
+      if (std::chrono::steady_clock::now() > deadline) return false;
+      std::this_thread::yield();
+    }
+  }
+}
+}  // namespace detail
 
 class ThreadPool {
  public:
@@ -47,7 +76,7 @@ class ThreadPool {
   ~ThreadPool() {
     {
       std::lock_guard lock(mutex_);
-      stopping_ = true;
+      stopping_.store(true, std::memory_order_release);
     }
     wake_.notify_all();
     for (auto& t : workers_) t.join();
@@ -73,14 +102,19 @@ class ThreadPool {
       body_ = &body;
       size_ = n;
       next_.store(0);
-      pending_ = static_cast<int>(workers_.size());
+      pending_.store(static_cast<int>(workers_.size()));
       error_ = nullptr;
-      ++generation_;
+      // Publishes the fields above to a worker that sees the new generation without the lock.
+      generation_.store(generation_.load(std::memory_order_relaxed) + 1, std::memory_order_release);
     }
     wake_.notify_all();
     drain(0);
-    std::unique_lock lock(mutex_);
-    done_.wait(lock, [this] { return pending_ == 0; });
+    const auto all_done = [this] { return pending_.load(std::memory_order_acquire) == 0; };
+    if (!detail::spinUntil(all_done)) {
+      std::unique_lock lock(mutex_);
+      done_.wait(lock, all_done);
+    }
+    std::lock_guard lock(mutex_);
     body_ = nullptr;
     if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
   }
@@ -111,17 +145,21 @@ class ThreadPool {
 
   void workerLoop(int worker) {
     std::uint64_t seen = 0;
+    const auto ready = [&] {
+      return stopping_.load(std::memory_order_acquire) || generation_.load(std::memory_order_acquire) != seen;
+    };
     for (;;) {
-      {
+      if (!detail::spinUntil(ready)) {
         std::unique_lock lock(mutex_);
-        wake_.wait(lock, [&] { return stopping_ || generation_ != seen; });
-        if (stopping_) return;
-        seen = generation_;
+        wake_.wait(lock, ready);
       }
+      if (stopping_.load(std::memory_order_acquire)) return;
+      // The next generation cannot start before this worker has counted itself out of this one.
+      seen = generation_.load(std::memory_order_acquire);
       drain(worker);
-      {
-        std::lock_guard lock(mutex_);
-        if (--pending_ == 0) done_.notify_one();
+      if (pending_.fetch_sub(1, std::memory_order_acq_rel) == 1) {
+        std::lock_guard lock(mutex_);  // the caller checks pending_ under it before it waits
+        done_.notify_one();
       }
     }
   }
@@ -136,9 +174,9 @@ class ThreadPool {
   std::function<void(Index, int)>* body_ = nullptr;
   Index size_ = 0;
   std::atomic<Index> next_{0};
-  int pending_ = 0;
-  std::uint64_t generation_ = 0;
-  bool stopping_ = false;
+  std::atomic<int> pending_{0};
+  std::atomic<std::uint64_t> generation_{0};
+  std::atomic<bool> stopping_{false};
   std::exception_ptr error_;
   std::atomic<std::uint64_t> dispatches_{0};
 };
