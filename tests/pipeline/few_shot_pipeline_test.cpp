@@ -14,18 +14,12 @@
 #include "dse/kinematics/fr3.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/persistence/trajectory_dataset_file.hpp"
+#include "scratch_directory.hpp"
 #include "tiny_pipeline.hpp"
 
 namespace {
 
 using Model = dse::MlpDenoiser<float>;
-
-std::filesystem::path freshDirectory(const std::string& name) {
-  const auto dir = std::filesystem::temp_directory_path() / ("dse_pipeline_test_" + name);
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir;
-}
 
 using dse::testing::tinyExperiment;
 using dse::testing::tinyLibrary;
@@ -43,7 +37,8 @@ void expectOnSimplex(const Eigen::VectorXd& w) {
 }
 
 struct Tiny {
-  std::filesystem::path dir = freshDirectory("tiny");
+  dse::test::ScratchDirectory scratch;
+  std::filesystem::path dir = scratch.path();
   dse::SerialChain<double> chain = dse::fr3Chain<double>();
   dse::TrajectoryDataset demos = skillData(chain, "SpiralX", 4, 21);
   dse::TrajectoryDataset reference = skillData(chain, "SpiralX", 10, 22);
