@@ -5,6 +5,7 @@
 #include <numbers>
 
 #include "dse/rng.hpp"
+#include "dse/squared_norm.hpp"
 #include "dse/training/adam.hpp"
 #include "dse/training/ema.hpp"
 #include "dse/training/gradient_clipping.hpp"
@@ -119,6 +120,20 @@ TEST(GradientClipping, ScalesToTheNormAndKeepsTheDirection) {
   EXPECT_THROW(dse::clipGradientNorm(f, 0.0), dse::InvalidArgument);
   f[7] = std::numeric_limits<float>::quiet_NaN();
   EXPECT_THROW(dse::clipGradientNorm(f, 1.0), dse::NumericalError);
+}
+
+// Contiguous or strided, clipGradientNorm takes the trainer's norm (squaredNormInDouble), to the bit.
+TEST(GradientClipping, ContiguousAndStridedGradientsGiveTheTrainersNorm) {
+  dse::Rng rng(9);
+  Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> m(20000, 3);
+  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = static_cast<float>(rng.normal(0.0, 1.0));
+  Vector<float> contiguous = m.col(1);
+  const double expected = std::sqrt(dse::squaredNormInDouble(contiguous.data(), contiguous.size()));
+  auto strided = m.col(1);  // every third float of m
+  // Eigen's sequential sum differs in the last bits here, so the test sees a norm of another rule.
+  ASSERT_NE(std::sqrt(strided.cast<double>().squaredNorm()), expected);
+  EXPECT_EQ(dse::clipGradientNorm(contiguous, 1e9), expected);
+  EXPECT_EQ(dse::clipGradientNorm(strided, 1e9), expected);
 }
 
 TEST(ParameterEma, FollowsItsFormula) {

@@ -136,7 +136,7 @@ class DdpmTrainer {
     if (!std::isfinite(last_gradient_norm_))
       throw NumericalError(formatMessage("DdpmTrainer: the gradient of step ", steps_ + 1, " is not finite"));
     if (options_.clip_norm > 0.0 && last_gradient_norm_ > options_.clip_norm)
-      grad_ *= static_cast<Scalar>(options_.clip_norm / last_gradient_norm_);  // clipGradientNorm's rule
+      grad_ *= static_cast<Scalar>(options_.clip_norm / last_gradient_norm_);  // clipGradientNorm's rule and norm
     last_learning_rate_ = learning_rate_(steps_);
     adam_.step(params_, grad_, last_learning_rate_);
     model_.setParameters(params_);
