@@ -11,7 +11,7 @@
 // Nested calls from inside a task run inline (no oversubscription, no deadlock).
 //
 // Hand-offs spin briefly (detail::spinUntil) before they block: a training step makes six
-// parallelFor calls back to back, and a futex wake-up took about 10 us each in a VM.
+// parallelFor calls back to back, and a futex wake-up took 10-25 us each in a VM.
 //
 // The default pool has DSE_NUM_THREADS threads if that environment variable is a positive integer,
 // otherwise std::thread::hardware_concurrency(). Library code runs on currentThreadPool(): the pool

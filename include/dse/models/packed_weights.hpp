@@ -91,8 +91,9 @@ class PackedWeights {
 
  private:
   template <class Derived>
-  static constexpr bool kRowMajorInMemory = (Derived::Flags & Eigen::DirectAccessBit) != 0 &&
-                                            Derived::IsRowMajor&& std::is_same_v<typename Derived::Scalar, Scalar>;
+  static constexpr bool kRowMajorInMemory =
+      (Derived::Flags & Eigen::DirectAccessBit) != 0 &&
+      bool(Derived::IsRowMajor) && std::is_same_v<typename Derived::Scalar, Scalar>;
 
   // panel (depth x width) = the `rows` rows of src (row stride ld, depth entries each) transposed,
   // zero past them. A panel of a row-major matrix gathers a column per row of the panel: in square
