@@ -157,4 +157,72 @@ TEST(PackedWeights, TransposedProductHasTheBitsOfTheProductOnTheCopiedTranspose)
   checkTransposedProduct<double>();
 }
 
+// Half-precision storage widens each entry exactly and sums in float: its product has the bits of
+// the float product on the weights rounded to half, for every remainder of rows and outputs, one
+// and two operands, with and without a bias; and it streams half the bytes.
+TEST(PackedWeights, HalfStorageHasTheBitsOfTheFloatProductOnWeightsRoundedToHalf) {
+  using Half = PackedWeights<float, Eigen::half>;
+  constexpr int P = Half::kPanel;
+  std::uint64_t seed = 200;
+  for (const Index n : {Index{1}, Index{P - 1}, Index{P + 3}, Index{224}, Index{256}})
+    for (const Index k : {Index{1}, Index{7}, Index{231}})
+      for (const Index rows : {Index{1}, Index{5}, Index{8}, Index{25}})
+        for (int with_bias = 0; with_bias < 2; ++with_bias) {
+          const Batch<float> m1 = randomBatch<float>(n, k, ++seed), m2 = randomBatch<float>(n, 7, ++seed);
+          const Batch<float> x1 = randomBatch<float>(rows, k, ++seed), x2 = randomBatch<float>(rows, 7, ++seed);
+          const Vector<float> bias = randomBatch<float>(n, 1, ++seed).col(0);
+          const Half h1(m1), h2(m2);
+          const Batch<float> r1 = m1.cast<Eigen::half>().cast<float>(), r2 = m2.cast<Eigen::half>().cast<float>();
+          const PackedWeights<float> f1(r1), f2(r2);
+          EXPECT_EQ(2 * h1.bytes(), f1.bytes());
+          Batch<float> y(rows, n), expected(rows, n);
+          const float* b = with_bias ? bias.data() : nullptr;
+          dse::packedProduct(std::array{PackedOperand<float, Eigen::half>{x1.data(), k, &h1},
+                                        PackedOperand<float, Eigen::half>{x2.data(), 7, &h2}},
+                             rows, b, y.data(), n);
+          dse::packedProduct(
+              std::array{PackedOperand<float>{x1.data(), k, &f1}, PackedOperand<float>{x2.data(), 7, &f2}}, rows, b,
+              expected.data(), n);
+          ASSERT_EQ(std::memcmp(y.data(), expected.data(), sizeof(float) * static_cast<std::size_t>(y.size())), 0)
+              << "rows " << rows << " outputs " << n << " depth " << k << " bias " << with_bias;
+        }
+}
+
+// A term computed once and passed as the initial sum continues the sum as its own leading operand
+// would: packedProductOnto(X1 M1^T, {X2 M2^T}) has the bits of packedProduct({X1, X2}), also when
+// the initial sum is y itself.
+template <class Scalar>
+void checkProductOnto() {
+  using Weights = PackedWeights<Scalar>;
+  constexpr int P = Weights::kPanel;
+  std::uint64_t seed = 300;
+  for (const Index n : {Index{1}, Index{P - 1}, Index{P + 3}, Index{2 * P + 5}})
+    for (const Index k2 : {Index{1}, Index{64}})
+      for (const Index rows : {Index{1}, Index{7}, Index{25}}) {
+        const Batch<Scalar> m1 = randomBatch<Scalar>(n, 7, ++seed), m2 = randomBatch<Scalar>(n, k2, ++seed);
+        const Batch<Scalar> x1 = randomBatch<Scalar>(rows, 7, ++seed), x2 = randomBatch<Scalar>(rows, k2, ++seed);
+        const Vector<Scalar> bias = randomBatch<Scalar>(n, 1, ++seed).col(0);
+        const Weights w1(m1), w2(m2);
+        Batch<Scalar> expected(rows, n), init(rows, n + 2), y(rows, n), in_place(rows, n);
+        dse::packedProduct(
+            std::array{PackedOperand<Scalar>{x1.data(), 7, &w1}, PackedOperand<Scalar>{x2.data(), k2, &w2}}, rows,
+            bias.data(), expected.data(), n);
+        dse::packedProduct(std::array{PackedOperand<Scalar>{x1.data(), 7, &w1}}, rows, nullptr, init.data(), n + 2);
+        dse::packedProductOnto(init.data(), n + 2, std::array{PackedOperand<Scalar>{x2.data(), k2, &w2}}, rows,
+                               bias.data(), y.data(), n);
+        in_place = init.leftCols(n);
+        dse::packedProductOnto(in_place.data(), n, std::array{PackedOperand<Scalar>{x2.data(), k2, &w2}}, rows,
+                               bias.data(), in_place.data(), n);
+        const auto bytes = sizeof(Scalar) * static_cast<std::size_t>(y.size());
+        ASSERT_EQ(std::memcmp(y.data(), expected.data(), bytes), 0) << "rows " << rows << " outputs " << n;
+        ASSERT_EQ(std::memcmp(in_place.data(), expected.data(), bytes), 0)
+            << "in place: rows " << rows << " outputs " << n;
+      }
+}
+
+TEST(PackedWeights, ProductOntoAnInitialSumHasTheBitsOfTheSumWithItsOperand) {
+  checkProductOnto<float>();
+  checkProductOnto<double>();
+}
+
 }  // namespace

@@ -16,6 +16,11 @@
 // multiply-add per term where the CPU has them, then plus the bias. A row's result depends on that
 // row alone: not on the number of rows, their split into blocks or the thread that computes them.
 //
+// Storage: the entries are kept as Scalar, or for float as IEEE half (Stored = Eigen::half), which
+// halves the bytes a product streams; they are widened to float as they are loaded (F16C's
+// vcvtph2ps on AVX2 and AVX-512) and every sum is still taken in float. A batch-1 call is bound by
+// those bytes (docs/performance.md). pack() rounds to the nearest half; callers check the range.
+//
 // Eigen::internal's packet functions (pset1, pload, pmadd, ...) are the same ones Eigen's own
 // kernels are written with; they select SSE, AVX, AVX-512, NEON or plain scalars at compile time.
 
@@ -31,8 +36,12 @@
 
 namespace dse {
 
-template <class Scalar>
+template <class Scalar, class Stored = Scalar>
 class PackedWeights {
+  static_assert(std::is_same_v<Stored, Scalar> ||
+                    (std::is_same_v<Scalar, float> && std::is_same_v<Stored, Eigen::half>),
+                "PackedWeights stores Scalar, or float as Eigen::half");
+
  public:
   using Packet = typename Eigen::internal::packet_traits<Scalar>::type;
   static constexpr int kPacketSize = Eigen::internal::unpacket_traits<Packet>::size;
@@ -58,12 +67,12 @@ class PackedWeights {
     depth_ = m.cols();
     const Index panels = numPanels();
     if (data_.size() < panels * depth_ * kPanel) data_.resize(panels * depth_ * kPanel);
-    using PanelMap = Eigen::Map<Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
+    using PanelMap = Eigen::Map<Eigen::Matrix<Stored, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
     for (Index p = 0; p < panels; ++p) {
       const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize, valid = std::min(width, outputs_ - j0);
       // Panel p is m's rows j0 .. j0 + width transposed (depth x width, row-major).
       PanelMap panel(data_.data() + p * depth_ * kPanel, depth_, width);
-      if constexpr (kRowMajorInMemory<Derived>) {
+      if constexpr (kRowMajorInMemory<Derived> && std::is_same_v<Stored, Scalar>) {
         if (m.derived().innerStride() == 1) {
           transposeRows(m.derived().data() + j0 * m.derived().outerStride(), m.derived().outerStride(), valid, panel);
           continue;
@@ -71,7 +80,7 @@ class PackedWeights {
       }
       // A transpose in memory (the reverse passes' W^T, the trainer's activations): contiguous
       // copies, which Eigen vectorises.
-      panel.leftCols(valid) = m.middleRows(j0, valid).transpose().template cast<Scalar>();
+      panel.leftCols(valid) = m.middleRows(j0, valid).transpose().template cast<Scalar>().template cast<Stored>();
       panel.rightCols(width - valid).setZero();
     }
   }
@@ -87,7 +96,12 @@ class PackedWeights {
     return rest >= kPanel ? kPanelPackets : static_cast<int>((rest + kPacketSize - 1) / kPacketSize);
   }
   // Panel p, aligned to the packet: depth() rows of panelPackets(p) packets.
-  [[nodiscard]] const Scalar* panel(Index p) const { return data_.data() + p * depth_ * kPanel; }
+  [[nodiscard]] const Stored* panel(Index p) const { return data_.data() + p * depth_ * kPanel; }
+  // Bytes of the packed entries, the zero padding included: what one pass of a product reads.
+  [[nodiscard]] Index bytes() const {
+    const Index packets = (outputs_ + kPacketSize - 1) / kPacketSize;
+    return packets * kPacketSize * depth_ * Index{sizeof(Stored)};
+  }
 
  private:
   template <class Derived>
@@ -132,21 +146,21 @@ class PackedWeights {
 #pragma GCC diagnostic pop
 
   Index outputs_ = 0, depth_ = 0;
-  Vector<Scalar> data_;  // aligned by Eigen to its widest packet
+  Vector<Stored> data_;  // aligned by Eigen to its widest packet
 };
 
 // One term X M^T of a packed product: X is rows x weights->depth(), row-major with row stride
 // `stride`, starting at `x`.
-template <class Scalar>
+template <class Scalar, class Stored = Scalar>
 struct PackedOperand {
   const Scalar* x;
   Index stride;
-  const PackedWeights<Scalar>* weights;
+  const PackedWeights<Scalar, Stored>* weights;
 };
 
 // The operand for rows [r0, r0 + n) of a row-major Eigen block or Ref and packed weights.
-template <class Rows, class Scalar = typename Rows::Scalar>
-PackedOperand<Scalar> packedOperand(const Rows& x, const PackedWeights<Scalar>& weights) {
+template <class Rows, class Scalar = typename Rows::Scalar, class Stored>
+PackedOperand<Scalar, Stored> packedOperand(const Rows& x, const PackedWeights<Scalar, Stored>& weights) {
   static_assert(bool(Rows::IsRowMajor), "packedOperand needs row-major rows");
   DSE_ASSERT(x.cols() == weights.depth() && x.innerStride() == 1);
   return {x.data(), x.outerStride(), &weights};
@@ -154,35 +168,82 @@ PackedOperand<Scalar> packedOperand(const Rows& x, const PackedWeights<Scalar>& 
 
 namespace detail {
 
-// One block of Rows rows by one panel of Packets packets: y = sum of the operands + bias (y += with
-// Accumulate). `valid` outputs of the panel are stored (the rest is zero padding). With KMajor an
-// operand's row r, entry k is x[k * stride + r] instead of x[r * stride + k].
-template <class Scalar, bool Accumulate, bool KMajor, int Rows, int Packets>
-void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0, const Scalar* bias, Index valid,
-                Scalar* y, Index y_stride) {
-  using Weights = PackedWeights<Scalar>;
+// Where a packed product writes: y (row stride y_stride) = init + sum_s X_s M_s^T + bias, with
+// the sum accumulated onto init (row stride init_stride; null: from zero) and bias a row of N (or
+// null); with Accumulate, y += that instead.
+template <class Scalar>
+struct PackedOutput {
+  Scalar* y;
+  Index y_stride;
+  const Scalar* bias = nullptr;
+  const Scalar* init = nullptr;
+  Index init_stride = 0;
+};
+
+// A packet of weights widened to Scalar: as it is, or from half precision.
+template <class Packet, class Stored>
+EIGEN_ALWAYS_INLINE Packet loadWeights(const Stored* w) {
+  using namespace Eigen::internal;
+  using Scalar = typename unpacket_traits<Packet>::type;
+  if constexpr (std::is_same_v<Stored, Scalar>) {
+    return pload<Packet>(w);
+  } else {
+    constexpr int S = unpacket_traits<Packet>::size;
+    // F16C's conversion directly: Eigen 3.4.0's half2float falls back to scalars under GCC (its
+    // EIGEN_HAS_FP16_C test requires clang).
+#if defined(EIGEN_VECTORIZE_AVX512) && defined(__F16C__)
+    if constexpr (S == 16) return _mm512_cvtph_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(w)));
+#endif
+#if defined(EIGEN_VECTORIZE_AVX) && defined(__F16C__)
+    if constexpr (S == 8) return _mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(w)));
+#endif
+    alignas(64) Scalar wide[S];
+    for (int i = 0; i < S; ++i) wide[i] = static_cast<Scalar>(w[i]);
+    return pload<Packet>(wide);
+  }
+}
+
+// One block of Rows rows by one panel of Packets packets (see PackedOutput). `valid` outputs of the
+// panel are stored (the rest is zero padding). With KMajor an operand's row r, entry k is
+// x[k * stride + r] instead of x[r * stride + k].
+template <class Scalar, class Stored, bool Accumulate, bool KMajor, int Rows, int Packets>
+void packedTile(std::span<const PackedOperand<Scalar, Stored>> operands, Index panel, Index r0, Index valid,
+                const PackedOutput<Scalar>& to) {
+  using Weights = PackedWeights<Scalar, Stored>;
   using Packet = typename Weights::Packet;
   using namespace Eigen::internal;
   constexpr int S = Weights::kPacketSize, width = Packets * S;
+  const Index c0 = panel * Weights::kPanel;
   Packet acc[Rows][Packets];
   for (int r = 0; r < Rows; ++r)
-    for (int j = 0; j < Packets; ++j) acc[r][j] = pset1<Packet>(Scalar(0));
-  for (const PackedOperand<Scalar>& op : operands) {
-    const Scalar* w = op.weights->panel(panel);
+    for (int j = 0; j < Packets; ++j) {
+      const Index col = j * S;
+      if (!to.init) {
+        acc[r][j] = pset1<Packet>(Scalar(0));
+      } else if (valid - col >= S) {
+        acc[r][j] = ploadu<Packet>(to.init + (r0 + r) * to.init_stride + c0 + col);
+      } else {
+        alignas(64) Scalar head[S] = {};
+        for (Index i = 0; i < valid - col; ++i) head[i] = to.init[(r0 + r) * to.init_stride + c0 + col + i];
+        acc[r][j] = pload<Packet>(head);
+      }
+    }
+  for (const PackedOperand<Scalar, Stored>& op : operands) {
+    const Stored* w = op.weights->panel(panel);
     const Scalar* x = KMajor ? op.x + r0 : op.x + r0 * op.stride;
     const Index depth = op.weights->depth(), stride = op.stride;
     for (Index k = 0; k < depth; ++k, w += width) {
       Packet b[Packets];
-      for (int j = 0; j < Packets; ++j) b[j] = pload<Packet>(w + j * S);
+      for (int j = 0; j < Packets; ++j) b[j] = loadWeights<Packet>(w + j * S);
       for (int r = 0; r < Rows; ++r) {
         const Packet a = pset1<Packet>(KMajor ? x[k * stride + r] : x[r * stride + k]);
         for (int j = 0; j < Packets; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
       }
     }
   }
-  const Index c0 = panel * Weights::kPanel;
+  const Scalar* bias = to.bias;
   for (int r = 0; r < Rows; ++r) {
-    Scalar* out = y + (r0 + r) * y_stride + c0;
+    Scalar* out = to.y + (r0 + r) * to.y_stride + c0;
     for (int j = 0; j < Packets; ++j) {
       const Index col = j * S;
       if (valid - col >= S) {
@@ -204,34 +265,35 @@ void packedTile(std::span<const PackedOperand<Scalar>> operands, Index panel, In
   }
 }
 
-template <class Scalar, bool Accumulate, bool KMajor, int Packets, int Rows = PackedWeights<Scalar>::kMaxRows>
-void packedTileOfRows(int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
-                      const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
+template <class Scalar, class Stored, bool Accumulate, bool KMajor, int Packets,
+          int Rows = PackedWeights<Scalar, Stored>::kMaxRows>
+void packedTileOfRows(int rows, std::span<const PackedOperand<Scalar, Stored>> operands, Index panel, Index r0,
+                      Index valid, const PackedOutput<Scalar>& to) {
   if constexpr (Rows >= 1) {
     if (rows == Rows)
-      return packedTile<Scalar, Accumulate, KMajor, Rows, Packets>(operands, panel, r0, bias, valid, y, y_stride);
-    packedTileOfRows<Scalar, Accumulate, KMajor, Packets, Rows - 1>(rows, operands, panel, r0, bias, valid, y,
-                                                                    y_stride);
+      return packedTile<Scalar, Stored, Accumulate, KMajor, Rows, Packets>(operands, panel, r0, valid, to);
+    packedTileOfRows<Scalar, Stored, Accumulate, KMajor, Packets, Rows - 1>(rows, operands, panel, r0, valid, to);
   }
 }
 
-template <class Scalar, bool Accumulate, bool KMajor, int Packets = PackedWeights<Scalar>::kPanelPackets>
-void packedTileOf(int packets, int rows, std::span<const PackedOperand<Scalar>> operands, Index panel, Index r0,
-                  const Scalar* bias, Index valid, Scalar* y, Index y_stride) {
+template <class Scalar, class Stored, bool Accumulate, bool KMajor,
+          int Packets = PackedWeights<Scalar, Stored>::kPanelPackets>
+void packedTileOf(int packets, int rows, std::span<const PackedOperand<Scalar, Stored>> operands, Index panel, Index r0,
+                  Index valid, const PackedOutput<Scalar>& to) {
   if constexpr (Packets >= 1) {
     if (packets == Packets)
-      return packedTileOfRows<Scalar, Accumulate, KMajor, Packets>(rows, operands, panel, r0, bias, valid, y, y_stride);
-    packedTileOf<Scalar, Accumulate, KMajor, Packets - 1>(packets, rows, operands, panel, r0, bias, valid, y, y_stride);
+      return packedTileOfRows<Scalar, Stored, Accumulate, KMajor, Packets>(rows, operands, panel, r0, valid, to);
+    packedTileOf<Scalar, Stored, Accumulate, KMajor, Packets - 1>(packets, rows, operands, panel, r0, valid, to);
   }
 }
 
-template <bool Accumulate, bool KMajor = false, class Scalar>
-void packedProductInto(std::span<const PackedOperand<Scalar>> operands, Index rows, const Scalar* bias, Scalar* y,
-                       Index y_stride) {
-  using Weights = PackedWeights<Scalar>;
+template <bool Accumulate, bool KMajor = false, class Scalar, class Stored>
+void packedProductInto(std::span<const PackedOperand<Scalar, Stored>> operands, Index rows,
+                       const PackedOutput<Scalar>& to) {
+  using Weights = PackedWeights<Scalar, Stored>;
   if (rows == 0 || operands.empty()) return;
   const Weights& first = *operands.front().weights;
-  for ([[maybe_unused]] const PackedOperand<Scalar>& op : operands)
+  for ([[maybe_unused]] const PackedOperand<Scalar, Stored>& op : operands)
     DSE_ASSERT(op.weights->outputs() == first.outputs());
   // Near-equal row blocks of at most kMaxRows: 25 rows are 7 + 6 + 6 + 6, not 8 + 8 + 8 + 1.
   // Panels outside, row blocks inside: each panel comes from memory once and is then reused from
@@ -243,8 +305,7 @@ void packedProductInto(std::span<const PackedOperand<Scalar>> operands, Index ro
     const Index valid = std::min<Index>(Weights::kPanel, first.outputs() - p * Weights::kPanel);
     for (Index b = 0, r0 = 0; b < blocks; ++b) {
       const int block_rows = static_cast<int>(base + (b < taller ? 1 : 0));
-      packedTileOf<Scalar, Accumulate, KMajor>(first.panelPackets(p), block_rows, operands, p, r0, bias, valid, y,
-                                               y_stride);
+      packedTileOf<Scalar, Stored, Accumulate, KMajor>(first.panelPackets(p), block_rows, operands, p, r0, valid, to);
       r0 += block_rows;
     }
   }
@@ -255,21 +316,32 @@ void packedProductInto(std::span<const PackedOperand<Scalar>> operands, Index ro
 // y (rows x N, row-major, row stride y_stride) = sum_s X_s M_s^T + bias, with bias a row of N (or
 // null for none). Every operand's weights have the same N; y must not alias an X. Runs on the
 // calling thread and allocates nothing.
-template <class Scalar>
-void packedProduct(std::span<const PackedOperand<Scalar>> operands, Index rows,
+template <class Scalar, class Stored>
+void packedProduct(std::span<const PackedOperand<Scalar, Stored>> operands, Index rows,
                    std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
-  detail::packedProductInto<false>(operands, rows, bias, y, y_stride);
+  detail::packedProductInto<false>(operands, rows, detail::PackedOutput<Scalar>{y, y_stride, bias});
 }
-template <class Scalar, std::size_t N>
-void packedProduct(const std::array<PackedOperand<Scalar>, N>& operands, Index rows,
+template <class Scalar, class Stored, std::size_t N>
+void packedProduct(const std::array<PackedOperand<Scalar, Stored>, N>& operands, Index rows,
                    std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
-  packedProduct(std::span<const PackedOperand<Scalar>>(operands), rows, bias, y, y_stride);
+  packedProduct(std::span<const PackedOperand<Scalar, Stored>>(operands), rows, bias, y, y_stride);
+}
+
+// y = (init + sum_s X_s M_s^T) + bias, the sum accumulated onto init (rows x N, row stride
+// init_stride; it may be y itself): a term computed once, such as a constant input's, continues
+// the sum as its own operand there would, bit for bit. Otherwise as packedProduct.
+template <class Scalar, class Stored, std::size_t N>
+void packedProductOnto(const Scalar* init, Index init_stride,
+                       const std::array<PackedOperand<Scalar, Stored>, N>& operands, Index rows,
+                       std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
+  detail::packedProductInto<false>(std::span<const PackedOperand<Scalar, Stored>>(operands), rows,
+                                   detail::PackedOutput<Scalar>{y, y_stride, bias, init, init_stride});
 }
 
 // y += sum_s X_s M_s^T, otherwise as packedProduct (a gradient accumulated over row chunks).
-template <class Scalar>
-void packedProductAdd(std::span<const PackedOperand<Scalar>> operands, Index rows, Scalar* y, Index y_stride) {
-  detail::packedProductInto<true>(operands, rows, static_cast<const Scalar*>(nullptr), y, y_stride);
+template <class Scalar, class Stored>
+void packedProductAdd(std::span<const PackedOperand<Scalar, Stored>> operands, Index rows, Scalar* y, Index y_stride) {
+  detail::packedProductInto<true>(operands, rows, detail::PackedOutput<Scalar>{y, y_stride});
 }
 
 // y (rows x N) += A M^T for A given by its transpose a (K x rows, row-major with row stride
@@ -280,7 +352,7 @@ void packedProductAddTransposed(const Scalar* a, Index a_stride, const PackedWei
                                 Scalar* y, Index y_stride) {
   const std::array operand{PackedOperand<Scalar>{a, a_stride, &weights}};
   detail::packedProductInto<true, true>(std::span<const PackedOperand<Scalar>>(operand), rows,
-                                        static_cast<const Scalar*>(nullptr), y, y_stride);
+                                        detail::PackedOutput<Scalar>{y, y_stride});
 }
 
 }  // namespace dse
