@@ -95,6 +95,7 @@
 #include "dse/models/dit_denoiser.hpp"
 #include "dse/models/dit_workspace.hpp"
 #include "dse/models/elementwise_arguments.hpp"
+#include "dse/models/fused_mlp_composition.hpp"
 #include "dse/models/gelu.hpp"
 #include "dse/models/group_norm.hpp"
 #include "dse/models/hyper_parameters.hpp"
