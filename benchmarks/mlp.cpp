@@ -15,7 +15,9 @@
 
 #include <cmath>
 #include <cstdio>
+#include <iterator>
 #include <numbers>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -27,6 +29,7 @@
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampler.hpp"
 #include "dse/diffusion/sampling_plan.hpp"
+#include "dse/models/fused_mlp_composition.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/rng.hpp"
 #include "dse/training/ddpm_trainer.hpp"
@@ -115,21 +118,53 @@ void referenceArgs(benchmark::internal::Benchmark* b, bool train) {
   b->UseRealTime()->Unit(benchmark::kMicrosecond);
 }
 
-// The composition of `composition.models` MLPs with equal weights: the trained one, each member's
-// parameters perturbed by 1e-3 so that they differ.
-dse::DynamicComposition<float> composedMembers(Workload& w, Index num_members = -1) {
-  using Model = Workload::Model;
+// `composition.models` MLPs (num_members when >= 0): the trained one, each member's parameters
+// perturbed by 1e-3 so that they differ.
+std::vector<Workload::Model> memberModels(Workload& w, Index num_members = -1) {
   if (num_members < 0) num_members = workloadValue("composition", "models");
-  std::vector<dse::AnyScoreModel<float>> members;
+  std::vector<Workload::Model> members;
   for (Index i = 0; i < num_members; ++i) {
-    Model member = w.trained();
+    Workload::Model member = w.trained();
     dse::Rng rng(100, static_cast<std::uint64_t>(i));
     dse::Vector<float> p = member.parameters();
     for (Index k = 0; k < p.size(); ++k) p[k] += static_cast<float>(1e-3 * rng.normal());
     member.setParameters(p);
-    members.emplace_back(std::move(member));
+    members.push_back(std::move(member));
   }
-  return {std::move(members), Eigen::VectorXd::Constant(num_members, 1.0 / static_cast<double>(num_members))};
+  return members;
+}
+
+// The three forms of the composed benchmarks: the members one by one (DynamicComposition, what the
+// weight search samples), and fused into one network with float or half weights (what a deployed
+// composed policy runs).
+using Unfused = dse::DynamicComposition<float>;
+using Fused = dse::FusedMlpComposition<float>;
+using FusedHalf = dse::FusedMlpComposition<float, Eigen::half>;
+
+// memberModels composed with equal weights.
+template <class Composition>
+Composition composedAs(Workload& w, Index num_members = -1) {
+  std::vector<Workload::Model> models = memberModels(w, num_members);
+  const Eigen::VectorXd weights =
+      Eigen::VectorXd::Constant(static_cast<Index>(models.size()), 1.0 / static_cast<double>(models.size()));
+  if constexpr (std::is_same_v<Composition, Unfused>) {
+    std::vector<dse::AnyScoreModel<float>> members(std::make_move_iterator(models.begin()),
+                                                   std::make_move_iterator(models.end()));
+    return Composition(std::move(members), weights);
+  } else {
+    return Composition(models, weights);
+  }
+}
+
+// Bytes of weights a model call streams, for a composition that states them.
+template <class Composition>
+void countWeightBytes(benchmark::State& state, const Composition& composition, double calls) {
+  if constexpr (requires { composition.forwardBytes(); }) {
+    const double bytes = static_cast<double>(composition.forwardBytes());
+    state.counters["weight_MB"] = bytes * 1e-6;
+    state.counters["weight_GB/s"] =
+        benchmark::Counter(bytes * calls * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  }
 }
 
 // The timed loop of the sampling benchmarks: one warm-up run (buffers and workspaces), then one
@@ -148,19 +183,21 @@ void timeSampling(benchmark::State& state, dse::Sampler<Composition>& sampler, c
 // Real-time replanning: one trajectory (batch 1) from the composition, DDIM with 10 steps, on one
 // thread, one Sampler reused so that a call allocates nothing. The figure is the latency of one
 // replanning call.
+template <class Composition>
 void BM_ComposedReplanBatch1(benchmark::State& state) {
   Workload& w = workload();
-  const dse::DynamicComposition<float> composition = composedMembers(w);
+  const Composition composition = composedAs<Composition>(w);
   const Index num_members = composition.numMembers();
   const dse::SamplingPlan plan = dse::makeDdimPlan(w.schedule, {.num_inference_steps = 10});
   static dse::ThreadPool one(1);
-  dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &one});
+  dse::Sampler<Composition> sampler(plan, {.pool = &one});
   const dse::NoiseTape<float> tape(plan, 1, w.actionDim(), 7);
   const Batch<float> obs = w.observations.topRows(1).cast<float>();
   Batch<float> out(1, w.actionDim());
   timeSampling(state, sampler, composition, tape, obs, out);
   state.counters["members"] = static_cast<double>(num_members);
   state.counters["model_calls"] = static_cast<double>(num_members * plan.numSteps());
+  countWeightBytes(state, composition, static_cast<double>(plan.numSteps()));
   state.SetLabel(workloadSource());
 }
 
@@ -168,13 +205,14 @@ void BM_ComposedReplanBatch1(benchmark::State& state) {
 // training step, on state.range(0) threads (the batch's row chunks shared among them), one Sampler
 // reused. GFLOP/s counts the matrix products, 2 B sum_l in_l out_l a model call (26.39 MFLOP at
 // B = 50), models x steps calls: the FLOPs torch_composed_reference.py counts.
+template <class Composition>
 void BM_ComposedSampling(benchmark::State& state) {
   Workload& w = workload();
-  const dse::DynamicComposition<float> composition = composedMembers(w);
+  const Composition composition = composedAs<Composition>(w);
   const Index num_members = composition.numMembers(), rows = w.sample_batch;
   const dse::SamplingPlan plan = dse::makeDdpmPlan(w.schedule);
   dse::ThreadPool pool(static_cast<int>(state.range(0)));
-  dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &pool});
+  dse::Sampler<Composition> sampler(plan, {.pool = &pool});
   const dse::NoiseTape<float> tape(plan, rows, w.actionDim(), 7);
   const Batch<float> obs = w.observations.topRows(rows).cast<float>();
   Batch<float> out(rows, w.actionDim());
@@ -196,7 +234,7 @@ void BM_ComposedSampling(benchmark::State& state) {
 void BM_ComposedScaling(benchmark::State& state) {
   Workload& w = workload();
   const Index num_members = state.range(0), rows = state.range(1);
-  const dse::DynamicComposition<float> composition = composedMembers(w, num_members);
+  const Unfused composition = composedAs<Unfused>(w, num_members);
   const dse::SamplingPlan plan =
       dse::makeDdimPlan(w.schedule, {.num_inference_steps = static_cast<int>(state.range(2))});
   dse::ThreadPool pool(static_cast<int>(state.range(3)));
@@ -302,8 +340,27 @@ BENCHMARK(BM_MlpForward)
     ->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_MlpNoiseVjp)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, false); });
 BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { referenceArgs(b, true); });
-BENCHMARK(BM_ComposedReplanBatch1)->UseRealTime()->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_ComposedSampling)->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK_TEMPLATE(BM_ComposedReplanBatch1, Unfused)->UseRealTime()->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_ComposedReplanBatch1, Fused)->UseRealTime()->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_ComposedReplanBatch1, FusedHalf)->UseRealTime()->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_ComposedSampling, Unfused)
+    ->ArgNames({"threads"})
+    ->Arg(1)
+    ->Arg(2)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_TEMPLATE(BM_ComposedSampling, Fused)
+    ->ArgNames({"threads"})
+    ->Arg(1)
+    ->Arg(2)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_TEMPLATE(BM_ComposedSampling, FusedHalf)
+    ->ArgNames({"threads"})
+    ->Arg(1)
+    ->Arg(2)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_ComposedScaling)->Apply(scalingArgs);
 BENCHMARK(BM_PipelineComposedSampling)
     ->ArgNames({"threads"})
