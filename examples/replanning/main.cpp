@@ -4,7 +4,14 @@
 // latency distribution of the replanning calls and how smooth the executed path is.
 //
 //   dse-replan --policy out/dse-fewshot/dse.composed [--start starts.npy] [--ticks 50] [--execute 4]
-//              [--inference-steps 10] [--clip 4] [--seed 1] [--threads 1] [--out path.npy] [--plans plans.npy]
+//              [--inference-steps 10] [--clip 4] [--seed 1] [--threads 1] [--network fused]
+//              [--out path.npy] [--plans plans.npy]
+//
+// --network chooses how the composition is evaluated: `members`, one MLP after another as the
+// weight search sampled it (a plan then has the search's bits); `fused` (the default), the members
+// as one network (dse/models/fused_mlp_composition.hpp: the same function to float rounding,
+// fewer bytes per call); `half`, fused with the weights stored in half precision (half the bytes
+// again, the weights rounded to 11 significant bits: a different, nearby policy).
 //
 // The policy is a composed-policy manifest (dse-fewshot's dse.composed or vanilla.composed; see
 // dse/persistence/composed_policy_file.hpp). The start is the first waypoint of the first trajectory
@@ -37,6 +44,7 @@
 #include <filesystem>
 #include <iostream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "dse/dse.hpp"
@@ -105,6 +113,7 @@ int main(int argc, char** argv) try {
   std::filesystem::path policy_path, start_path, out_path, plans_path, urdf = dse::fr3UrdfPath();
   std::string base_link, tip_link;
   int ticks = 50, execute = 4, threads = 1;
+  std::string network = "fused";
   dse::FewShotOptions options;  // inference_steps 10, clip 4, seed 1: the pipeline's plan
   app.add_option("--policy", policy_path, "composed-policy manifest (e.g. dse-fewshot's dse.composed)")
       ->required()
@@ -128,6 +137,11 @@ int main(int argc, char** argv) try {
   app.add_option("--threads", threads, "threads of the sampler's pool (a batch of 1 is one row chunk: 1 is fastest)")
       ->capture_default_str()
       ->check(CLI::Range(1, 256));
+  app.add_option("--network", network,
+                 "members: one MLP after another, as the weight search; fused: one network; half: fused, weights in "
+                 "half precision")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"members", "fused", "half"}));
   app.add_option("--out", out_path, "write the executed path, (1, ticks * execute + 1, dof)");
   app.add_option("--plans", plans_path, "write every tick's plan, (ticks, horizon, dof)");
   CLI11_PARSE(app, argc, argv);
@@ -151,119 +165,128 @@ int main(int argc, char** argv) try {
   Eigen::VectorXd q = startConfiguration(start_path, policy_path, chain);
   const dse::Normalizer& normalizer = first.normalizer();
   const dse::TemporalBasis& basis = first.basis();
-  const dse::DynamicComposition<float> composition = composed.composition();
-  const dse::Index action_dim = composition.actionDim(), obs_dim = composition.observationDim();
+  const dse::DynamicComposition<float> members = composed.composition();
+  const dse::Index action_dim = members.actionDim(), obs_dim = members.observationDim();
   if (obs_dim != 0 && obs_dim != dof)
     throw dse::InvalidArgument(dse::formatMessage(policy_path.string(), ": the members observe ", obs_dim,
                                                   " numbers, not the ", dof, " joint positions"));
   // The plan the weight search sampled with (validated there: inference steps in [0, T], clip >= 0).
   const dse::SamplingPlan plan = dse::FewShotExperiment(chain, normalizer, first.schedule(), options).plan();
 
-  dse::ThreadPool pool(threads);
-  dse::Sampler<dse::DynamicComposition<float>> sampler(plan, {.pool = &pool});
-  dse::NoiseTape<float> tape(plan, 1, action_dim, options.seed, pool);
-  dse::Batch<double> obs(1, dof);
-  dse::Batch<float> obs_f(1, obs_dim);
-  dse::Batch<float> sample(1, action_dim);
-  dse::Batch<double> coefficients(1, action_dim), joints(1, horizon * dof);
-  const dse::Index executed_waypoints = static_cast<dse::Index>(ticks) * execute + 1;
-  dse::Batch<double> executed(1, executed_waypoints * dof);
-  dse::Batch<double> plans(ticks, horizon * dof);
-  std::vector<double> latency_ms(static_cast<std::size_t>(ticks)), start_gap(static_cast<std::size_t>(ticks));
-  executed.row(0).head(dof) = q.transpose();
+  // The loop, for the composition as `network` evaluates it.
+  const auto replanningLoop = [&](const auto& composition) {
+    dse::ThreadPool pool(threads);
+    dse::Sampler<std::remove_cvref_t<decltype(composition)>> sampler(plan, {.pool = &pool});
+    dse::NoiseTape<float> tape(plan, 1, action_dim, options.seed, pool);
+    dse::Batch<double> obs(1, dof);
+    dse::Batch<float> obs_f(1, obs_dim);
+    dse::Batch<float> sample(1, action_dim);
+    dse::Batch<double> coefficients(1, action_dim), joints(1, horizon * dof);
+    const dse::Index executed_waypoints = static_cast<dse::Index>(ticks) * execute + 1;
+    dse::Batch<double> executed(1, executed_waypoints * dof);
+    dse::Batch<double> plans(ticks, horizon * dof);
+    std::vector<double> latency_ms(static_cast<std::size_t>(ticks)), start_gap(static_cast<std::size_t>(ticks));
+    executed.row(0).head(dof) = q.transpose();
 
-  // One replan from q into `joints`: noise of the tick, observation, sample, decode.
-  const auto replan = [&](std::uint64_t tick_seed) {
-    tape.redraw(tick_seed, pool);
-    if (obs_dim > 0) {
-      obs.row(0) = q.transpose();
-      normalizer.normalize<double>(obs);
-      obs_f = obs.cast<float>();
+    // One replan from q into `joints`: noise of the tick, observation, sample, decode.
+    const auto replan = [&](std::uint64_t tick_seed) {
+      tape.redraw(tick_seed, pool);
+      if (obs_dim > 0) {
+        obs.row(0) = q.transpose();
+        normalizer.normalize<double>(obs);
+        obs_f = obs.cast<float>();
+      }
+      sampler.sample(composition, tape, obs_f, sample);
+      coefficients = sample.cast<double>();
+      basis.decode<double>(coefficients, joints);
+      normalizer.denormalize<double>(joints);
+    };
+    const auto tickSeed = [&](int tick) { return dse::Rng(options.seed, static_cast<std::uint64_t>(tick))(); };
+
+    // Warm-up, untimed: the Sampler sizes its chunk buffers and the members' workspaces on the
+    // first call. Its plan is discarded.
+    const Clock::time_point warm_start = Clock::now();
+    replan(tickSeed(0));
+    const double warm_ms = std::chrono::duration<double, std::milli>(Clock::now() - warm_start).count();
+
+    std::cout << "policy: " << policy_path.string() << " (" << composed.members.size() << " members:";
+    for (std::size_t i = 0; i < composed.names.size(); ++i)
+      std::cout << " " << composed.names[i] << " " << fixed(composed.weights[static_cast<dse::Index>(i)], 3);
+    std::cout << "); horizon " << horizon << ", " << dof << " joints; "
+              << (options.inference_steps == 0 ? "DDPM " + std::to_string(plan.numSteps())
+                                               : "DDIM " + std::to_string(options.inference_steps))
+              << " steps, clip " << options.clip << "; " << threads << " thread" << (threads == 1 ? "" : "s")
+              << "; network " << network << "\n";
+    std::cout << "start: " << (start_path.empty() ? "the FR3 ready pose" : start_path.string()) << "; " << ticks
+              << " ticks executing " << execute << " waypoints each\n";
+
+    // ---- The control loop: no allocation from here to its end ---------------------------------------
+    const long allocations_before = dse::testing::heapAllocations();
+    for (int tick = 0; tick < ticks; ++tick) {
+      const std::uint64_t seed = tickSeed(tick);
+      const Clock::time_point t0 = Clock::now();
+      replan(seed);
+      const Clock::time_point t1 = Clock::now();
+      latency_ms[static_cast<std::size_t>(tick)] = std::chrono::duration<double, std::milli>(t1 - t0).count();
+      plans.row(tick) = joints.row(0);
+      start_gap[static_cast<std::size_t>(tick)] = (joints.row(0).head(dof) - q.transpose()).cwiseAbs().maxCoeff();
+      // Execute: waypoints 1..K go to the robot, which ends the tick at waypoint K.
+      const dse::Index at = (static_cast<dse::Index>(tick) * execute + 1) * dof;
+      executed.row(0).segment(at, execute * dof) = joints.row(0).segment(dof, execute * dof);
+      q = joints.row(0).segment(execute * dof, dof).transpose();
     }
-    sampler.sample(composition, tape, obs_f, sample);
-    coefficients = sample.cast<double>();
-    basis.decode<double>(coefficients, joints);
-    normalizer.denormalize<double>(joints);
+    const long loop_allocations = dse::testing::heapAllocations() - allocations_before;
+
+    // ---- Report -------------------------------------------------------------------------------------
+    const std::vector<double> latency = sorted(latency_ms), gap = sorted(start_gap);
+    std::cout << "replan latency (batch 1, sample + decode) over " << ticks << " ticks: p50 "
+              << fixed(percentile(latency, 50), 3) << " ms, p90 " << fixed(percentile(latency, 90), 3) << " ms, p99 "
+              << fixed(percentile(latency, 99), 3) << " ms, max " << fixed(latency.back(), 3)
+              << " ms (the untimed warm-up call: " << fixed(warm_ms, 3) << " ms)\n";
+    if (dse::testing::kCountsHeapAllocations)
+      std::cout << "heap allocations in the loop: " << loop_allocations << "\n";
+    else
+      std::cout << "heap allocations in the loop: not counted (a sanitizer build, or not glibc)\n";
+    // Joint steps [rad, the largest over the joints] between consecutive executed waypoints: within a
+    // plan, and across a replan (the robot's q to the new plan's waypoint 1).
+    double within = 0.0, across = 0.0, limit_excess = 0.0;
+    for (dse::Index i = 0; i + 1 < executed_waypoints; ++i) {
+      const double step =
+          (executed.row(0).segment((i + 1) * dof, dof) - executed.row(0).segment(i * dof, dof)).cwiseAbs().maxCoeff();
+      double& largest = i % execute == 0 ? across : within;
+      largest = std::max(largest, step);
+    }
+    for (dse::Index i = 0; i < executed_waypoints; ++i)
+      for (dse::Index j = 0; j < dof; ++j) {
+        const double x = executed(0, i * dof + j);
+        limit_excess = std::max({limit_excess, chain.lowerLimits()[j] - x, x - chain.upperLimits()[j]});
+      }
+    std::cout << "executed path: " << executed_waypoints << " waypoints, "
+              << (limit_excess > 0.0 ? "outside the joint limits by up to " + fixed(limit_excess, 4) + " rad"
+                                     : std::string("within the joint limits"))
+              << "; largest joint step " << fixed(std::max(within, across), 4) << " rad (within a plan "
+              << fixed(within, 4) << ", across a replan " << fixed(across, 4) << ")\n";
+    std::cout << "plan waypoint 0 vs q (the plan is conditioned on q), largest joint difference: median "
+              << fixed(percentile(gap, 50), 4) << " rad, max " << fixed(gap.back(), 4) << " rad\n";
+    if (!out_path.empty()) {
+      dse::saveTrajectoryDataset(
+          dse::TrajectoryDataset(executed, executed_waypoints, {.skill = "replan", .joint_names = chain.jointNames()}),
+          out_path);
+      std::cout << "wrote " << out_path.string() << " (the executed path)\n";
+    }
+    if (!plans_path.empty()) {
+      dse::saveTrajectoryDataset(
+          dse::TrajectoryDataset(plans, horizon, {.skill = "replan plans", .joint_names = chain.jointNames()}),
+          plans_path);
+      std::cout << "wrote " << plans_path.string() << " (" << ticks << " plans)\n";
+    }
+    return 0;
   };
-  const auto tickSeed = [&](int tick) { return dse::Rng(options.seed, static_cast<std::uint64_t>(tick))(); };
-
-  // Warm-up, untimed: the Sampler sizes its chunk buffers and the members' workspaces on the
-  // first call. Its plan is discarded.
-  const Clock::time_point warm_start = Clock::now();
-  replan(tickSeed(0));
-  const double warm_ms = std::chrono::duration<double, std::milli>(Clock::now() - warm_start).count();
-
-  std::cout << "policy: " << policy_path.string() << " (" << composed.members.size() << " members:";
-  for (std::size_t i = 0; i < composed.names.size(); ++i)
-    std::cout << " " << composed.names[i] << " " << fixed(composed.weights[static_cast<dse::Index>(i)], 3);
-  std::cout << "); horizon " << horizon << ", " << dof << " joints; "
-            << (options.inference_steps == 0 ? "DDPM " + std::to_string(plan.numSteps())
-                                             : "DDIM " + std::to_string(options.inference_steps))
-            << " steps, clip " << options.clip << "; " << threads << " thread" << (threads == 1 ? "" : "s") << "\n";
-  std::cout << "start: " << (start_path.empty() ? "the FR3 ready pose" : start_path.string()) << "; " << ticks
-            << " ticks executing " << execute << " waypoints each\n";
-
-  // ---- The control loop: no allocation from here to its end ---------------------------------------
-  const long allocations_before = dse::testing::heapAllocations();
-  for (int tick = 0; tick < ticks; ++tick) {
-    const std::uint64_t seed = tickSeed(tick);
-    const Clock::time_point t0 = Clock::now();
-    replan(seed);
-    const Clock::time_point t1 = Clock::now();
-    latency_ms[static_cast<std::size_t>(tick)] = std::chrono::duration<double, std::milli>(t1 - t0).count();
-    plans.row(tick) = joints.row(0);
-    start_gap[static_cast<std::size_t>(tick)] = (joints.row(0).head(dof) - q.transpose()).cwiseAbs().maxCoeff();
-    // Execute: waypoints 1..K go to the robot, which ends the tick at waypoint K.
-    const dse::Index at = (static_cast<dse::Index>(tick) * execute + 1) * dof;
-    executed.row(0).segment(at, execute * dof) = joints.row(0).segment(dof, execute * dof);
-    q = joints.row(0).segment(execute * dof, dof).transpose();
-  }
-  const long loop_allocations = dse::testing::heapAllocations() - allocations_before;
-
-  // ---- Report -------------------------------------------------------------------------------------
-  const std::vector<double> latency = sorted(latency_ms), gap = sorted(start_gap);
-  std::cout << "replan latency (batch 1, sample + decode) over " << ticks << " ticks: p50 "
-            << fixed(percentile(latency, 50), 3) << " ms, p90 " << fixed(percentile(latency, 90), 3) << " ms, p99 "
-            << fixed(percentile(latency, 99), 3) << " ms, max " << fixed(latency.back(), 3)
-            << " ms (the untimed warm-up call: " << fixed(warm_ms, 3) << " ms)\n";
-  if (dse::testing::kCountsHeapAllocations)
-    std::cout << "heap allocations in the loop: " << loop_allocations << "\n";
-  else
-    std::cout << "heap allocations in the loop: not counted (a sanitizer build, or not glibc)\n";
-  // Joint steps [rad, the largest over the joints] between consecutive executed waypoints: within a
-  // plan, and across a replan (the robot's q to the new plan's waypoint 1).
-  double within = 0.0, across = 0.0, limit_excess = 0.0;
-  for (dse::Index i = 0; i + 1 < executed_waypoints; ++i) {
-    const double step =
-        (executed.row(0).segment((i + 1) * dof, dof) - executed.row(0).segment(i * dof, dof)).cwiseAbs().maxCoeff();
-    double& largest = i % execute == 0 ? across : within;
-    largest = std::max(largest, step);
-  }
-  for (dse::Index i = 0; i < executed_waypoints; ++i)
-    for (dse::Index j = 0; j < dof; ++j) {
-      const double x = executed(0, i * dof + j);
-      limit_excess = std::max({limit_excess, chain.lowerLimits()[j] - x, x - chain.upperLimits()[j]});
-    }
-  std::cout << "executed path: " << executed_waypoints << " waypoints, "
-            << (limit_excess > 0.0 ? "outside the joint limits by up to " + fixed(limit_excess, 4) + " rad"
-                                   : std::string("within the joint limits"))
-            << "; largest joint step " << fixed(std::max(within, across), 4) << " rad (within a plan "
-            << fixed(within, 4) << ", across a replan " << fixed(across, 4) << ")\n";
-  std::cout << "plan waypoint 0 vs q (the plan is conditioned on q), largest joint difference: median "
-            << fixed(percentile(gap, 50), 4) << " rad, max " << fixed(gap.back(), 4) << " rad\n";
-  if (!out_path.empty()) {
-    dse::saveTrajectoryDataset(
-        dse::TrajectoryDataset(executed, executed_waypoints, {.skill = "replan", .joint_names = chain.jointNames()}),
-        out_path);
-    std::cout << "wrote " << out_path.string() << " (the executed path)\n";
-  }
-  if (!plans_path.empty()) {
-    dse::saveTrajectoryDataset(
-        dse::TrajectoryDataset(plans, horizon, {.skill = "replan plans", .joint_names = chain.jointNames()}),
-        plans_path);
-    std::cout << "wrote " << plans_path.string() << " (" << ticks << " plans)\n";
-  }
-  return 0;
+  std::vector<const Model*> models;
+  for (const dse::PipelinePolicy& member : composed.members) models.push_back(&member.model());
+  if (network == "members") return replanningLoop(members);
+  if (network == "fused") return replanningLoop(dse::FusedMlpComposition<float>(models, composed.weights));
+  return replanningLoop(dse::FusedMlpComposition<float, Eigen::half>(models, composed.weights));
 } catch (const dse::Error& e) {
   std::cerr << "dse-replan: " << e.what() << "\n";
   return 1;

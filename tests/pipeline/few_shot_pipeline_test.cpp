@@ -7,11 +7,15 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <numeric>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "dse/io/read_file.hpp"
 #include "dse/kinematics/fr3.hpp"
+#include "dse/models/fused_mlp_composition.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/persistence/trajectory_dataset_file.hpp"
 #include "scratch_directory.hpp"
@@ -312,22 +316,50 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   // executed path is at tick t (waypoint t K), drawn as the pipeline draws it (observation
   // normalised in double then float, DDIM 10 trailing, clip 4, decoded, denormalised) on the tape
   // of seed Rng(seed, t)().
-  {
-    const dse::PipelinePolicy& first = composed.members.front();
-    const dse::FewShotExperiment experiment(tiny.chain, first.normalizer(), first.schedule(), dse::FewShotOptions{});
-    const dse::DynamicComposition<float> composition = composed.composition();
+  // The default network is the members fused into one (FusedMlpComposition); --network members
+  // samples them one by one, as the weight search did, and --network half fuses them with half-
+  // precision weights. Each run's plans are that composition's samples.
+  const dse::PipelinePolicy& first = composed.members.front();
+  const dse::FewShotExperiment experiment(tiny.chain, first.normalizer(), first.schedule(), dse::FewShotOptions{});
+  const auto expectPlansOf = [&](const auto& composition, const dse::TrajectoryDataset& run_path,
+                                 const dse::TrajectoryDataset& run_plans, const std::string& network) {
     for (int t = 0; t < ticks; ++t) {
       const dse::NoiseTape<float> tape(experiment.plan(), 1, first.actionDim(),
                                        dse::Rng(seed, static_cast<std::uint64_t>(t))());
-      dse::Batch<double> obs = waypoint(path, 0, t * execute).transpose();
+      dse::Batch<double> obs = waypoint(run_path, 0, t * execute).transpose();
       first.normalizer().normalize<double>(obs);
       const dse::Batch<float> obs_f = obs.cast<float>();
       dse::Batch<float> x(1, first.actionDim());
       dse::sample(composition, experiment.plan(), tape, obs_f, x);
       dse::Batch<double> joints = first.basis().decode<double>(x.cast<double>());
       first.normalizer().denormalize<double>(joints);
-      EXPECT_LE((joints.row(0) - plans.trajectories().row(t)).cwiseAbs().maxCoeff(), 1e-12) << "tick " << t;
+      EXPECT_LE((joints.row(0) - run_plans.trajectories().row(t)).cwiseAbs().maxCoeff(), 1e-12)
+          << network << ", tick " << t;
     }
+  };
+  std::vector<const Model*> models;
+  for (const dse::PipelinePolicy& member : composed.members) models.push_back(&member.model());
+  expectPlansOf(dse::FusedMlpComposition<float>(models, composed.weights), path, plans, "fused");
+  for (const std::string network : {"members", "half"}) {
+    ASSERT_EQ(replan(policy + " --network " + network + " --out '" + (out / (network + ".npy")).string() +
+                         "' --plans '" + (out / (network + "-plans.npy")).string() + "'",
+                     network + ".txt"),
+              0)
+        << dse::readFile(tiny.dir / (network + ".txt"));
+    EXPECT_NE(dse::readFile(tiny.dir / (network + ".txt")).find("; network " + network + "\n"), std::string::npos);
+    const auto run_path = dse::loadTrajectoryDataset(out / (network + ".npy"));
+    const auto run_plans = dse::loadTrajectoryDataset(out / (network + "-plans.npy"));
+    if (network == "members")
+      expectPlansOf(composed.composition(), run_path, run_plans, network);
+    else
+      expectPlansOf(dse::FusedMlpComposition<float, Eigen::half>(models, composed.weights), run_path, run_plans,
+                    network);
+    // From the same start, the first plan is the fused one's up to float rounding (members) or
+    // the weights' rounding to half (half): differences in rad.
+    const double first_plan_gap = (run_plans.trajectories().row(0) - plans.trajectories().row(0)).cwiseAbs().maxCoeff();
+    std::cout << "dse-replan --network " << network << ": first plan within " << first_plan_gap
+              << " rad of the fused one\n";
+    EXPECT_LE(first_plan_gap, network == "members" ? 1e-4 : 2e-2) << network;
   }
   // Smoothness. Within a plan the steps are the policy's imitation of its data's: at most 1.5 times
   // the largest per-waypoint step of the priors' data and the demos (this run: 0.073 rad, the
