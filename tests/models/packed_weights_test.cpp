@@ -96,19 +96,21 @@ TEST(PackedWeights, ProductMatchesAnExactSumForEveryRemainderInDouble) { checkSh
 // any position, has the same bits. This is what makes the models' results independent of the row
 // chunks and so of the thread count.
 TEST(PackedWeights, ARowsResultDoesNotDependOnTheOtherRows) {
-  const Batch<float> m = randomBatch<float>(224, 256, 3);
-  const PackedWeights<float> w(m);
-  const Batch<float> x = randomBatch<float>(50, 256, 4);
-  const Vector<float> bias = randomBatch<float>(224, 1, 5).col(0);
-  Batch<float> all(50, 224);
-  dse::packedProduct(std::array{PackedOperand<float>{x.data(), 256, &w}}, 50, bias.data(), all.data(), 224);
-  for (Index rows : {1, 7, 25}) {
-    for (Index r0 = 0; r0 + rows <= 50; r0 += rows) {
-      Batch<float> part(rows, 224);
-      dse::packedProduct(std::array{PackedOperand<float>{x.data() + r0 * 256, 256, &w}}, rows, bias.data(), part.data(),
-                         224);
-      ASSERT_EQ(std::memcmp(part.data(), all.data() + r0 * 224, sizeof(float) * rows * 224), 0)
-          << rows << " rows from " << r0;
+  for (const Index n : {Index{224}, Index{512}}) {  // a single row takes several panels at a time
+    const Batch<float> m = randomBatch<float>(n, 256, 3);
+    const PackedWeights<float> w(m);
+    const Batch<float> x = randomBatch<float>(50, 256, 4);
+    const Vector<float> bias = randomBatch<float>(n, 1, 5).col(0);
+    Batch<float> all(50, n);
+    dse::packedProduct(std::array{PackedOperand<float>{x.data(), 256, &w}}, 50, bias.data(), all.data(), n);
+    for (Index rows : {1, 7, 25}) {
+      for (Index r0 = 0; r0 + rows <= 50; r0 += rows) {
+        Batch<float> part(rows, n);
+        dse::packedProduct(std::array{PackedOperand<float>{x.data() + r0 * 256, 256, &w}}, rows, bias.data(),
+                           part.data(), n);
+        ASSERT_EQ(std::memcmp(part.data(), all.data() + r0 * n, sizeof(float) * rows * n), 0)
+            << rows << " rows from " << r0 << ", " << n << " outputs";
+      }
     }
   }
 }

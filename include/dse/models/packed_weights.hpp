@@ -51,6 +51,10 @@ class PackedWeights {
   static constexpr int kPanelPackets = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 3 : 2;
   static constexpr int kPanel = kPanelPackets * kPacketSize;
   static constexpr int kMaxRows = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 8 : 6;
+  // Panels a single row's tile covers: 9 (AVX-512) or 8 (AVX2) independent sums, enough to keep
+  // both multiply-add pipes busy through their latency; one panel gave 3 or 2, and a batch-1 call
+  // on AVX2 ran at the latency's rate, not memory's.
+  static constexpr int kOneRowPanels = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 3 : 4;
 
   PackedWeights() = default;
   // Packs m (N x K): the product then computes X m^T.
@@ -203,20 +207,23 @@ EIGEN_ALWAYS_INLINE Packet loadWeights(const Stored* w) {
   }
 }
 
-// One block of Rows rows by one panel of Packets packets (see PackedOutput). `valid` outputs of the
-// panel are stored (the rest is zero padding). With KMajor an operand's row r, entry k is
-// x[k * stride + r] instead of x[r * stride + k].
-template <class Scalar, class Stored, bool Accumulate, bool KMajor, int Rows, int Packets>
+// One block of Rows rows by Panels consecutive panels of Packets packets each (see PackedOutput):
+// `valid` outputs from the first panel's first are stored (the rest is zero padding). Several
+// panels are for a single row, whose one panel would give too few independent sums to hide the
+// multiply-add's latency; each output's sum is the same either way. With KMajor an operand's
+// row r, entry k is x[k * stride + r] instead of x[r * stride + k].
+template <class Scalar, class Stored, bool Accumulate, bool KMajor, int Rows, int Packets, int Panels = 1>
 void packedTile(std::span<const PackedOperand<Scalar, Stored>> operands, Index panel, Index r0, Index valid,
                 const PackedOutput<Scalar>& to) {
   using Weights = PackedWeights<Scalar, Stored>;
   using Packet = typename Weights::Packet;
   using namespace Eigen::internal;
-  constexpr int S = Weights::kPacketSize, width = Packets * S;
+  static_assert(Panels == 1 || Packets == Weights::kPanelPackets, "several panels are whole panels");
+  constexpr int S = Weights::kPacketSize, width = Packets * S, P = Panels * Packets;
   const Index c0 = panel * Weights::kPanel;
-  Packet acc[Rows][Packets];
+  Packet acc[Rows][P];
   for (int r = 0; r < Rows; ++r)
-    for (int j = 0; j < Packets; ++j) {
+    for (int j = 0; j < P; ++j) {
       const Index col = j * S;
       if (!to.init) {
         acc[r][j] = pset1<Packet>(Scalar(0));
@@ -229,22 +236,24 @@ void packedTile(std::span<const PackedOperand<Scalar, Stored>> operands, Index p
       }
     }
   for (const PackedOperand<Scalar, Stored>& op : operands) {
-    const Stored* w = op.weights->panel(panel);
+    const Stored* w[Panels];
+    for (int q = 0; q < Panels; ++q) w[q] = op.weights->panel(panel + q);
     const Scalar* x = KMajor ? op.x + r0 : op.x + r0 * op.stride;
     const Index depth = op.weights->depth(), stride = op.stride;
-    for (Index k = 0; k < depth; ++k, w += width) {
-      Packet b[Packets];
-      for (int j = 0; j < Packets; ++j) b[j] = loadWeights<Packet>(w + j * S);
+    for (Index k = 0; k < depth; ++k) {
+      Packet b[P];
+      for (int q = 0; q < Panels; ++q)
+        for (int j = 0; j < Packets; ++j) b[q * Packets + j] = loadWeights<Packet>(w[q] + k * width + j * S);
       for (int r = 0; r < Rows; ++r) {
         const Packet a = pset1<Packet>(KMajor ? x[k * stride + r] : x[r * stride + k]);
-        for (int j = 0; j < Packets; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
+        for (int j = 0; j < P; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
       }
     }
   }
   const Scalar* bias = to.bias;
   for (int r = 0; r < Rows; ++r) {
     Scalar* out = to.y + (r0 + r) * to.y_stride + c0;
-    for (int j = 0; j < Packets; ++j) {
+    for (int j = 0; j < P; ++j) {
       const Index col = j * S;
       if (valid - col >= S) {
         Packet v = bias ? padd(acc[r][j], ploadu<Packet>(bias + c0 + col)) : acc[r][j];
@@ -301,7 +310,15 @@ void packedProductInto(std::span<const PackedOperand<Scalar, Stored>> operands, 
   // composed members the weights do not stay in L2: the composed run took 1.3x as long).
   const Index blocks = (rows + Weights::kMaxRows - 1) / Weights::kMaxRows;
   const Index base = rows / blocks, taller = rows % blocks;
-  for (Index p = 0; p < first.numPanels(); ++p) {
+  Index p = 0;
+  if (rows == 1) {
+    // A single row (batch-1 replanning) takes kOneRowPanels whole panels at a time.
+    constexpr int G = Weights::kOneRowPanels;
+    for (; (p + G) * Weights::kPanel <= first.outputs(); p += G)
+      packedTile<Scalar, Stored, Accumulate, KMajor, 1, Weights::kPanelPackets, G>(operands, p, 0, G * Weights::kPanel,
+                                                                                   to);
+  }
+  for (; p < first.numPanels(); ++p) {
     const Index valid = std::min<Index>(Weights::kPanel, first.outputs() - p * Weights::kPanel);
     for (Index b = 0, r0 = 0; b < blocks; ++b) {
       const int block_rows = static_cast<int>(base + (b < taller ? 1 : 0));
