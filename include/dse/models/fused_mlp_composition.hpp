@@ -75,6 +75,7 @@ class FusedMlpComposition {
     std::vector<Batch<Scalar>> hidden;   // h_1 .. h_depth, rows x M W
     std::vector<Batch<Scalar>> sigmoid;  // for noiseVjp
     std::array<Batch<Scalar>, 2> back;
+    std::array<Batch<Scalar>, 2> scratch;  // rows x W: predictNoise's layers between h_1 and h_depth
     Vector<Scalar> embedding;
     Batch<Scalar> step_bias;  // row t: b0(t), valid where step_ready[t]
     std::vector<char> step_ready;
@@ -245,7 +246,10 @@ class FusedMlpComposition {
       if (m.rows() < rows || m.cols() != fused) m.resize(std::max(rows, m.cols() == fused ? m.rows() : 0), fused);
     };
     ws.hidden.resize(depth);
-    for (auto& h : ws.hidden) grow(h);
+    for (std::size_t l = 0; l < depth; ++l)  // predictNoise keeps only h_1 and h_depth
+      if (with_sigmoid || l == 0 || l + 1 == depth) grow(ws.hidden[l]);
+    for (auto& s : ws.scratch)
+      if (s.rows() < rows || s.cols() != width()) s.resize(std::max(rows, s.cols() == width() ? s.rows() : 0), width());
     if (with_sigmoid) {
       ws.sigmoid.resize(depth);
       for (auto& s : ws.sigmoid) grow(s);
@@ -314,22 +318,40 @@ class FusedMlpComposition {
     });
   }
 
+  // hidden[0] holds the first pre-activation; leaves h_1 and h_depth (with the sigmoids, every
+  // h_l: noiseVjp needs them).
   void hiddenLayers(Index r0, Index n, bool with_sigmoid, Workspace& ws) const {
-    for (Index l = 0; l < architecture_.depth; ++l) {
-      const auto idx = static_cast<std::size_t>(l);
-      auto h = ws.hidden[idx].middleRows(r0, n);
-      if (l > 0) {
-        const auto previous = ws.hidden[idx - 1].middleRows(r0, n);
+    const Index depth = architecture_.depth;
+    auto first = ws.hidden[0].middleRows(r0, n);
+    if (with_sigmoid) {
+      silu<Scalar>(first, first, ws.sigmoid[0].middleRows(r0, n));
+      for (Index l = 1; l < depth; ++l) {
+        const auto idx = static_cast<std::size_t>(l);
+        auto h = ws.hidden[idx].middleRows(r0, n);
         for (std::size_t m = 0; m < active_.size(); ++m) {
           auto to = h.middleCols(block(m), width());
-          multiply(previous.middleCols(block(m), width()), hidden_[idx][m], biasOf(active_[m], l).data(), to);
+          multiply(ws.hidden[idx - 1].middleRows(r0, n).middleCols(block(m), width()), hidden_[idx][m],
+                   biasOf(active_[m], l).data(), to);
         }
-      }
-      if (with_sigmoid)
         silu<Scalar>(h, h, ws.sigmoid[idx].middleRows(r0, n));
-      else
-        silu<Scalar>(h, h);
+      }
+      return;
     }
+    // Member by member, the same operations: a member's block of h_1 is read and its block of
+    // h_depth written while its weights stream, with the layers between in two small scratch
+    // buffers, so that its activations stay in cache; layer by layer, those of all M members
+    // (M W wide, three layers) did not, and sampling at batch 50 was no faster than unfused.
+    silu<Scalar>(first, first);
+    auto last = ws.hidden[static_cast<std::size_t>(depth - 1)].middleRows(r0, n);
+    for (std::size_t m = 0; m < active_.size(); ++m)
+      for (Index l = 1; l < depth; ++l) {
+        BatchRef<Scalar> in = l == 1 ? BatchRef<Scalar>(first.middleCols(block(m), width()))
+                                     : BatchRef<Scalar>(ws.scratch[(l - 1) % 2].middleRows(r0, n));
+        BatchRef<Scalar> out = l == depth - 1 ? BatchRef<Scalar>(last.middleCols(block(m), width()))
+                                              : BatchRef<Scalar>(ws.scratch[l % 2].middleRows(r0, n));
+        multiply(in, hidden_[static_cast<std::size_t>(l)][m], biasOf(active_[m], l).data(), out);
+        silu<Scalar>(out, out);
+      }
   }
 
   void output(Index r0, Index n, Workspace& ws, BatchRef<Scalar>& eps) const {
