@@ -282,11 +282,9 @@ int main(int argc, char** argv) try {
     }
     return 0;
   };
-  std::vector<const Model*> models;
-  for (const dse::PipelinePolicy& member : composed.members) models.push_back(&member.model());
   if (network == "members") return replanningLoop(members);
-  if (network == "fused") return replanningLoop(dse::FusedMlpComposition<float>(models, composed.weights));
-  return replanningLoop(dse::FusedMlpComposition<float, Eigen::half>(models, composed.weights));
+  if (network == "fused") return replanningLoop(composed.fusedComposition());
+  return replanningLoop(composed.fusedComposition<Eigen::half>());
 } catch (const dse::Error& e) {
   std::cerr << "dse-replan: " << e.what() << "\n";
   return 1;

@@ -15,7 +15,6 @@
 
 #include "dse/io/read_file.hpp"
 #include "dse/kinematics/fr3.hpp"
-#include "dse/models/fused_mlp_composition.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/persistence/trajectory_dataset_file.hpp"
 #include "scratch_directory.hpp"
@@ -337,9 +336,7 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
           << network << ", tick " << t;
     }
   };
-  std::vector<const Model*> models;
-  for (const dse::PipelinePolicy& member : composed.members) models.push_back(&member.model());
-  expectPlansOf(dse::FusedMlpComposition<float>(models, composed.weights), path, plans, "fused");
+  expectPlansOf(composed.fusedComposition(), path, plans, "fused");
   for (const std::string network : {"members", "half"}) {
     ASSERT_EQ(replan(policy + " --network " + network + " --out '" + (out / (network + ".npy")).string() +
                          "' --plans '" + (out / (network + "-plans.npy")).string() + "'",
@@ -352,8 +349,7 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
     if (network == "members")
       expectPlansOf(composed.composition(), run_path, run_plans, network);
     else
-      expectPlansOf(dse::FusedMlpComposition<float, Eigen::half>(models, composed.weights), run_path, run_plans,
-                    network);
+      expectPlansOf(composed.fusedComposition<Eigen::half>(), run_path, run_plans, network);
     // From the same start, the first plan is the fused one's up to float rounding (members) or
     // the weights' rounding to half (half): differences in rad.
     const double first_plan_gap = (run_plans.trajectories().row(0) - plans.trajectories().row(0)).cwiseAbs().maxCoeff();

@@ -32,6 +32,8 @@
 #include "dse/io/atomic_file.hpp"
 #include "dse/io/read_file.hpp"
 #include "dse/models/diffusion_policy.hpp"
+#include "dse/models/fused_mlp_composition.hpp"
+#include "dse/models/mlp_denoiser.hpp"
 #include "dse/persistence/policy_file.hpp"
 
 namespace dse {
@@ -65,6 +67,17 @@ struct ComposedPolicy {
     any.reserve(members.size());
     for (const Member& m : members) any.push_back(visit(m, [](const auto& p) { return AnyScoreModel<Scalar>(p); }));
     return {std::move(any), weights};
+  }
+
+  // The same composition fused into one network (dse/models/fused_mlp_composition.hpp), for MLP
+  // members; Stored = Eigen::half keeps its weights in half precision.
+  template <class Stored = Scalar>
+  [[nodiscard]] FusedMlpComposition<Scalar, Stored> fusedComposition() const
+      requires(sizeof...(Ms) == 0 && std::same_as<M, MlpDenoiser<Scalar>>) {
+    std::vector<const M*> models;
+    models.reserve(members.size());
+    for (const Member& m : members) models.push_back(&m.model());
+    return {models, weights};
   }
 };
 
