@@ -294,6 +294,11 @@ void scalingArgs(benchmark::internal::Benchmark* b) {
   b->UseRealTime()->Unit(benchmark::kMillisecond);
 }
 
+// A sampling run on 1 and 2 threads, timed in milliseconds of wall time.
+void oneAndTwoThreads(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
+}
+
 // sgemm n^3 in Eigen (float, column-major, C = A B by noalias()): the matrix-product rate of this
 // machine, whose inverse times a run's FLOPs is its floor. Eigen threads its GEMM only with OpenMP,
 // which dse does not use; so on threads > 1 the product is split into `threads` column blocks of C
@@ -343,31 +348,11 @@ BENCHMARK(BM_MlpTrainingStep)->Apply([](benchmark::internal::Benchmark* b) { ref
 BENCHMARK_TEMPLATE(BM_ComposedReplanBatch1, Unfused)->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_ComposedReplanBatch1, Fused)->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_ComposedReplanBatch1, FusedHalf)->UseRealTime()->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_ComposedSampling, Unfused)
-    ->ArgNames({"threads"})
-    ->Arg(1)
-    ->Arg(2)
-    ->UseRealTime()
-    ->Unit(benchmark::kMillisecond);
-BENCHMARK_TEMPLATE(BM_ComposedSampling, Fused)
-    ->ArgNames({"threads"})
-    ->Arg(1)
-    ->Arg(2)
-    ->UseRealTime()
-    ->Unit(benchmark::kMillisecond);
-BENCHMARK_TEMPLATE(BM_ComposedSampling, FusedHalf)
-    ->ArgNames({"threads"})
-    ->Arg(1)
-    ->Arg(2)
-    ->UseRealTime()
-    ->Unit(benchmark::kMillisecond);
+BENCHMARK_TEMPLATE(BM_ComposedSampling, Unfused)->Apply(oneAndTwoThreads);
+BENCHMARK_TEMPLATE(BM_ComposedSampling, Fused)->Apply(oneAndTwoThreads);
+BENCHMARK_TEMPLATE(BM_ComposedSampling, FusedHalf)->Apply(oneAndTwoThreads);
 BENCHMARK(BM_ComposedScaling)->Apply(scalingArgs);
-BENCHMARK(BM_PipelineComposedSampling)
-    ->ArgNames({"threads"})
-    ->Arg(1)
-    ->Arg(2)
-    ->UseRealTime()
-    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_PipelineComposedSampling)->Apply(oneAndTwoThreads);
 BENCHMARK(BM_EigenSgemm)
     ->ArgNames({"n", "threads"})
     ->Args({2048, 1})
