@@ -243,11 +243,12 @@ void packedTile(std::span<const PackedOperand<Scalar, Stored>> operands, Index p
     for (Index k = 0; k < depth; ++k) {
       Packet b[P];
       for (int q = 0; q < Panels; ++q)
-        for (int j = 0; j < Packets; ++j) b[q * Packets + j] = loadWeights<Packet>(w[q] + k * width + j * S);
+        for (int j = 0; j < Packets; ++j) b[q * Packets + j] = loadWeights<Packet>(w[q] + j * S);
       for (int r = 0; r < Rows; ++r) {
         const Packet a = pset1<Packet>(KMajor ? x[k * stride + r] : x[r * stride + k]);
         for (int j = 0; j < P; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
       }
+      for (int q = 0; q < Panels; ++q) w[q] += width;
     }
   }
   const Scalar* bias = to.bias;
