@@ -161,6 +161,12 @@ TEST(FusedMlpComposition, CachedTermsAreNeverStale) {
     ASSERT_TRUE(sameBits(eps, fresh(*obs, t))) << "t " << t;
   }
   EXPECT_FALSE(sameBits(fresh(o1, 6), fresh(o2, 6)));
+  // A step past the kept table (any int >= 0 is a step) is folded per call, without a table to it.
+  for (const int t : {5000, 2'000'000'000, 5000}) {
+    fused.predictNoise(a, t, o1, eps, ws);
+    ASSERT_TRUE(sameBits(eps, fresh(o1, t))) << "t " << t;
+  }
+  EXPECT_LT(ws.step_bias.rows(), dse::FusedMlpComposition<float>::kCachedSteps);
   fused.setWeights(weightCases()[1]);
   fused.predictNoise(a, 5, o1, eps, ws);
   EXPECT_TRUE(sameBits(eps, fresh(o1, 5)));

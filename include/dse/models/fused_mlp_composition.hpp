@@ -11,7 +11,7 @@
 // nothing; the weights scale the output layer when they are set (setWeights repacks).
 //
 // Work that does not change within a sampling run is done once per Workspace: the first layer's
-// time-embedding term b0(t) = [b0_i + W0_i[:, emb] emb(t)]_i for each step t met, and its
+// time-embedding term b0(t) = [b0_i + W0_i[:, emb] emb(t)]_i for each step t < kCachedSteps met, and its
 // observation term obs [W0_i[:, obs]]^T for the observations of the last call, which is kept and
 // compared bit for bit with the next call's, so a caller cannot get a stale term. The observation
 // term is the sum's leading operand (packedProductOnto), so reusing it changes no bit.
@@ -68,6 +68,7 @@ class FusedMlpComposition {
   using Member = MlpDenoiser<Scalar>;
   using Weights = PackedWeights<Scalar, Stored>;
   static constexpr Index kRowsPerChunk = 32;
+  static constexpr int kCachedSteps = 4096;  // steps whose first-layer term a workspace keeps
 
   // Scratch and the terms cached across calls (see the header comment); contents unspecified
   // between calls otherwise. Grows to the largest batch seen, then allocates nothing.
@@ -79,6 +80,7 @@ class FusedMlpComposition {
     Vector<Scalar> embedding;
     Batch<Scalar> step_bias;  // row t: b0(t), valid where step_ready[t]
     std::vector<char> step_ready;
+    Vector<Scalar> uncached_bias;    // b0(t) for t >= kCachedSteps
     Batch<Scalar> observation_term;  // rows x M W
     Batch<Scalar> observations;      // what observation_term was computed from
     std::uint64_t packing = 0;       // the packing the cached terms belong to
@@ -239,21 +241,22 @@ class FusedMlpComposition {
     packedProduct(std::array{packedOperand(x, weights)}, x.rows(), bias, y.data(), y.outerStride());
   }
 
+  // At least `rows` rows of `cols` columns, reallocating only to grow.
+  static void grow(Batch<Scalar>& m, Index rows, Index cols) {
+    if (m.rows() < rows || m.cols() != cols) m.resize(std::max(rows, m.cols() == cols ? m.rows() : 0), cols);
+  }
+
   void prepare(Workspace& ws, Index rows, bool with_sigmoid) const {
     const auto depth = static_cast<std::size_t>(architecture_.depth);
     const Index fused = fusedWidth();
-    const auto grow = [&](Batch<Scalar>& m) {
-      if (m.rows() < rows || m.cols() != fused) m.resize(std::max(rows, m.cols() == fused ? m.rows() : 0), fused);
-    };
     ws.hidden.resize(depth);
     for (std::size_t l = 0; l < depth; ++l)  // predictNoise keeps only h_1 and h_depth
-      if (with_sigmoid || l == 0 || l + 1 == depth) grow(ws.hidden[l]);
-    for (auto& s : ws.scratch)
-      if (s.rows() < rows || s.cols() != width()) s.resize(std::max(rows, s.cols() == width() ? s.rows() : 0), width());
+      if (with_sigmoid || l == 0 || l + 1 == depth) grow(ws.hidden[l], rows, fused);
+    for (auto& s : ws.scratch) grow(s, rows, width());
     if (with_sigmoid) {
       ws.sigmoid.resize(depth);
-      for (auto& s : ws.sigmoid) grow(s);
-      for (auto& b : ws.back) grow(b);
+      for (auto& s : ws.sigmoid) grow(s, rows, fused);
+      for (auto& b : ws.back) grow(b, rows, fused);
     }
     if (ws.packing != packing_) {
       ws.step_ready.assign(ws.step_ready.size(), 0);
@@ -262,8 +265,21 @@ class FusedMlpComposition {
     }
   }
 
-  // ws.step_bias row t = b0(t), computed the first time this workspace meets t for this packing.
+  // ws.step_bias row t = b0(t), computed the first time this workspace meets t for this packing;
+  // steps from kCachedSteps on are folded at every call (a table up to any int would not fit).
   const Scalar* stepBias(int t, Workspace& ws) const {
+    const auto fold = [&](Scalar* out) {
+      ws.embedding.resize(architecture_.time_embedding);
+      sinusoidalTimeEmbedding(static_cast<double>(t), ws.embedding);
+      packedProduct(
+          std::array{PackedOperand<Scalar, Stored>{ws.embedding.data(), ws.embedding.size(), &first_embedding_}}, 1,
+          first_bias_.data(), out, fusedWidth());
+    };
+    if (t >= kCachedSteps) {
+      ws.uncached_bias.resize(fusedWidth());
+      fold(ws.uncached_bias.data());
+      return ws.uncached_bias.data();
+    }
     const auto step = static_cast<std::size_t>(t);
     if (step >= ws.step_ready.size() || !ws.step_ready[step] || ws.step_bias.cols() != fusedWidth()) {
       if (ws.step_bias.cols() != fusedWidth()) {
@@ -272,11 +288,7 @@ class FusedMlpComposition {
       }
       if (step >= ws.step_ready.size()) ws.step_ready.resize(step + 1, 0);
       if (ws.step_bias.rows() <= t) ws.step_bias.conservativeResize(t + 1, fusedWidth());
-      ws.embedding.resize(architecture_.time_embedding);
-      sinusoidalTimeEmbedding(static_cast<double>(t), ws.embedding);
-      packedProduct(
-          std::array{PackedOperand<Scalar, Stored>{ws.embedding.data(), ws.embedding.size(), &first_embedding_}}, 1,
-          first_bias_.data(), ws.step_bias.row(t).data(), fusedWidth());
+      fold(ws.step_bias.row(t).data());
       ws.step_ready[step] = 1;
     }
     return ws.step_bias.row(t).data();
@@ -300,8 +312,7 @@ class FusedMlpComposition {
     const bool fresh_obs = with_obs && !observationTermCurrent(obs, ws);
     if (fresh_obs) {
       ws.observations = obs;
-      if (ws.observation_term.rows() < rows || ws.observation_term.cols() != fusedWidth())
-        ws.observation_term.resize(rows, fusedWidth());
+      grow(ws.observation_term, rows, fusedWidth());
     }
     forEachRowChunk(RowChunks::of(rows, kRowsPerChunk), [&](Index, Index r0, Index n, int) {
       auto h0 = ws.hidden[0].middleRows(r0, n);
