@@ -7,6 +7,7 @@
 // batch and a .npy file share one memory layout: reading or writing one is a single contiguous
 // copy, with no reordering.
 
+#include <algorithm>
 #include <cstddef>
 
 #include <Eigen/Core>
@@ -33,5 +34,12 @@ using ConstBatchRef = Eigen::Ref<const Batch<Scalar>>;
 
 template <class Scalar>
 using Vector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
+
+// A workspace buffer grown to at least `rows` rows of `cols` columns, never shrunk in rows: it
+// serves the largest batch seen and is reused afterwards without allocating.
+template <class Scalar>
+void growBatch(Batch<Scalar>& m, Index rows, Index cols) {
+  if (m.rows() < rows || m.cols() != cols) m.resize(std::max(rows, m.rows()), cols);
+}
 
 }  // namespace dse

@@ -92,9 +92,7 @@ class DenoiserBase {
   static MutableBiasMap<Scalar> gradBias(Scalar* grad, const LinearLayer& l) { return biasOf(grad, l); }
 
   // Workspace buffers grow to the largest batch seen and are reused afterwards.
-  static void grow(Batch<Scalar>& m, Index rows, Index cols) {
-    if (m.rows() < rows || m.cols() != cols) m.resize(std::max(rows, m.rows()), cols);
-  }
+  static void grow(Batch<Scalar>& m, Index rows, Index cols) { growBatch(m, rows, cols); }
   static void grow(Vector<Scalar>& v, Index size) {
     if (v.size() < size) v.resize(size);
   }

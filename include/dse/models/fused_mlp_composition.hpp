@@ -11,8 +11,8 @@
 // nothing; the weights scale the output layer when they are set (setWeights repacks).
 //
 // Work that does not change within a sampling run is done once per Workspace: the first layer's
-// time-embedding term b0(t) = [b0_i + W0_i[:, emb] emb(t)]_i for each step t < kCachedSteps met, and its
-// observation term obs [W0_i[:, obs]]^T for the observations of the last call, which is kept and
+// time-embedding term b0(t) = [b0_i + W0_i[:, emb] emb(t)]_i for each step t < kCachedSteps met,
+// and its observation term obs [W0_i[:, obs]]^T for the observations of the last call, kept and
 // compared bit for bit with the next call's, so a caller cannot get a stale term. The observation
 // term is the sum's leading operand (packedProductOnto), so reusing it changes no bit.
 //
@@ -241,22 +241,17 @@ class FusedMlpComposition {
     packedProduct(std::array{packedOperand(x, weights)}, x.rows(), bias, y.data(), y.outerStride());
   }
 
-  // At least `rows` rows of `cols` columns, reallocating only to grow.
-  static void grow(Batch<Scalar>& m, Index rows, Index cols) {
-    if (m.rows() < rows || m.cols() != cols) m.resize(std::max(rows, m.cols() == cols ? m.rows() : 0), cols);
-  }
-
   void prepare(Workspace& ws, Index rows, bool with_sigmoid) const {
     const auto depth = static_cast<std::size_t>(architecture_.depth);
     const Index fused = fusedWidth();
     ws.hidden.resize(depth);
     for (std::size_t l = 0; l < depth; ++l)  // predictNoise keeps only h_1 and h_depth
-      if (with_sigmoid || l == 0 || l + 1 == depth) grow(ws.hidden[l], rows, fused);
-    for (auto& s : ws.scratch) grow(s, rows, width());
+      if (with_sigmoid || l == 0 || l + 1 == depth) growBatch(ws.hidden[l], rows, fused);
+    for (auto& s : ws.scratch) growBatch(s, rows, width());
     if (with_sigmoid) {
       ws.sigmoid.resize(depth);
-      for (auto& s : ws.sigmoid) grow(s, rows, fused);
-      for (auto& b : ws.back) grow(b, rows, fused);
+      for (auto& s : ws.sigmoid) growBatch(s, rows, fused);
+      for (auto& b : ws.back) growBatch(b, rows, fused);
     }
     if (ws.packing != packing_) {
       ws.step_ready.assign(ws.step_ready.size(), 0);
@@ -312,7 +307,7 @@ class FusedMlpComposition {
     const bool fresh_obs = with_obs && !observationTermCurrent(obs, ws);
     if (fresh_obs) {
       ws.observations = obs;
-      grow(ws.observation_term, rows, fusedWidth());
+      growBatch(ws.observation_term, rows, fusedWidth());
     }
     forEachRowChunk(RowChunks::of(rows, kRowsPerChunk), [&](Index, Index r0, Index n, int) {
       auto h0 = ws.hidden[0].middleRows(r0, n);
