@@ -30,11 +30,12 @@ struct RowChunks {
   [[nodiscard]] Index size(Index c) const { return end(c) - begin(c); }
 };
 
-// body(chunk, begin, size, worker) for every chunk, on currentThreadPool() (one chunk runs inline).
+// body(chunk, begin, size, worker) for every chunk, on currentThreadPool() (one chunk runs inline),
+// the chunks handed out as `schedule` says (dse/thread_pool.hpp).
 template <class Body>
-void forEachRowChunk(const RowChunks& chunks, Body&& body) {
-  currentThreadPool().parallelFor(chunks.count,
-                                  [&](Index c, int worker) { body(c, chunks.begin(c), chunks.size(c), worker); });
+void forEachRowChunk(const RowChunks& chunks, Body&& body, TaskSchedule schedule = TaskSchedule::kDynamic) {
+  currentThreadPool().parallelFor(
+      chunks.count, [&](Index c, int worker) { body(c, chunks.begin(c), chunks.size(c), worker); }, schedule);
 }
 
 }  // namespace dse

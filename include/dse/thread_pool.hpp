@@ -10,6 +10,13 @@
 // The first exception thrown by a task is rethrown in the caller after all tasks have stopped.
 // Nested calls from inside a task run inline (no oversubscription, no deadlock).
 //
+// Tasks go to whichever thread is free (TaskSchedule::kDynamic), or in contiguous blocks, thread w
+// running tasks [w n / threads, (w + 1) n / threads) (TaskSchedule::kContiguous, for tasks of equal
+// cost): successive passes over one index range then run each part on the same thread, and its
+// data stay in that core's cache. A training step's parameter passes (gradient sum, Adam, the
+// model's copy and check) took 1.6-2.4 times as long when each pass handed its segments out anew
+// and a core read what the other had just written (docs/performance.md).
+//
 // Hand-offs spin briefly (detail::spinUntil) before they block: a training step makes six
 // parallelFor calls back to back, and a futex wake-up took 10-25 us each in a VM.
 //
@@ -61,6 +68,8 @@ bool spinUntil(const Ready& ready) {
 }
 }  // namespace detail
 
+enum class TaskSchedule { kDynamic, kContiguous };
+
 class ThreadPool {
  public:
   explicit ThreadPool(int num_threads) {
@@ -88,7 +97,7 @@ class ThreadPool {
   [[nodiscard]] std::uint64_t numDispatches() const { return dispatches_.load(std::memory_order_relaxed); }
 
   template <class Task>
-  void parallelFor(Index n, Task&& task) {
+  void parallelFor(Index n, Task&& task, TaskSchedule schedule = TaskSchedule::kDynamic) {
     if (n <= 0) return;
     if (workers_.empty() || n == 1 || inside_task_) {
       for (Index i = 0; i < n; ++i) task(i, currentWorker());
@@ -101,6 +110,7 @@ class ThreadPool {
       std::lock_guard lock(mutex_);
       body_ = &body;
       size_ = n;
+      schedule_ = schedule;
       next_.store(0);
       pending_.store(static_cast<int>(workers_.size()));
       error_ = nullptr;
@@ -129,9 +139,15 @@ class ThreadPool {
   void drain(int worker) {
     inside_task_ = true;
     currentWorkerSlot() = worker;
+    // Dynamic: next_ hands out the tasks. Contiguous: this thread runs its block, and next_ = size_
+    // only says that a task has failed.
+    const bool contiguous = schedule_ == TaskSchedule::kContiguous;
+    const auto threads = static_cast<Index>(numThreads());
+    Index block = contiguous ? worker * size_ / threads : 0;
+    const Index block_end = contiguous ? (worker + 1) * size_ / threads : size_;
     for (;;) {
-      const Index i = next_.fetch_add(1);
-      if (i >= size_) break;
+      const Index i = contiguous ? block++ : next_.fetch_add(1);
+      if (i >= block_end || (contiguous && next_.load(std::memory_order_relaxed) >= size_)) break;
       try {
         (*body_)(i, worker);
       } catch (...) {
@@ -173,6 +189,7 @@ class ThreadPool {
   std::condition_variable done_;
   std::function<void(Index, int)>* body_ = nullptr;
   Index size_ = 0;
+  TaskSchedule schedule_ = TaskSchedule::kDynamic;
   std::atomic<Index> next_{0};
   std::atomic<int> pending_{0};
   std::atomic<std::uint64_t> generation_{0};

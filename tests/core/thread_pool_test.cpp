@@ -43,6 +43,42 @@ TEST(ThreadPool, RethrowsTheTaskException) {
   EXPECT_EQ(n.load(), 10);
 }
 
+// TaskSchedule::kContiguous gives thread w the tasks [w n / threads, (w + 1) n / threads): passes
+// over one range keep each part on one thread. A failing task stops the rest of its block and is
+// rethrown.
+TEST(ThreadPool, ContiguousScheduleGivesEachThreadItsBlock) {
+  for (int threads : {1, 2, 3}) {
+    dse::ThreadPool pool(threads);
+    for (dse::Index n : {1, 2, 5, 17, 64}) {
+      std::vector<std::atomic<int>> worker_of(static_cast<std::size_t>(n));
+      for (auto& w : worker_of) w.store(-1);
+      pool.parallelFor(
+          n, [&](dse::Index i, int worker) { worker_of[static_cast<std::size_t>(i)].store(worker); },
+          dse::TaskSchedule::kContiguous);
+      for (int w = 0; w < threads; ++w)
+        for (dse::Index i = w * n / threads; i < (w + 1) * n / threads; ++i) {
+          const int expected = n == 1 ? 0 : w;  // a single task runs inline
+          ASSERT_EQ(worker_of[static_cast<std::size_t>(i)].load(), expected) << threads << " " << n << " " << i;
+        }
+    }
+  }
+  dse::ThreadPool pool(2);
+  std::atomic<int> ran{0};
+  EXPECT_THROW(pool.parallelFor(
+                   100,
+                   [&](dse::Index i, int) {
+                     ++ran;
+                     if (i == 10) throw dse::NumericalError("task 10 failed");
+                   },
+                   dse::TaskSchedule::kContiguous),
+               dse::NumericalError);
+  EXPECT_LE(ran.load(), 61);  // the caller's block, 0 .. 49, stops after task 10; the worker runs 50 .. 99
+  std::atomic<int> after{0};
+  pool.parallelFor(
+      10, [&](dse::Index, int) { ++after; }, dse::TaskSchedule::kContiguous);
+  EXPECT_EQ(after.load(), 10);
+}
+
 TEST(ThreadPool, NestedCallsRunInline) {
   dse::ThreadPool pool(2);
   std::atomic<int> n{0};

@@ -17,6 +17,7 @@
 #include "dse/models/diffusion_policy.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/thread_pool.hpp"
+#include "dse/training/gradient_clipping.hpp"
 
 namespace {
 
@@ -140,6 +141,48 @@ TEST(DdpmTrainer, OneAndTwoThreadsGiveIdenticalBits) {
   // The comparison can fail: another seed trains other bits.
   const Vector<float> other = trainedParameters(4, data, &two_threads);
   EXPECT_NE(std::memcmp(one.data(), other.data(), sizeof(float) * one.size()), 0);
+}
+
+// One step is, to the bit: the chunks' loss gradients summed in chunk order, clipped by
+// clipGradientNorm, then one Adam step at the schedule's first rate. The trainer applies the clip
+// factor inside Adam's pass instead of to a stored gradient; this holds it to the stored form.
+TEST(DdpmTrainer, AStepIsTheChunkGradientsSummedClippedThenAdam) {
+  const Dataset data = smallDataset(300, 11);
+  Rng init(5);
+  MlpDenoiser<float> model(kSmall, init);
+  const MlpDenoiser<float> start = model;
+  DdpmTrainerOptions o = quickOptions(6);
+  o.clip_norm = 1e-3;  // below the gradient's norm, so that the step clips
+  o.ema_decay = 0.0;
+  const BetaSchedule schedule = BetaSchedule::cosine(100);
+  DdpmTrainer trainer(model, schedule, data.trajectories, data.observations, o);
+  trainer.step();
+
+  const Index a = kSmall.action_dim, obs = kSmall.observation_dim, params = start.numParameters();
+  const dse::MinibatchSampler<float> sampler(data.trajectories, data.observations, schedule.numTrainSteps());
+  const dse::RowChunks chunks = dse::RowChunks::of(o.batch_size, DdpmTrainer<MlpDenoiser<float>>::kRowsPerChunk);
+  ASSERT_EQ(chunks.count, 2);
+  std::vector<Vector<float>> parts;
+  for (Index c = 0; c < chunks.count; ++c) {
+    dse::Minibatch<float> batch;
+    batch.resize(chunks.size(c), a, obs);
+    Rng rng(o.seed, static_cast<std::uint64_t>(c));  // step 0's stream of chunk c
+    sampler.draw(batch, rng);
+    dse::DdpmLossWorkspace<MlpDenoiser<float>> ws;
+    parts.push_back(Vector<float>::Zero(params));
+    dse::ddpmLoss(start, schedule, batch.a0, batch.obs, batch.t, batch.eps, ws, &parts.back(),
+                  1.0 / (static_cast<double>(o.batch_size) * static_cast<double>(a)));
+  }
+  Vector<float> grad = parts[0] + parts[1];
+  const double norm = dse::clipGradientNorm(grad, o.clip_norm);
+  EXPECT_EQ(norm, trainer.lastGradientNorm());
+  ASSERT_GT(norm, o.clip_norm);
+  dse::Adam<float> adam(params, dse::AdamOptions{o.learning_rate, o.beta1, o.beta2, o.epsilon, o.weight_decay});
+  Vector<float> expected = start.parameters();
+  adam.step(expected, grad,
+            dse::WarmupCosineSchedule(o.learning_rate, o.warmup_steps, o.steps, o.min_learning_rate)(0));
+  EXPECT_EQ(std::memcmp(expected.data(), model.parameters().data(), sizeof(float) * params), 0);
+  EXPECT_GT((expected - start.parameters()).cwiseAbs().maxCoeff(), 0.0f);
 }
 
 TEST(DdpmTrainer, StopsWithNumericalErrorOnANonFiniteLoss) {

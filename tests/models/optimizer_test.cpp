@@ -1,11 +1,14 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <numbers>
+#include <vector>
 
 #include "dse/rng.hpp"
 #include "dse/squared_norm.hpp"
+#include "dse/thread_pool.hpp"
 #include "dse/training/adam.hpp"
 #include "dse/training/ema.hpp"
 #include "dse/training/gradient_clipping.hpp"
@@ -82,6 +85,43 @@ TEST(Adam, RejectsBadInput) {
   EXPECT_THROW(adam.step(theta, g), dse::NumericalError);
   EXPECT_EQ(adam.stepCount(), 0);
   EXPECT_EQ(theta, Vector<float>::Ones(3));
+}
+
+// A gradient handed over block by block, formed in the buffer as the sum of two parts, steps to
+// the bits of the stored sum; the blocks cover every entry once, none longer than kBlock.
+TEST(Adam, BlockwiseGradientGivesTheStoredGradientsBits) {
+  const Index n = 3 * dse::Adam<float>::kBlock + 77;
+  dse::Rng rng(9);
+  Vector<float> theta(n), first(n), second(n);
+  for (Index i = 0; i < n; ++i) {
+    theta[i] = static_cast<float>(rng.normal());
+    first[i] = static_cast<float>(rng.normal());
+    second[i] = static_cast<float>(rng.normal(0.0, 1e-3));
+  }
+  const dse::AdamOptions options{1e-2, 0.9, 0.999, 1e-8, 1e-3};
+  dse::Adam<float> stored(n, options), blockwise(n, options);
+  Vector<float> a = theta, b = theta;
+  dse::ThreadPool pool(2);
+  const dse::ThreadPoolScope scope(&pool);
+  for (int step = 0; step < 3; ++step) {
+    const Vector<float> sum = first + second;
+    stored.step(a, sum, 1e-2);
+    std::vector<int> seen(static_cast<std::size_t>(n), 0);
+    blockwise.stepOnFiniteBlocks(b, 1e-2, [&](Index begin, Index size, float* buffer) {
+      EXPECT_LE(size, dse::Adam<float>::kBlock);
+      for (Index i = 0; i < size; ++i) {
+        buffer[i] = first[begin + i] + second[begin + i];
+        ++seen[static_cast<std::size_t>(begin + i)];
+      }
+      return static_cast<const float*>(buffer);
+    });
+    for (Index i = 0; i < n; ++i) ASSERT_EQ(seen[static_cast<std::size_t>(i)], 1) << i;
+    ASSERT_EQ(std::memcmp(a.data(), b.data(), sizeof(float) * n), 0) << "step " << step;
+    first *= -0.5f;
+  }
+  EXPECT_EQ(blockwise.stepCount(), 3);
+  EXPECT_EQ(std::memcmp(stored.secondMoment().data(), blockwise.secondMoment().data(), sizeof(float) * n), 0);
+  EXPECT_GT((a - theta).cwiseAbs().maxCoeff(), 1e-3f);
 }
 
 TEST(WarmupCosineSchedule, ValuesAtGivenSteps) {

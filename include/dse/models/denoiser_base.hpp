@@ -53,19 +53,23 @@ class DenoiserBase {
     // with a megabyte of parameters, and one thread took 4 % of the step.
     const RowChunks segments = RowChunks::of(p.size(), kParameterSegment);
     std::atomic<Index> first_bad = p.size();
-    forEachRowChunk(segments, [&](Index, Index begin, Index length, int) {
-      if (const auto bad = firstNonFinite(p.segment(begin, length))) {
-        Index seen = first_bad.load();
-        while (begin + bad->row < seen && !first_bad.compare_exchange_weak(seen, begin + bad->row)) {
-        }
-      }
-    });
+    forEachRowChunk(
+        segments,
+        [&](Index, Index begin, Index length, int) {
+          if (const auto bad = firstNonFinite(p.segment(begin, length))) {
+            Index seen = first_bad.load();
+            while (begin + bad->row < seen && !first_bad.compare_exchange_weak(seen, begin + bad->row)) {
+            }
+          }
+        },
+        TaskSchedule::kContiguous);
     if (const Index bad = first_bad.load(); bad < p.size())
       throw InvalidArgument(
           formatMessage(kName(), "::setParameters: parameter ", bad, " = ", p[bad], " is not finite"));
-    forEachRowChunk(segments, [&](Index, Index begin, Index length, int) {
-      params_.segment(begin, length) = p.segment(begin, length);
-    });
+    forEachRowChunk(
+        segments,
+        [&](Index, Index begin, Index length, int) { params_.segment(begin, length) = p.segment(begin, length); },
+        TaskSchedule::kContiguous);
     // A model that keeps a derived form of its weights (MlpDenoiser's packed copies) refreshes it.
     auto& model = static_cast<Model<Scalar>&>(*this);
     if constexpr (requires { model.parametersChanged(); }) model.parametersChanged();

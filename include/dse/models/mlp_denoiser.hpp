@@ -249,37 +249,30 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   // parallel on currentThreadPool(). The constructors pack on the calling thread.
   void parametersChanged() { pack(true); }
 
+  // One task a layer, in contiguous blocks, so that a thread mostly packs the layers whose
+  // parameters it has just copied in setParameters (the same schedule over the parameters, which
+  // are in layer order), from its own cache. For the reference MLP the halves are 264 k and 246 k
+  // packed entries.
   void pack(bool on_pool) {
     const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim(), depth = architecture_.depth;
     packed_.forward.resize(static_cast<std::size_t>(depth + 1));
     packed_.back.resize(static_cast<std::size_t>(depth + 1));
-    const auto task = [&](Index job, int) {
-      const auto w0 = weight(0);
-      const Index l = (job - 4) / 2 + 1;  // jobs 4, 5: layer 1; 6, 7: layer 2; ...
-      switch (job) {
-        case 0:
-          packed_.first_actions.pack(w0.leftCols(a));
-          break;
-        case 1:
-          packed_.first_embedding.pack(w0.middleCols(a, e));
-          break;
-        case 2:
-          packed_.first_observations.pack(w0.rightCols(o));
-          break;
-        case 3:
-          packed_.first_actions_back.pack(w0.leftCols(a).transpose());
-          break;
-        default:
-          if (job % 2 == 0)
-            packed_.forward[static_cast<std::size_t>(l)].pack(weight(l));
-          else
-            packed_.back[static_cast<std::size_t>(l)].pack(weight(l).transpose());
+    const auto task = [&](Index l, int) {
+      if (l == 0) {
+        const auto w0 = weight(0);
+        packed_.first_actions.pack(w0.leftCols(a));
+        packed_.first_embedding.pack(w0.middleCols(a, e));
+        packed_.first_observations.pack(w0.rightCols(o));
+        packed_.first_actions_back.pack(w0.leftCols(a).transpose());
+      } else {
+        packed_.forward[static_cast<std::size_t>(l)].pack(weight(l));
+        packed_.back[static_cast<std::size_t>(l)].pack(weight(l).transpose());
       }
     };
     if (on_pool)
-      currentThreadPool().parallelFor(2 * depth + 4, task);
+      currentThreadPool().parallelFor(depth + 1, task, TaskSchedule::kContiguous);
     else
-      for (Index t = 0; t < 2 * depth + 4; ++t) task(t, 0);
+      for (Index l = 0; l <= depth; ++l) task(l, 0);
   }
 
   // grad_w (out x in, row stride `stride`) += dz^T x for a chunk's dz (n x out) and layer input x

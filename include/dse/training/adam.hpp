@@ -57,12 +57,20 @@ class Adam {
   // One step at `learning_rate` (e.g. a schedule's value). DimensionMismatch unless params and grad
   // have numParameters() entries; NumericalError if grad is not finite (state unchanged).
   void step(Eigen::Ref<Vector<Scalar>> params, const Eigen::Ref<const Vector<Scalar>>& grad, double learning_rate) {
-    if (params.size() != m_.size() || grad.size() != m_.size())
-      throw DimensionMismatch(formatMessage("Adam::step: params has ", params.size(), " and grad ", grad.size(),
-                                            " entries, expected ", m_.size()));
-    checkRate(learning_rate);
+    checkCall(params.size(), grad.size(), learning_rate);
     if (firstNonFinite(grad))
       throw NumericalError(formatMessage("Adam::step: the gradient of step ", steps_ + 1, " is not finite"));
+    stepOnFiniteBlocks(params, learning_rate, [&](Index begin, Index, Scalar*) { return grad.data() + begin; });
+  }
+
+  // The same step with the gradient formed block by block, for a gradient kept as parts (a
+  // trainer's row chunks) that is then never stored whole: gradient(begin, n, buffer) returns a
+  // pointer to entries [begin, begin + n) of the gradient, written into buffer (kBlock entries, one
+  // per thread) or kept elsewhere; n <= kBlock. The gradient must be finite, which the caller has
+  // checked (the trainer by its norm): step() checks it. Same bits as step() on the whole gradient.
+  template <class GradientBlock>
+  void stepOnFiniteBlocks(Eigen::Ref<Vector<Scalar>> params, double learning_rate, const GradientBlock& gradient) {
+    checkCall(params.size(), m_.size(), learning_rate);
     ++steps_;
     const double k = static_cast<double>(steps_);
     const auto b1 = static_cast<Scalar>(options_.beta1), b2 = static_cast<Scalar>(options_.beta2);
@@ -73,19 +81,23 @@ class Adam {
     // Block by block, so that the four vector passes over a block run while it is in L1 cache; the
     // blocks are shared out on currentThreadPool() (element-wise: the same bits on any pool).
     const Index size = m_.size();
-    forEachRowChunk(RowChunks::of(size, kParallelSegment), [&](Index, Index first, Index length, int) {
-      for (Index begin = first; begin < first + length; begin += kBlock) {
-        const Index n = std::min(kBlock, first + length - begin);
-        auto p = params.segment(begin, n).array();
-        const auto g = grad.segment(begin, n).array();
-        auto m = m_.segment(begin, n).array();
-        auto v = v_.segment(begin, n).array();
-        if (options_.weight_decay > 0.0) p *= decay;
-        m = b1 * m + (Scalar(1) - b1) * g;
-        v = b2 * v + (Scalar(1) - b2) * g.square();
-        p -= step_size * m / ((v * inv_correction2).sqrt() + eps);
-      }
-    });
+    forEachRowChunk(
+        RowChunks::of(size, kParallelSegment),
+        [&](Index, Index first, Index length, int) {
+          alignas(64) Scalar buffer[kBlock];
+          for (Index begin = first; begin < first + length; begin += kBlock) {
+            const Index n = std::min(kBlock, first + length - begin);
+            auto p = params.segment(begin, n).array();
+            const auto g = Eigen::Map<const Eigen::Array<Scalar, Eigen::Dynamic, 1>>(gradient(begin, n, buffer), n);
+            auto m = m_.segment(begin, n).array();
+            auto v = v_.segment(begin, n).array();
+            if (options_.weight_decay > 0.0) p *= decay;
+            m = b1 * m + (Scalar(1) - b1) * g;
+            v = b2 * v + (Scalar(1) - b2) * g.square();
+            p -= step_size * m / ((v * inv_correction2).sqrt() + eps);
+          }
+        },
+        TaskSchedule::kContiguous);
   }
 
   // Zeroes the moments and the step count.
@@ -95,6 +107,9 @@ class Adam {
     steps_ = 0;
   }
 
+  // The largest block stepOnFiniteBlocks asks for.
+  static constexpr Index kBlock = 2048;
+
   [[nodiscard]] Index numParameters() const { return m_.size(); }
   [[nodiscard]] long long stepCount() const { return steps_; }
   [[nodiscard]] const Vector<Scalar>& firstMoment() const { return m_; }
@@ -102,9 +117,14 @@ class Adam {
   [[nodiscard]] const AdamOptions& options() const { return options_; }
 
  private:
-  static constexpr Index kBlock = 2048;
   static constexpr Index kParallelSegment = Index{1} << 15;  // a thread's share is worth a hand-off
 
+  void checkCall(Index params, Index grad, double learning_rate) const {
+    if (params != m_.size() || grad != m_.size())
+      throw DimensionMismatch(
+          formatMessage("Adam::step: params has ", params, " and grad ", grad, " entries, expected ", m_.size()));
+    checkRate(learning_rate);
+  }
   static void checkRate(double rate) {
     if (!std::isfinite(rate) || rate < 0.0)
       throw InvalidArgument(formatMessage("Adam: learning rate = ", rate, " is not a finite number >= 0"));

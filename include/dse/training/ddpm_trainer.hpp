@@ -135,10 +135,17 @@ class DdpmTrainer {
     last_gradient_norm_ = reduceGradients();
     if (!std::isfinite(last_gradient_norm_))
       throw NumericalError(formatMessage("DdpmTrainer: the gradient of step ", steps_ + 1, " is not finite"));
-    if (options_.clip_norm > 0.0 && last_gradient_norm_ > options_.clip_norm)
-      grad_ *= static_cast<Scalar>(options_.clip_norm / last_gradient_norm_);  // clipGradientNorm's rule and norm
+    // clipGradientNorm's rule and norm, the factor applied block by block inside Adam's pass (the
+    // same multiplication, one pass fewer). The finite norm has checked every entry of grad_.
+    const bool clip = options_.clip_norm > 0.0 && last_gradient_norm_ > options_.clip_norm;
+    const auto factor = static_cast<Scalar>(options_.clip_norm / last_gradient_norm_);
     last_learning_rate_ = learning_rate_(steps_);
-    adam_.step(params_, grad_, last_learning_rate_);
+    adam_.stepOnFiniteBlocks(params_, last_learning_rate_, [&](Index begin, Index n, Scalar* buffer) {
+      const Scalar* g = grad_.data() + begin;
+      if (!clip) return g;
+      Eigen::Map<Vector<Scalar>>(buffer, n) = Eigen::Map<const Vector<Scalar>>(g, n) * factor;
+      return static_cast<const Scalar*>(buffer);
+    });
     model_.setParameters(params_);
     if (ema_) ema_->update(params_);
     ++steps_;
@@ -217,16 +224,19 @@ class DdpmTrainer {
   // the segments' squared norms added in segment order). The parameter range is split in segments
   // of a fixed size only to use every core, so the result has the same bits on any pool.
   double reduceGradients() {
-    forEachRowChunk(gradient_segments_, [&](Index s, Index begin, Index length, int) {
-      auto out = grad_.segment(begin, length);
-      const auto chunk = [&](std::size_t c) { return chunks_[c].grad.segment(begin, length); };
-      if (chunks_.size() == 1)
-        out = chunk(0);
-      else
-        out = chunk(0) + chunk(1);  // one pass for the usual two chunks, with the same additions
-      for (std::size_t c = 2; c < chunks_.size(); ++c) out += chunk(c);
-      segment_squared_norms_[static_cast<std::size_t>(s)] = squaredNormInDouble(out.data(), length);
-    });
+    forEachRowChunk(
+        gradient_segments_,
+        [&](Index s, Index begin, Index length, int) {
+          auto out = grad_.segment(begin, length);
+          const auto chunk = [&](std::size_t c) { return chunks_[c].grad.segment(begin, length); };
+          if (chunks_.size() == 1)
+            out = chunk(0);
+          else
+            out = chunk(0) + chunk(1);  // one pass for the usual two chunks, with the same additions
+          for (std::size_t c = 2; c < chunks_.size(); ++c) out += chunk(c);
+          segment_squared_norms_[static_cast<std::size_t>(s)] = squaredNormInDouble(out.data(), length);
+        },
+        TaskSchedule::kContiguous);
     double sum = 0.0;
     for (const double v : segment_squared_norms_) sum += v;
     return std::sqrt(sum);

@@ -15,6 +15,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
+#include "dse/row_chunks.hpp"
 
 namespace dse {
 
@@ -39,7 +40,15 @@ class ParameterEma {
       throw DimensionMismatch(
           formatMessage("ParameterEma::update: got ", params.size(), " parameters, expected ", average_.size()));
     const auto d = static_cast<Scalar>(decayAt(updates_));
-    average_ = d * average_ + (Scalar(1) - d) * params;
+    // In the trainer's contiguous blocks (dse/thread_pool.hpp), element-wise: the same bits on
+    // any pool.
+    forEachRowChunk(
+        RowChunks::of(average_.size(), kParallelSegment),
+        [&](Index, Index begin, Index length, int) {
+          average_.segment(begin, length) =
+              d * average_.segment(begin, length) + (Scalar(1) - d) * params.segment(begin, length);
+        },
+        TaskSchedule::kContiguous);
     ++updates_;
   }
 
@@ -54,6 +63,8 @@ class ParameterEma {
   [[nodiscard]] double decay() const { return decay_; }
 
  private:
+  static constexpr Index kParallelSegment = Index{1} << 15;  // as Adam's
+
   Vector<Scalar> average_;
   double decay_;
   bool warm_up_;
