@@ -138,7 +138,7 @@ class DdpmTrainer {
     // clipGradientNorm's rule and norm, the factor applied block by block inside Adam's pass (the
     // same multiplication, one pass fewer). The finite norm has checked every entry of grad_.
     const bool clip = options_.clip_norm > 0.0 && last_gradient_norm_ > options_.clip_norm;
-    const auto factor = static_cast<Scalar>(options_.clip_norm / last_gradient_norm_);
+    const auto factor = clip ? static_cast<Scalar>(options_.clip_norm / last_gradient_norm_) : Scalar(1);
     last_learning_rate_ = learning_rate_(steps_);
     adam_.stepOnFiniteBlocks(params_, last_learning_rate_, [&](Index begin, Index n, Scalar* buffer) {
       const Scalar* g = grad_.data() + begin;
