@@ -51,7 +51,7 @@ class DenoiserBase {
           formatMessage(kName(), "::setParameters: got ", p.size(), " parameters, expected ", params_.size()));
     // Checked, then copied, in segments on currentThreadPool(): a trainer calls this at every step,
     // with a megabyte of parameters, and one thread took 4 % of the step.
-    const RowChunks segments = RowChunks::of(p.size(), kParameterSegment);
+    const RowChunks segments = RowChunks::of(p.size(), kParameterPassSegment);
     std::atomic<Index> first_bad = p.size();
     forEachRowChunk(
         segments,
@@ -154,7 +154,6 @@ class DenoiserBase {
 
  private:
   static constexpr std::string_view kName() { return Model<Scalar>::kName; }
-  static constexpr Index kParameterSegment = Index{1} << 15;  // a thread's share is worth a hand-off
 };
 
 }  // namespace dse

@@ -82,7 +82,7 @@ class Adam {
     // blocks are shared out on currentThreadPool() (element-wise: the same bits on any pool).
     const Index size = m_.size();
     forEachRowChunk(
-        RowChunks::of(size, kParallelSegment),
+        RowChunks::of(size, kParameterPassSegment),
         [&](Index, Index first, Index length, int) {
           alignas(64) Scalar buffer[kBlock];
           for (Index begin = first; begin < first + length; begin += kBlock) {
@@ -117,8 +117,6 @@ class Adam {
   [[nodiscard]] const AdamOptions& options() const { return options_; }
 
  private:
-  static constexpr Index kParallelSegment = Index{1} << 15;  // a thread's share is worth a hand-off
-
   void checkCall(Index params, Index grad, double learning_rate) const {
     if (params != m_.size() || grad != m_.size())
       throw DimensionMismatch(

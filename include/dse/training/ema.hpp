@@ -43,7 +43,7 @@ class ParameterEma {
     // In the trainer's contiguous blocks (dse/thread_pool.hpp), element-wise: the same bits on
     // any pool.
     forEachRowChunk(
-        RowChunks::of(average_.size(), kParallelSegment),
+        RowChunks::of(average_.size(), kParameterPassSegment),
         [&](Index, Index begin, Index length, int) {
           average_.segment(begin, length) =
               d * average_.segment(begin, length) + (Scalar(1) - d) * params.segment(begin, length);
@@ -63,8 +63,6 @@ class ParameterEma {
   [[nodiscard]] double decay() const { return decay_; }
 
  private:
-  static constexpr Index kParallelSegment = Index{1} << 15;  // as Adam's
-
   Vector<Scalar> average_;
   double decay_;
   bool warm_up_;
