@@ -69,6 +69,9 @@ class PackedWeights {
   void pack(const Eigen::MatrixBase<Derived>& m) {
     outputs_ = m.rows();
     depth_ = m.cols();
+    // No inputs (an empty observation or embedding block) or no outputs: nothing to store, and the
+    // product adds no term. Storage of no entries has no address, so no panel view is formed.
+    if (depth_ == 0 || outputs_ == 0) return;
     const Index panels = numPanels();
     if (data_.size() < panels * depth_ * kPanel) data_.resize(panels * depth_ * kPanel);
     using PanelMap = Eigen::Map<Eigen::Matrix<Stored, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
@@ -99,8 +102,10 @@ class PackedWeights {
     const Index rest = outputs_ - p * kPanel;
     return rest >= kPanel ? kPanelPackets : static_cast<int>((rest + kPacketSize - 1) / kPacketSize);
   }
-  // Panel p, aligned to the packet: depth() rows of panelPackets(p) packets.
-  [[nodiscard]] const Stored* panel(Index p) const { return data_.data() + p * depth_ * kPanel; }
+  // Panel p, aligned to the packet: depth() rows of panelPackets(p) packets (null when depth() is 0).
+  [[nodiscard]] const Stored* panel(Index p) const {
+    return depth_ == 0 ? nullptr : data_.data() + p * depth_ * kPanel;
+  }
   // Bytes of the packed entries, the zero padding included: what one pass of a product reads.
   [[nodiscard]] Index bytes() const {
     const Index packets = (outputs_ + kPacketSize - 1) / kPacketSize;
@@ -236,6 +241,7 @@ void packedTile(std::span<const PackedOperand<Scalar, Stored>> operands, Index p
       }
     }
   for (const PackedOperand<Scalar, Stored>& op : operands) {
+    if (op.weights->depth() == 0) continue;  // no term; its x and panels may have no address
     const Stored* w[Panels];
     for (int q = 0; q < Panels; ++q) w[q] = op.weights->panel(panel + q);
     const Scalar* x = KMajor ? op.x + r0 : op.x + r0 * op.stride;
