@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Fuzzes every reader of outside data with libFuzzer (tests/fuzz): installs clang and its runtime
-# if missing, builds build/fuzz with DSE_BUILD_FUZZERS=ON, runs each fuzzer in turn and prints one
-# summary line per fuzzer. Findings go to out/fuzz/<reader>/ (crash-*, oom-*, timeout-*, leak-*);
+# Fuzzes every reader of outside data with libFuzzer (tests/fuzz): builds the `fuzz` preset
+# (CMakePresets.json: Clang, libFuzzer + ASan + UBSan, -O1 with assertions) into build/fuzz, runs each
+# fuzzer in turn and prints one summary line per fuzzer. Findings go to out/fuzz/<reader>/ (crash-*, oom-*, timeout-*, leak-*);
 # exits 1 if there is any. Inputs are at most 16 KiB (-max_len): the larger regression inputs run
 # whole in the replay tests.
 set -euo pipefail
@@ -40,23 +40,10 @@ while [ $# -gt 0 ]; do
   esac
 done
 
-# clang and libFuzzer's runtime, as scripts/setup.sh installs packages: apt-get as root, sudo otherwise.
-missing=()
-for p in clang libclang-rt-14-dev; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-done
-if [ ${#missing[@]} -gt 0 ]; then
-  if [ "$(id -u)" -eq 0 ]; then sudo=(); else sudo=(sudo); fi
-  echo "fuzz: installing ${missing[*]}"
-  "${sudo[@]}" apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"
-fi
-
-# -O1 without NDEBUG: DSE_ASSERT and Eigen's bounds checks stay on.
-cmake -S . -B build/fuzz -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g" -DDSE_BUILD_FUZZERS=ON -DDSE_BUILD_TESTS=OFF \
-  -DDSE_BUILD_EXAMPLES=OFF -DDSE_BUILD_BENCHMARKS=OFF -DDSE_INSTALL=OFF >/dev/null
-cmake --build build/fuzz -j "${DSE_FUZZ_JOBS:-1}" --target "${selected[@]/%/_fuzzer}"
+# clang and libFuzzer's runtime come with the project's packages.
+scripts/setup.sh
+cmake --preset fuzz >/dev/null
+cmake --build --preset fuzz -j "${DSE_FUZZ_JOBS:-1}" --target "${selected[@]/%/_fuzzer}"
 
 status=0
 summary=()

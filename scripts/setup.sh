@@ -11,6 +11,7 @@ packages=(
   libcli11-dev                          # the command-line tools' argument parser
   gnuplot-nox                           # the examples' plots
   clang-format                          # tests: the sources match .clang-format
+  clang libclang-rt-14-dev              # the ASan + UBSan preset and the fuzzers (Clang's sanitizers, libFuzzer)
   pybind11-dev python3-dev python3-numpy python3-pytest   # the Python package dse (python/)
 )
 

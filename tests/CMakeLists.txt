@@ -5,10 +5,17 @@ include(GoogleTest)
 add_custom_target(dse_tests)
 
 # One test binary per component: every *.cpp in tests/<component>/ belongs to it, so adding a test
-# file needs no CMake change. Each binary precompiles its heavy headers once.
+# file needs no CMake change. Each binary precompiles its heavy headers once. SOURCES adds files of
+# other folders (they then belong to this binary only: see DSE_OTHER_BINARY_SOURCES).
+set(DSE_OTHER_BINARY_SOURCES
+  # What the readers construct, in the binary that CI runs under ASan + UBSan (the fuzz replay).
+  "${CMAKE_CURRENT_SOURCE_DIR}/models/packed_weights_degenerate_test.cpp")
 function(dse_add_test_suite name folder)
-  cmake_parse_arguments(ARG "" "" "LIBRARIES;PRECOMPILE" ${ARGN})
+  cmake_parse_arguments(ARG "" "" "LIBRARIES;PRECOMPILE;SOURCES" ${ARGN})
   file(GLOB _sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp")
+  list(REMOVE_ITEM _sources ${DSE_OTHER_BINARY_SOURCES})
+  list(TRANSFORM ARG_SOURCES PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/")
+  list(APPEND _sources ${ARG_SOURCES})
   if(NOT _sources)
     return()
   endif()
@@ -25,6 +32,11 @@ endfunction()
 dse_add_test_suite(dse_core_tests core LIBRARIES dse::core)
 dse_add_test_suite(dse_data_tests data LIBRARIES dse::core)
 dse_add_test_suite(dse_models_tests models LIBRARIES dse::core)
+# Every reader's fuzz seeds and past findings through the fuzzers' own harness (tests/fuzz/*_readers.hpp),
+# and the degenerate shapes a reader can hand to the packed kernel: a small binary of its own, so that
+# scripts/sanitize.sh asan --quick runs them under ASan + UBSan (undefined behaviour that Release hides).
+dse_add_test_suite(dse_fuzz_replay_tests fuzz/replay LIBRARIES dse::urdf
+                   SOURCES models/packed_weights_degenerate_test.cpp)
 
 # The forward-kinematics oracle: orocos KDL and its URDF parser (test-only). kdl_parser's own CMake
 # config drags in ROS' ament machinery, so its library is found directly.

@@ -1,6 +1,6 @@
 # libFuzzer targets for every reader of outside data (DSE_BUILD_FUZZERS=ON, Clang only); run them
 # with scripts/fuzz.sh. The harness bodies live in data_readers.hpp and model_readers.hpp, which
-# the replay tests tests/{data,pipeline}/fuzz_regression_test.cpp share.
+# the replay tests tests/fuzz/replay/*_test.cpp (dse_fuzz_replay_tests) share.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   message(FATAL_ERROR "DSE_BUILD_FUZZERS needs Clang (libFuzzer), not ${CMAKE_CXX_COMPILER_ID}: "
                       "configure with -DCMAKE_CXX_COMPILER=clang++")

@@ -1,6 +1,6 @@
 #pragma once
 // The readers of outside data that need only dse::core (.npy, .npz, CSV), as the fuzzers
-// (tests/fuzz/*_fuzzer.cpp) and the replay test (tests/data/fuzz_regression_test.cpp) both run them.
+// (tests/fuzz/*_fuzzer.cpp) and the replay tests (tests/fuzz/replay/) both run them.
 // Each reader takes arbitrary bytes and returns, whether they parse or not: a dse::Error is the
 // expected answer to bad input and is swallowed; any other exception, a crash or a sanitizer report
 // is a finding. Findings of a property the harness checks itself throw dse::fuzz::Finding.

@@ -1,6 +1,6 @@
 // Every seed and every past finding of the .npy, .npz and CSV fuzzers (tests/fuzz/) through the
 // fuzzers' own reader code: each must parse or throw a dse::Error. The URDF, policy-file,
-// composed-policy and model-cache readers replay in tests/pipeline/fuzz_regression_test.cpp.
+// composed-policy and model-cache readers replay in model_readers_test.cpp.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
