@@ -63,8 +63,9 @@ TEST(ComposedSampling, StaysFiniteOnTheWholeSimplexForEveryScheduleLength) {
           dse::sample(composition, plan, tape, obs, out);
           ASSERT_TRUE(out.allFinite()) << "T = " << T << ", " << plan.numSteps() << " steps, weights " << w.transpose();
           // With x0 clipped to +-4 the last step returns (nearly) the clipped estimate.
-          if (plan.clip.enabled)
+          if (plan.clip.enabled) {
             EXPECT_LE(out.cwiseAbs().maxCoeff(), 5.0f) << "T = " << T << ", weights " << w.transpose();
+          }
           ++runs;
         }
       }
