@@ -57,9 +57,11 @@
 #include "dse/mmd/permutation_test.hpp"
 #include "dse/mmd/rational_quadratic_kernel.hpp"
 
-// diffusion: score models, schedules, compositions, the sampler
+// diffusion: score models, schedules, compositions, the sampler and its correctors
 #include "dse/diffusion/any_score_model.hpp"
 #include "dse/diffusion/composition.hpp"
+#include "dse/diffusion/corrector.hpp"
+#include "dse/diffusion/energy_score_model.hpp"
 #include "dse/diffusion/gaussian_score_model.hpp"
 #include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/noise_schedule.hpp"

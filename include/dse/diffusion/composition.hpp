@@ -37,6 +37,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/diffusion/any_score_model.hpp"
+#include "dse/diffusion/energy_score_model.hpp"
 #include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
@@ -154,6 +155,7 @@ requires(sizeof...(Ms) >= 1) class Composition {
   struct Workspace {
     std::tuple<WorkspaceOf<Ms>...> members;
     Batch<Scalar> buffer;
+    Eigen::VectorXd energy;  // a member's energies, for energy()
   };
 
   // Members are copied or moved in; weights as in the header comment.
@@ -222,6 +224,21 @@ requires(sizeof...(Ms) >= 1) class Composition {
     detail::weightedSum<Scalar>(weights_, grad, ws.buffer, [&](Index i, BatchRef<Scalar> out) {
       visitMember(i, ws, [&](const auto& m, auto& mws) { dse::noiseVjp(m, a_t, t, obs, cotangent, out, mws); });
     });
+  }
+
+  // e = sum_i w_i E_i(a_t, t, obs): the energy of the product whose score the weighted noise is
+  // (dse/diffusion/energy_score_model.hpp). Members of weight 0 add nothing and are not called.
+  void energy(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, Eigen::Ref<Eigen::VectorXd> e,
+              Workspace& ws) const requires(EnergyScoreModel<Ms>&&...) {
+    detail::checkEnergyCall("Composition::energy", actionDim(), observationDim(), t, num_train_steps_, a_t, obs,
+                            e.size());
+    e.setZero();
+    ws.energy.resize(a_t.rows());
+    for (Index i = 0; i < kNumMembers; ++i) {
+      if (weights_[i] == 0.0) continue;
+      visitMember(i, ws, [&](const auto& m, auto& mws) { dse::energy(m, a_t, t, obs, ws.energy, mws); });
+      e += weights_[i] * ws.energy;
+    }
   }
 
   // eps = eps_i(a_t, t, obs) of member i, whatever its weight. InvalidArgument for i outside

@@ -75,11 +75,13 @@ class GaussianScoreModel {
     const Index d = mean_.size();
     center_.resize(T, d);
     gain_.resize(T, d);
+    precision_.resize(T, d);
     for (int t = 0; t < T; ++t) {
       const double ab = schedule_.alphaBar(t);
       for (Index j = 0; j < d; ++j) {
         center_(t, j) = Scalar(std::sqrt(ab) * mean_[j]);
         gain_(t, j) = Scalar(std::sqrt(1.0 - ab) / (ab * variance_[j] + 1.0 - ab));
+        precision_(t, j) = 1.0 / (ab * variance_[j] + 1.0 - ab);
       }
     }
   }
@@ -113,6 +115,21 @@ class GaussianScoreModel {
     grad.array() = cotangent.array().rowwise() * gain_.row(t).array();
   }
 
+  // e(i) = -log q_t(a_t(i, :)) up to a constant = 1/2 sum_j (a_t(i, j) - sqrt(abar_t) mu_j)^2 / s_tj, in double
+  // (dse/diffusion/energy_score_model.hpp).
+  void energy(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, Eigen::Ref<Eigen::VectorXd> e) const {
+    detail::checkEnergyCall("GaussianScoreModel::energy", actionDim(), observation_dim_, t, numTrainSteps(), a_t, obs,
+                            e.size());
+    for (Index i = 0; i < a_t.rows(); ++i) {
+      double sum = 0.0;
+      for (Index j = 0; j < a_t.cols(); ++j) {
+        const double d = static_cast<double>(a_t(i, j)) - static_cast<double>(center_(t, j));
+        sum += d * d * precision_(t, j);
+      }
+      e[i] = 0.5 * sum;
+    }
+  }
+
   template <class NewScalar>
   [[nodiscard]] GaussianScoreModel<NewScalar, Schedule> cast() const {
     return GaussianScoreModel<NewScalar, Schedule>(schedule_, mean_, variance_, observation_dim_);
@@ -123,8 +140,9 @@ class GaussianScoreModel {
   Eigen::VectorXd mean_;
   Eigen::VectorXd variance_;
   Index observation_dim_;
-  Batch<Scalar> center_;  // T x D: sqrt(abar_t) mu
-  Batch<Scalar> gain_;    // T x D: sqrt(1 - abar_t) / s_t
+  Batch<Scalar> center_;     // T x D: sqrt(abar_t) mu
+  Batch<Scalar> gain_;       // T x D: sqrt(1 - abar_t) / s_t
+  Batch<double> precision_;  // T x D: 1 / s_t
 };
 
 template <class Scalar_, NoiseSchedule Schedule = BetaSchedule>

@@ -12,6 +12,11 @@
 // of threads. A Sampler owns its buffers: after the first call with a given B, further calls
 // allocate nothing (a policy that replans in real time keeps one Sampler).
 //
+// With SamplerOptions::corrector, MCMC corrector steps (annealed Langevin, HMC, or MALA for models
+// that state their energy) run at each step's t before its denoising update
+// (dse/diffusion/corrector.hpp); their numbers come from per-row streams of the tape's seed, so
+// corrected samples are bit-identical for any thread count too.
+//
 // With a SamplerTrace the sampler also records every state x entering a step and the model's eps
 // there: what a reverse-mode (adjoint) pass through the plan needs (denoisingStepVjp in
 // dse/diffusion/sampling_plan.hpp). For a composition (ComposedScoreModel) the trace can also keep
@@ -21,7 +26,9 @@
 // (dse/search/composed_mmd_objective.hpp) samples through this one loop.
 //
 // Errors: DimensionMismatch for shapes (tape B x D, out B x D, obs B x observationDim or empty
-// when observationDim is 0); InvalidArgument for a plan that fails validatePlan, a tape drawn for
+// when observationDim is 0); InvalidArgument for a plan that fails validatePlan, corrector options
+// that fail validateCorrector or ask for MALA on a model without energy, a trace asked of a
+// corrected run (the trace and its reverse pass are the plain sampler's), a tape drawn for
 // another plan, or a model that declares a numTrainSteps() other than the plan's; NumericalError
 // if a sample is not finite (the model produced NaN or Inf). Exceptions thrown by the model pass
 // through. `out` must not alias the tape or obs.
@@ -30,11 +37,15 @@
 // the same time on distinct pools.
 
 #include <algorithm>
+#include <cmath>
+#include <cstdint>
 #include <utility>
 #include <vector>
 
 #include "dse/batch.hpp"
 #include "dse/diffusion/composition.hpp"
+#include "dse/diffusion/corrector.hpp"
+#include "dse/diffusion/energy_score_model.hpp"
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampling_plan.hpp"
 #include "dse/diffusion/score_model.hpp"
@@ -42,6 +53,7 @@
 #include "dse/erased_value.hpp"
 #include "dse/error.hpp"
 #include "dse/finite_scan.hpp"
+#include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
 
@@ -75,7 +87,8 @@ struct SamplerOptions {
   // RowChunks::of(B, rows_per_chunk, max_chunks): near-equal chunks (dse/row_chunks.hpp).
   Index rows_per_chunk = 32;
   Index max_chunks = 64;
-  ThreadPool* pool = nullptr;  // nullptr: dse::currentThreadPool() at each call; the models run on it too
+  ThreadPool* pool = nullptr;    // nullptr: dse::currentThreadPool() at each call; the models run on it too
+  CorrectorOptions corrector{};  // none by default
 
   [[nodiscard]] RowChunks rowChunks(Index rows) const { return RowChunks::of(rows, rows_per_chunk, max_chunks); }
 };
@@ -86,8 +99,14 @@ class Sampler {
   using Scalar = typename M::Scalar;
 
   // Throws InvalidArgument if the plan fails validatePlan.
+  // Throws InvalidArgument if the plan fails validatePlan or the corrector validateCorrector, or for
+  // MALA on a model that is not an EnergyScoreModel.
   explicit Sampler(SamplingPlan plan, SamplerOptions options = {}) : plan_(std::move(plan)), options_(options) {
     validatePlan(plan_);
+    validateCorrector(options_.corrector);
+    if constexpr (!EnergyScoreModel<M>)
+      if (options_.corrector.kind == CorrectorKind::kMala && options_.corrector.enabled())
+        throw InvalidArgument("Sampler: the MALA corrector needs a model that states its energy (EnergyScoreModel)");
   }
 
   [[nodiscard]] const SamplingPlan& plan() const { return plan_; }
@@ -137,6 +156,9 @@ class Sampler {
     Batch<Scalar> x;       // the chunk's state, in the sampler's own (aligned) storage
     Batch<Scalar> eps;     // the model's prediction
     Batch<Scalar> buffer;  // the composed sum's scratch, when member noise is recorded
+    // The corrector's: normals, momenta, proposals and their noise, energies, uniforms.
+    Batch<Scalar> z, p, proposal, proposal_eps;
+    Eigen::VectorXd energy, proposal_energy, u;
   };
 
   static Index numMembers(const M& model) {
@@ -149,6 +171,8 @@ class Sampler {
   void check(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> out,
              const SamplerTrace<Scalar>* trace) const {
     constexpr const char* kWho = "Sampler::sample";
+    if (trace && options_.corrector.enabled())
+      throw InvalidArgument(formatMessage(kWho, ": a trace of a corrected run (the trace is the plain sampler's)"));
     if (trace && trace->record_member_noise && !ComposedScoreModel<M>)
       throw InvalidArgument(formatMessage(kWho, ": the trace asks for member noise, the model is not a composition"));
     if (trace && trace->record_member_linearizations && !(trace->record_member_noise && LinearizingComposition<M>))
@@ -178,6 +202,7 @@ class Sampler {
     chunk.eps.resize(n, tape.cols());
     for (std::size_t k = 0; k < plan_.steps.size(); ++k) {
       const DenoisingStep& step = plan_.steps[k];
+      if (options_.corrector.enabled()) correct(model, step, k, tape.seed(), obs, begin, n, chunk);
       if (trace) trace->states[k].middleRows(begin, n) = chunk.x;
       if (trace && trace->record_member_noise)
         predictRecordingMembers(model, chunk, step.t, obs, *trace, k, c, begin, n);
@@ -190,6 +215,80 @@ class Sampler {
       applyDenoisingStep<Scalar>(step, plan_.clip, chunk.x, chunk.eps, z, chunk.x);
     }
     if (trace) trace->states.back().middleRows(begin, n) = chunk.x;
+  }
+
+  // The corrector's steps at step k's t on the chunk's rows (dse/diffusion/corrector.hpp for the
+  // formulas). With sd = sqrt(1 - abar_t) the score is -eps / sd, so eta s(x) = -c sd eps.
+  void correct(const M& model, const DenoisingStep& step, std::size_t k, std::uint64_t seed, ConstBatchRef<Scalar> obs,
+               Index begin, Index n, Chunk& chunk) const {
+    const CorrectorOptions& c = options_.corrector;
+    const double sd = std::sqrt(1.0 - step.alpha_bar), eta = c.step_size * sd * sd;
+    const auto drift = Scalar(-c.step_size * sd), diffusion = Scalar(std::sqrt(2.0 * eta));
+    const Index cols = chunk.x.cols();
+    chunk.z.resize(n, cols);
+    chunk.u.resize(n);
+    for (int l = 0; l < c.steps; ++l) {
+      const std::uint64_t level_seed =
+          Rng(seed, correctorStream(k, static_cast<std::uint64_t>(l), static_cast<std::uint64_t>(c.steps)))();
+      for (Index i = 0; i < n; ++i) {
+        Rng rng(level_seed, static_cast<std::uint64_t>(begin + i));
+        for (Index j = 0; j < cols; ++j) chunk.z(i, j) = Scalar(rng.normal());
+        chunk.u[i] = rng.uniform();
+      }
+      switch (c.kind) {
+        case CorrectorKind::kLangevin:
+          dse::predictNoise(model, chunk.x, step.t, obs, chunk.eps, chunk.workspace);
+          chunk.x += drift * chunk.eps + diffusion * chunk.z;
+          break;
+        case CorrectorKind::kHmc: {
+          // Leapfrog of step h = sqrt(2 c) sd, unit mass; a kick p += a s(x) is p -= (a / sd) eps.
+          const double h = std::sqrt(2.0 * c.step_size) * sd;
+          const auto half_kick = Scalar(0.5 * h / sd), kick = Scalar(h / sd), move = Scalar(h);
+          chunk.p = chunk.z;
+          dse::predictNoise(model, chunk.x, step.t, obs, chunk.eps, chunk.workspace);
+          chunk.p -= half_kick * chunk.eps;
+          for (int j = 0; j < c.leapfrog; ++j) {
+            chunk.x += move * chunk.p;
+            dse::predictNoise(model, chunk.x, step.t, obs, chunk.eps, chunk.workspace);
+            chunk.p -= (j + 1 < c.leapfrog ? kick : half_kick) * chunk.eps;
+          }
+          break;
+        }
+        case CorrectorKind::kMala:
+          if constexpr (EnergyScoreModel<M>) malaStep(model, step.t, sd, eta, obs, chunk);
+          break;
+        case CorrectorKind::kNone:
+          break;
+      }
+    }
+  }
+
+  // x' = x + eta s(x) + sqrt(2 eta) z, kept where u < min(1, exp(E(x) - E(x') - (|x - x' - eta s(x')|^2 -
+  // |x' - x - eta s(x)|^2) / (4 eta))), per row.
+  void malaStep(const M& model, int t, double sd, double eta, ConstBatchRef<Scalar> obs,
+                Chunk& chunk) const requires EnergyScoreModel<M> {
+    const double c = eta / (sd * sd);
+    const Index n = chunk.x.rows();
+    chunk.energy.resize(n);
+    chunk.proposal_energy.resize(n);
+    dse::predictNoise(model, chunk.x, t, obs, chunk.eps, chunk.workspace);
+    dse::energy(model, chunk.x, t, obs, chunk.energy, chunk.workspace);
+    chunk.proposal = chunk.x + Scalar(-c * sd) * chunk.eps + Scalar(std::sqrt(2.0 * eta)) * chunk.z;
+    chunk.proposal_eps.resize(n, chunk.x.cols());
+    dse::predictNoise(model, chunk.proposal, t, obs, chunk.proposal_eps, chunk.workspace);
+    dse::energy(model, chunk.proposal, t, obs, chunk.proposal_energy, chunk.workspace);
+    for (Index i = 0; i < n; ++i) {
+      double forward = 0.0, backward = 0.0;  // |x' - x - eta s(x)|^2, |x - x' - eta s(x')|^2
+      for (Index j = 0; j < chunk.x.cols(); ++j) {
+        const double dx = static_cast<double>(chunk.proposal(i, j)) - static_cast<double>(chunk.x(i, j));
+        const double f = dx + c * sd * static_cast<double>(chunk.eps(i, j));
+        const double b = -dx + c * sd * static_cast<double>(chunk.proposal_eps(i, j));
+        forward += f * f;
+        backward += b * b;
+      }
+      const double log_accept = chunk.energy[i] - chunk.proposal_energy[i] - (backward - forward) / (4.0 * eta);
+      if (std::log(chunk.u[i]) < log_accept) chunk.x.row(i) = chunk.proposal.row(i);
+    }
   }
 
   // chunk.eps = the composition's eps, summed as the composition sums it (bit for bit), from every

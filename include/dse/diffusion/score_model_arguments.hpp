@@ -130,5 +130,18 @@ void checkVjpCall(const char* who, Index action_dim, Index observation_dim, int 
   checkBatch(who, "cotangent", cotangent.rows(), cotangent.cols(), a_t.rows(), action_dim);
 }
 
+// An energy call (dse/diffusion/energy_score_model.hpp): a noise call's checks, one energy per row.
+template <class A, class O>
+void checkEnergyCall(const char* who, Index action_dim, Index observation_dim, int t, int num_train_steps, const A& a_t,
+                     const O& obs, Index energies) {
+  checkTrainStep(who, t, num_train_steps);
+  if (a_t.cols() != action_dim)
+    throw DimensionMismatch(
+        formatMessage(who, ": a_t has ", a_t.cols(), " columns, expected actionDim = ", action_dim));
+  checkObservations(who, a_t.rows(), observation_dim, obs.rows(), obs.cols());
+  if (energies != a_t.rows())
+    throw DimensionMismatch(formatMessage(who, ": ", energies, " energies for ", a_t.rows(), " rows"));
+}
+
 }  // namespace detail
 }  // namespace dse
