@@ -51,6 +51,7 @@
 #include "dse/mmd/fk_features.hpp"
 #include "dse/mmd/fk_kernel.hpp"
 #include "dse/mmd/gaussian_kernel.hpp"
+#include "dse/mmd/grouped_mmd.hpp"
 #include "dse/mmd/kernel.hpp"
 #include "dse/mmd/median_heuristic.hpp"
 #include "dse/mmd/mmd.hpp"
@@ -115,6 +116,7 @@
 
 // motion: motion primitives and demonstration generation
 #include "dse/motion/demonstration_generator.hpp"
+#include "dse/motion/motion_family.hpp"
 #include "dse/motion/motion_primitive.hpp"
 #include "dse/motion/skill_library.hpp"
 #include "dse/motion/skill_mixture.hpp"

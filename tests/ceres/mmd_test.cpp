@@ -299,7 +299,9 @@ TEST(MmdFk, RejectsBadInput) {
   const Batch<double> ok = Batch<double>::Zero(4, 18), one_row = Batch<double>::Zero(1, 18);
   EXPECT_THROW((void)dse::mmdSquaredUnbiased(kernel, ok, Batch<double>::Zero(4, 17)), dse::DimensionMismatch);
   EXPECT_THROW((void)dse::mmdSquaredUnbiased(kernel, one_row, ok), dse::InvalidArgument);
-  EXPECT_THROW((void)dse::MmdFkObjective(kernel, one_row), dse::InvalidArgument);
+  // One target trajectory is a point mass (the held-out search's per-demo groups); none is an error.
+  EXPECT_NO_THROW((void)dse::MmdFkObjective(kernel, one_row));
+  EXPECT_THROW((void)dse::MmdFkObjective(kernel, Batch<double>::Zero(0, 18)), dse::InvalidArgument);
   const dse::MmdFkObjective objective(kernel, ok);
   EXPECT_THROW((void)objective.value(one_row), dse::InvalidArgument);
   Batch<double> wrong(3, 18);

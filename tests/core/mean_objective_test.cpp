@@ -4,6 +4,8 @@
 
 #include <vector>
 
+#include "pool_runs.hpp"
+
 namespace {
 
 // f(w) = |w - c|^2 with an exact gradient (or none).
@@ -42,6 +44,26 @@ TEST(MeanObjective, IsTheMeanOfItsPartsAndOfTheirGradients) {
   EXPECT_TRUE(f.hasExactGradient());
   f.parts()[1].exact = false;
   EXPECT_FALSE(f.hasExactGradient());
+}
+
+TEST(MeanObjective, WeighsItsPartsAndGivesTheSameBitsOnAnyPool) {
+  // c = (1, 3): (1 f_1 + 3 f_2) / 4.
+  dse::MeanObjective<Quadratic> f({{Eigen::Vector3d(1, 0, 0)}, {Eigen::Vector3d(0, 1, 0)}}, {1.0, 3.0});
+  EXPECT_EQ(f.partWeights(), (std::vector<double>{0.25, 0.75}));
+  const Eigen::Vector3d w(0.2, 0.3, 0.5);
+  EXPECT_DOUBLE_EQ(f.value(w), 0.25 * 0.98 + 0.75 * 0.78);
+  Eigen::VectorXd g1, g2;
+  const double v1 = dse::test::onPool(1, [&] { return f.valueAndGradient(w, g1); });
+  bool dispatched = false;
+  const double v2 = dse::test::onPool(
+      2, [&] { return f.valueAndGradient(w, g2); }, &dispatched);
+  EXPECT_TRUE(dispatched) << "the parts did not run on the pool";
+  EXPECT_EQ(v1, v2);
+  EXPECT_EQ(g1, g2);
+  EXPECT_LT((g1 - (0.25 * 2.0 * (w - Eigen::Vector3d(1, 0, 0)) + 0.75 * 2.0 * (w - Eigen::Vector3d(0, 1, 0)))).norm(),
+            1e-15);
+  EXPECT_THROW(dse::MeanObjective<Quadratic>({{Eigen::Vector3d::Zero()}}, {0.0}), dse::InvalidArgument);
+  EXPECT_THROW(dse::MeanObjective<Quadratic>({{Eigen::Vector3d::Zero()}}, {1.0, 2.0}), dse::InvalidArgument);
 }
 
 TEST(MeanObjective, RejectsNoPartsAndMismatchedParts) {

@@ -118,6 +118,9 @@ void applyKernel(const FkKernel<K>& k, bool derivatives, double scale, Eigen::Ma
 // point only, so results are bit-identical for any thread count.
 //
 // Construction centres Y, stores its block norms and the constant term 1/(n(n-1)) sum K(y_i, y_j).
+// Against a single trajectory y (n = 1) the target is the point mass at y and the constant term is
+// K(y, y): the value is then the unbiased estimate of MMD^2(P, delta_y), the kernel score of P at y
+// shifted by K(y, y) (what a held-out demonstration scores a model's samples from its start with).
 // Evaluation is const: one Workspace per thread makes concurrent use safe. A workspace grows on
 // first use and is reused without allocation for sample batches of one size.
 template <Kernel K>
@@ -136,9 +139,9 @@ class MmdFkObjective {
     std::vector<Scratch> scratch_;
   };
 
-  // demos: n x featureDim FK features, n >= 2. Throws as FkKernel::requireFeatures.
+  // demos: n x featureDim FK features, n >= 1. Throws as FkKernel::requireFeatures.
   MmdFkObjective(FkKernel<K> kernel, ConstBatchRef<double> demos) : kernel_(std::move(kernel)) {
-    kernel_.requireFeatures(demos, "MmdFkObjective demos", 2);
+    kernel_.requireFeatures(demos, "MmdFkObjective demos", 1);
     mean_ = demos.colwise().mean();
     demos_ = demos.rowwise() - mean_;
     demo_norms_.resize(demos_.rows(), kernel_.numControlPoints());
@@ -146,12 +149,12 @@ class MmdFkObjective {
       demo_norms_.col(p) = demos_.middleCols(p * kernel_.blockDim(), kernel_.blockDim()).rowwise().squaredNorm();
     const Eigen::MatrixXd gram = kernel_.gram(demos_);
     const auto n = static_cast<double>(demos_.rows());
-    demo_term_ = (gram.sum() - gram.trace()) / (n * (n - 1.0));
+    demo_term_ = demos_.rows() == 1 ? gram(0, 0) : (gram.sum() - gram.trace()) / (n * (n - 1.0));
   }
 
   [[nodiscard]] const FkKernel<K>& kernel() const { return kernel_; }
   [[nodiscard]] Index numDemos() const { return demos_.rows(); }
-  // 1/(n(n-1)) sum_{i != j} K(y_i, y_j), the constant part of MMD^2_u.
+  // 1/(n(n-1)) sum_{i != j} K(y_i, y_j), the constant part of MMD^2_u; K(y, y) for one demo.
   [[nodiscard]] double demoTerm() const { return demo_term_; }
 
   // MMD^2_u(X, Y); samples: m x featureDim, m >= 2. Throws DimensionMismatch for the wrong number

@@ -57,6 +57,7 @@
 #include "dse/error.hpp"
 #include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/mmd/fk_features.hpp"
+#include "dse/mmd/grouped_mmd.hpp"
 #include "dse/mmd/kernel.hpp"
 #include "dse/mmd/mmd.hpp"
 #include "dse/row_chunks.hpp"
@@ -81,7 +82,9 @@ struct ComposedSamplingSetup {
   bool linearize_members = true;
 };
 
-template <class Scalar, KinematicChain Chain, Kernel Kern>
+// Metric: what scores the samples' FK features, MmdFkObjective<Kern> (against one target set) or
+// GroupedMmdFkObjective<Kern> (groups of rows, each against its own target: the held-out search).
+template <class Scalar, KinematicChain Chain, Kernel Kern, class Metric = MmdFkObjective<Kern>>
 requires std::same_as<typename Chain::Scalar, double>
 class ComposedMmdObjective {
  public:
@@ -90,7 +93,7 @@ class ComposedMmdObjective {
   // normaliser is not per joint of the chain, the normaliser or the basis is not the one a member
   // declares (dse/diffusion/score_model_arguments.hpp), the observations do not match the members,
   // or the plan is invalid. The chain must outlive this.
-  ComposedMmdObjective(ComposedSamplingSetup<Scalar> setup, const Chain& chain, MmdFkObjective<Kern> mmd)
+  ComposedMmdObjective(ComposedSamplingSetup<Scalar> setup, const Chain& chain, Metric mmd)
       : setup_(std::move(setup)),
         chain_(&chain),
         mmd_(std::move(mmd)),
@@ -98,6 +101,10 @@ class ComposedMmdObjective {
         tape_(setup_.plan, checkedRows(setup_.observations), checkedCols(setup_, composition_, chain), setup_.seed),
         sampler_(setup_.plan, SamplerOptions{setup_.sampler.rows_per_chunk, setup_.sampler.max_chunks, nullptr}),
         fk_workspace_(chain) {
+    if constexpr (requires { mmd_.numRows(); })
+      if (mmd_.numRows() != tape_.rows())
+        throw DimensionMismatch(formatMessage("ComposedMmdObjective: the metric scores ", mmd_.numRows(),
+                                              " samples, the observations have ", tape_.rows(), " rows"));
     exact_gradient_ = DifferentiableKinematicChain<Chain> && composition_.isDifferentiable();
     trace_.record_member_noise = exact_gradient_;
     trace_.record_member_linearizations = exact_gradient_ && setup_.linearize_members;
@@ -303,13 +310,13 @@ class ComposedMmdObjective {
 
   ComposedSamplingSetup<Scalar> setup_;
   const Chain* chain_;
-  MmdFkObjective<Kern> mmd_;
+  Metric mmd_;
   DynamicComposition<Scalar> composition_;  // the members at the weights of the evaluation
   NoiseTape<Scalar> tape_;
   Sampler<DynamicComposition<Scalar>> sampler_;  // runs on the pool of evaluate()'s scope
   SamplerTrace<Scalar> trace_;                   // with the gradient: every state and every member's eps
   FkFeatureWorkspace<Chain> fk_workspace_;
-  typename MmdFkObjective<Kern>::Workspace mmd_workspace_;
+  typename Metric::Workspace mmd_workspace_;
   bool exact_gradient_ = false;
   long evaluations_ = 0;
   std::vector<Chunk> chunks_;
