@@ -45,18 +45,39 @@ struct Tiny {
   dse::SerialChain<double> chain = dse::fr3Chain<double>();
   dse::TrajectoryDataset demos = skillData(chain, "SpiralX", 4, 21);
   dse::TrajectoryDataset reference = skillData(chain, "SpiralX", 10, 22);
+  std::vector<dse::TrajectoryDataset> fresh{skillData(chain, "SpiralX", 10, 23), skillData(chain, "SpiralX", 10, 24)};
 
-  dse::FewShotResult run(dse::PriorLibrary& library) const {
+  static dse::FewShotMemberOptions memberOptions(const dse::PriorLibrary& library) {
+    dse::FewShotMemberOptions o;
+    o.trained = library.options().training;
+    o.trained.seed = 3;
+    o.fine_tune.batch_size = 32;
+    o.fine_tune.warmup_steps = 5;
+    o.fine_tune_steps = {0, 10, 20};
+    return o;
+  }
+  struct Outcome {
+    dse::FewShotMembers members;
+    dse::FewShotResult result;
+  };
+  Outcome run(dse::PriorLibrary& library) const {
     std::vector<dse::NamedPolicy> priors;
-    for (const char* name : {"LineX", "CircleX"}) priors.push_back({name, library.policy(name)});
-    dse::PolicyTrainingOptions t = library.options().training;
-    t.seed = 3;
-    const auto config = dse::policyTrainingConfig(demos, library.normalizer(), library.basis(), library.schedule(), t);
-    const dse::PipelinePolicy few_shot = library.cache().getOrTrain<Model>("fewshot", config, [&] {
-      return dse::trainPolicy(demos, library.normalizer(), library.basis(), library.schedule(), t);
-    });
+    std::vector<dse::BasePolicy> bases;
+    for (const char* name : {"LineX", "CircleX"}) {
+      bases.push_back(library.base(name));
+      priors.push_back({name, bases.back().policy});
+    }
     const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), tinyExperiment());
-    return experiment.run(priors, {"SpiralX demos", few_shot}, demos, &reference);
+    dse::FewShotMembers m =
+        dse::trainFewShotMembers(experiment, bases, demos, library.normalizer(), library.basis(), library.schedule(),
+                                 memberOptions(library), library.cache(), "fewshot");
+    const dse::FewShotPolicies policies{priors,
+                                        {"trained", m.trained},
+                                        {"fine-tuned", m.fine_tuned},
+                                        {"SpiralX demos", m.memberPolicy()},
+                                        m.crossFitFolds()};
+    dse::FewShotResult r = experiment.run(policies, demos, &reference, fresh);
+    return {std::move(m), std::move(r)};
   }
 };
 
@@ -66,74 +87,88 @@ TEST(FewShotPipeline, RunsEndToEndAndARerunReusesTheCache) {
   ASSERT_EQ(dse::PriorLibrary::names().size(), 11u);
   EXPECT_EQ(library.data("Line+X/-Y").count(), 12);
   EXPECT_THROW((void)library.data("LineW"), dse::InvalidArgument);
-  const dse::FewShotResult r = tiny.run(library);
-  EXPECT_EQ(library.cache().misses(), 3);  // two priors and the few-shot policy
+  const auto [members, r] = tiny.run(library);
+  // Misses: two priors, the trained policy, one fine-tune run per leave-one-out fold (its first
+  // checkpoint is not there, so it runs and stores both, 10 and 20 steps), and the fine-tuned
+  // policy at the chosen count (none when the prior itself, 0 steps, won).
+  EXPECT_EQ(members.folds.size(), 4u);
+  const int chosen = members.fine_tune_steps > 0 ? 1 : 0;
+  EXPECT_EQ(library.cache().misses(), 3 + 4 + chosen);
 
-  ASSERT_EQ(r.methods.size(), 3u);
+  ASSERT_EQ(r.methods().size(), 5u);
   EXPECT_GT(r.gamma, 0.0);
-  const auto& [vanilla, tuned, dse_method] = std::tie(r.methods[0], r.methods[1], r.methods[2]);
-  ASSERT_EQ(vanilla.weights.size(), 2);
-  ASSERT_EQ(dse_method.weights.size(), 3);
-  EXPECT_EQ(tuned.weights, Eigen::VectorXd::Ones(1));
-  expectOnSimplex(vanilla.weights);
-  expectOnSimplex(dse_method.weights);
-  EXPECT_EQ(dse_method.members.back(), "SpiralX demos");
-  for (const auto& m : r.methods) {
-    EXPECT_TRUE(std::isfinite(m.mmd_fk)) << m.name;
-    EXPECT_GT(m.mse, 0.0) << m.name;
-    EXPECT_EQ(m.rollouts.rows(), 8);
-    EXPECT_EQ(m.rollouts.cols(), 32 * 7);
-    EXPECT_EQ(m.replays.rows(), tiny.demos.count());
-    // MSE is that of the replays against the demos.
-    EXPECT_DOUBLE_EQ(m.mse, (m.replays - tiny.demos.trajectories()).squaredNorm() / (4.0 * 32 * 7));
+  ASSERT_EQ(r.vanilla.weights.size(), 2);
+  ASSERT_EQ(r.dse.weights.size(), 3);
+  ASSERT_EQ(r.bound.weights.size(), 3);
+  expectOnSimplex(r.vanilla.weights);
+  expectOnSimplex(r.dse.weights);
+  expectOnSimplex(r.bound.weights);
+  EXPECT_EQ(r.dse.members.back(), "SpiralX demos");
+  EXPECT_EQ(r.floor.draws.size(), 2u);
+  EXPECT_TRUE(std::isfinite(r.floor.sd));
+  for (const dse::MethodResult* m : r.methods()) {
+    EXPECT_TRUE(std::isfinite(m->mmd_fk)) << m->name;
+    EXPECT_GT(m->mse, 0.0) << m->name;
+    EXPECT_EQ(m->rollouts.rows(), 8);
+    EXPECT_EQ(m->rollouts.cols(), 32 * 7);
+    EXPECT_EQ(m->replays.rows(), tiny.demos.count());
   }
-  // Search evaluations and the search cost (the best MMD-FK to the demos) are reported.
-  EXPECT_GT(dse_method.evaluations, 0);
-  EXPECT_TRUE(std::isfinite(dse_method.search_cost));
+  for (const dse::MethodResult* m : {&r.vanilla, &r.dse, &r.bound}) {
+    EXPECT_GT(m->evaluations, 0) << m->name;
+    EXPECT_TRUE(std::isfinite(m->search_cost)) << m->name;
+    EXPECT_TRUE(std::isfinite(m->search_cost_fresh)) << m->name;
+    EXPECT_NE(m->search_cost, m->search_cost_fresh) << m->name << ": re-scored on the same tape";
+  }
+  // Fold k's member is the fine-tune of the closest prior on the demos less fold k's: its cache entry
+  // was trained on exactly those bytes, never on the held-out demonstration.
+  for (std::size_t k = 0; k < members.folds.size(); ++k) {
+    const std::string kept = dse::dataFingerprint(dse::withoutDemos(tiny.demos, members.folds[k]));
+    int entries = 0;
+    for (const auto& entry : std::filesystem::directory_iterator(tiny.dir / "cache")) {
+      const std::string file = entry.path().filename().string();
+      if (entry.path().extension() != ".config" || file.rfind(dse::formatMessage("fewshot-fold", k, "-"), 0) != 0)
+        continue;
+      ++entries;
+      EXPECT_NE(dse::readFile(entry.path()).find("\ndata.bytes = " + kept + "\n"), std::string::npos) << file;
+    }
+    EXPECT_EQ(entries, 2) << "fold " << k;
+  }
 
   // A rerun: every model comes from the cache, and every number is the same.
   dse::PriorLibrary again(tiny.chain, dse::fr3ReadyPose(), tinyLibrary(tiny.dir / "cache"));
   EXPECT_EQ(again.normalizer(), library.normalizer());
-  const dse::FewShotResult r2 = tiny.run(again);
-  EXPECT_EQ(again.cache().hits(), 3);
+  const auto [members2, r2] = tiny.run(again);
+  // A rerun finds each of those, and each fold's two checkpoints separately.
+  EXPECT_EQ(again.cache().hits(), 3 + 4 * 2 + chosen);
   EXPECT_EQ(again.cache().misses(), 0);
-  for (std::size_t m = 0; m < 3; ++m) {
-    EXPECT_EQ(r2.methods[m].weights, r.methods[m].weights);
-    EXPECT_EQ(r2.methods[m].mmd_fk, r.methods[m].mmd_fk);
-    EXPECT_EQ(r2.methods[m].rollouts, r.methods[m].rollouts);
+  for (std::size_t m = 0; m < r.methods().size(); ++m) {
+    EXPECT_EQ(r2.methods()[m]->weights, r.methods()[m]->weights);
+    EXPECT_EQ(r2.methods()[m]->mmd_fk, r.methods()[m]->mmd_fk);
+    EXPECT_EQ(r2.methods()[m]->rollouts, r.methods()[m]->rollouts);
   }
 }
 
-// The cross-fitted DSE search: its weights serve the full few-shot policy, and a fresh set gives
-// the floor and the scoring starts.
-TEST(FewShotPipeline, CrossFittedSearchAndFloor) {
+// A fine-tune's checkpoint after s steps is the policy of a run of s steps: one run serves every
+// candidate step count.
+TEST(FewShotPipeline, FineTuneCheckpointsAreThePoliciesOfShorterRuns) {
   Tiny tiny;
   dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary({}));
-  std::vector<dse::NamedPolicy> priors;
-  for (const char* name : {"LineX", "CircleX"}) priors.push_back({name, library.policy(name)});
-  dse::PolicyTrainingOptions t = library.options().training;
-  const auto train = [&](const dse::TrajectoryDataset& d) {
-    return dse::trainPolicy(d, library.normalizer(), library.basis(), library.schedule(), t);
-  };
-  const std::vector<dse::Index> first{0, 1}, last{2, 3};
-  const std::vector<dse::CrossFitFold> folds{{train(tiny.demos.select(last)), tiny.demos.select(first)},
-                                             {train(tiny.demos.select(first)), tiny.demos.select(last)}};
-  const dse::TrajectoryDataset fresh = skillData(tiny.chain, "SpiralX", 10, 23);
-  const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), tinyExperiment());
-  const dse::FewShotResult r =
-      experiment.run(priors, {"SpiralX demos", train(tiny.demos)}, tiny.demos, &tiny.reference, &fresh, folds);
-  expectOnSimplex(r.methods[2].weights);
-  ASSERT_EQ(r.methods[2].weights.size(), 3);
-  EXPECT_GT(r.methods[2].evaluations, 0);
-  EXPECT_TRUE(std::isfinite(r.floor.mmd));
-  EXPECT_GT(r.floor.p_value, 0.0);
-  EXPECT_LE(r.floor.p_value, 1.0);
-  EXPECT_GT(r.search_gamma, 0.0);
-  EXPECT_NE(r.search_gamma, r.gamma);  // the demos' median, not the reference's
-  for (const auto& m : r.methods) {
-    EXPECT_TRUE(std::isfinite(m.quality.p_value)) << m.name;
-    EXPECT_EQ(m.quality.mmd, m.mmd_fk) << m.name;
-  }
+  const dse::PipelinePolicy& base = library.policy("LineX");
+  dse::FineTuneOptions o;
+  o.batch_size = 16;
+  o.warmup_steps = 4;
+  std::vector<dse::Vector<float>> long_run, short_run;
+  dse::fineTunePolicy(base, tiny.demos, o, {0, 6, 12},
+                      [&](int, const dse::PipelinePolicy& p) { long_run.push_back(p.model().parameters()); });
+  dse::fineTunePolicy(base, tiny.demos, o, {6},
+                      [&](int, const dse::PipelinePolicy& p) { short_run.push_back(p.model().parameters()); });
+  ASSERT_EQ(long_run.size(), 3u);
+  EXPECT_EQ(long_run[0], base.model().parameters());
+  EXPECT_EQ(long_run[1], short_run.at(0));
+  EXPECT_NE(long_run[1], long_run[2]);
+  EXPECT_NE(long_run[1], long_run[0]);
+  EXPECT_THROW(dse::fineTunePolicy(base, tiny.demos, o, {6, 3}, [](int, const dse::PipelinePolicy&) {}),
+               dse::InvalidArgument);
 }
 
 TEST(FewShotPipeline, RejectsBadInput) {
@@ -153,10 +188,15 @@ TEST(FewShotPipeline, RejectsBadInput) {
   EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(),
                                       opts([](auto& o) { o.clip = -1.0; })),
                dse::InvalidArgument);
-  const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), tinyExperiment());
+  dse::FewShotOptions in_sample = tinyExperiment();
+  in_sample.objective = dse::SearchObjective::kInSample;
+  const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), in_sample);
   const dse::PipelinePolicy prior = library.policy("LineX");
-  EXPECT_THROW(experiment.run({}, {"f", prior}, tiny.demos, nullptr), dse::InvalidArgument);
-  EXPECT_THROW(experiment.run({{"p", prior}}, {"f", prior}, tiny.demos.select(std::vector<dse::Index>{0}), nullptr),
+  const auto policies = [&](std::vector<dse::NamedPolicy> priors, const dse::PipelinePolicy& member) {
+    return dse::FewShotPolicies{std::move(priors), {"t", member}, {"f", member}, {"m", member}, {}};
+  };
+  EXPECT_THROW(experiment.run(policies({}, prior), tiny.demos, nullptr), dse::InvalidArgument);
+  EXPECT_THROW(experiment.run(policies({{"p", prior}}, prior), tiny.demos.select(std::vector<dse::Index>{0}), nullptr),
                dse::InvalidArgument);
   // A policy trained under another normaliser cannot join the composition.
   dse::PolicyTrainingOptions t = library.options().training;
@@ -164,7 +204,7 @@ TEST(FewShotPipeline, RejectsBadInput) {
   const dse::PipelinePolicy stranger =
       dse::trainPolicy(tiny.demos, dse::Normalizer::fit(dse::Normalizer::Kind::kGaussian, tiny.demos.trajectories(), 7),
                        library.basis(), library.schedule(), t);
-  EXPECT_THROW(experiment.run({{"p", prior}}, {"f", stranger}, tiny.demos, nullptr), dse::InvalidArgument);
+  EXPECT_THROW(experiment.run(policies({{"p", prior}}, stranger), tiny.demos, nullptr), dse::InvalidArgument);
   // So can a policy in another temporal basis, even with the same normaliser and shapes.
   const dse::TemporalBasis other = library.basis().withStandardization({});
   const dse::PipelinePolicy elsewhere =
@@ -232,8 +272,9 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   dse::saveTrajectoryDataset(tiny.demos, in / "demos.npy");
   dse::saveTrajectoryDataset(tiny.reference, in / "reference.npz");
   const std::string tool = DSE_FEWSHOT_TOOL;
-  const std::string common = " --steps 100 --few-shot-steps 50 --rollouts 6 --inference-steps 4 --cache '" +
-                             (tiny.dir / "cache").string() + "' --out '" + out.string() + "'";
+  const std::string common =
+      " --steps 100 --few-shot-steps 50 --fine-tune-steps 0 10 20 --rollouts 6 --inference-steps 4 --cache '" +
+      (tiny.dir / "cache").string() + "' --out '" + out.string() + "'";
   const std::string run = "'" + tool + "' --demos '" + (in / "demos.npy").string() + "' --prior '" +
                           (in / "linex.npy").string() + "' --prior '" + (in / "circlex.npy").string() +
                           "' --reference '" + (in / "reference.npz").string() + "'" + common + " > '" +
@@ -251,7 +292,13 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   EXPECT_EQ(rollouts.dof(), 7);
   const std::string report = dse::readFile(out / "report.md");
   EXPECT_NE(report.find("Diffusion Score Equilibrium"), std::string::npos) << report;
-  (void)dse::loadPolicy<Model>(out / "fewshot.dsepol");
+  // DSE's member and both baselines are policies a user can load and sample on their own.
+  const auto member = dse::loadPolicy<Model>(out / "fewshot.dsepol");
+  const auto trained = dse::loadPolicy<Model>(out / "trained.dsepol");
+  const auto fine_tuned = dse::loadPolicy<Model>(out / "fine-tuned.dsepol");
+  EXPECT_EQ(member.model().parameters(), fine_tuned.model().parameters());  // the default member
+  EXPECT_NE(trained.model().parameters(), fine_tuned.model().parameters());
+  EXPECT_EQ(composed.members.back().model().parameters(), member.model().parameters());
 
   // A bad input is a clear error naming the file, with a non-zero exit.
   const auto bad = in / "bad.npy";

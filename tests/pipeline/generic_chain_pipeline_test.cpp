@@ -41,20 +41,26 @@ TEST(GenericChainPipeline, LibraryGateAndExperimentOnAUsersChainGiveTheSerialCha
       dse::generateDemonstrations(serial, dse::fr3ReadyPose(), dse::mixtureByName("SpiralX"), 10, d);
   std::vector<dse::NamedPolicy> priors;
   for (const char* name : {"LineX", "CircleX"}) priors.push_back({name, library.policy(name)});
-  const dse::PipelinePolicy few_shot =
-      dse::trainPolicy(demos, library.normalizer(), library.basis(), library.schedule(), library.options().training);
+  const auto train = [&](const dse::TrajectoryDataset& data) {
+    return dse::trainPolicy(data, library.normalizer(), library.basis(), library.schedule(),
+                            library.options().training);
+  };
+  const dse::PipelinePolicy few_shot = train(demos);
+  dse::FewShotPolicies policies{priors, {"trained", few_shot}, {"fine-tuned", few_shot}, {"SpiralX demos", few_shot}};
+  for (const auto& held_out : dse::crossFitFoldsOf(demos.count(), 8, 5))
+    policies.folds.push_back({train(dse::withoutDemos(demos, held_out)), held_out});
 
   const dse::FewShotOptions f = dse::testing::tinyExperiment();
   const dse::FewShotExperiment a(serial, library.normalizer(), library.schedule(), f);
   const dse::FewShotExperiment b(other, library.normalizer(), library.schedule(), f);
-  const dse::FewShotResult ra = a.run(priors, {"SpiralX demos", few_shot}, demos, &reference);
-  const dse::FewShotResult rb = b.run(priors, {"SpiralX demos", few_shot}, demos, &reference);
+  const dse::FewShotResult ra = a.run(policies, demos, &reference);
+  const dse::FewShotResult rb = b.run(policies, demos, &reference);
   EXPECT_EQ(ra.search_gamma, rb.search_gamma);
   EXPECT_EQ(ra.gamma, rb.gamma);
-  ASSERT_EQ(ra.methods.size(), 3u);
-  ASSERT_EQ(rb.methods.size(), 3u);
-  for (std::size_t m = 0; m < ra.methods.size(); ++m) {
-    const dse::MethodResult &x = ra.methods[m], &y = rb.methods[m];
+  ASSERT_EQ(ra.methods().size(), 5u);
+  ASSERT_EQ(rb.methods().size(), 5u);
+  for (std::size_t m = 0; m < ra.methods().size(); ++m) {
+    const dse::MethodResult &x = *ra.methods()[m], &y = *rb.methods()[m];
     EXPECT_TRUE(x.weights == y.weights) << x.name;
     EXPECT_TRUE(sameBits(x.search_cost, y.search_cost)) << x.name;
     EXPECT_EQ(x.evaluations, y.evaluations) << x.name;
@@ -66,7 +72,7 @@ TEST(GenericChainPipeline, LibraryGateAndExperimentOnAUsersChainGiveTheSerialCha
     EXPECT_GT(x.quality.path_error, 0.0) << x.name;
   }
   // The DSE search moved off its starts: the comparison is of a real search, not of two no-ops.
-  EXPECT_GT(ra.methods[2].evaluations, 1);
+  EXPECT_GT(ra.dse.evaluations, 1);
 }
 
 }  // namespace

@@ -106,15 +106,19 @@ inline Skill oscXLineXZSkill() {
 inline Skill sMotionSkill() { return makeSkill("SMotion", SMotion{}); }
 inline Skill springSkill() { return makeSkill("Spring", Line::along(Axis::kX) + Circle{Axis::kX, 0.03, 3.0}); }
 
-// Two skills that are not in the paper, made from the same primitives, for checking the pipeline on
-// movements nobody tuned it on: a helix rising along Z, and a line along Y with a fast small loop.
+// Skills that are not in the paper, made from the same primitives, for checking the pipeline on
+// movements nobody tuned it on: a helix rising along Z, a line along Y with a fast small loop, and a
+// coil with more cycles than any prior.
 inline Skill helixZSkill() { return makeSkill("HelixZ", Line::along(Axis::kZ) + Circle{Axis::kZ}); }
 inline Skill loopLineYSkill() { return makeSkill("LoopLineY", Line::along(Axis::kY) + Circle{Axis::kY, 0.025, 2.0}); }
+// Twice the cycles of any base skill (the oscillations' two): a coil of four turns rising along Z.
+inline Skill coilZSkill() { return makeSkill("CoilZ", Line::along(Axis::kZ) + Circle{Axis::kZ, 0.03, 4.0}); }
 
 // Every named skill, base and novel, by name ("LineX", "SpiralX", ...); InvalidArgument otherwise.
 inline Skill skillByName(const std::string& name) {
   std::vector<Skill> all = baseSkills();
-  for (auto make : {spiralXSkill, stepSkill, oscXLineXZSkill, sMotionSkill, springSkill, helixZSkill, loopLineYSkill})
+  for (auto make :
+       {spiralXSkill, stepSkill, oscXLineXZSkill, sMotionSkill, springSkill, helixZSkill, loopLineYSkill, coilZSkill})
     all.push_back(make());
   std::string known;
   for (auto& skill : all) {

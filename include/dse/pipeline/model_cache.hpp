@@ -19,6 +19,7 @@
 #include <cctype>
 #include <concepts>
 #include <filesystem>
+#include <optional>
 #include <ostream>
 #include <string>
 #include <string_view>
@@ -58,38 +59,55 @@ class ModelCache {
   template <PersistentModel M, class Train>
   requires std::same_as<std::invoke_result_t<Train&>, DiffusionPolicy<M>> DiffusionPolicy<M> getOrTrain(
       std::string_view name, const ConfigText& config, Train&& train) {
-    if (!enabled()) {
-      ++misses_;
-      return train();
-    }
-    const std::filesystem::path policy_path = entryPath(name, config);
-    std::filesystem::path config_path = policy_path;
-    config_path.replace_extension(".config");
-    if (std::filesystem::exists(policy_path) && std::filesystem::exists(config_path)) {
-      try {
-        if (readFile(config_path) == config.text()) {
-          DiffusionPolicy<M> policy = loadPolicy<M>(policy_path);
-          ++hits_;
-          if (log_) *log_ << "cache: " << name << " <- " << policy_path.string() << "\n";
-          return policy;
+    if (std::optional<DiffusionPolicy<M>> hit = find<M>(name, config)) return std::move(*hit);
+    DiffusionPolicy<M> policy = train();
+    store(name, config, policy);
+    return policy;
+  }
+
+  // The cached policy of `config` (a hit), or nothing (a miss, reported on the log when an entry
+  // was there but unusable). A disabled cache always misses.
+  template <PersistentModel M>
+  [[nodiscard]] std::optional<DiffusionPolicy<M>> find(std::string_view name, const ConfigText& config) {
+    if (enabled()) {
+      const std::filesystem::path policy_path = entryPath(name, config);
+      const std::filesystem::path config_path = configPath(policy_path);
+      if (std::filesystem::exists(policy_path) && std::filesystem::exists(config_path)) {
+        try {
+          if (readFile(config_path) == config.text()) {
+            DiffusionPolicy<M> policy = loadPolicy<M>(policy_path);
+            ++hits_;
+            if (log_) *log_ << "cache: " << name << " <- " << policy_path.string() << "\n";
+            return policy;
+          }
+          if (log_) *log_ << "cache: " << config_path.string() << " holds another configuration; retraining\n";
+        } catch (const Error& e) {
+          if (log_) *log_ << "cache: " << policy_path.string() << " is unusable (" << e.what() << "); retraining\n";
         }
-        if (log_) *log_ << "cache: " << config_path.string() << " holds another configuration; retraining\n";
-      } catch (const Error& e) {
-        if (log_) *log_ << "cache: " << policy_path.string() << " is unusable (" << e.what() << "); retraining\n";
       }
     }
     ++misses_;
-    DiffusionPolicy<M> policy = train();
+    return std::nullopt;
+  }
+
+  // Stores `policy` as the entry of `config` (nothing when disabled). IoError as getOrTrain.
+  template <PersistentModel M>
+  void store(std::string_view name, const ConfigText& config, const DiffusionPolicy<M>& policy) {
+    if (!enabled()) return;
+    const std::filesystem::path policy_path = entryPath(name, config);
     std::error_code ec;
     std::filesystem::create_directories(directory_, ec);
     if (ec) throw IoError(formatMessage("ModelCache: cannot create ", directory_.string(), ": ", ec.message()));
     savePolicy(policy, policy_path);
-    writeFileAtomically(config_path, config.text());
+    writeFileAtomically(configPath(policy_path), config.text());
     if (log_) *log_ << "cache: " << name << " -> " << policy_path.string() << "\n";
-    return policy;
   }
 
  private:
+  static std::filesystem::path configPath(std::filesystem::path policy_path) {
+    return policy_path.replace_extension(".config");
+  }
+
   std::filesystem::path directory_;
   std::ostream* log_ = nullptr;
   long hits_ = 0, misses_ = 0;

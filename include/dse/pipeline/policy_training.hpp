@@ -13,7 +13,9 @@
 #include <algorithm>
 #include <cstdint>
 #include <ostream>
+#include <string>
 #include <string_view>
+#include <vector>
 
 #include "dse/data/normalizer.hpp"
 #include "dse/data/temporal_basis.hpp"
@@ -65,6 +67,14 @@ struct PolicyTrainingOptions {
 
 using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
 
+// A trained policy with the configuration it was trained from (its cache key): what a fine-tune
+// starts from and keys its own entries on.
+struct BasePolicy {
+  std::string name;
+  PipelinePolicy policy;
+  ConfigText config;
+};
+
 // The basis `o` asks for over `horizon` waypoints, its coefficients standardised (Gaussian) on
 // `trajectories` (joint space, normalised here by `normalizer`); the identity is left as it is, in the
 // normaliser's units. Every policy of one composition must get the same basis: fit it once, on all
@@ -79,6 +89,37 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
   if (!(o.coefficient_floor > 0.0)) return fitted;
   const Normalizer& n = fitted.standardization();
   return fitted.withStandardization(Normalizer(n.kind(), n.shift(), n.scale().cwiseMax(o.coefficient_floor)));
+}
+
+// How many of a dataset's coefficients in `basis` (its standardised units, the models' space) lie
+// beyond +-clip, of how many, and the largest magnitude: the sampler clips x0 there, so a policy
+// cannot reproduce a trajectory whose coefficients lie outside.
+struct CoefficientRange {
+  Index beyond = 0, total = 0;
+  double largest = 0.0;
+};
+[[nodiscard]] inline CoefficientRange coefficientRange(const TrajectoryDataset& data, const Normalizer& normalizer,
+                                                       const TemporalBasis& basis, double clip) {
+  Batch<double> normalized = data.trajectories();
+  normalizer.normalize<double>(normalized);
+  const Batch<double> c = basis.encode<double>(normalized);
+  CoefficientRange r;
+  r.total = c.size();
+  r.largest = c.cwiseAbs().maxCoeff();
+  r.beyond = clip > 0.0 ? (c.array().abs() > clip).count() : 0;
+  return r;
+}
+
+// A warning on `log` when some of the data's coefficients lie beyond the clip (returns whether).
+inline bool warnOfCoefficientsBeyondTheClip(std::ostream& log, const TrajectoryDataset& data,
+                                            const Normalizer& normalizer, const TemporalBasis& basis, double clip,
+                                            std::string_view what) {
+  const CoefficientRange r = coefficientRange(data, normalizer, basis, clip);
+  if (r.beyond == 0) return false;
+  log << "warning: " << what << ": " << r.beyond << " of " << r.total << " basis coefficients lie beyond the clip +-"
+      << clip << " (largest " << r.largest << "): sampling truncates them, so no policy reproduces these trajectories "
+      << "exactly; fit the basis' standardisation on data that covers them (PriorLibraryOptions) or raise --clip\n";
+  return true;
 }
 
 // CRC-32 of the trajectories' bytes and their shape: any change of the data changes the key.
@@ -166,6 +207,80 @@ using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
   trainer.train();
   if (trainer.hasEma()) model.setParameters(trainer.emaParameters());
   return {std::move(model), schedule, normalizer, data.horizon(), data.dof(), basis};
+}
+
+// Fine-tuning a trained policy on new data (e.g. a prior on a few demonstrations). The rate is
+// constant after a warm-up of a fixed number of steps, and the minibatch streams, Adam and the EMA
+// depend only on the steps taken, so the policy after s steps is the same whatever the run's length:
+// one run gives every checkpoint of a step-count search. The EMA is shorter than a prior's: 0.999
+// would keep a fine-tune of a few hundred steps close to the base policy (half-life 693 steps).
+struct FineTuneOptions {
+  double learning_rate = 1e-3;
+  int warmup_steps = 50;
+  // A few demonstrations fill a batch of 64 many times over: it chose the same step counts as 256 and
+  // scored as well on held-out data, at a quarter of the cost (docs/reproduction.md).
+  Index batch_size = 64;
+  double clip_norm = 1.0;
+  double ema_decay = 0.99;  // > 0: each checkpoint is the EMA of the parameters (0: off)
+  std::uint64_t seed = 0;   // of the minibatches
+};
+
+// The configuration of `base` fine-tuned on `data` for `steps` steps: the cache key (base_config is
+// the base policy's own configuration, so the key changes with it).
+[[nodiscard]] inline ConfigText fineTuneConfig(const ConfigText& base_config, const TrajectoryDataset& data,
+                                               const FineTuneOptions& o, int steps) {
+  ConfigText c;
+  c.add("dse_version", kVersionString)
+      .add("fine_tune.base", base_config)
+      .add("fine_tune.steps", steps)
+      .add("fine_tune.learning_rate", o.learning_rate)
+      .add("fine_tune.warmup_steps", o.warmup_steps)
+      .add("fine_tune.batch_size", o.batch_size)
+      .add("fine_tune.clip_norm", o.clip_norm)
+      .add("fine_tune.ema_decay", o.ema_decay)
+      .add("fine_tune.seed", o.seed)
+      .add("data.skill", data.skill())
+      .add("data.bytes", dataFingerprint(data));
+  return c;
+}
+
+// Fine-tunes `base` on `data` and hands the policy after each of `checkpoints` steps (ascending,
+// >= 0; 0 is `base` itself) to checkpoint(steps, policy). InvalidArgument for bad options, unsorted
+// or negative checkpoints, or an empty dataset; DimensionMismatch if the data do not fit the policy.
+template <class Checkpoint>
+void fineTunePolicy(const PipelinePolicy& base, const TrajectoryDataset& data, const FineTuneOptions& o,
+                    const std::vector<int>& checkpoints, Checkpoint&& checkpoint) {
+  if (checkpoints.empty() || !std::is_sorted(checkpoints.begin(), checkpoints.end()) || checkpoints.front() < 0)
+    throw InvalidArgument("fineTunePolicy: checkpoints must be ascending step counts >= 0");
+  if (data.count() < 1) throw InvalidArgument("fineTunePolicy: the dataset is empty");
+  if (data.horizon() != base.horizon() || data.dof() != base.dof())
+    throw DimensionMismatch(formatMessage("fineTunePolicy: the data are ", data.horizon(), " x ", data.dof(),
+                                          ", the policy ", base.horizon(), " x ", base.dof()));
+  Batch<double> normalized = data.trajectories();
+  base.normalizer().normalize<double>(normalized);
+  const Batch<double> obs = normalized.leftCols(data.dof());
+  const Batch<double> x = base.basis().encode<double>(normalized);
+  MlpDenoiser<float> model = base.model();
+  DdpmTrainerOptions t;
+  t.steps = std::max(checkpoints.back(), o.warmup_steps);
+  t.batch_size = o.batch_size;
+  t.learning_rate = o.learning_rate;
+  t.min_learning_rate = o.learning_rate;  // constant after the warm-up
+  t.warmup_steps = o.warmup_steps;
+  t.clip_norm = o.clip_norm;
+  t.ema_decay = o.ema_decay;
+  t.seed = o.seed;
+  DdpmTrainer<MlpDenoiser<float>> trainer(model, base.schedule(), x, obs, t);
+  const auto snapshot = [&](int steps) {
+    MlpDenoiser<float> m = model;
+    if (trainer.hasEma()) m.setParameters(trainer.emaParameters());
+    checkpoint(steps, PipelinePolicy(std::move(m), base.schedule(), base.normalizer(), base.horizon(), base.dof(),
+                                     base.basis()));
+  };
+  for (const int steps : checkpoints) {
+    while (trainer.stepsTaken() < steps) trainer.step();
+    snapshot(steps);
+  }
 }
 
 // The same with progress lines, four in all, written to `progress` when given.

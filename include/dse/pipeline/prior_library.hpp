@@ -23,6 +23,7 @@
 #include "dse/error.hpp"
 #include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/motion/demonstration_generator.hpp"
+#include "dse/motion/motion_family.hpp"
 #include "dse/motion/skill_mixture.hpp"
 #include "dse/pipeline/model_cache.hpp"
 #include "dse/pipeline/policy_training.hpp"
@@ -31,6 +32,11 @@ namespace dse {
 
 struct PriorLibraryOptions {
   Index demos_per_prior = 200;
+  // Trajectories of smoothMotionFamily (dse/motion/motion_family.hpp) pooled with the priors' data
+  // where the basis' coefficient standardisation is fitted (0: the priors' data alone), so that a
+  // demonstrated skill with more cycles than any prior lies inside the sampler's clip.
+  Index standardization_family = 0;
+  MotionFamilyOptions family{};
   DemonstrationOptions demonstrations{};  // horizon, tolerances; the seed is set per prior
   PolicyTrainingOptions training{};       // the seed is set per prior
   int train_steps_T = 100;                // cosine schedule length
@@ -67,6 +73,15 @@ class PriorLibrary {
       data_.push_back(std::move(data));
     }
     normalizer_ = Normalizer::fit(Normalizer::Kind::kMinMax, all, chain.dof());
+    if (options_.standardization_family > 0) {
+      DemonstrationOptions demo = options_.demonstrations;
+      demo.seed = options_.seed * 1000 + 999;
+      const TrajectoryDataset family = generateDemonstrations(
+          chain, home, smoothMotionFamily(options_.standardization_family, demo.seed, options_.family),
+          options_.standardization_family, demo);
+      all.conservativeResize(all.rows() + family.count(), Eigen::NoChange);
+      all.bottomRows(family.count()) = family.trajectories();
+    }
     basis_ = fitTrainingBasis(options_.training, normalizer_, all, options_.demonstrations.horizon);
   }
 
@@ -80,13 +95,24 @@ class PriorLibrary {
   // InvalidArgument for an unknown name.
   [[nodiscard]] const TrajectoryDataset& data(const std::string& name) const { return data_[indexOf(name)]; }
 
+  // The configuration prior `name` trains from (its cache key). InvalidArgument for an unknown name.
+  [[nodiscard]] ConfigText config(const std::string& name) const {
+    const std::size_t i = indexOf(name);
+    PolicyTrainingOptions training = options_.training;
+    training.seed = options_.seed * 1000 + 500 + i;
+    return policyTrainingConfig(data_[i], normalizer_, basis_, schedule_, training);
+  }
+
+  // The prior as a base to fine-tune from: its policy and configuration.
+  [[nodiscard]] BasePolicy base(const std::string& name) { return {name, policy(name), config(name)}; }
+
   // The trained policy of prior `name`, trained (or loaded from the cache) on first use.
   const PipelinePolicy& policy(const std::string& name) {
     const std::size_t i = indexOf(name);
     if (auto it = policies_.find(i); it != policies_.end()) return it->second;
     PolicyTrainingOptions training = options_.training;
     training.seed = options_.seed * 1000 + 500 + i;
-    const ConfigText config = policyTrainingConfig(data_[i], normalizer_, basis_, schedule_, training);
+    const ConfigText config = this->config(name);
     PipelinePolicy policy = cache_.getOrTrain<MlpDenoiser<float>>(name, config, [&] {
       if (options_.log)
         *options_.log << "training prior " << name << " on " << data_[i].count() << " trajectories, " << training.steps

@@ -1,0 +1,191 @@
+#pragma once
+// The policies a few demonstrations teach, and the cross-fitted copies that DSE's held-out search
+// needs (dse/pipeline/few_shot_experiment.hpp):
+//
+//   trained      a new MLP trained from scratch on the demonstrations (the paper's baseline)
+//   fine-tuned   the prior closest to the demonstrations (the lowest held-out score alone,
+//                FewShotExperiment::priorScores) fine-tuned on them; its step count is chosen
+//                among `fine_tune_steps` by the held-out score over the folds below
+//   folds        leave-one-out up to `leave_one_out_up_to` demonstrations, else `folds` folds
+//                (demonstration j in fold j mod K); each fold's few-shot member is DSE's member
+//                recipe applied to the other demonstrations
+//
+// With the fine-tuned member (the default), the fold members are the step-count search's own
+// checkpoints at the chosen count, so the held-out search costs no training of its own; with the
+// trained member each fold trains a new MLP on the other demonstrations.
+//
+// Every model goes through the ModelCache under its full configuration. Seeds: FewShotTrainingSeeds.
+
+#include <algorithm>
+#include <cstdint>
+#include <limits>
+#include <ostream>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dse/data/trajectory_dataset.hpp"
+#include "dse/error.hpp"
+#include "dse/pipeline/few_shot_experiment.hpp"
+#include "dse/pipeline/model_cache.hpp"
+#include "dse/pipeline/policy_training.hpp"
+
+namespace dse {
+
+enum class FewShotMember { kFineTuned, kTrained };
+
+[[nodiscard]] inline const char* fewShotMemberName(FewShotMember m) {
+  return m == FewShotMember::kFineTuned ? "fine-tuned" : "trained";
+}
+
+struct FewShotMemberOptions {
+  // The from-scratch policy (and the trained member's folds): the prior's recipe for 1000 steps.
+  PolicyTrainingOptions trained = [] {
+    PolicyTrainingOptions o;
+    o.steps = 1000;
+    return o;
+  }();
+  FineTuneOptions fine_tune{};
+  std::vector<int> fine_tune_steps{0, 100, 200, 400, 800};  // candidates, ascending; 0 is the prior itself
+  Index leave_one_out_up_to = 8;
+  Index folds = 5;
+  FewShotMember member = FewShotMember::kFineTuned;  // DSE's few-shot member
+  std::ostream* log = nullptr;
+};
+
+struct FewShotMembers {
+  FewShotMembers(PipelinePolicy trained_policy, PipelinePolicy fine_tuned_policy)
+      : trained(std::move(trained_policy)), fine_tuned(std::move(fine_tuned_policy)) {}
+
+  PipelinePolicy trained, fine_tuned;
+  std::string base;                          // the prior fine_tuned started from
+  std::vector<double> base_scores;           // every prior's held-out score alone, in the priors' order
+  int fine_tune_steps = 0;                   // chosen
+  std::vector<double> step_scores;           // the held-out score of each candidate step count
+  std::vector<std::vector<Index>> folds;     // the demonstrations each fold holds out
+  std::vector<PipelinePolicy> fold_members;  // DSE's member without each fold's demonstrations
+  FewShotMember member = FewShotMember::kFineTuned;
+
+  [[nodiscard]] const PipelinePolicy& memberPolicy() const {
+    return member == FewShotMember::kFineTuned ? fine_tuned : trained;
+  }
+  // The folds as the experiment takes them.
+  [[nodiscard]] std::vector<CrossFitFold> crossFitFolds() const {
+    std::vector<CrossFitFold> out;
+    for (std::size_t k = 0; k < folds.size(); ++k) out.push_back({fold_members[k], folds[k]});
+    return out;
+  }
+};
+
+// The held-out demonstrations of each fold for n demonstrations.
+[[nodiscard]] inline std::vector<std::vector<Index>> crossFitFoldsOf(Index n, Index leave_one_out_up_to, Index folds) {
+  if (n < 2) throw InvalidArgument(formatMessage("crossFitFoldsOf: ", n, " demonstrations; folds need >= 2"));
+  if (folds < 2) throw InvalidArgument(formatMessage("crossFitFoldsOf: ", folds, " folds; need >= 2"));
+  const Index k = n <= leave_one_out_up_to ? n : std::min(folds, n);
+  std::vector<std::vector<Index>> out(static_cast<std::size_t>(k));
+  for (Index j = 0; j < n; ++j) out[static_cast<std::size_t>(j % k)].push_back(j);
+  return out;
+}
+
+// The demonstrations less those of `held_out`.
+[[nodiscard]] inline TrajectoryDataset withoutDemos(const TrajectoryDataset& demos,
+                                                    const std::vector<Index>& held_out) {
+  std::vector<Index> kept;
+  for (Index j = 0; j < demos.count(); ++j)
+    if (std::find(held_out.begin(), held_out.end(), j) == held_out.end()) kept.push_back(j);
+  return demos.select(kept);
+}
+
+template <class Chain>
+[[nodiscard]] FewShotMembers trainFewShotMembers(const FewShotExperiment<Chain>& experiment,
+                                                 const std::vector<BasePolicy>& bases, const TrajectoryDataset& demos,
+                                                 const Normalizer& normalizer, const TemporalBasis& basis,
+                                                 const BetaSchedule& schedule, const FewShotMemberOptions& o,
+                                                 ModelCache& cache, const std::string& label) {
+  if (bases.empty()) throw InvalidArgument("trainFewShotMembers: no base policies to fine-tune");
+  if (o.fine_tune_steps.empty() || !std::is_sorted(o.fine_tune_steps.begin(), o.fine_tune_steps.end()) ||
+      o.fine_tune_steps.front() < 0)
+    throw InvalidArgument("trainFewShotMembers: fine_tune_steps must be ascending step counts >= 0");
+  const std::vector<std::vector<Index>> folds = crossFitFoldsOf(demos.count(), o.leave_one_out_up_to, o.folds);
+  const double gamma = experiment.medianGamma(demos);
+
+  const auto train = [&](const TrajectoryDataset& data, const std::string& name) {
+    const ConfigText config = policyTrainingConfig(data, normalizer, basis, schedule, o.trained);
+    return cache.getOrTrain<MlpDenoiser<float>>(name, config, [&] {
+      if (o.log) *o.log << "training " << name << " on " << data.count() << " demos, " << o.trained.steps << " steps\n";
+      return trainPolicy(data, normalizer, basis, schedule, o.trained);
+    });
+  };
+  PipelinePolicy trained = train(demos, label + "-trained");
+
+  // The closest prior: the lowest held-out score alone.
+  std::vector<NamedPolicy> named;
+  for (const BasePolicy& b : bases) named.push_back({b.name, b.policy});
+  const std::vector<double> base_scores = experiment.priorScores(named, demos, gamma);
+  const auto closest =
+      static_cast<std::size_t>(std::min_element(base_scores.begin(), base_scores.end()) - base_scores.begin());
+  const BasePolicy& base = bases[closest];
+
+  // The checkpoints `steps` of a fine-tune of `base` on `data`, from the cache or from one run.
+  const auto fineTuned = [&](const TrajectoryDataset& data, const std::string& name, const std::vector<int>& steps) {
+    std::vector<PipelinePolicy> found;
+    std::vector<ConfigText> configs;
+    for (const int s : steps) configs.push_back(fineTuneConfig(base.config, data, o.fine_tune, s));
+    for (std::size_t i = 0; i < steps.size(); ++i) {
+      if (steps[i] == 0) {
+        found.push_back(base.policy);
+      } else if (auto hit = cache.find<MlpDenoiser<float>>(formatMessage(name, "-", steps[i]), configs[i])) {
+        found.push_back(std::move(*hit));
+      } else {
+        found.clear();
+        break;
+      }
+    }
+    if (found.size() == steps.size()) return found;
+    if (o.log)
+      *o.log << "fine-tuning " << base.name << " on " << data.count() << " demos (" << name << ", up to "
+             << steps.back() << " steps)\n";
+    fineTunePolicy(base.policy, data, o.fine_tune, steps, [&](int s, PipelinePolicy policy) {
+      const auto i = static_cast<std::size_t>(std::find(steps.begin(), steps.end(), s) - steps.begin());
+      if (s > 0) cache.store(formatMessage(name, "-", s), configs[i], policy);
+      found.push_back(std::move(policy));
+    });
+    return found;
+  };
+
+  // The step count: the held-out score of each checkpoint over the folds, weighted by their sizes.
+  std::vector<std::vector<PipelinePolicy>> fold_checkpoints;
+  std::vector<double> step_scores(o.fine_tune_steps.size(), 0.0);
+  for (std::size_t k = 0; k < folds.size(); ++k) {
+    fold_checkpoints.push_back(
+        fineTuned(withoutDemos(demos, folds[k]), formatMessage(label, "-fold", k), o.fine_tune_steps));
+    for (std::size_t i = 0; i < o.fine_tune_steps.size(); ++i)
+      step_scores[i] +=
+          static_cast<double>(folds[k].size()) / static_cast<double>(demos.count()) *
+          experiment.heldOutScore({fold_checkpoints[k][i]}, Eigen::VectorXd::Ones(1), demos, folds[k], gamma,
+                                  fewShotTapeSeed(experiment.options().seed, FewShotTape::kStepScore, k));
+  }
+  const auto chosen =
+      static_cast<std::size_t>(std::min_element(step_scores.begin(), step_scores.end()) - step_scores.begin());
+  FewShotMembers out(std::move(trained), fineTuned(demos, label + "-fine-tuned", {o.fine_tune_steps[chosen]}).front());
+  out.member = o.member;
+  out.folds = folds;
+  out.base = base.name;
+  out.base_scores = base_scores;
+  out.step_scores = step_scores;
+  out.fine_tune_steps = o.fine_tune_steps[chosen];
+  if (o.log) {
+    *o.log << "fine-tuned " << base.name << " for " << out.fine_tune_steps << " steps (held-out score by steps:";
+    for (std::size_t i = 0; i < o.fine_tune_steps.size(); ++i)
+      *o.log << " " << o.fine_tune_steps[i] << ": " << out.step_scores[i];
+    *o.log << ")\n";
+  }
+
+  for (std::size_t k = 0; k < out.folds.size(); ++k)
+    out.fold_members.push_back(o.member == FewShotMember::kFineTuned ? fold_checkpoints[k][chosen]
+                                                                     : train(withoutDemos(demos, out.folds[k]),
+                                                                             formatMessage(label, "-trained-fold", k)));
+  return out;
+}
+
+}  // namespace dse
