@@ -8,14 +8,18 @@
 // trained policy files (.dsepol, e.g. a previous run's). All policies share one normaliser: the
 // one the given policy files carry (they must agree), else a min-max fit over the prior datasets
 // and the demos.
-// Outputs in --out: fewshot.dsepol (the policy trained on the demos), dse.composed and
-// vanilla.composed (composed policies: members + weights, loadable with
-// dse::loadComposedPolicy), weights.csv, rollouts-{vanilla,fine-tuned,dse}.npy shaped
-// (count, horizon, dof), and report.md; with --reference, MMD-FK of each method against it.
+// DSE's weights come from the held-out search (dse/pipeline/few_shot_experiment.hpp): every demo
+// scored, from its own start, against a composition whose few-shot member never saw it.
+// Outputs in --out: fewshot.dsepol (DSE's few-shot member), trained.dsepol and fine-tuned.dsepol
+// (the two baselines), dse.composed and vanilla.composed (composed policies: members + weights,
+// loadable with dse::loadComposedPolicy), weights.csv, rollouts-<method>.npy (vanilla, trained, fine-tuned, dse, bound)
+// shaped (count, horizon, dof), and report.md; with --reference, MMD-FK of each method against it, from the starts of
+// --fresh (independent trajectories of the skill), which scored themselves give the floor.
 //   dse-fewshot --sample dse.composed --demos starts.npy --out DIR
 // draws rollouts of a saved composed policy from the initial configurations of a trajectory file.
 #include <CLI/CLI.hpp>
 
+#include <cctype>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -59,22 +63,26 @@ void writeRollouts(const dse::Batch<double>& rollouts, dse::Index horizon, const
 
 int main(int argc, char** argv) try {
   CLI::App app{"dse-fewshot: few-shot learning of a movement by composing diffusion policies (DSE)"};
-  std::filesystem::path urdf = dse::fr3UrdfPath(), demos_path, reference_path, out = "out/dse-fewshot",
+  std::filesystem::path urdf = dse::fr3UrdfPath(), demos_path, reference_path, fresh_path, out = "out/dse-fewshot",
                         cache = "out/cache", sample_path;
-  std::string base_link, tip_link;
+  std::string base_link, tip_link, member = "fine-tuned", objective = "held-out";
   std::vector<std::filesystem::path> prior_paths;
   dse::PolicyTrainingOptions training;
-  int few_shot_steps = 1000;
+  dse::FewShotMemberOptions members;
   dse::FewShotOptions options;
   app.add_option("--urdf", urdf, "robot description (default: the bundled FR3)")->check(CLI::ExistingFile);
   app.add_option("--base-link", base_link, "first link of the chain (default: the URDF's root)");
   app.add_option("--tip-link", tip_link, "last link of the chain (default: the single leaf)");
-  app.add_option("--demos", demos_path, "few-shot demonstrations (.npy/.npz/.csv)")
+  app.add_option("--demos", demos_path, "few-shot demonstrations (.npy/.npz/.csv), at least 2")
       ->required()
       ->check(CLI::ExistingFile);
   app.add_option("--prior", prior_paths, "a prior: a dataset (.npy/.npz/.csv) or a policy (.dsepol); repeatable")
       ->check(CLI::ExistingFile);
   app.add_option("--reference", reference_path, "held-out trajectories of the skill to score against")
+      ->check(CLI::ExistingFile);
+  app.add_option("--fresh", fresh_path,
+                 "other held-out trajectories of the skill: their starts condition the scoring rollouts, and scored "
+                 "against the reference they are the floor (default: the reference's own starts, no floor)")
       ->check(CLI::ExistingFile);
   app.add_option("--sample", sample_path, "draw rollouts of this composed policy from the demos' starts and exit")
       ->check(CLI::ExistingFile);
@@ -83,9 +91,18 @@ int main(int argc, char** argv) try {
   app.add_option("--steps", training.steps, "training steps per prior dataset")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  app.add_option("--few-shot-steps", few_shot_steps, "training steps of the few-shot policy")
+  app.add_option("--few-shot-steps", members.trained.steps, "training steps of the policy trained on the demos")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  app.add_option("--fine-tune-steps", members.fine_tune_steps,
+                 "candidate fine-tuning step counts of the closest prior, chosen by the held-out score")
+      ->capture_default_str();
+  app.add_option("--member", member, "DSE's few-shot member: fine-tuned or trained")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"fine-tuned", "trained"}));
+  app.add_option("--objective", objective, "DSE's search objective: held-out or in-sample (the paper's)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"held-out", "in-sample"}));
   app.add_option("--rollouts", options.rollouts, "rollouts per method")
       ->capture_default_str()
       ->check(CLI::Range(2, 100000));
@@ -105,19 +122,32 @@ int main(int argc, char** argv) try {
 
   if (!sample_path.empty()) {
     const auto composed = dse::loadComposedPolicy<Model>(sample_path);
-    std::vector<dse::AnyScoreModel<float>> members(composed.members.begin(), composed.members.end());
+    std::vector<dse::AnyScoreModel<float>> members_of(composed.members.begin(), composed.members.end());
     const dse::FewShotExperiment experiment(chain, composed.members.front().normalizer(),
                                             composed.members.front().schedule(), options);
-    dse::Batch<double> rollouts;
-    experiment.composedMmd(members, composed.weights, demos, experiment.medianGamma(demos), options.rollouts,
-                           options.seed, &rollouts);
+    const dse::Batch<double> rollouts =
+        experiment.sample(members_of, composed.weights, demos, options.rollouts, options.seed);
     writeRollouts(rollouts, horizon, out / "rollouts.npy");
     std::cout << "wrote " << (out / "rollouts.npy").string() << " (" << rollouts.rows() << " rollouts)\n";
     return 0;
   }
+  // Every count and shape is checked before anything trains.
+  if (demos.count() < 2)
+    throw dse::InvalidArgument(dse::formatMessage("dse-fewshot: ", demos_path.string(), ": ", demos.count(),
+                                                  " demonstration; the weight search and MMD^2_u need at least 2"));
   if (prior_paths.empty()) throw dse::InvalidArgument("dse-fewshot: give at least one --prior");
-  std::optional<dse::TrajectoryDataset> reference;
+  std::optional<dse::TrajectoryDataset> reference, fresh;
   if (!reference_path.empty()) reference = loadTrajectories(reference_path, chain, horizon);
+  if (!fresh_path.empty()) {
+    if (!reference) throw dse::InvalidArgument("dse-fewshot: --fresh scores against --reference; give both");
+    fresh = loadTrajectories(fresh_path, chain, horizon);
+    if (fresh->count() < 2)
+      throw dse::InvalidArgument(dse::formatMessage("dse-fewshot: ", fresh_path.string(), ": ", fresh->count(),
+                                                    " trajectory; the floor needs at least 2"));
+  }
+  if (reference && reference->count() < 2)
+    throw dse::InvalidArgument(dse::formatMessage("dse-fewshot: ", reference_path.string(), ": ", reference->count(),
+                                                  " trajectory; MMD^2_u needs at least 2"));
 
   // The shared normaliser: the policies' own, or fitted over the prior datasets and the demos.
   std::vector<std::optional<dse::PipelinePolicy>> loaded;
@@ -150,77 +180,109 @@ int main(int argc, char** argv) try {
   if (!normalizer) normalizer = dse::Normalizer::fit(dse::Normalizer::Kind::kMinMax, pooled, chain.dof());
   if (!basis) basis = dse::fitTrainingBasis(training, *normalizer, pooled, horizon);
   if (!schedule) schedule = dse::BetaSchedule::cosine(100);
+  options.log = &std::cout;
+  options.search.seed = options.seed;
+  options.search.max_iterations = 20;
+  options.objective = objective == "held-out" ? dse::SearchObjective::kHeldOut : dse::SearchObjective::kInSample;
+  const dse::FewShotExperiment experiment(chain, *normalizer, *schedule, options);
+  dse::warnOfCoefficientsBeyondTheClip(std::cout, demos, *normalizer, *basis, options.clip, demos_path.string());
 
   dse::ModelCache model_cache(cache, &std::cout);
   std::vector<dse::NamedPolicy> priors;
-  std::vector<dse::PipelinePolicy> prior_policies;
+  std::vector<dse::BasePolicy> bases;
   for (std::size_t i = 0; i < prior_paths.size(); ++i) {
     const std::string name = prior_paths[i].stem().string();
     if (loaded[i]) {
-      prior_policies.push_back(*loaded[i]);
+      dse::ConfigText config;
+      const std::string bytes = dse::readFile(prior_paths[i]);
+      config.add("policy_file.bytes", dse::formatMessage(bytes.size(), ":", dse::crc32(bytes)));
+      bases.push_back({name, *loaded[i], config});
     } else {
       dse::PolicyTrainingOptions t = training;
       t.seed = options.seed * 1000 + i;
       const auto config = dse::policyTrainingConfig(*datasets[i], *normalizer, *basis, *schedule, t);
-      prior_policies.push_back(model_cache.getOrTrain<Model>(name, config, [&] {
-        std::cout << "training prior " << name << " on " << datasets[i]->count() << " trajectories\n";
-        return dse::trainPolicy(*datasets[i], *normalizer, *basis, *schedule, t, &std::cout);
-      }));
+      bases.push_back({name,
+                       model_cache.getOrTrain<Model>(name, config,
+                                                     [&] {
+                                                       std::cout << "training prior " << name << " on "
+                                                                 << datasets[i]->count() << " trajectories\n";
+                                                       return dse::trainPolicy(*datasets[i], *normalizer, *basis,
+                                                                               *schedule, t, &std::cout);
+                                                     }),
+                       config});
     }
-    priors.push_back({name, prior_policies.back()});
+    priors.push_back({name, bases.back().policy});
   }
-  dse::PolicyTrainingOptions t = training;
-  t.steps = few_shot_steps;
-  t.seed = options.seed * 1000 + 999;
-  const auto config = dse::policyTrainingConfig(demos, *normalizer, *basis, *schedule, t);
-  const dse::PipelinePolicy few_shot = model_cache.getOrTrain<Model>("fewshot", config, [&] {
-    std::cout << "training the few-shot policy on " << demos.count() << " demonstrations\n";
-    return dse::trainPolicy(demos, *normalizer, *basis, *schedule, t, &std::cout);
-  });
-  dse::savePolicy(few_shot, out / "fewshot.dsepol");
-
-  options.log = &std::cout;
-  options.search.seed = options.seed;
-  options.search.max_iterations = 20;
-  const dse::FewShotExperiment experiment(chain, *normalizer, *schedule, options);
-  const dse::FewShotResult r = experiment.run(priors, {"fewshot", few_shot}, demos, reference ? &*reference : nullptr);
+  members.trained.basis = training.basis;
+  members.trained.coefficients = training.coefficients;
+  members.trained.seed = options.seed * 1000 + 999;
+  members.fine_tune.seed = members.trained.seed;
+  members.member = member == "fine-tuned" ? dse::FewShotMember::kFineTuned : dse::FewShotMember::kTrained;
+  members.log = &std::cout;
+  const dse::FewShotMembers m = dse::trainFewShotMembers(experiment, bases, demos, *normalizer, *basis, *schedule,
+                                                         members, model_cache, "fewshot");
+  dse::savePolicy(m.memberPolicy(), out / "fewshot.dsepol");
+  dse::savePolicy(m.trained, out / "trained.dsepol");
+  dse::savePolicy(m.fine_tuned, out / "fine-tuned.dsepol");
+  const dse::FewShotPolicies policies{priors,
+                                      {"trained", m.trained},
+                                      {"fine-tuned " + m.base, m.fine_tuned},
+                                      {"fewshot", m.memberPolicy()},
+                                      m.crossFitFolds()};
+  std::vector<dse::TrajectoryDataset> fresh_sets;
+  if (fresh) fresh_sets.push_back(*fresh);
+  const dse::FewShotResult r = experiment.run(policies, demos, reference ? &*reference : nullptr, fresh_sets);
 
   // Composed policies, weights, rollouts, report.
-  const auto compose = [&](const dse::MethodResult& m, bool with_few_shot) {
+  const auto compose = [&](const dse::MethodResult& method, bool with_few_shot) {
     dse::ComposedPolicy<Model> c;
-    c.names = m.members;
-    c.members = prior_policies;
-    if (with_few_shot) c.members.push_back(few_shot);
-    c.weights = m.weights;
+    c.names = method.members;
+    for (const dse::BasePolicy& b : bases) c.members.push_back(b.policy);
+    if (with_few_shot) c.members.push_back(m.memberPolicy());
+    c.weights = method.weights;
     return c;
   };
-  dse::saveComposedPolicy(compose(r.methods[0], false), out / "vanilla.composed");
-  dse::saveComposedPolicy(compose(r.methods[2], true), out / "dse.composed");
+  dse::saveComposedPolicy(compose(r.vanilla, false), out / "vanilla.composed");
+  dse::saveComposedPolicy(compose(r.dse, true), out / "dse.composed");
   std::string weights = "method,member,weight\n";
   std::string report = dse::formatMessage(
-      "| method | MMD-FK vs reference | p-value | roughness ratio | path error [mm] | MSE to the demos [rad^2] |\n"
-      "|---|---|---|---|---|---|\n");
-  const char* files[] = {"rollouts-vanilla.npy", "rollouts-fine-tuned.npy", "rollouts-dse.npy"};
-  for (int m = 0; m < 3; ++m) {
-    const dse::MethodResult& method = r.methods[static_cast<std::size_t>(m)];
-    for (dse::Index i = 0; i < method.weights.size(); ++i)
-      weights += dse::formatMessage(method.name, ",", method.members[static_cast<std::size_t>(i)], ",",
-                                    method.weights[i], "\n");
-    const dse::PolicyQuality& q = method.quality;
+      "| method | MMD-FK vs reference | excess over the floor | p-value | roughness ratio | path error [mm] | MSE to "
+      "the demos [rad^2] |\n|---|---|---|---|---|---|---|\n");
+  const auto file = [&](const dse::MethodResult* m) {
+    const std::string slug = m == &r.vanilla      ? "vanilla"
+                             : m == &r.trained    ? "trained"
+                             : m == &r.fine_tuned ? "fine-tuned"
+                             : m == &r.dse        ? "dse"
+                                                  : "bound";
+    return "rollouts-" + slug + ".npy";
+  };
+  for (const dse::MethodResult* method : r.methods()) {
+    for (dse::Index i = 0; i < method->weights.size(); ++i)
+      weights += dse::formatMessage(method->name, ",", method->members[static_cast<std::size_t>(i)], ",",
+                                    method->weights[i], "\n");
+    const dse::PolicyQuality& q = method->quality;
+    const bool scored = reference.has_value();
     report +=
-        dse::formatMessage("| ", method.name, " | ", reference ? fixed(method.mmd_fk, 4) : "—", " | ",
-                           reference ? fixed(q.p_value, 3) : "—", " | ", reference ? fixed(q.roughness_ratio, 2) : "—",
-                           " | ", reference ? fixed(1e3 * q.path_error, 1) : "—", " | ", fixed(method.mse, 5), " |\n");
-    writeRollouts(method.rollouts, horizon, out / files[m]);
+        dse::formatMessage("| ", method->name, " | ", scored ? fixed(method->mmd_fk, 4) : "—", " | ",
+                           fresh ? fixed(method->mmd_fk - r.floor.mean, 4) : "—", " | ",
+                           scored ? fixed(q.p_value, 3) : "—", " | ", scored ? fixed(q.roughness_ratio, 2) : "—", " | ",
+                           scored ? fixed(1e3 * q.path_error, 1) : "—", " | ", fixed(method->mse, 5), " |\n");
+    writeRollouts(method->rollouts, horizon, out / file(method));
   }
+  if (fresh)
+    report += dse::formatMessage("| floor (the fresh set) | ", fixed(r.floor.mean, 4), " | 0 | ",
+                                 fixed(r.floor.draws.front().p_value, 3), " | | | |\n");
   report +=
       dse::formatMessage("\nMMD^2_u-FK, RQ kernel gamma = ", fixed(r.gamma, 1), " 1/m^2 (median heuristic on the ",
-                         reference ? "reference" : "demos", "); ", fixed(r.seconds, 1), " s\n");
+                         reference ? "reference" : "demos", "); rollouts from the starts of the ",
+                         fresh ? "fresh set" : (reference ? "reference (no --fresh: biased low)" : "demos"),
+                         "; DSE's search: ", objective, ", its member: ", member, " (", m.base, ", ", m.fine_tune_steps,
+                         " fine-tuning steps); ", fixed(r.seconds, 1), " s\n");
   dse::writeFileAtomically(out / "weights.csv", weights);
   dse::writeFileAtomically(out / "report.md", report);
   std::cout << "\n"
-            << report << "wrote " << out.string() << "/{fewshot.dsepol, dse.composed, vanilla.composed, "
-            << "weights.csv, rollouts-*.npy, report.md}\n";
+            << report << "wrote " << out.string() << "/{fewshot.dsepol, trained.dsepol, fine-tuned.dsepol, "
+            << "dse.composed, vanilla.composed, weights.csv, rollouts-*.npy, report.md}\n";
   return 0;
 } catch (const dse::Error& e) {
   std::cerr << "dse-fewshot: " << e.what() << "\n";
