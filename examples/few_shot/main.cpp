@@ -301,6 +301,8 @@ int main(int argc, char** argv) try {
         std::vector<dse::Index> first(static_cast<std::size_t>(count));
         for (dse::Index i = 0; i < count; ++i) first[static_cast<std::size_t>(i)] = i;
         const dse::TrajectoryDataset demos = pool.select(first);
+        (void)dse::warnOfCoefficientsBeyondTheClip(std::cout, demos, library.normalizer(), library.basis(),
+                                                   options.clip, dse::formatMessage(s.name, " demos"));
         const auto cell_seed = [&](auto f) {
           return f(si, static_cast<std::uint64_t>(count), static_cast<std::uint64_t>(seed));
         };
