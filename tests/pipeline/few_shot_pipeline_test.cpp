@@ -188,6 +188,15 @@ TEST(FewShotPipeline, RejectsBadInput) {
   EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(),
                                       opts([](auto& o) { o.clip = -1.0; })),
                dse::InvalidArgument);
+  // Corrector options are the sampler's to check, at construction: MALA needs an energy policies lack.
+  EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(), opts([](auto& o) {
+                                        o.corrector = {dse::CorrectorKind::kMala, 1, 0.1, 1};
+                                      })),
+               dse::InvalidArgument);
+  EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(), opts([](auto& o) {
+                                        o.corrector = {dse::CorrectorKind::kHmc, 1, 0.1, 0};
+                                      })),
+               dse::InvalidArgument);
   dse::FewShotOptions in_sample = tinyExperiment();
   in_sample.objective = dse::SearchObjective::kInSample;
   const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), in_sample);

@@ -205,10 +205,6 @@ class FewShotExperiment {
       throw InvalidArgument(formatMessage("FewShotExperiment: rollouts = ", options_.rollouts, " < 2"));
     if (!(options_.clip >= 0.0) || !std::isfinite(options_.clip))
       throw InvalidArgument(formatMessage("FewShotExperiment: clip = ", options_.clip, " is not >= 0"));
-    validateCorrector(options_.corrector);
-    if (options_.corrector.kind == CorrectorKind::kMala && options_.corrector.enabled())
-      throw InvalidArgument(
-          "FewShotExperiment: the MALA corrector needs members that state their energy; policies do not");
     if (options_.inference_steps < 0 || options_.inference_steps > schedule.numTrainSteps())
       throw InvalidArgument(formatMessage("FewShotExperiment: inference_steps = ", options_.inference_steps,
                                           " is outside [0, T = ", schedule.numTrainSteps(), "]"));
@@ -217,6 +213,11 @@ class FewShotExperiment {
                                           : makeDdimPlan(schedule, {.num_inference_steps = options_.inference_steps,
                                                                     .spacing = TimestepSpacing::kTrailing,
                                                                     .clip = clip});
+    // The sampler's own checks of the corrector, now rather than at the first rollout (MALA needs
+    // members that state their energy, which policies do not).
+    SamplerOptions sampling;
+    sampling.corrector = options_.corrector;
+    (void)Sampler<DynamicComposition<float>>(plan_, sampling);
   }
 
   [[nodiscard]] const SamplingPlan& plan() const { return plan_; }
