@@ -1,6 +1,6 @@
 // The shared representation and what users teach: the basis' standardisation fitted on the priors
-// and a broad family of smooth motions widens the scales that a skill of twice the cycles of any
-// prior needs (CoilZ, a four-turn coil; the priors' circles turn once, their oscillations twice),
+// and a broad family of smooth motions, each scale at least the family's, widens the scales that a
+// skill of twice the cycles of any prior needs (CoilZ, a four-turn coil; the priors' circles turn once, their oscillations twice),
 // and a demo beyond the sampler's clip gets a warning naming it instead of silent truncation. (How
 // far the pipeline's default family gets CoilZ inside the clip: docs/reproduction.md.)
 
@@ -72,19 +72,20 @@ TEST(Representation, TheFamilyStandardisationWidensWhatCoilZNeedsAndTheClipWarns
             << " beyond +-4) on the priors alone, " << wide.largest << " (" << wide.beyond
             << ") with the motion family\n";
   EXPECT_GT(narrow.beyond, 0);
-  EXPECT_LT(wide.largest, 0.7 * narrow.largest);  // 12.0 -> 5.0 here
-  EXPECT_LT(wide.beyond, narrow.beyond / 2);      // 83 -> 28 of 1260
+  EXPECT_EQ(wide.beyond, 0);  // each scale at least the family's: the coil lies inside the clip
+  EXPECT_LT(wide.largest, 0.5 * narrow.largest);
   // The priors' own data stay inside the clip either way.
   for (const char* name : {"LineX", "CircleY", "OscZ"})
     EXPECT_EQ(dse::coefficientRange(with_family.data(name), with_family.normalizer(), with_family.basis(), clip).beyond,
               0)
         << name;
 
-  // The warning names what it warns of; nothing is printed when everything fits (SpiralX, one turn).
+  // The warning names what it warns of (the coil on the priors' standardisation); nothing is
+  // printed when everything fits (SpiralX, one turn).
   std::ostringstream log;
-  EXPECT_TRUE(dse::warnOfCoefficientsBeyondTheClip(log, coil, with_family.normalizer(), with_family.basis(), clip,
+  EXPECT_TRUE(dse::warnOfCoefficientsBeyondTheClip(log, coil, priors_only.normalizer(), priors_only.basis(), clip,
                                                    "coil_demos.npy"));
-  EXPECT_NE(log.str().find("warning: coil_demos.npy: " + std::to_string(wide.beyond) + " of 1260 basis coefficients"),
+  EXPECT_NE(log.str().find("warning: coil_demos.npy: " + std::to_string(narrow.beyond) + " of 1260 basis coefficients"),
             std::string::npos)
       << log.str();
   EXPECT_NE(log.str().find("beyond the clip +-4"), std::string::npos) << log.str();

@@ -33,8 +33,9 @@ namespace dse {
 struct PriorLibraryOptions {
   Index demos_per_prior = 200;
   // Trajectories of smoothMotionFamily (dse/motion/motion_family.hpp) pooled with the priors' data
-  // where the basis' coefficient standardisation is fitted (0: the priors' data alone), so that a
-  // demonstrated skill with more cycles than any prior lies inside the sampler's clip.
+  // where the basis' coefficient standardisation is fitted, each scale at least the family's own
+  // (0: the priors' data alone), so that a demonstrated skill with more cycles than any prior lies
+  // inside the sampler's clip.
   Index standardization_family = 0;
   MotionFamilyOptions family{};
   DemonstrationOptions demonstrations{};  // horizon, tolerances; the seed is set per prior
@@ -73,16 +74,27 @@ class PriorLibrary {
       data_.push_back(std::move(data));
     }
     normalizer_ = Normalizer::fit(Normalizer::Kind::kMinMax, all, chain.dof());
-    if (options_.standardization_family > 0) {
-      DemonstrationOptions demo = options_.demonstrations;
-      demo.seed = options_.seed * 1000 + 999;
-      const TrajectoryDataset family = generateDemonstrations(
-          chain, home, smoothMotionFamily(options_.standardization_family, demo.seed, options_.family),
-          options_.standardization_family, demo);
-      all.conservativeResize(all.rows() + family.count(), Eigen::NoChange);
-      all.bottomRows(family.count()) = family.trajectories();
+    const Index horizon = options_.demonstrations.horizon;
+    if (options_.standardization_family == 0) {
+      basis_ = fitTrainingBasis(options_.training, normalizer_, all, horizon);
+      return;
     }
-    basis_ = fitTrainingBasis(options_.training, normalizer_, all, options_.demonstrations.horizon);
+    DemonstrationOptions demo = options_.demonstrations;
+    demo.seed = options_.seed * 1000 + 999;
+    const TrajectoryDataset family = generateDemonstrations(
+        chain, home, smoothMotionFamily(options_.standardization_family, demo.seed, options_.family),
+        options_.standardization_family, demo);
+    all.conservativeResize(all.rows() + family.count(), Eigen::NoChange);
+    all.bottomRows(family.count()) = family.trajectories();
+    basis_ = fitTrainingBasis(options_.training, normalizer_, all, horizon);
+    if (!basis_.isStandardized()) return;
+    // Pooled, the priors' many trajectories set each coefficient's scale and shrink the family's
+    // share of it; a coefficient the priors hardly use must still be as wide as the family needs.
+    const Normalizer& pooled = basis_.standardization();
+    const Eigen::VectorXd& family_scale =
+        fitTrainingBasis(options_.training, normalizer_, family.trajectories(), horizon).standardization().scale();
+    basis_ = basis_.withStandardization(
+        Normalizer(pooled.kind(), pooled.shift(), pooled.scale().cwiseMax(family_scale)));
   }
 
   [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
