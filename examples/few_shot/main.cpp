@@ -132,6 +132,9 @@ int main(int argc, char** argv) try {
   bool no_member_check = false;
   app.add_flag("--no-member-check", no_member_check,
                "keep DSE's weights even where its member alone scores as well on another noise tape");
+  bool no_fold_size_correction = false;
+  app.add_flag("--no-fold-size-correction", no_fold_size_correction,
+               "keep the held-out search's prior weights as found for the folds' members (no m/n scaling)");
   app.add_option("--floor-draws", floor_draws, "independent sets of the skill scored as the floor")
       ->capture_default_str()
       ->check(CLI::Range(1, 99));
@@ -189,6 +192,7 @@ int main(int argc, char** argv) try {
   options.objective = objective == "held-out" ? dse::SearchObjective::kHeldOut : dse::SearchObjective::kInSample;
   members.member = member == "fine-tuned" ? dse::FewShotMember::kFineTuned : dse::FewShotMember::kTrained;
   options.check_against_member = !no_member_check;
+  options.fold_size_correction = !no_fold_size_correction;
   members.log = &std::cout;
 
   const auto start = std::chrono::steady_clock::now();

@@ -45,8 +45,8 @@ inline std::string meanSd(const std::vector<double>& v, int digits) {
 
 inline std::string runsCsvHeader() {
   return "skill,demos,seed,objective,method,mmd_fk,excess,p_value,roughness_ratio,path_error_m,mse,search_cost,"
-         "search_cost_fresh,best_start,evaluations,search_seconds,check_cost,check_cost_member,took_member,held_out_"
-         "cost,floor_mean,"
+         "search_cost_fresh,best_start,evaluations,search_seconds,check_cost,check_cost_member,took_member,fold_size_"
+         "ratio,held_out_cost,floor_mean,"
          "floor_sd,member_weight,base,fine_tune_steps,weights\n";
 }
 
@@ -64,7 +64,7 @@ inline std::string runsCsvRows(const Run& run) {
                                ",", m->quality.roughness_ratio, ",", m->quality.path_error, ",", m->mse, ",",
                                m->search_cost, ",", m->search_cost_fresh, ",", m->best_start, ",", m->evaluations, ",",
                                m->search_seconds, ",", m->check_cost, ",", m->check_cost_member, ",",
-                               m->took_member ? 1 : 0, ",", m->held_out_cost, ",", r.floor.mean, ",", r.floor.sd, ",",
+                               m->took_member ? 1 : 0, ",", m->fold_size_ratio, ",", m->held_out_cost, ",", r.floor.mean, ",", r.floor.sd, ",",
                                member_weight, ",", run.members.base, ",", run.members.fine_tune_steps, ",", w, "\n");
   }
   return rows;

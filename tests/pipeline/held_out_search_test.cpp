@@ -11,6 +11,8 @@
 #include <cmath>
 #include <memory>
 #include <mutex>
+#include <tuple>
+#include <utility>
 #include <vector>
 
 #include "dse/kinematics/fr3.hpp"
@@ -207,6 +209,36 @@ TEST(HeldOutSearch, EachFoldSamplesOnlyFromItsHeldOutStartsAndScoringFromTheFres
   // Every method is scored on the same tape: DSE at the member's vertex would be the member.
   EXPECT_EQ(r.methods().size(), 5u);
   EXPECT_TRUE(r.has_bound);
+}
+
+// The folds' members saw m of n demonstrations: the priors' weights found for them are scaled by
+// the folds' mean m / n (by fold size), LOO on 5 demos 4/5, folds {0, 2}, {1} on 3 demos 4/9.
+TEST(HeldOutSearch, TheFoldSizeCorrectionScalesThePriorsWeightsByTheFoldsShare) {
+  const PointMassCase s;
+  const auto weights = [&](const dse::TrajectoryDataset& demos, const std::vector<std::vector<Index>>& held,
+                           bool correct) {
+    std::vector<dse::CrossFitFold> folds;
+    for (const auto& h : held) folds.push_back({s.memoriser(demos, h), h});
+    const PointMassModel m = s.memoriser(demos);
+    const dse::FewShotPolicies p{{{"prior", s.generaliser()}}, {"t", m}, {"f", m}, {"m", m}, folds};
+    dse::FewShotOptions o = s.options(dse::SearchObjective::kHeldOut);
+    o.check_against_member = false;
+    o.fold_size_correction = correct;
+    const dse::FewShotResult r = dse::FewShotExperiment(s.chain, s.normalizer, s.schedule, o).run(p, demos, nullptr);
+    return std::pair{r.dse.weights, r.dse.fold_size_ratio};
+  };
+  const dse::TrajectoryDataset five = s.skill(5, 1), three = s.skill(3, 5);
+  for (const auto& [demos, held, ratio] :
+       {std::tuple{five, std::vector<std::vector<Index>>{{0}, {1}, {2}, {3}, {4}}, 4.0 / 5.0},
+        std::tuple{three, std::vector<std::vector<Index>>{{0, 2}, {1}}, 4.0 / 9.0}}) {
+    const auto [found, one] = weights(demos, held, false);
+    const auto [corrected, r] = weights(demos, held, true);
+    EXPECT_EQ(one, 1.0);
+    EXPECT_NEAR(r, ratio, 1e-15);
+    ASSERT_GT(found[0], 0.05) << "the case should give the prior weight: it is not built as meant";
+    EXPECT_NEAR(corrected[0], ratio * found[0], 1e-15);
+    EXPECT_NEAR(corrected[1], 1.0 - ratio * found[0], 1e-15);
+  }
 }
 
 TEST(HeldOutSearch, RejectsFoldsThatDoNotHoldOutEveryDemonstrationOnce) {

@@ -100,6 +100,11 @@ struct FewShotOptions {
   // Held-out DSE: keep the member alone when it scores no worse than the weights found, on a tape
   // of its own (FewShotTape::kMemberCheck).
   bool check_against_member = true;
+  // Held-out DSE: scale the priors' weights by the folds' share of the demonstrations, m / n (the
+  // member's weight takes the rest). A fold's member saw m < n demonstrations, so its held-out
+  // search gives the priors the weight an m-demo member needs; where the member's own error
+  // dominates the priors' bias, that weight falls as 1 / m (docs/reproduction.md).
+  bool fold_size_correction = true;
   WeightSearchOptions search{};  // starts, iterations, seed of the random starts
   // MCMC corrector of the rollouts that are scored and returned (dse/diffusion/corrector.hpp);
   // the weight searches sample without one (their gradient is the plain sampler's).
@@ -142,6 +147,7 @@ struct MethodResult {
   // of the weights found and of the member's vertex on the check's tape, and whether the vertex won.
   double check_cost = kNaN, check_cost_member = kNaN;
   bool took_member = false;
+  double fold_size_ratio = 1.0;  // m / n of FewShotOptions::fold_size_correction (1: not applied)
   double held_out_cost = kNaN;  // the bound: DSE's held-out objective at its weights, on DSE's search tape
   // Against the reference (score gamma); NaN without one.
   double mmd_fk = kNaN;
@@ -389,6 +395,12 @@ class FewShotExperiment {
         return MeanObjective<HeldOutObjective>(std::move(parts), std::move(sizes));
       };
       search(dse, FewShotTape::kDseSearch, dse_objective);
+      if (options_.fold_size_correction) {
+        correctForFoldSize(dse, policies.folds, demos.count());
+        if (options_.log)
+          *options_.log << "  fold-size correction m/n = " << dse.fold_size_ratio << ": weights "
+                        << dse.weights.transpose() << "\n";
+      }
       // Where the bound's weights stand in DSE's own objective: whether the search missed them or the
       // demonstrations cannot show their gain.
       if (result.has_bound)
@@ -458,6 +470,16 @@ class FewShotExperiment {
     std::vector<Index> all(static_cast<std::size_t>(n));
     for (Index i = 0; i < n; ++i) all[static_cast<std::size_t>(i)] = i;
     return all;
+  }
+  // The priors' weights times the folds' mean share of the demonstrations (the fold sizes' weights).
+  static void correctForFoldSize(MethodResult& r, const std::vector<CrossFitFold>& folds, Index n) {
+    double held = 0.0;
+    for (const CrossFitFold& f : folds)
+      held += static_cast<double>(f.held_out.size()) * static_cast<double>(f.held_out.size());
+    r.fold_size_ratio = 1.0 - held / (static_cast<double>(n) * static_cast<double>(n));
+    const Index last = r.weights.size() - 1;
+    r.weights.head(last) *= r.fold_size_ratio;
+    r.weights[last] = 1.0 - r.weights.head(last).sum();
   }
   static std::vector<Index> cycledStarts(const TrajectoryDataset& starts, Index count) {
     std::vector<Index> rows(static_cast<std::size_t>(count));
