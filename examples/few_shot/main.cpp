@@ -132,6 +132,14 @@ int main(int argc, char** argv) try {
   bool no_member_check = false;
   app.add_flag("--no-member-check", no_member_check,
                "keep DSE's weights even where its member alone scores as well on another noise tape");
+  app.add_option("--member-check-tapes", options.member_check_tapes,
+                 "noise tapes on each of which DSE's weights must beat its member alone to be kept")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 100));
+  bool diagnose_objective = false;
+  app.add_flag("--diagnose-objective", diagnose_objective,
+               "also print DSE's held-out objective on the reference (its member trained on every demo) at DSE's, "
+               "the bound's and the member's weights");
   bool no_fold_size_correction = false;
   app.add_flag("--no-fold-size-correction", no_fold_size_correction,
                "keep the held-out search's prior weights as found for the folds' members (no m/n scaling)");
@@ -331,6 +339,22 @@ int main(int argc, char** argv) try {
             {s.name + " demos (" + dse::fewShotMemberName(run.members.member) + ")", run.members.memberPolicy()},
             run.members.crossFitFolds()};
         run.result = experiment.run(policies, demos, &reference, fresh);
+        if (diagnose_objective) {
+          // DSE's objective, each reference trajectory from its own start against the member trained
+          // on every demo: does the held-out form, given enough data, prefer the bound's weights?
+          std::vector<dse::AnyScoreModel<float>> all_members;
+          for (const dse::NamedPolicy& p : policies.priors) all_members.push_back(p.model);
+          all_members.push_back(policies.member.model);
+          std::vector<dse::Index> every(static_cast<std::size_t>(reference.count()));
+          for (dse::Index i = 0; i < reference.count(); ++i) every[static_cast<std::size_t>(i)] = i;
+          auto f = experiment.heldOutObjective(all_members, reference, every, run.result.gamma,
+                                               dse::fewShotTapeSeed(o.seed, dse::FewShotTape::kScore, 77));
+          const Eigen::VectorXd vertex =
+              Eigen::VectorXd::Unit(run.result.dse.weights.size(), run.result.dse.weights.size() - 1);
+          std::cout << "  conditional score on the reference: DSE's weights " << f.value(run.result.dse.weights)
+                    << ", the bound's " << f.value(run.result.bound.weights) << ", the member alone " << f.value(vertex)
+                    << "\n";
+        }
         std::cout << "  floor (" << floor_draws << " fresh sets): MMD-FK " << run.result.floor.mean << " ± "
                   << run.result.floor.sd << "\n";
         for (const dse::MethodResult* method : run.result.methods())

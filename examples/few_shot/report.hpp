@@ -59,13 +59,13 @@ inline std::string runsCsvRows(const Run& run) {
       w += dse::formatMessage(i ? " " : "", m->members[static_cast<std::size_t>(i)], "=", m->weights[i]);
     const double member_weight =
         m->weights.size() == static_cast<dse::Index>(r.dse.members.size()) ? m->weights[m->weights.size() - 1] : NAN;
-    rows += dse::formatMessage(run.skill, ",", run.demos, ",", run.seed, ",", dse::searchObjectiveName(r.objective),
-                               ",", m->name, ",", m->mmd_fk, ",", m->mmd_fk - r.floor.mean, ",", m->quality.p_value,
-                               ",", m->quality.roughness_ratio, ",", m->quality.path_error, ",", m->mse, ",",
-                               m->search_cost, ",", m->search_cost_fresh, ",", m->best_start, ",", m->evaluations, ",",
-                               m->search_seconds, ",", m->check_cost, ",", m->check_cost_member, ",",
-                               m->took_member ? 1 : 0, ",", m->fold_size_ratio, ",", m->held_out_cost, ",", r.floor.mean, ",", r.floor.sd, ",",
-                               member_weight, ",", run.members.base, ",", run.members.fine_tune_steps, ",", w, "\n");
+    rows += dse::formatMessage(
+        run.skill, ",", run.demos, ",", run.seed, ",", dse::searchObjectiveName(r.objective), ",", m->name, ",",
+        m->mmd_fk, ",", m->mmd_fk - r.floor.mean, ",", m->quality.p_value, ",", m->quality.roughness_ratio, ",",
+        m->quality.path_error, ",", m->mse, ",", m->search_cost, ",", m->search_cost_fresh, ",", m->best_start, ",",
+        m->evaluations, ",", m->search_seconds, ",", m->check_cost, ",", m->check_cost_member, ",",
+        m->took_member ? 1 : 0, ",", m->fold_size_ratio, ",", m->held_out_cost, ",", r.floor.mean, ",", r.floor.sd, ",",
+        member_weight, ",", run.members.base, ",", run.members.fine_tune_steps, ",", w, "\n");
   }
   return rows;
 }

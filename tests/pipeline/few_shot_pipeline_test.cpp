@@ -188,6 +188,9 @@ TEST(FewShotPipeline, RejectsBadInput) {
   EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(),
                                       opts([](auto& o) { o.clip = -1.0; })),
                dse::InvalidArgument);
+  EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(),
+                                      opts([](auto& o) { o.member_check_tapes = 0; })),
+               dse::InvalidArgument);
   // Corrector options are the sampler's to check, at construction: MALA needs an energy policies lack.
   EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(), opts([](auto& o) {
                                         o.corrector = {dse::CorrectorKind::kMala, 1, 0.1, 1};

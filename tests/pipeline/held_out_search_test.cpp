@@ -241,6 +241,28 @@ TEST(HeldOutSearch, TheFoldSizeCorrectionScalesThePriorsWeightsByTheFoldsShare) 
   }
 }
 
+// The member check's costs are means over its tapes; a point mass samples the same on every tape,
+// up to float rounding, so K tapes give one tape's costs and verdict.
+TEST(HeldOutSearch, TheMemberCheckAveragesItsTapes) {
+  const PointMassCase s;
+  const dse::TrajectoryDataset demos = s.skill(3, 2);
+  std::vector<dse::CrossFitFold> folds;
+  for (Index k = 0; k < demos.count(); ++k) folds.push_back({s.memoriser(demos, {k}), {k}});
+  const PointMassModel m = s.memoriser(demos);
+  const dse::FewShotPolicies p{{{"prior", s.generaliser()}}, {"t", m}, {"f", m}, {"m", m}, folds};
+  const auto run = [&](Index tapes) {
+    dse::FewShotOptions o = s.options(dse::SearchObjective::kHeldOut);
+    o.member_check_tapes = tapes;
+    return dse::FewShotExperiment(s.chain, s.normalizer, s.schedule, o).run(p, demos, nullptr).dse;
+  };
+  const dse::MethodResult one = run(1), three = run(3);
+  ASSERT_TRUE(std::isfinite(one.check_cost));
+  EXPECT_NEAR(three.check_cost, one.check_cost, 1e-6 * std::abs(one.check_cost));  // float samples
+  EXPECT_NEAR(three.check_cost_member, one.check_cost_member, 1e-6 * std::abs(one.check_cost_member));
+  EXPECT_EQ(three.took_member, one.took_member);
+  EXPECT_EQ(three.weights, one.weights);
+}
+
 TEST(HeldOutSearch, RejectsFoldsThatDoNotHoldOutEveryDemonstrationOnce) {
   const PointMassCase s;
   const dse::TrajectoryDataset demos = s.skill(3, 5);

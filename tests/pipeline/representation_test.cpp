@@ -1,8 +1,8 @@
-// The shared representation and what users teach: the basis' standardisation fitted on the priors
-// and a broad family of smooth motions, each scale at least the family's, widens the scales that a
-// skill of twice the cycles of any prior needs (CoilZ, a four-turn coil; the priors' circles turn once, their oscillations twice),
-// and a demo beyond the sampler's clip gets a warning naming it instead of silent truncation. (How
-// far the pipeline's default family gets CoilZ inside the clip: docs/reproduction.md.)
+// The shared representation and what users teach: the basis' standardisation, fitted on the
+// priors and a broad family of smooth motions with each scale at least the family's, holds a skill
+// of twice the cycles of any prior (CoilZ, a four-turn coil; the priors' circles turn once, their
+// oscillations twice) inside the sampler's clip, and a demo beyond the clip gets a warning naming
+// it instead of silent truncation (docs/reproduction.md).
 
 #include <gtest/gtest.h>
 

@@ -97,9 +97,10 @@ struct FewShotOptions {
   int inference_steps = 10;
   SearchObjective objective = SearchObjective::kHeldOut;
   bool bound = true;  // with a reference, search the bound
-  // Held-out DSE: keep the member alone when it scores no worse than the weights found, on a tape
-  // of its own (FewShotTape::kMemberCheck).
+  // Held-out DSE: keep the member alone unless the weights found score below it on each of
+  // member_check_tapes tapes of their own (FewShotTape::kMemberCheck).
   bool check_against_member = true;
+  Index member_check_tapes = 1;
   // Held-out DSE: scale the priors' weights by the folds' share of the demonstrations, m / n (the
   // member's weight takes the rest). A fold's member saw m < n demonstrations, so its held-out
   // search gives the priors the weight an m-demo member needs; where the member's own error
@@ -144,11 +145,12 @@ struct MethodResult {
   long evaluations = 0;             // of the objective during the search
   double search_seconds = 0.0;
   // DSE's check against its member alone (FewShotOptions::check_against_member): the held-out cost
-  // of the weights found and of the member's vertex on the check's tape, and whether the vertex won.
+  // of the weights found and of the member's vertex, mean over the check's tapes, and whether the
+  // vertex won.
   double check_cost = kNaN, check_cost_member = kNaN;
   bool took_member = false;
   double fold_size_ratio = 1.0;  // m / n of FewShotOptions::fold_size_correction (1: not applied)
-  double held_out_cost = kNaN;  // the bound: DSE's held-out objective at its weights, on DSE's search tape
+  double held_out_cost = kNaN;   // the bound: DSE's held-out objective at its weights, on DSE's search tape
   // Against the reference (score gamma); NaN without one.
   double mmd_fk = kNaN;
   PolicyQuality quality;
@@ -209,6 +211,9 @@ class FewShotExperiment {
       : chain_(&chain), normalizer_(std::move(normalizer)), options_(std::move(options)) {
     if (options_.rollouts < 2)
       throw InvalidArgument(formatMessage("FewShotExperiment: rollouts = ", options_.rollouts, " < 2"));
+    if (options_.member_check_tapes < 1)
+      throw InvalidArgument(
+          formatMessage("FewShotExperiment: member_check_tapes = ", options_.member_check_tapes, " < 1"));
     if (!(options_.clip >= 0.0) || !std::isfinite(options_.clip))
       throw InvalidArgument(formatMessage("FewShotExperiment: clip = ", options_.clip, " is not >= 0"));
     if (options_.inference_steps < 0 || options_.inference_steps > schedule.numTrainSteps())
@@ -382,14 +387,14 @@ class FewShotExperiment {
       search(vanilla, FewShotTape::kVanillaSearch, [&](FewShotTape tape) {
         return heldOutObjective(priors, demos, every, g, fewShotTapeSeed(options_.seed, tape));
       });
-      const auto dse_objective = [&](FewShotTape tape) {
+      const auto dse_objective = [&](FewShotTape tape, std::uint64_t draw = 0) {
         std::vector<HeldOutObjective> parts;
         std::vector<double> sizes;
         for (std::size_t k = 0; k < policies.folds.size(); ++k) {
           std::vector<AnyScoreModel<float>> members = priors;
           members.push_back(policies.folds[k].few_shot);
-          parts.push_back(
-              heldOutObjective(members, demos, policies.folds[k].held_out, g, fewShotTapeSeed(options_.seed, tape, k)));
+          parts.push_back(heldOutObjective(members, demos, policies.folds[k].held_out, g,
+                                           fewShotTapeSeed(options_.seed, tape, draw * policies.folds.size() + k)));
           sizes.push_back(static_cast<double>(policies.folds[k].held_out.size()));
         }
         return MeanObjective<HeldOutObjective>(std::move(parts), std::move(sizes));
@@ -408,17 +413,20 @@ class FewShotExperiment {
       if (options_.check_against_member) {
         // The weights found against the member alone, on a tape neither has seen: a composition
         // that only fits the search's noise does not beat the member there.
-        auto check = dse_objective(FewShotTape::kMemberCheck);
         const Eigen::VectorXd vertex = Eigen::VectorXd::Unit(dse.weights.size(), dse.weights.size() - 1);
-        dse.check_cost = check.value(dse.weights);
-        dse.check_cost_member = check.value(vertex);
-        if (dse.check_cost_member <= dse.check_cost) {
-          dse.weights = vertex;
-          dse.took_member = true;
+        dse.check_cost = dse.check_cost_member = 0.0;
+        for (Index t = 0; t < options_.member_check_tapes; ++t) {
+          auto check = dse_objective(FewShotTape::kMemberCheck, static_cast<std::uint64_t>(t));
+          const double found = check.value(dse.weights), member = check.value(vertex);
+          dse.check_cost += found / static_cast<double>(options_.member_check_tapes);
+          dse.check_cost_member += member / static_cast<double>(options_.member_check_tapes);
+          dse.took_member |= member <= found;
         }
+        if (dse.took_member) dse.weights = vertex;
         if (options_.log)
-          *options_.log << "  check on another tape: the weights found " << dse.check_cost << ", the member alone "
-                        << dse.check_cost_member << (dse.took_member ? ": DSE keeps the member alone\n" : "\n");
+          *options_.log << "  check on " << options_.member_check_tapes << " other tape(s): the weights found "
+                        << dse.check_cost << ", the member alone " << dse.check_cost_member
+                        << (dse.took_member ? ": DSE keeps the member alone\n" : "\n");
       }
     } else {
       search(vanilla, FewShotTape::kVanillaSearch, [&](FewShotTape tape) {

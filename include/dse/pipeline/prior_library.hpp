@@ -93,8 +93,8 @@ class PriorLibrary {
     const Normalizer& pooled = basis_.standardization();
     const Eigen::VectorXd& family_scale =
         fitTrainingBasis(options_.training, normalizer_, family.trajectories(), horizon).standardization().scale();
-    basis_ = basis_.withStandardization(
-        Normalizer(pooled.kind(), pooled.shift(), pooled.scale().cwiseMax(family_scale)));
+    basis_ =
+        basis_.withStandardization(Normalizer(pooled.kind(), pooled.shift(), pooled.scale().cwiseMax(family_scale)));
   }
 
   [[nodiscard]] const Normalizer& normalizer() const { return normalizer_; }
