@@ -18,7 +18,10 @@ def search_composition(members: Sequence[Policy], chain: Chain, demos: Trajector
                        names: Optional[Sequence[str]] = None, objective: Optional[Dict[str, Any]] = None,
                        **search: Any) -> Tuple[ComposedPolicy, WeightSearchResult]:
     """Finds the weights of `members` that minimise MMD-FK to `demos` and returns the composed
-    policy with the search's result. `objective` holds ComposedMmdObjective's keyword arguments
+    policy with the search's result. This is the paper's in-sample objective: if the last member
+    was trained on `demos`, the score favours it (it reproduces them). The cross-fitted search,
+    where every demo is scored by a composition whose few-shot member never saw it, is the C++
+    pipeline's default (dse/pipeline/few_shot_experiment.hpp, SearchObjective::kHeldOut). `objective` holds ComposedMmdObjective's keyword arguments
     (gamma, rollouts, seed, inference_steps, clip, starts), the other keywords go to search_weights
     (starts, max_iterations, seed, progress, ...).
 
