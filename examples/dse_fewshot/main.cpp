@@ -100,9 +100,11 @@ int main(int argc, char** argv) try {
   app.add_option("--member", member, "DSE's few-shot member: fine-tuned or trained")
       ->capture_default_str()
       ->check(CLI::IsMember({"fine-tuned", "trained"}));
-  app.add_option("--objective", objective, "DSE's search objective: held-out or in-sample (the paper's)")
+  app.add_option("--objective", objective,
+                 "DSE's search objective: held-out (each demo from its own start), held-out-marginal (from every "
+                 "demo's start) or in-sample (the paper's)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"held-out", "in-sample"}));
+      ->check(CLI::IsMember({"held-out", "held-out-marginal", "in-sample"}));
   app.add_option("--rollouts", options.rollouts, "rollouts per method")
       ->capture_default_str()
       ->check(CLI::Range(2, 100000));
@@ -183,7 +185,9 @@ int main(int argc, char** argv) try {
   options.log = &std::cout;
   options.search.seed = options.seed;
   options.search.max_iterations = 20;
-  options.objective = objective == "held-out" ? dse::SearchObjective::kHeldOut : dse::SearchObjective::kInSample;
+  options.objective = objective == "held-out"            ? dse::SearchObjective::kHeldOut
+                      : objective == "held-out-marginal" ? dse::SearchObjective::kHeldOutMarginal
+                                                         : dse::SearchObjective::kInSample;
   const dse::FewShotExperiment experiment(chain, *normalizer, *schedule, options);
   dse::warnOfCoefficientsBeyondTheClip(std::cout, demos, *normalizer, *basis, options.clip, demos_path.string());
 

@@ -123,9 +123,11 @@ int main(int argc, char** argv) try {
   app.add_option("--seeds", seeds, "seeds per cell; --full defaults to 3, --study to 10")->check(CLI::Range(1, 1000));
   app.add_flag("--full", full, "every skill and demo count of the paper's Tables II-III");
   app.add_flag("--study", study, "the few-shot study: every paper skill at 2, 3 and 5 demos");
-  app.add_option("--objective", objective, "DSE's search objective: held-out (cross-fitted) or in-sample (the paper's)")
+  app.add_option("--objective", objective,
+                 "DSE's search objective: held-out (cross-fitted, each demo from its own start), held-out-marginal "
+                 "(from every demo's start) or in-sample (the paper's)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"held-out", "in-sample"}));
+      ->check(CLI::IsMember({"held-out", "held-out-marginal", "in-sample"}));
   app.add_option("--member", member, "DSE's few-shot member: fine-tuned (a prior fine-tuned on the demos) or trained")
       ->capture_default_str()
       ->check(CLI::IsMember({"fine-tuned", "trained"}));
@@ -197,7 +199,9 @@ int main(int argc, char** argv) try {
   if (basis == "identity" && app.count("--clip") == 0) options.clip = 1.0;  // min-max normalised waypoints
   for (dse::Index n : demo_counts)
     if (n < 2) throw dse::InvalidArgument(dse::formatMessage("few_shot: --demos ", n, " < 2 (MMD^2_u needs two)"));
-  options.objective = objective == "held-out" ? dse::SearchObjective::kHeldOut : dse::SearchObjective::kInSample;
+  options.objective = objective == "held-out"            ? dse::SearchObjective::kHeldOut
+                      : objective == "held-out-marginal" ? dse::SearchObjective::kHeldOutMarginal
+                                                         : dse::SearchObjective::kInSample;
   members.member = member == "fine-tuned" ? dse::FewShotMember::kFineTuned : dse::FewShotMember::kTrained;
   options.check_against_member = !no_member_check;
   options.fold_size_correction = !no_fold_size_correction;

@@ -148,9 +148,40 @@ TEST(HeldOutSearch, AMemoriserThatWinsInSampleGetsLessWeightHeldOut) {
   };
   const double in_sample = weightOnMember(dse::SearchObjective::kInSample);
   const double held_out = weightOnMember(dse::SearchObjective::kHeldOut);
+  const double marginal = weightOnMember(dse::SearchObjective::kHeldOutMarginal);
   EXPECT_GT(in_sample, 0.9) << "the in-sample search should prefer the memoriser: the case is not built as meant";
   EXPECT_LT(held_out, 0.5);
   EXPECT_LT(held_out, in_sample - 0.4);
+  EXPECT_LT(marginal, 0.5);
+  EXPECT_LT(marginal, in_sample - 0.4);
+}
+
+// The marginal form: fold k's member is sampled from every demonstration's start (it is scored
+// against demonstration k only, which it never saw); the full member never in a search.
+TEST(HeldOutSearch, TheMarginalFormSamplesEachFoldFromEveryDemonstrationsStart) {
+  const PointMassCase s;
+  const dse::TrajectoryDataset demos = s.skill(3, 2);
+  std::vector<PointMassModel> fold_models;
+  std::vector<dse::CrossFitFold> folds;
+  for (Index k = 0; k < demos.count(); ++k) fold_models.push_back(s.memoriser(demos, {k}));
+  for (Index k = 0; k < demos.count(); ++k) folds.push_back({fold_models[static_cast<std::size_t>(k)], {k}});
+  const PointMassModel member = s.memoriser(demos);
+  const dse::FewShotPolicies p{{{"prior", s.generaliser()}}, {"t", member}, {"f", member}, {"m", member}, folds};
+  dse::FewShotOptions o = s.options(dse::SearchObjective::kHeldOutMarginal);
+  const dse::FewShotResult r = dse::FewShotExperiment(s.chain, s.normalizer, s.schedule, o).run(p, demos, nullptr);
+  EXPECT_STREQ(dse::searchObjectiveName(r.objective), "held-out-marginal");
+  const Batch<float> starts = s.normalized(demos);
+  for (Index k = 0; k < demos.count(); ++k) {
+    std::vector<bool> seen(static_cast<std::size_t>(demos.count()), false);
+    for (const Eigen::VectorXf& obs : fold_models[static_cast<std::size_t>(k)].recorder().seen) {
+      bool any = false;
+      for (Index j = 0; j < demos.count(); ++j)
+        if ((starts.row(j).head(kDof).transpose() - obs).cwiseAbs().maxCoeff() == 0.0f)
+          seen[static_cast<std::size_t>(j)] = any = true;
+      ASSERT_TRUE(any) << "fold " << k << " sampled from a start that is no demonstration's";
+    }
+    for (Index j = 0; j < demos.count(); ++j) EXPECT_TRUE(seen[static_cast<std::size_t>(j)]) << k << ", " << j;
+  }
 }
 
 // Which starts reach which member: fold k's member only its held-out demonstration's start (in the

@@ -72,13 +72,26 @@ enum class SearchObjective {
   // stacking's criterion. The vanilla composition, whose members saw no demonstration, is scored
   // alike. DSE's default.
   kHeldOut,
+  // As kHeldOut, but each demonstration's rollouts start from every demonstration's start (cycled),
+  // not its own: the cross-validated kernel score of the composed marginal, the form of the
+  // evaluation (rollouts from fresh starts against a reference set). The starts are inputs; no
+  // fold's member is scored against a demonstration it saw.
+  kHeldOutMarginal,
   // The paper's: MMD^2_u-FK of rollouts from the demonstrations' starts (cycled) to the
   // demonstrations the few-shot member was trained on. A member that reproduces them wins.
   kInSample,
 };
 
 [[nodiscard]] inline const char* searchObjectiveName(SearchObjective o) {
-  return o == SearchObjective::kHeldOut ? "held-out" : "in-sample";
+  switch (o) {
+    case SearchObjective::kHeldOut:
+      return "held-out";
+    case SearchObjective::kHeldOutMarginal:
+      return "held-out-marginal";
+    case SearchObjective::kInSample:
+      break;
+  }
+  return "in-sample";
 }
 
 // One fold of the held-out search: the few-shot member's recipe applied to the demonstrations
@@ -292,11 +305,12 @@ class FewShotExperiment {
   }
 
   // The held-out objective of `members` on the demonstrations `held_out` (indices into `demos`):
-  // rolloutsPerDemo(demos.count()) rollouts from each one's start, each group against its own
-  // demonstration; their mean.
+  // rolloutsPerDemo(demos.count()) rollouts from each one's start (`marginal`: from every
+  // demonstration's start, cycled from its own), each group against its own demonstration; their
+  // mean.
   [[nodiscard]] HeldOutObjective heldOutObjective(const std::vector<AnyScoreModel<float>>& members,
                                                   const TrajectoryDataset& demos, const std::vector<Index>& held_out,
-                                                  double gamma, std::uint64_t seed) const {
+                                                  double gamma, std::uint64_t seed, bool marginal = false) const {
     if (held_out.empty()) throw InvalidArgument("FewShotExperiment: a held-out objective of no demonstrations");
     const Index r = rolloutsPerDemo(demos.count());
     std::vector<Index> rows;
@@ -307,7 +321,7 @@ class FewShotExperiment {
       if (j < 0 || j >= demos.count())
         throw InvalidArgument(formatMessage("FewShotExperiment: held-out index ", j, " is not a demonstration (0..",
                                             demos.count() - 1, ")"));
-      for (Index a = 0; a < r; ++a) rows.push_back(j);
+      for (Index a = 0; a < r; ++a) rows.push_back(marginal ? (j + a) % demos.count() : j);
       groups.push_back(
           {MmdFkObjective<Kernel>(kernel, all.positions.row(j)), r, 1.0 / static_cast<double>(held_out.size())});
     }
@@ -383,9 +397,10 @@ class FewShotExperiment {
 
     const std::vector<Index> every = allIndices(demos.count());
     const double g = result.search_gamma;
-    if (options_.objective == SearchObjective::kHeldOut) {
+    if (options_.objective != SearchObjective::kInSample) {
+      const bool marginal = options_.objective == SearchObjective::kHeldOutMarginal;
       search(vanilla, FewShotTape::kVanillaSearch, [&](FewShotTape tape) {
-        return heldOutObjective(priors, demos, every, g, fewShotTapeSeed(options_.seed, tape));
+        return heldOutObjective(priors, demos, every, g, fewShotTapeSeed(options_.seed, tape), marginal);
       });
       const auto dse_objective = [&](FewShotTape tape, std::uint64_t draw = 0) {
         std::vector<HeldOutObjective> parts;
@@ -394,7 +409,8 @@ class FewShotExperiment {
           std::vector<AnyScoreModel<float>> members = priors;
           members.push_back(policies.folds[k].few_shot);
           parts.push_back(heldOutObjective(members, demos, policies.folds[k].held_out, g,
-                                           fewShotTapeSeed(options_.seed, tape, draw * policies.folds.size() + k)));
+                                           fewShotTapeSeed(options_.seed, tape, draw * policies.folds.size() + k),
+                                           marginal));
           sizes.push_back(static_cast<double>(policies.folds[k].held_out.size()));
         }
         return MeanObjective<HeldOutObjective>(std::move(parts), std::move(sizes));
@@ -512,7 +528,7 @@ class FewShotExperiment {
     if (reference)
       for (const TrajectoryDataset& f : fresh)
         if (f.count() < 2) throw InvalidArgument(formatMessage(kWho, ": a fresh set of ", f.count(), " trajectories"));
-    if (options_.objective != SearchObjective::kHeldOut) return;
+    if (options_.objective == SearchObjective::kInSample) return;
     std::vector<int> held(static_cast<std::size_t>(demos.count()), 0);
     for (std::size_t k = 0; k < p.folds.size(); ++k)
       for (const Index j : p.folds[k].held_out) {
