@@ -113,7 +113,7 @@ struct FewShotOptions {
   // Held-out DSE: keep the member alone unless the weights found score below it on each of
   // member_check_tapes tapes of their own (FewShotTape::kMemberCheck).
   bool check_against_member = true;
-  Index member_check_tapes = 1;
+  Index member_check_tapes = 3;
   // Held-out DSE: scale the priors' weights by the folds' share of the demonstrations, m / n (the
   // member's weight takes the rest). A fold's member saw m < n demonstrations, so its held-out
   // search gives the priors the weight an m-demo member needs; where the member's own error
