@@ -7,8 +7,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <numeric>
+#include <span>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -60,23 +62,26 @@ struct Tiny {
     dse::FewShotMembers members;
     dse::FewShotResult result;
   };
-  Outcome run(dse::PriorLibrary& library) const {
+  Outcome run(dse::PriorLibrary& library, std::span<const dse::TrajectoryDataset> oracles = {},
+              const std::function<void(dse::FewShotMemberOptions&)>& edit = {},
+              const dse::FewShotOptions& options = tinyExperiment()) const {
     std::vector<dse::NamedPolicy> priors;
     std::vector<dse::BasePolicy> bases;
     for (const char* name : {"LineX", "CircleX"}) {
       bases.push_back(library.base(name));
       priors.push_back({name, bases.back().policy});
     }
-    const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), tinyExperiment());
-    dse::FewShotMembers m =
-        dse::trainFewShotMembers(experiment, bases, demos, library.normalizer(), library.basis(), library.schedule(),
-                                 memberOptions(library), library.cache(), "fewshot");
+    const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
+    dse::FewShotMemberOptions mo = memberOptions(library);
+    if (edit) edit(mo);
+    dse::FewShotMembers m = dse::trainFewShotMembers(experiment, bases, demos, library.normalizer(), library.basis(),
+                                                     library.schedule(), mo, library.cache(), "fewshot");
     const dse::FewShotPolicies policies{priors,
                                         {"trained", m.trained},
                                         {"fine-tuned", m.fine_tuned},
                                         {"SpiralX demos", m.memberPolicy()},
                                         m.crossFitFolds()};
-    dse::FewShotResult r = experiment.run(policies, demos, &reference, fresh);
+    dse::FewShotResult r = experiment.run(policies, demos, &reference, fresh, oracles);
     return {std::move(m), std::move(r)};
   }
 };
@@ -112,6 +117,17 @@ TEST(FewShotPipeline, RunsEndToEndAndARerunReusesTheCache) {
     EXPECT_EQ(m->rollouts.rows(), 8);
     EXPECT_EQ(m->rollouts.cols(), 32 * 7);
     EXPECT_EQ(m->replays.rows(), tiny.demos.count());
+    // The flange's distance at each rollout's first waypoint from its conditioning start (fresh[0], cycled).
+    auto data = tiny.chain.makeData();
+    double offset = 0.0;
+    for (dse::Index i = 0; i < m->rollouts.rows(); ++i) {
+      const Eigen::VectorXd q = m->rollouts.row(i).head(7).transpose();
+      const Eigen::VectorXd s = tiny.fresh[0].trajectories().row(i % tiny.fresh[0].count()).head(7).transpose();
+      offset += (tiny.chain.tipPose(data, q).translation() - tiny.chain.tipPose(data, s).translation()).norm() /
+                static_cast<double>(m->rollouts.rows());
+    }
+    EXPECT_NEAR(m->start_offset, offset, 1e-12) << m->name;
+    EXPECT_GT(m->start_offset, 0.0) << m->name;
   }
   for (const dse::MethodResult* m : {&r.vanilla, &r.dse, &r.bound}) {
     EXPECT_GT(m->evaluations, 0) << m->name;
@@ -146,6 +162,104 @@ TEST(FewShotPipeline, RunsEndToEndAndARerunReusesTheCache) {
     EXPECT_EQ(r2.methods()[m]->mmd_fk, r.methods()[m]->mmd_fk);
     EXPECT_EQ(r2.methods()[m]->rollouts, r.methods()[m]->rollouts);
   }
+}
+
+// An oracle is DSE's members searched with DSE's held-out objective on its own set: its cost is that
+// objective at its weights on its tape, and it is scored like every method.
+TEST(FewShotPipeline, AnOracleSearchesDsesObjectiveOnItsOwnSet) {
+  Tiny tiny;
+  dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary(tiny.dir / "cache"));
+  const std::vector<dse::TrajectoryDataset> oracles{skillData(tiny.chain, "SpiralX", 3, 25),
+                                                    skillData(tiny.chain, "SpiralX", 6, 26)};
+  const auto [members, r] = tiny.run(library, oracles);
+  ASSERT_EQ(r.oracles.size(), 2u);
+  ASSERT_EQ(r.methods().size(), 7u);
+  EXPECT_EQ(r.methods()[5], &r.oracles[0]);
+  EXPECT_EQ(r.oracles[1].name, "Oracle (DSE's search on 6 independent trajectories)");
+  const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), tinyExperiment());
+  std::vector<dse::AnyScoreModel<float>> dse_members{library.policy("LineX"), library.policy("CircleX"),
+                                                     members.memberPolicy()};
+  for (std::size_t k = 0; k < oracles.size(); ++k) {
+    const dse::MethodResult& o = r.oracles[k];
+    expectOnSimplex(o.weights);
+    EXPECT_EQ(o.members, r.dse.members);
+    EXPECT_GT(o.evaluations, 0);
+    EXPECT_EQ(o.rollouts.rows(), 8);
+    EXPECT_TRUE(std::isfinite(o.mmd_fk));
+    std::vector<dse::Index> all(static_cast<std::size_t>(oracles[k].count()));
+    std::iota(all.begin(), all.end(), dse::Index{0});
+    const std::uint64_t tape = dse::fewShotTapeSeed(tinyExperiment().seed, dse::FewShotTape::kOracleSearch, k + 1);
+    EXPECT_NEAR(experiment.heldOutScore(dse_members, o.weights, oracles[k], all, r.search_gamma, tape), o.search_cost,
+                1e-9 * (1.0 + std::abs(o.search_cost)))
+        << o.name;
+    // Not the objective on the other oracle's set.
+    std::vector<dse::Index> other(static_cast<std::size_t>(oracles[1 - k].count()));
+    std::iota(other.begin(), other.end(), dse::Index{0});
+    EXPECT_NE(experiment.heldOutScore(dse_members, o.weights, oracles[1 - k], other, r.search_gamma, tape),
+              o.search_cost);
+  }
+  // In the bound's form: MMD-FK against the whole set from the scoring starts, at the score's gamma.
+  dse::FewShotOptions bound_form = tinyExperiment();
+  bound_form.oracle_form = dse::OracleForm::kBound;
+  const auto [members_b, b] = tiny.run(library, oracles, {}, bound_form);
+  ASSERT_EQ(b.oracles.size(), 2u);
+  EXPECT_EQ(b.oracles[0].name, "Oracle (the bound's search on 3 independent trajectories)");
+  for (std::size_t k = 0; k < oracles.size(); ++k) {
+    const dse::MethodResult& o = b.oracles[k];
+    expectOnSimplex(o.weights);
+    const std::uint64_t tape = dse::fewShotTapeSeed(tinyExperiment().seed, dse::FewShotTape::kOracleSearch, k + 1);
+    EXPECT_NEAR(experiment.composedMmd(dse_members, o.weights, oracles[k], b.gamma, 8, tape, nullptr, &tiny.fresh[0]),
+                o.search_cost, 1e-9 * (1.0 + std::abs(o.search_cost)))
+        << o.name;
+  }
+  // The oracles change nothing else.
+  dse::PriorLibrary again(tiny.chain, dse::fr3ReadyPose(), tinyLibrary(tiny.dir / "cache"));
+  const auto [members2, without] = tiny.run(again);
+  for (std::size_t m = 0; m < without.methods().size(); ++m)
+    EXPECT_EQ(without.methods()[m]->weights, r.methods()[m]->weights) << r.methods()[m]->name;
+  dse::DemonstrationOptions d;
+  d.horizon = 16;
+  const std::vector<dse::TrajectoryDataset> shorter{
+      dse::generateDemonstrations(tiny.chain, dse::fr3ReadyPose(), dse::mixtureByName("SpiralX"), 2, d)};
+  EXPECT_THROW(tiny.run(again, shorter), dse::DimensionMismatch);
+}
+
+// kChosen: DSE's member is the recipe with the lower held-out score over the same folds, and its
+// folds are that recipe's.
+TEST(FewShotPipeline, TheChosenMemberIsTheRecipeWithTheLowerHeldOutScore) {
+  Tiny tiny;
+  tiny.demos = skillData(tiny.chain, "LineZ", 6, 31);  // neither prior (LineX, CircleX) moves along z
+  dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary(tiny.dir / "cache"));
+  std::vector<dse::FewShotMember> picked;
+  for (const int trained_steps : {1, 2500}) {
+    const auto [m, r] = tiny.run(library, {}, [&](dse::FewShotMemberOptions& o) {
+      o.member = dse::FewShotMember::kChosen;
+      o.choose_trained_from = 2;
+      o.trained.steps = trained_steps;
+      o.fine_tune_steps = {0};  // the closest prior itself
+    });
+    ASSERT_TRUE(std::isfinite(m.trained_score));
+    const double fine_tuned = m.step_scores.at(0);
+    EXPECT_EQ(m.member, m.trained_score < fine_tuned ? dse::FewShotMember::kTrained : dse::FewShotMember::kFineTuned)
+        << trained_steps << " steps: trained " << m.trained_score << ", fine-tuned " << fine_tuned;
+    picked.push_back(m.member);
+    ASSERT_EQ(m.fold_members.size(), m.folds.size());
+    for (std::size_t k = 0; k < m.folds.size(); ++k) {
+      const bool is_prior = m.fold_members[k].model().parameters() == m.fine_tuned.model().parameters();
+      EXPECT_EQ(is_prior, m.member == dse::FewShotMember::kFineTuned) << "fold " << k;
+    }
+    EXPECT_EQ(r.dse.members.size(), 3u);
+  }
+  EXPECT_EQ(picked[0], dse::FewShotMember::kFineTuned) << "a 1-step policy beat the prior";
+  EXPECT_EQ(picked[1], dse::FewShotMember::kTrained) << "2500 steps on the demos did not beat a prior of another skill";
+  // Below choose_trained_from the trained recipe is not tried.
+  const auto [m, r] = tiny.run(library, {}, [](dse::FewShotMemberOptions& o) { o.choose_trained_from = 7; });
+  EXPECT_TRUE(std::isnan(m.trained_score));
+  EXPECT_EQ(m.member, dse::FewShotMember::kFineTuned);
+  EXPECT_EQ(dse::fewShotMemberByName("chosen"), dse::FewShotMember::kChosen);
+  EXPECT_THROW((void)dse::fewShotMemberByName("best"), dse::InvalidArgument);
+  EXPECT_THROW(tiny.run(library, {}, [](dse::FewShotMemberOptions& o) { o.choose_trained_from = 1; }),
+               dse::InvalidArgument);
 }
 
 // A fine-tune's checkpoint after s steps is the policy of a run of s steps: one run serves every
@@ -208,6 +322,13 @@ TEST(FewShotPipeline, RejectsBadInput) {
     return dse::FewShotPolicies{std::move(priors), {"t", member}, {"f", member}, {"m", member}, {}};
   };
   EXPECT_THROW(experiment.run(policies({}, prior), tiny.demos, nullptr), dse::InvalidArgument);
+  // An oracle in the bound's form scores against the reference's starts and gamma: none, no oracle.
+  dse::FewShotOptions bound_form = in_sample;
+  bound_form.oracle_form = dse::OracleForm::kBound;
+  const std::vector<dse::TrajectoryDataset> oracle{tiny.reference};
+  EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(), bound_form)
+                   .run(policies({{"p", prior}}, prior), tiny.demos, nullptr, {}, oracle),
+               dse::InvalidArgument);
   EXPECT_THROW(experiment.run(policies({{"p", prior}}, prior), tiny.demos.select(std::vector<dse::Index>{0}), nullptr),
                dse::InvalidArgument);
   // A policy trained under another normaliser cannot join the composition.

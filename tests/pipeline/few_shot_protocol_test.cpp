@@ -86,6 +86,7 @@ TEST(FewShotSeedPlan, RangesAreDisjointForAnySeedSkillCountAndDraw) {
       add(P::fresh(skill, d));
     for (auto seed : seeds) {
       add(P::demos(skill, seed));
+      add(P::oracle(skill, seed));
       for (auto count : counts) add(P::training(skill, count, seed)), add(P::experiment(skill, count, seed));
     }
   }

@@ -46,7 +46,8 @@ TEST(GenericChainPipeline, LibraryGateAndExperimentOnAUsersChainGiveTheSerialCha
                             library.options().training);
   };
   const dse::PipelinePolicy few_shot = train(demos);
-  dse::FewShotPolicies policies{priors, {"trained", few_shot}, {"fine-tuned", few_shot}, {"SpiralX demos", few_shot}};
+  dse::FewShotPolicies policies{
+      priors, {"trained", few_shot}, {"fine-tuned", few_shot}, {"SpiralX demos", few_shot}, {}};
   for (const auto& held_out : dse::crossFitFoldsOf(demos.count(), 8, 5))
     policies.folds.push_back({train(dse::withoutDemos(demos, held_out)), held_out});
 

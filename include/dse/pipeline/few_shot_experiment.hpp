@@ -8,6 +8,11 @@
 //   DSE                   the priors and the few-shot member, weights found by the weight search
 //   bound                 DSE's members with the weights the same search finds against the
 //                         reference itself: what these members can reach, reported only as a bound
+//   oracles               DSE's members with the weights DSE's held-out objective (or the bound's,
+//                         OracleForm) finds on an independent set of the skill that no member saw
+//                         (`oracles`, optional): what a search of that form can find from that many
+//                         trajectories when nothing is lost to cross-fitting; a diagnostic, never a
+//                         method
 // Scores are the policy-quality gate's (dse/pipeline/policy_quality.hpp: MMD^2_u-FK with its
 // permutation p-value, roughness ratio, flange-path error) of `rollouts` samples drawn from the
 // starts of the first `fresh` set (an independent set of the skill), and the MSE [rad^2] to the
@@ -94,6 +99,12 @@ enum class SearchObjective {
   return "in-sample";
 }
 
+// The objective of FewShotExperiment's oracles: DSE's held-out one (options.objective's form) on
+// the oracle's set, or the bound's (MMD-FK of options.rollouts rollouts from the scoring starts
+// against the whole set, at the score's gamma): searched on an independent set of the
+// reference's size, the latter shows how much of the bound's gain is fitted to the reference.
+enum class OracleForm { kDse, kBound };
+
 // One fold of the held-out search: the few-shot member's recipe applied to the demonstrations
 // less `held_out` (indices into them).
 struct CrossFitFold {
@@ -119,7 +130,8 @@ struct FewShotOptions {
   // search gives the priors the weight an m-demo member needs; where the member's own error
   // dominates the priors' bias, that weight falls as 1 / m (docs/reproduction.md).
   bool fold_size_correction = true;
-  WeightSearchOptions search{};  // starts, iterations, seed of the random starts
+  OracleForm oracle_form = OracleForm::kDse;  // of the oracles given to run
+  WeightSearchOptions search{};               // starts, iterations, seed of the random starts
   // MCMC corrector of the rollouts that are scored and returned (dse/diffusion/corrector.hpp);
   // the weight searches sample without one (their gradient is the plain sampler's).
   CorrectorOptions corrector{};
@@ -138,6 +150,7 @@ enum class FewShotTape : std::uint64_t {
   kPriorScore,
   kStepScore,    // the fine-tuned policy's step-count search (dse/pipeline/few_shot_members.hpp)
   kMemberCheck,  // DSE's weights against its member alone
+  kOracleSearch,
 };
 
 // The tape seed of `purpose`, part `part` (a fold of the held-out search), for options.seed `seed`.
@@ -167,7 +180,11 @@ struct MethodResult {
   // Against the reference (score gamma); NaN without one.
   double mmd_fk = kNaN;
   PolicyQuality quality;
-  double mse = 0.0;        // to the demos, from their initial configurations [rad^2]
+  double mse = 0.0;  // to the demos, from their initial configurations [rad^2]
+  // Mean distance of the flange at each scoring rollout's first waypoint from the flange at the
+  // configuration it was conditioned on [m]: MMD-FK compares path distributions and cannot see a
+  // policy that does not start where the robot is.
+  double start_offset = kNaN;
   Batch<double> rollouts;  // joint space: rollouts x horizon * dof (from the scoring starts)
   Batch<double> replays;   // joint space: one per demo, from its initial configuration
 };
@@ -186,12 +203,15 @@ struct FewShotResult {
   FloorDraws floor;
   MethodResult vanilla, trained, fine_tuned, dse, bound;
   bool has_bound = false;
+  std::vector<MethodResult> oracles;  // one per oracle set given to run, in its order
   double seconds = 0.0;
 
-  // The methods in table order (vanilla, trained, fine-tuned, DSE), then the bound if searched.
+  // The methods in table order (vanilla, trained, fine-tuned, DSE), then the bound if searched,
+  // then the oracles.
   [[nodiscard]] std::vector<const MethodResult*> methods() const {
     std::vector<const MethodResult*> all{&vanilla, &trained, &fine_tuned, &dse};
     if (has_bound) all.push_back(&bound);
+    for (const MethodResult& o : oracles) all.push_back(&o);
     return all;
   }
 };
@@ -350,12 +370,16 @@ class FewShotExperiment {
 
   // The experiment on one skill; `reference` may be null (then the scores stay NaN, gamma is the
   // search gamma and there is no bound), `fresh` empty (the scoring rollouts then start from the
-  // reference's starts, and there is no floor). Needs >= 2 demos; kHeldOut needs folds that hold
-  // out every demonstration once. InvalidArgument / DimensionMismatch for inputs that do not fit.
+  // reference's starts, and there is no floor). Each `oracles` set (trajectories of the skill that
+  // neither the demonstrations, the reference nor the fresh sets hold) gets an oracle, searched
+  // in options().oracle_form on that set alone. Needs >= 2 demos;
+  // kHeldOut needs folds that hold out every demonstration once. InvalidArgument /
+  // DimensionMismatch for inputs that do not fit.
   FewShotResult run(const FewShotPolicies& policies, const TrajectoryDataset& demos, const TrajectoryDataset* reference,
-                    std::span<const TrajectoryDataset> fresh = {}) const {
+                    std::span<const TrajectoryDataset> fresh = {},
+                    std::span<const TrajectoryDataset> oracles = {}) const {
     const auto start = std::chrono::steady_clock::now();
-    checkInputs(policies, demos, reference, fresh);
+    checkInputs(policies, demos, reference, fresh, oracles);
     FewShotResult result;
     result.objective = options_.objective;
     result.search_gamma = medianGamma(demos);
@@ -397,6 +421,26 @@ class FewShotExperiment {
 
     const std::vector<Index> every = allIndices(demos.count());
     const double g = result.search_gamma;
+    result.oracles.reserve(oracles.size());
+    for (std::size_t k = 0; k < oracles.size(); ++k) {
+      MethodResult& oracle = result.oracles.emplace_back();
+      oracle.name = formatMessage("Oracle (", options_.oracle_form == OracleForm::kBound ? "the bound's" : "DSE's",
+                                  " search on ", oracles[k].count(), " independent trajectories)");
+      oracle.members = dse.members;
+      const std::uint64_t part = k + 1;
+      if (options_.oracle_form == OracleForm::kBound) {
+        search(oracle, FewShotTape::kOracleSearch, [&](FewShotTape tape) {
+          return marginalObjective(dse_members, oracles[k], result.gamma, options_.rollouts,
+                                   fewShotTapeSeed(options_.seed, tape, part), *starts);
+        });
+      } else {
+        search(oracle, FewShotTape::kOracleSearch, [&](FewShotTape tape) {
+          return heldOutObjective(dse_members, oracles[k], allIndices(oracles[k].count()), g,
+                                  fewShotTapeSeed(options_.seed, tape, part),
+                                  options_.objective == SearchObjective::kHeldOutMarginal);
+        });
+      }
+    }
     if (options_.objective != SearchObjective::kInSample) {
       const bool marginal = options_.objective == SearchObjective::kHeldOutMarginal;
       search(vanilla, FewShotTape::kVanillaSearch, [&](FewShotTape tape) {
@@ -467,18 +511,17 @@ class FewShotExperiment {
           &o);
     }
     const std::vector<AnyScoreModel<float>> trained{policies.trained.model}, tuned{policies.fine_tuned.model};
-    const std::pair<MethodResult*, const std::vector<AnyScoreModel<float>>*> scored[] = {{&vanilla, &priors},
-                                                                                         {&result.trained, &trained},
-                                                                                         {&result.fine_tuned, &tuned},
-                                                                                         {&dse, &dse_members},
-                                                                                         {&result.bound, &dse_members}};
+    std::vector<std::pair<MethodResult*, const std::vector<AnyScoreModel<float>>*>> scored{
+        {&vanilla, &priors}, {&result.trained, &trained}, {&result.fine_tuned, &tuned}, {&dse, &dse_members}};
+    if (result.has_bound) scored.emplace_back(&result.bound, &dse_members);
+    for (MethodResult& o : result.oracles) scored.emplace_back(&o, &dse_members);
     for (const auto& [r, models] : scored) {
-      if (r == &result.bound && !result.has_bound) continue;
       if (reference) {
         r->rollouts = sample(*models, r->weights, starts ? *starts : *reference, options_.rollouts,
                              fewShotTapeSeed(options_.seed, FewShotTape::kScore));
         r->quality = assessPolicyQuality(*chain_, r->rollouts, reference->trajectories(), nullptr, scoring);
         r->mmd_fk = r->quality.mmd;
+        r->start_offset = startOffset(r->rollouts, starts ? *starts : *reference);
       }
       r->replays =
           sample(*models, r->weights, demos, demos.count(), fewShotTapeSeed(options_.seed, FewShotTape::kReplay));
@@ -505,6 +548,19 @@ class FewShotExperiment {
     r.weights.head(last) *= r.fold_size_ratio;
     r.weights[last] = 1.0 - r.weights.head(last).sum();
   }
+  // Mean flange distance between rollout i's first waypoint and the first of starts' row i (cycled).
+  double startOffset(const Batch<double>& rollouts, const TrajectoryDataset& starts) const {
+    typename Chain::Data data = chain_->makeData();
+    const Index n = chain_->dof();
+    double sum = 0.0;
+    for (Index i = 0; i < rollouts.rows(); ++i) {
+      const Eigen::VectorXd q = rollouts.row(i).head(n).transpose();
+      const Eigen::VectorXd s = starts.trajectories().row(i % starts.count()).head(n).transpose();
+      const Eigen::Vector3d at = chain_->tipPose(data, q).translation();
+      sum += (at - chain_->tipPose(data, s).translation()).norm();
+    }
+    return rollouts.rows() > 0 ? sum / static_cast<double>(rollouts.rows()) : MethodResult::kNaN;
+  }
   static std::vector<Index> cycledStarts(const TrajectoryDataset& starts, Index count) {
     std::vector<Index> rows(static_cast<std::size_t>(count));
     for (Index i = 0; i < count; ++i) rows[static_cast<std::size_t>(i)] = i % starts.count();
@@ -512,7 +568,7 @@ class FewShotExperiment {
   }
 
   void checkInputs(const FewShotPolicies& p, const TrajectoryDataset& demos, const TrajectoryDataset* reference,
-                   std::span<const TrajectoryDataset> fresh) const {
+                   std::span<const TrajectoryDataset> fresh, std::span<const TrajectoryDataset> oracles) const {
     constexpr const char* kWho = "FewShotExperiment::run";
     if (demos.count() < 2)
       throw InvalidArgument(formatMessage(kWho, ": ", demos.count(), " demonstrations; MMD^2_u needs >= 2"));
@@ -525,6 +581,12 @@ class FewShotExperiment {
     fits(demos, "the demonstrations");
     if (reference) fits(*reference, "the reference trajectories");
     for (const TrajectoryDataset& f : fresh) fits(f, "the fresh trajectories");
+    if (!oracles.empty() && options_.oracle_form == OracleForm::kBound && !reference)
+      throw InvalidArgument(formatMessage(kWho, ": an oracle in the bound's form needs a reference"));
+    for (const TrajectoryDataset& o : oracles) {
+      fits(o, "the oracle's trajectories");
+      if (o.count() < 1) throw InvalidArgument(formatMessage(kWho, ": an oracle set of no trajectories"));
+    }
     if (reference)
       for (const TrajectoryDataset& f : fresh)
         if (f.count() < 2) throw InvalidArgument(formatMessage(kWho, ": a fresh set of ", f.count(), " trajectories"));

@@ -10,9 +10,12 @@
 //                (demonstration j in fold j mod K); each fold's few-shot member is DSE's member
 //                recipe applied to the other demonstrations
 //
-// With the fine-tuned member (the default), the fold members are the step-count search's own
-// checkpoints at the chosen count, so the held-out search costs no training of its own; with the
-// trained member each fold trains a new MLP on the other demonstrations.
+// DSE's member is the fine-tuned policy, the trained one, or (kChosen, the default) whichever of
+// the two recipes scores lower over the same folds, from `choose_trained_from` demonstrations up:
+// with many demonstrations a short fine-tune can keep too much of its prior, and a policy trained
+// from scratch wins. With the fine-tuned member the fold members are the step-count search's own
+// checkpoints at the chosen count, so the held-out search costs no training of its own; the
+// trained recipe trains a new MLP on each fold's other demonstrations.
 //
 // Every model goes through the ModelCache under its full configuration. Seeds: FewShotTrainingSeeds.
 
@@ -21,6 +24,7 @@
 #include <limits>
 #include <ostream>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -32,10 +36,25 @@
 
 namespace dse {
 
-enum class FewShotMember { kFineTuned, kTrained };
+enum class FewShotMember { kFineTuned, kTrained, kChosen };
 
 [[nodiscard]] inline const char* fewShotMemberName(FewShotMember m) {
-  return m == FewShotMember::kFineTuned ? "fine-tuned" : "trained";
+  switch (m) {
+    case FewShotMember::kFineTuned:
+      return "fine-tuned";
+    case FewShotMember::kTrained:
+      return "trained";
+    case FewShotMember::kChosen:
+      break;
+  }
+  return "chosen";
+}
+
+// InvalidArgument naming the known members for any other name.
+[[nodiscard]] inline FewShotMember fewShotMemberByName(std::string_view name) {
+  for (const FewShotMember m : {FewShotMember::kFineTuned, FewShotMember::kTrained, FewShotMember::kChosen})
+    if (name == fewShotMemberName(m)) return m;
+  throw InvalidArgument(formatMessage("few-shot member '", name, "' is not fine-tuned, trained or chosen"));
 }
 
 struct FewShotMemberOptions {
@@ -49,7 +68,10 @@ struct FewShotMemberOptions {
   std::vector<int> fine_tune_steps{0, 100, 200, 400, 800};  // candidates, ascending; 0 is the prior itself
   Index leave_one_out_up_to = 8;
   Index folds = 5;
-  FewShotMember member = FewShotMember::kFineTuned;  // DSE's few-shot member
+  FewShotMember member = FewShotMember::kChosen;  // DSE's few-shot member
+  // kChosen: below this many demonstrations the member is the fine-tuned one without trying the
+  // trained recipe (its folds cost a training each, and from so few it loses; docs/reproduction.md).
+  Index choose_trained_from = 10;
   std::ostream* log = nullptr;
 };
 
@@ -64,7 +86,9 @@ struct FewShotMembers {
   std::vector<double> step_scores;           // the held-out score of each candidate step count
   std::vector<std::vector<Index>> folds;     // the demonstrations each fold holds out
   std::vector<PipelinePolicy> fold_members;  // DSE's member without each fold's demonstrations
-  FewShotMember member = FewShotMember::kFineTuned;
+  // The trained recipe's held-out score over the folds; NaN where it was not tried.
+  double trained_score = std::numeric_limits<double>::quiet_NaN();
+  FewShotMember member = FewShotMember::kFineTuned;  // the one chosen: kFineTuned or kTrained
 
   [[nodiscard]] const PipelinePolicy& memberPolicy() const {
     return member == FewShotMember::kFineTuned ? fine_tuned : trained;
@@ -106,6 +130,8 @@ template <class Chain>
   if (o.fine_tune_steps.empty() || !std::is_sorted(o.fine_tune_steps.begin(), o.fine_tune_steps.end()) ||
       o.fine_tune_steps.front() < 0)
     throw InvalidArgument("trainFewShotMembers: fine_tune_steps must be ascending step counts >= 0");
+  if (o.choose_trained_from < 2)
+    throw InvalidArgument(formatMessage("trainFewShotMembers: choose_trained_from = ", o.choose_trained_from, " < 2"));
   const std::vector<std::vector<Index>> folds = crossFitFoldsOf(demos.count(), o.leave_one_out_up_to, o.folds);
   const double gamma = experiment.medianGamma(demos);
 
@@ -168,7 +194,6 @@ template <class Chain>
   const auto chosen =
       static_cast<std::size_t>(std::min_element(step_scores.begin(), step_scores.end()) - step_scores.begin());
   FewShotMembers out(std::move(trained), fineTuned(demos, label + "-fine-tuned", {o.fine_tune_steps[chosen]}).front());
-  out.member = o.member;
   out.folds = folds;
   out.base = base.name;
   out.base_scores = base_scores;
@@ -181,10 +206,30 @@ template <class Chain>
     *o.log << ")\n";
   }
 
+  // The trained recipe over the same folds, on the same tapes as the step counts.
+  const bool try_trained = o.member == FewShotMember::kTrained ||
+                           (o.member == FewShotMember::kChosen && demos.count() >= o.choose_trained_from);
+  std::vector<PipelinePolicy> trained_folds;
+  if (try_trained) {
+    out.trained_score = 0.0;
+    for (std::size_t k = 0; k < folds.size(); ++k) {
+      trained_folds.push_back(train(withoutDemos(demos, folds[k]), formatMessage(label, "-trained-fold", k)));
+      out.trained_score +=
+          static_cast<double>(folds[k].size()) / static_cast<double>(demos.count()) *
+          experiment.heldOutScore({trained_folds.back()}, Eigen::VectorXd::Ones(1), demos, folds[k], gamma,
+                                  fewShotTapeSeed(experiment.options().seed, FewShotTape::kStepScore, k));
+    }
+  }
+  out.member = o.member == FewShotMember::kChosen
+                   ? (try_trained && out.trained_score < step_scores[chosen] ? FewShotMember::kTrained
+                                                                             : FewShotMember::kFineTuned)
+                   : o.member;
+  if (o.log && try_trained)
+    *o.log << "the trained recipe's held-out score " << out.trained_score << " against the fine-tuned's "
+           << step_scores[chosen] << ": DSE's member is the " << fewShotMemberName(out.member) << " policy\n";
   for (std::size_t k = 0; k < out.folds.size(); ++k)
-    out.fold_members.push_back(o.member == FewShotMember::kFineTuned ? fold_checkpoints[k][chosen]
-                                                                     : train(withoutDemos(demos, out.folds[k]),
-                                                                             formatMessage(label, "-trained-fold", k)));
+    out.fold_members.push_back(out.member == FewShotMember::kFineTuned ? fold_checkpoints[k][chosen]
+                                                                       : trained_folds[k]);
   return out;
 }
 

@@ -17,7 +17,8 @@ struct FewShotSeedPlan {
 
   // Generated sets: a seed's demonstrations of a skill (every count takes the first of them), the
   // skill's reference set, its fresh sets (draw 0's starts condition the scoring rollouts; each is
-  // a draw of the floor), and a prior's held-out and fresh sets for its quality gate.
+  // a draw of the floor), a seed's oracle set (FewShotExperiment's oracles; every size takes the
+  // first of it), and a prior's held-out and fresh sets for its quality gate.
   [[nodiscard]] static std::uint64_t demos(std::uint64_t skill, std::uint64_t seed) {
     return 10'000'000 + check(seed, 1, kMaxSeed, "seed") * kMaxSkills + check(skill, 0, kMaxSkills - 1, "skill");
   }
@@ -26,6 +27,9 @@ struct FewShotSeedPlan {
   }
   [[nodiscard]] static std::uint64_t fresh(std::uint64_t skill, std::uint64_t draw) {
     return 30'000'000 + check(draw, 0, kMaxDraws - 1, "draw") * kMaxSkills + check(skill, 0, kMaxSkills - 1, "skill");
+  }
+  [[nodiscard]] static std::uint64_t oracle(std::uint64_t skill, std::uint64_t seed) {
+    return 60'000'000 + check(seed, 1, kMaxSeed, "seed") * kMaxSkills + check(skill, 0, kMaxSkills - 1, "skill");
   }
   [[nodiscard]] static std::uint64_t priorReference(std::uint64_t prior) {
     return 40'000'000 + check(prior, 0, kMaxSkills - 1, "prior");
