@@ -65,7 +65,7 @@ int main(int argc, char** argv) try {
   CLI::App app{"dse-fewshot: few-shot learning of a movement by composing diffusion policies (DSE)"};
   std::filesystem::path urdf = dse::fr3UrdfPath(), demos_path, reference_path, fresh_path, out = "out/dse-fewshot",
                         cache = "out/cache", sample_path;
-  std::string base_link, tip_link, member = "fine-tuned", objective = "held-out";
+  std::string base_link, tip_link, member = "chosen", objective = "held-out";
   std::vector<std::filesystem::path> prior_paths;
   dse::PolicyTrainingOptions training;
   dse::FewShotMemberOptions members;
@@ -97,9 +97,15 @@ int main(int argc, char** argv) try {
   app.add_option("--fine-tune-steps", members.fine_tune_steps,
                  "candidate fine-tuning step counts of the closest prior, chosen by the held-out score")
       ->capture_default_str();
-  app.add_option("--member", member, "DSE's few-shot member: fine-tuned or trained")
+  app.add_option("--member", member,
+                 "DSE's few-shot member: fine-tuned, trained, or chosen (the lower held-out score of the two recipes "
+                 "over the folds, from --choose-trained-from demos)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"fine-tuned", "trained"}));
+      ->check(CLI::IsMember({"fine-tuned", "trained", "chosen"}));
+  app.add_option("--choose-trained-from", members.choose_trained_from,
+                 "--member chosen: the fewest demos at which the trained recipe is tried")
+      ->capture_default_str()
+      ->check(CLI::Range(2, 100000));
   app.add_option("--objective", objective,
                  "DSE's search objective: held-out (each demo from its own start), held-out-marginal (from every "
                  "demo's start) or in-sample (the paper's)")
@@ -221,7 +227,7 @@ int main(int argc, char** argv) try {
   members.trained.coefficients = training.coefficients;
   members.trained.seed = options.seed * 1000 + 999;
   members.fine_tune.seed = members.trained.seed;
-  members.member = member == "fine-tuned" ? dse::FewShotMember::kFineTuned : dse::FewShotMember::kTrained;
+  members.member = dse::fewShotMemberByName(member);
   members.log = &std::cout;
   const dse::FewShotMembers m = dse::trainFewShotMembers(experiment, bases, demos, *normalizer, *basis, *schedule,
                                                          members, model_cache, "fewshot");

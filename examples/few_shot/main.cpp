@@ -107,7 +107,7 @@ dse::DemonstrationOptions demoOptions(bool noisy, std::uint64_t seed) {
 
 int main(int argc, char** argv) try {
   CLI::App app{"Few-shot learning of new FR3 movements by composing diffusion policies (DSE)"};
-  std::string skill = "SpiralX", objective = "held-out", member = "fine-tuned";
+  std::string skill = "SpiralX", objective = "held-out", member = "chosen";
   std::vector<dse::Index> demo_counts{5};
   int seeds = 1, floor_draws = 5;
   bool full = false, study = false, priors_only = false;
@@ -122,15 +122,23 @@ int main(int argc, char** argv) try {
   app.add_option("--demos", demo_counts, "few-shot demonstration counts")->capture_default_str();
   app.add_option("--seeds", seeds, "seeds per cell; --full defaults to 3, --study to 10")->check(CLI::Range(1, 1000));
   app.add_flag("--full", full, "every skill and demo count of the paper's Tables II-III");
-  app.add_flag("--study", study, "the few-shot study: every paper skill at 2, 3 and 5 demos");
+  app.add_flag("--study", study,
+               "the few-shot study: every paper skill at 2, 3 and 5 demos (with --full or --study, an explicit --skill "
+               "or --demos keeps only those cells, on their own seeds)");
   app.add_option("--objective", objective,
                  "DSE's search objective: held-out (cross-fitted, each demo from its own start), held-out-marginal "
                  "(from every demo's start) or in-sample (the paper's)")
       ->capture_default_str()
       ->check(CLI::IsMember({"held-out", "held-out-marginal", "in-sample"}));
-  app.add_option("--member", member, "DSE's few-shot member: fine-tuned (a prior fine-tuned on the demos) or trained")
+  app.add_option("--member", member,
+                 "DSE's few-shot member: fine-tuned (a prior fine-tuned on the demos), trained, or chosen (the lower "
+                 "held-out score of the two recipes over the folds, from --choose-trained-from demos)")
       ->capture_default_str()
-      ->check(CLI::IsMember({"fine-tuned", "trained"}));
+      ->check(CLI::IsMember({"fine-tuned", "trained", "chosen"}));
+  app.add_option("--choose-trained-from", members.choose_trained_from,
+                 "--member chosen: the fewest demos at which the trained recipe is tried")
+      ->capture_default_str()
+      ->check(CLI::Range(2, 100000));
   bool no_member_check = false;
   app.add_flag("--no-member-check", no_member_check,
                "keep DSE's weights even where its member alone scores as well on another noise tape");
@@ -142,6 +150,18 @@ int main(int argc, char** argv) try {
   app.add_flag("--diagnose-objective", diagnose_objective,
                "also print DSE's held-out objective on the reference (its member trained on every demo) at DSE's, "
                "the bound's and the member's weights");
+  std::vector<dse::Index> oracle_sizes;
+  app.add_option("--oracle-sizes", oracle_sizes,
+                 "also search DSE's members' weights with DSE's objective on this many independent trajectories of "
+                 "the skill (its member trained on every demo): what the search could find without cross-fitting; a "
+                 "diagnostic, one per size")
+      ->check(CLI::Range(1, 1000));
+  std::string oracle_form = "dse";
+  app.add_option("--oracle-form", oracle_form,
+                 "the oracles' objective: dse (DSE's held-out one) or bound (the bound's: MMD-FK against the whole set "
+                 "from the scoring starts)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"dse", "bound"}));
   bool no_fold_size_correction = false;
   app.add_flag("--no-fold-size-correction", no_fold_size_correction,
                "keep the held-out search's prior weights as found for the folds' members (no m/n scaling)");
@@ -202,7 +222,8 @@ int main(int argc, char** argv) try {
   options.objective = objective == "held-out"            ? dse::SearchObjective::kHeldOut
                       : objective == "held-out-marginal" ? dse::SearchObjective::kHeldOutMarginal
                                                          : dse::SearchObjective::kInSample;
-  members.member = member == "fine-tuned" ? dse::FewShotMember::kFineTuned : dse::FewShotMember::kTrained;
+  members.member = dse::fewShotMemberByName(member);
+  options.oracle_form = oracle_form == "bound" ? dse::OracleForm::kBound : dse::OracleForm::kDse;
   options.check_against_member = !no_member_check;
   options.fold_size_correction = !no_fold_size_correction;
   members.log = &std::cout;
@@ -215,8 +236,23 @@ int main(int argc, char** argv) try {
   std::vector<NovelSkill> skills;
   if (full || study) {
     skills = paperSkills();
-    if (study)
-      for (NovelSkill& s : skills) s.demo_counts = {2, 3, 5};
+    for (NovelSkill& s : skills) {
+      if (study) s.demo_counts = {2, 3, 5};
+      if (app.count("--demos")) {
+        std::erase_if(s.demo_counts, [&](dse::Index n) {
+          return std::find(demo_counts.begin(), demo_counts.end(), n) == demo_counts.end();
+        });
+      }
+    }
+    // A skill's index sets its seeds, so the cells kept keep their seeds.
+    if (app.count("--skill")) {
+      if (std::none_of(skills.begin(), skills.end(), [&](const NovelSkill& s) { return s.name == skill; }))
+        throw dse::InvalidArgument(dse::formatMessage("few_shot: --skill ", skill, " is not a paper skill"));
+      for (NovelSkill& s : skills)
+        if (s.name != skill) s.demo_counts.clear();
+    }
+    if (std::all_of(skills.begin(), skills.end(), [](const NovelSkill& s) { return s.demo_counts.empty(); }))
+      throw dse::InvalidArgument("few_shot: --skill and --demos keep no cell of the run");
   } else {
     for (const NovelSkill& s : paperSkills())
       if (s.name == skill) skills.push_back({s.name, s.priors, demo_counts, s.noisy});
@@ -265,6 +301,7 @@ int main(int argc, char** argv) try {
                                        demoOptions(noisy, seed));
   };
   if (!export_dir.empty()) {
+    if (full || study) throw dse::InvalidArgument("few_shot: --export writes one --skill, not --full's or --study's");
     const NovelSkill& s = skills.front();
     const std::size_t si = 0;
     const dse::Index most = *std::max_element(s.demo_counts.begin(), s.demo_counts.end());
@@ -282,7 +319,7 @@ int main(int argc, char** argv) try {
   // The gate of every prior the run composes, first: the comparison means nothing if they fail.
   std::vector<PriorGate> gates;
   for (const NovelSkill& s : skills)
-    for (const std::string& name : s.priors)
+    for (const std::string& name : s.demo_counts.empty() ? std::vector<std::string>{} : s.priors)
       if (std::none_of(gates.begin(), gates.end(), [&](const PriorGate& g) { return g.name == name; })) {
         gates.push_back(gatePrior(library, chain, name, options));
         std::cout << "prior " << name << ": " << gates.back().quality << "\n";
@@ -293,6 +330,7 @@ int main(int argc, char** argv) try {
   std::vector<std::string> cell_names;
   for (std::size_t si = 0; si < skills.size(); ++si) {
     const NovelSkill& s = skills[si];
+    if (s.demo_counts.empty()) continue;  // not kept by --skill / --demos; its index still sets the others' seeds
     std::vector<dse::NamedPolicy> priors;
     std::vector<dse::BasePolicy> bases;
     for (const std::string& name : s.priors) {
@@ -342,7 +380,18 @@ int main(int argc, char** argv) try {
             {"fine-tuned " + run.members.base, run.members.fine_tuned},
             {s.name + " demos (" + dse::fewShotMemberName(run.members.member) + ")", run.members.memberPolicy()},
             run.members.crossFitFolds()};
-        run.result = experiment.run(policies, demos, &reference, fresh);
+        std::vector<dse::TrajectoryDataset> oracles;
+        if (!oracle_sizes.empty()) {
+          const dse::TrajectoryDataset oracle_pool =
+              generate(s.name, *std::max_element(oracle_sizes.begin(), oracle_sizes.end()), s.noisy,
+                       dse::FewShotSeedPlan::oracle(si, static_cast<std::uint64_t>(seed)));
+          for (const dse::Index k : oracle_sizes) {
+            std::vector<dse::Index> rows(static_cast<std::size_t>(k));
+            for (dse::Index i = 0; i < k; ++i) rows[static_cast<std::size_t>(i)] = i;
+            oracles.push_back(oracle_pool.select(rows));
+          }
+        }
+        run.result = experiment.run(policies, demos, &reference, fresh, oracles);
         if (diagnose_objective) {
           // DSE's objective, each reference trajectory from its own start against the member trained
           // on every demo: does the held-out form, given enough data, prefer the bound's weights?
@@ -362,7 +411,8 @@ int main(int argc, char** argv) try {
         std::cout << "  floor (" << floor_draws << " fresh sets): MMD-FK " << run.result.floor.mean << " ± "
                   << run.result.floor.sd << "\n";
         for (const dse::MethodResult* method : run.result.methods())
-          std::cout << "  " << method->name << ": " << method->quality << ", MSE " << method->mse << "\n";
+          std::cout << "  " << method->name << ": " << method->quality << ", MSE " << method->mse << ", start offset "
+                    << 1000 * method->start_offset << " mm\n";
         runs_csv += few_shot::runsCsvRows(run);
         dse::writeFileAtomically(out / "runs.csv", runs_csv);  // after every run: a long run keeps its results
         if (seed == 1 && (panels.empty() || count == 15)) {

@@ -44,10 +44,11 @@ inline std::string meanSd(const std::vector<double>& v, int digits) {
 }
 
 inline std::string runsCsvHeader() {
-  return "skill,demos,seed,objective,method,mmd_fk,excess,p_value,roughness_ratio,path_error_m,mse,search_cost,"
+  return "skill,demos,seed,objective,method,mmd_fk,excess,p_value,roughness_ratio,path_error_m,start_offset_m,mse,"
+         "search_cost,"
          "search_cost_fresh,best_start,evaluations,search_seconds,check_cost,check_cost_member,took_member,fold_size_"
          "ratio,held_out_cost,floor_mean,"
-         "floor_sd,member_weight,base,fine_tune_steps,weights\n";
+         "floor_sd,member_weight,base,fine_tune_steps,member_recipe,trained_recipe_score,weights\n";
 }
 
 inline std::string runsCsvRows(const Run& run) {
@@ -62,10 +63,11 @@ inline std::string runsCsvRows(const Run& run) {
     rows += dse::formatMessage(
         run.skill, ",", run.demos, ",", run.seed, ",", dse::searchObjectiveName(r.objective), ",", m->name, ",",
         m->mmd_fk, ",", m->mmd_fk - r.floor.mean, ",", m->quality.p_value, ",", m->quality.roughness_ratio, ",",
-        m->quality.path_error, ",", m->mse, ",", m->search_cost, ",", m->search_cost_fresh, ",", m->best_start, ",",
-        m->evaluations, ",", m->search_seconds, ",", m->check_cost, ",", m->check_cost_member, ",",
+        m->quality.path_error, ",", m->start_offset, ",", m->mse, ",", m->search_cost, ",", m->search_cost_fresh, ",",
+        m->best_start, ",", m->evaluations, ",", m->search_seconds, ",", m->check_cost, ",", m->check_cost_member, ",",
         m->took_member ? 1 : 0, ",", m->fold_size_ratio, ",", m->held_out_cost, ",", r.floor.mean, ",", r.floor.sd, ",",
-        member_weight, ",", run.members.base, ",", run.members.fine_tune_steps, ",", w, "\n");
+        member_weight, ",", run.members.base, ",", run.members.fine_tune_steps, ",",
+        dse::fewShotMemberName(run.members.member), ",", run.members.trained_score, ",", w, "\n");
   }
   return rows;
 }
