@@ -13,6 +13,7 @@ packages=(
   clang-format                          # tests: the sources match .clang-format
   clang libclang-rt-14-dev              # the ASan + UBSan preset and the fuzzers (Clang's sanitizers, libFuzzer)
   pybind11-dev python3-dev python3-numpy python3-pytest   # the Python package dse (python/)
+  openmpi-bin libopenmpi-dev            # mpirun -n N few_shot: training spread over processes
 )
 
 missing=()

@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "../common/corrector_cli.hpp"
+#include "../common/process_ranks.hpp"
 #include "dse/dse.hpp"
 #include "path_plot.hpp"
 #include "report.hpp"
@@ -106,6 +107,7 @@ dse::DemonstrationOptions demoOptions(bool noisy, std::uint64_t seed) {
 }  // namespace
 
 int main(int argc, char** argv) try {
+  const examples::ProcessRanks ranks(&argc, &argv);
   CLI::App app{"Few-shot learning of new FR3 movements by composing diffusion policies (DSE)"};
   std::string skill = "SpiralX", objective = "held-out", member = "chosen";
   std::vector<dse::Index> demo_counts{5};
@@ -280,7 +282,19 @@ int main(int argc, char** argv) try {
   members.trained.depth = training_defaults.depth;
   options.search.max_iterations = 20;
   options.log = &std::cout;
+  // With mpirun -n N each rank trains its share of the priors into the shared cache.
+  if (ranks.size() > 1) {
+    std::vector<std::string> needed;
+    for (const NovelSkill& s : skills)
+      for (const std::string& name : s.demo_counts.empty() ? std::vector<std::string>{} : s.priors)
+        if (std::find(needed.begin(), needed.end(), name) == needed.end()) needed.push_back(name);
+    if (priors_only) needed = dse::PriorLibrary::names();
+    for (std::size_t i = 0; i < needed.size(); ++i)
+      if (ranks.mine(i)) (void)library.policy(needed[i]);
+    ranks.barrier();
+  }
   if (priors_only) {
+    if (ranks.rank() != 0) return 0;
     std::vector<PriorGate> gates;
     std::vector<few_shot::PathPanel> panels;
     for (const std::string& name : dse::PriorLibrary::names()) {
@@ -300,6 +314,52 @@ int main(int argc, char** argv) try {
     return dse::generateDemonstrations(chain, dse::fr3ReadyPose(), dse::mixtureByName(name), count,
                                        demoOptions(noisy, seed));
   };
+  // One run's demos (a seed's are nested: the 5 are the first of the 15, which are the first of the
+  // 40) and its experiment's and members' options.
+  struct Cell {
+    dse::TrajectoryDataset demos;
+    dse::FewShotOptions experiment;
+    dse::FewShotMemberOptions members;
+    std::string label;
+  };
+  const auto cellOf = [&](const NovelSkill& s, std::size_t si, dse::Index count, int seed) {
+    const dse::Index most = *std::max_element(s.demo_counts.begin(), s.demo_counts.end());
+    const dse::TrajectoryDataset pool =
+        generate(s.name, most, s.noisy, dse::FewShotSeedPlan::demos(si, static_cast<std::uint64_t>(seed)));
+    std::vector<dse::Index> first(static_cast<std::size_t>(count));
+    for (dse::Index i = 0; i < count; ++i) first[static_cast<std::size_t>(i)] = i;
+    Cell c{pool.select(first), options, members, dse::formatMessage("fewshot-", s.name, "-", count, "-seed", seed)};
+    const auto cell_seed = [&](auto f) {
+      return f(si, static_cast<std::uint64_t>(count), static_cast<std::uint64_t>(seed));
+    };
+    c.experiment.seed = cell_seed(dse::FewShotSeedPlan::experiment);
+    c.experiment.search.seed = c.experiment.seed;
+    c.members.trained.seed = cell_seed(dse::FewShotSeedPlan::training);
+    c.members.fine_tune.seed = c.members.trained.seed;
+    return c;
+  };
+  const auto basesOf = [&](const NovelSkill& s) {
+    std::vector<dse::BasePolicy> bases;
+    for (const std::string& name : s.priors) bases.push_back(library.base(name));
+    return bases;
+  };
+  // With mpirun -n N each rank trains its share of the runs' few-shot members into the shared
+  // cache; rank 0 then runs every experiment from it.
+  if (ranks.size() > 1) {
+    std::size_t task = 0;
+    if (export_dir.empty())
+      for (std::size_t si = 0; si < skills.size(); ++si)
+        for (const dse::Index count : skills[si].demo_counts)
+          for (int seed = 1; seed <= seeds; ++seed)
+            if (ranks.mine(task++)) {
+              const Cell c = cellOf(skills[si], si, count, seed);
+              const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), c.experiment);
+              (void)dse::trainFewShotMembers(experiment, basesOf(skills[si]), c.demos, library.normalizer(),
+                                             library.basis(), library.schedule(), c.members, library.cache(), c.label);
+            }
+    ranks.barrier();
+    if (ranks.rank() != 0) return 0;
+  }
   if (!export_dir.empty()) {
     if (full || study) throw dse::InvalidArgument("few_shot: --export writes one --skill, not --full's or --study's");
     const NovelSkill& s = skills.front();
@@ -331,17 +391,13 @@ int main(int argc, char** argv) try {
   for (std::size_t si = 0; si < skills.size(); ++si) {
     const NovelSkill& s = skills[si];
     if (s.demo_counts.empty()) continue;  // not kept by --skill / --demos; its index still sets the others' seeds
+    const std::vector<dse::BasePolicy> bases = basesOf(s);
     std::vector<dse::NamedPolicy> priors;
-    std::vector<dse::BasePolicy> bases;
-    for (const std::string& name : s.priors) {
-      bases.push_back(library.base(name));
-      priors.push_back({name, bases.back().policy});
-    }
+    for (const dse::BasePolicy& b : bases) priors.push_back({b.name, b.policy});
     const dse::TrajectoryDataset reference = generate(s.name, 50, s.noisy, dse::FewShotSeedPlan::reference(si));
     std::vector<dse::TrajectoryDataset> fresh;
     for (int d = 0; d < floor_draws; ++d)
       fresh.push_back(generate(s.name, 50, s.noisy, dse::FewShotSeedPlan::fresh(si, static_cast<std::uint64_t>(d))));
-    const dse::Index most = *std::max_element(s.demo_counts.begin(), s.demo_counts.end());
     std::vector<few_shot::PathPanel> panels;
     for (const dse::Index count : s.demo_counts) {
       std::vector<const few_shot::Run*> cell;
@@ -349,30 +405,16 @@ int main(int argc, char** argv) try {
       for (int seed = 1; seed <= seeds; ++seed) {
         std::cout << "\n== " << s.name << ", " << count << " demos, seed " << seed << " (" << seconds(start)
                   << " s) ==\n";
-        // A seed's demos are nested: the 5 are the first of the 15, which are the first of the 40.
-        const dse::TrajectoryDataset pool =
-            generate(s.name, most, s.noisy, dse::FewShotSeedPlan::demos(si, static_cast<std::uint64_t>(seed)));
-        std::vector<dse::Index> first(static_cast<std::size_t>(count));
-        for (dse::Index i = 0; i < count; ++i) first[static_cast<std::size_t>(i)] = i;
-        const dse::TrajectoryDataset demos = pool.select(first);
+        const Cell c = cellOf(s, si, count, seed);
+        const dse::TrajectoryDataset& demos = c.demos;
         (void)dse::warnOfCoefficientsBeyondTheClip(std::cout, demos, library.normalizer(), library.basis(),
                                                    options.clip, dse::formatMessage(s.name, " demos"));
-        const auto cell_seed = [&](auto f) {
-          return f(si, static_cast<std::uint64_t>(count), static_cast<std::uint64_t>(seed));
-        };
-        dse::FewShotOptions o = options;
-        o.seed = cell_seed(dse::FewShotSeedPlan::experiment);
-        o.search.seed = o.seed;
-        const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), o);
-        dse::FewShotMemberOptions m = members;
-        m.trained.seed = cell_seed(dse::FewShotSeedPlan::training);
-        m.fine_tune.seed = m.trained.seed;
+        const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), c.experiment);
         few_shot::Run run{s.name,
                           count,
                           seed,
                           dse::trainFewShotMembers(experiment, bases, demos, library.normalizer(), library.basis(),
-                                                   library.schedule(), m, library.cache(),
-                                                   dse::formatMessage("fewshot-", s.name, "-", count, "-seed", seed)),
+                                                   library.schedule(), c.members, library.cache(), c.label),
                           {}};
         dse::FewShotPolicies policies{
             priors,
@@ -401,7 +443,7 @@ int main(int argc, char** argv) try {
           std::vector<dse::Index> every(static_cast<std::size_t>(reference.count()));
           for (dse::Index i = 0; i < reference.count(); ++i) every[static_cast<std::size_t>(i)] = i;
           auto f = experiment.heldOutObjective(all_members, reference, every, run.result.gamma,
-                                               dse::fewShotTapeSeed(o.seed, dse::FewShotTape::kScore, 77));
+                                               dse::fewShotTapeSeed(c.experiment.seed, dse::FewShotTape::kScore, 77));
           const Eigen::VectorXd vertex =
               Eigen::VectorXd::Unit(run.result.dse.weights.size(), run.result.dse.weights.size() - 1);
           std::cout << "  conditional score on the reference: DSE's weights " << f.value(run.result.dse.weights)
