@@ -7,6 +7,8 @@ few_shot=$1 mpiexec=$2
 dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1  # CI runs as root
+# One machine: shared memory only, and no cross-process memory access (containers often forbid it).
+export OMPI_MCA_btl=self,vader OMPI_MCA_btl_vader_single_copy_mechanism=none
 args=(--skill SpiralX --demos 2 3 --seeds 2 --prior-steps 40 --width 32 --depth 1 --trained-steps 30
       --fine-tune-steps 0 10 20)
 fail() { echo "FAIL: $*"; exit 1; }
