@@ -7,9 +7,10 @@ weights score worse in DSE's objective, the search found what its objective pref
 not show the bound's gain."""
 import argparse
 import collections
-import csv
 import statistics
 import sys
+
+from few_shot_runs import load_runs
 
 
 def ranks(x):
@@ -30,14 +31,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("runs_csv", help="runs.csv written by examples/few_shot")
     args = parser.parse_args()
-    try:
-        with open(args.runs_csv, newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as e:
-        sys.exit(f"few_shot_bound_check: {args.runs_csv}: {e.strerror}")
-    need = {"skill", "demos", "seed", "method", "search_cost", "held_out_cost", "member_weight"}
-    if not rows or not need <= set(rows[0]):
-        sys.exit(f"few_shot_bound_check: {args.runs_csv}: not a few_shot runs.csv (needs columns {sorted(need)})")
+    rows = load_runs(args.runs_csv, {"skill", "demos", "seed", "method", "search_cost", "held_out_cost", "member_weight"}, "few_shot_bound_check")
     runs = collections.defaultdict(dict)
     for r in rows:
         runs[(r["skill"], int(r["demos"]), int(r["seed"]))][r["method"].split()[0]] = r

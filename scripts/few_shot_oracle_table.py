@@ -9,10 +9,11 @@ CI). If the oracle with K = the number of demos recovers little, no search of th
 demos can: the oracle loses nothing to cross-fitting and sees independent data."""
 import argparse
 import collections
-import csv
 import random
 import statistics
 import sys
+
+from few_shot_runs import load_runs
 
 
 def bootstrap_ci(d, draws=4000, seed=1):
@@ -25,14 +26,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("runs_csv", help="runs.csv written by examples/few_shot --oracle-sizes ...")
     args = parser.parse_args()
-    try:
-        with open(args.runs_csv, newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as e:
-        sys.exit(f"few_shot_oracle_table: {args.runs_csv}: {e.strerror}")
-    need = {"skill", "demos", "seed", "method", "excess"}
-    if not rows or not need <= set(rows[0]):
-        sys.exit(f"few_shot_oracle_table: {args.runs_csv}: not a few_shot runs.csv (needs columns {sorted(need)})")
+    rows = load_runs(args.runs_csv, {"skill", "demos", "seed", "method", "excess"}, "few_shot_oracle_table")
     runs = collections.defaultdict(dict)
     oracle_names = []
     for r in rows:
