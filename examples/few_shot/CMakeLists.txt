@@ -15,7 +15,7 @@ if(MPI_CXX_FOUND)
     add_test(NAME mpi.same_models_as_one_process
              COMMAND ${PROJECT_SOURCE_DIR}/tests/mpi/same_models_as_one_process.sh $<TARGET_FILE:few_shot>
                      ${MPIEXEC_EXECUTABLE})
-    set_tests_properties(mpi.same_models_as_one_process PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT})
+    set_tests_properties(mpi.same_models_as_one_process PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT} SKIP_RETURN_CODE 77)
   endif()
 else()
   message(STATUS "MPI not found: few_shot runs as one process (Debian: openmpi-bin libopenmpi-dev)")

@@ -12,6 +12,10 @@ export OMPI_MCA_btl=self,vader OMPI_MCA_btl_vader_single_copy_mechanism=none
 args=(--skill SpiralX --demos 2 3 --seeds 2 --prior-steps 40 --width 32 --depth 1 --trained-steps 30
       --fine-tune-steps 0 10 20)
 fail() { echo "FAIL: $*"; exit 1; }
+# A machine where the launcher itself cannot start two processes skips (77), with its words.
+if ! "$mpiexec" -n 2 --oversubscribe true > "$dir/launch.log" 2>&1; then
+  echo "SKIP: $mpiexec cannot start 2 processes here:"; head -5 "$dir/launch.log"; exit 77
+fi
 
 "$few_shot" "${args[@]}" --cache "$dir/one/cache" --out "$dir/one/out" > "$dir/one.log"
 "$mpiexec" -n 2 --oversubscribe --tag-output "$few_shot" "${args[@]}" --cache "$dir/two/cache" \
