@@ -27,6 +27,7 @@
 #include <string>
 #include <vector>
 
+#include "../common/member_cli.hpp"
 #include "dse/dse.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
 
@@ -97,15 +98,7 @@ int main(int argc, char** argv) try {
   app.add_option("--fine-tune-steps", members.fine_tune_steps,
                  "candidate fine-tuning step counts of the closest prior, chosen by the held-out score")
       ->capture_default_str();
-  app.add_option("--member", member,
-                 "DSE's few-shot member: fine-tuned, trained, or chosen (the lower held-out score of the two recipes "
-                 "over the folds, from --choose-trained-from demos)")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"fine-tuned", "trained", "chosen"}));
-  app.add_option("--choose-trained-from", members.choose_trained_from,
-                 "--member chosen: the fewest demos at which the trained recipe is tried")
-      ->capture_default_str()
-      ->check(CLI::Range(2, 100000));
+  const examples::MemberCli member_cli(app, members);
   app.add_option("--objective", objective,
                  "DSE's search objective: held-out (each demo from its own start), held-out-marginal (from every "
                  "demo's start) or in-sample (the paper's)")
@@ -227,7 +220,7 @@ int main(int argc, char** argv) try {
   members.trained.coefficients = training.coefficients;
   members.trained.seed = options.seed * 1000 + 999;
   members.fine_tune.seed = members.trained.seed;
-  members.member = dse::fewShotMemberByName(member);
+  member_cli.apply();
   members.log = &std::cout;
   const dse::FewShotMembers m = dse::trainFewShotMembers(experiment, bases, demos, *normalizer, *basis, *schedule,
                                                          members, model_cache, "fewshot");
@@ -286,8 +279,8 @@ int main(int argc, char** argv) try {
       dse::formatMessage("\nMMD^2_u-FK, RQ kernel gamma = ", fixed(r.gamma, 1), " 1/m^2 (median heuristic on the ",
                          reference ? "reference" : "demos", "); rollouts from the starts of the ",
                          fresh ? "fresh set" : (reference ? "reference (no --fresh: biased low)" : "demos"),
-                         "; DSE's search: ", objective, ", its member: ", member, " (", m.base, ", ", m.fine_tune_steps,
-                         " fine-tuning steps); ", fixed(r.seconds, 1), " s\n");
+                         "; DSE's search: ", objective, ", its member: ", dse::fewShotMemberName(m.member), " (",
+                         m.base, ", ", m.fine_tune_steps, " fine-tuning steps); ", fixed(r.seconds, 1), " s\n");
   dse::writeFileAtomically(out / "weights.csv", weights);
   dse::writeFileAtomically(out / "report.md", report);
   std::cout << "\n"

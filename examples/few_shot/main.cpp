@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "../common/corrector_cli.hpp"
+#include "../common/member_cli.hpp"
 #include "../common/process_ranks.hpp"
 #include "dse/dse.hpp"
 #include "path_plot.hpp"
@@ -109,7 +110,7 @@ dse::DemonstrationOptions demoOptions(bool noisy, std::uint64_t seed) {
 int main(int argc, char** argv) try {
   const examples::ProcessRanks ranks(&argc, &argv);
   CLI::App app{"Few-shot learning of new FR3 movements by composing diffusion policies (DSE)"};
-  std::string skill = "SpiralX", objective = "held-out", member = "chosen";
+  std::string skill = "SpiralX", objective = "held-out";
   std::vector<dse::Index> demo_counts{5};
   int seeds = 1, floor_draws = 5;
   bool full = false, study = false, priors_only = false;
@@ -132,15 +133,7 @@ int main(int argc, char** argv) try {
                  "(from every demo's start) or in-sample (the paper's)")
       ->capture_default_str()
       ->check(CLI::IsMember({"held-out", "held-out-marginal", "in-sample"}));
-  app.add_option("--member", member,
-                 "DSE's few-shot member: fine-tuned (a prior fine-tuned on the demos), trained, or chosen (the lower "
-                 "held-out score of the two recipes over the folds, from --choose-trained-from demos)")
-      ->capture_default_str()
-      ->check(CLI::IsMember({"fine-tuned", "trained", "chosen"}));
-  app.add_option("--choose-trained-from", members.choose_trained_from,
-                 "--member chosen: the fewest demos at which the trained recipe is tried")
-      ->capture_default_str()
-      ->check(CLI::Range(2, 100000));
+  const examples::MemberCli member_cli(app, members);
   bool no_member_check = false;
   app.add_flag("--no-member-check", no_member_check,
                "keep DSE's weights even where its member alone scores as well on another noise tape");
@@ -224,7 +217,7 @@ int main(int argc, char** argv) try {
   options.objective = objective == "held-out"            ? dse::SearchObjective::kHeldOut
                       : objective == "held-out-marginal" ? dse::SearchObjective::kHeldOutMarginal
                                                          : dse::SearchObjective::kInSample;
-  members.member = dse::fewShotMemberByName(member);
+  member_cli.apply();
   options.oracle_form = oracle_form == "bound" ? dse::OracleForm::kBound : dse::OracleForm::kDse;
   options.check_against_member = !no_member_check;
   options.fold_size_correction = !no_fold_size_correction;
@@ -480,7 +473,7 @@ int main(int argc, char** argv) try {
       "trajectories of the skill, mean ± sd over seeds (seeds rejected by the permutation test at 0.05). Rollouts "
       "start from the starts of an independent set of the skill; ",
       floor_draws, " such sets scored the same way are the floor's draws. DSE's search: ", objective,
-      "; its few-shot member: ", member, "; scored rollouts' corrector: ", corrector_cli.describe(),
+      "; its few-shot member: ", member_cli.name(), "; scored rollouts' corrector: ", corrector_cli.describe(),
       " (the searches sample without it)",
       ". The bound is DSE's members with weights searched against the reference itself.\n\n",
       few_shot::criteria(cells, cell_names), "\nPriors composed:\n\n", priorTable(gates));
