@@ -1,9 +1,11 @@
 // The paper's skills on the FR3 (Fig. 3): the tool-point paths of generated demonstrations of the
 // nine base skills as a 3 x 3 panel, and of the novel skills in a second panel, drawn by gnuplot.
 //
-// Usage: motions [DIR] [COUNT]   (default out/motions, 8 demonstrations per skill)
+// Usage: motions [DIR] [COUNT]   (default out/motions, 8 demonstrations per skill; --help)
 // Writes DIR/base_skills.{dat,gp,png} and DIR/novel_skills.{dat,gp,png}; the .dat files hold the
 // paths as "x y z" rows, each path its own gnuplot data set (two blank lines), COUNT per skill.
+#include <CLI/CLI.hpp>
+
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -65,8 +67,12 @@ void drawPanel(const std::filesystem::path& dir, const std::string& name, const 
 }  // namespace
 
 int main(int argc, char** argv) try {
-  const std::filesystem::path dir = argc > 1 ? argv[1] : "out/motions";
-  const dse::Index count = argc > 2 ? std::stol(argv[2]) : 8;
+  CLI::App app{"motions: the paper's Fig. 3, the tool paths of generated demonstrations of the base and novel skills"};
+  std::filesystem::path dir = "out/motions";
+  dse::Index count = 8;
+  app.add_option("dir", dir, "output directory")->capture_default_str();
+  app.add_option("count", count, "demonstrations per skill")->capture_default_str()->check(CLI::Range(1, 1000));
+  CLI11_PARSE(app, argc, argv);
   std::filesystem::create_directories(dir);
   const auto chain = dse::fr3Chain<double>();
   std::vector<dse::SkillMixture> base, novel;

@@ -15,6 +15,8 @@
 //   two_gaussians.png  the 2 x 2 figure, if gnuplot is installed (pngcairo)
 // and prints the sample mean of every series.
 
+#include <CLI/CLI.hpp>
+
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -129,8 +131,11 @@ bool plot(const fs::path& dir) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  CLI::App app{"two_gaussians: the paper's Fig. 2, composing the exact scores of two Gaussians"};
+  fs::path dir = "out/two_gaussians";
+  app.add_option("dir", dir, "output directory")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
   try {
-    const fs::path dir = argc > 1 ? fs::path(argv[1]) : fs::path("out/two_gaussians");
     std::error_code ec;
     fs::create_directories(dir, ec);
     if (ec) throw dse::IoError(dse::formatMessage(dir.string(), ": cannot create the directory: ", ec.message()));
