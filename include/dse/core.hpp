@@ -29,8 +29,9 @@
 #include "dse/io/read_file.hpp"
 #include "dse/io/utf32.hpp"
 
-// data: trajectory datasets, the normaliser, temporal bases
+// data: trajectory datasets, the normaliser, temporal bases, waypoints as equations on a sample
 #include "dse/data/normalizer.hpp"
+#include "dse/data/prefix_equations.hpp"
 #include "dse/data/temporal_basis.hpp"
 #include "dse/data/trajectory_dataset.hpp"
 
@@ -58,12 +59,13 @@
 #include "dse/mmd/permutation_test.hpp"
 #include "dse/mmd/rational_quadratic_kernel.hpp"
 
-// diffusion: score models, schedules, compositions, the sampler and its correctors
+// diffusion: score models, schedules, compositions, the sampler, its correctors and constraints
 #include "dse/diffusion/any_score_model.hpp"
 #include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/corrector.hpp"
 #include "dse/diffusion/energy_score_model.hpp"
 #include "dse/diffusion/gaussian_score_model.hpp"
+#include "dse/diffusion/linear_constraint.hpp"
 #include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/diffusion/noise_tape.hpp"

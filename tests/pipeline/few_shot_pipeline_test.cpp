@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "dse/data/prefix_equations.hpp"
+#include "dse/diffusion/linear_constraint.hpp"
 #include "dse/io/read_file.hpp"
 #include "dse/kinematics/fr3.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
@@ -452,7 +454,9 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   const int ticks = 6, execute = 4;
   const dse::Index dof = 7;
   const std::uint64_t seed = 5;
-  const std::string policy = "--policy '" + (out / "dse.composed").string() + "' --ticks 6 --execute 4 --seed 5";
+  // --commit 0: every plan conditioned on q alone (the default, committing the path, is below).
+  const std::string policy =
+      "--policy '" + (out / "dse.composed").string() + "' --ticks 6 --execute 4 --seed 5 --commit 0";
   ASSERT_EQ(
       replan(policy + " --out '" + (out / "replan.npy").string() + "' --plans '" + (out / "plans.npy").string() + "'",
              "replan.txt"),
@@ -565,6 +569,68 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   ASSERT_EQ(replan(policy + " --threads 2 --out '" + (out / "replan2.npy").string() + "'", "replan2.txt"), 0)
       << dse::readFile(tiny.dir / "replan2.txt");
   EXPECT_EQ(dse::loadTrajectoryDataset(out / "replan2.npy").trajectories(), path.trajectories());
+
+  // Committing the executed path (the default): tick t's plan starts where the episode started,
+  // conditioned there, on the path executed so far up to q (waypoint tK), exact at both ends and
+  // within the tolerance between; the robot executes the plan's waypoints after q. The plans are
+  // the constrained sampler's, recomputed here.
+  const std::string committing = "--policy '" + (out / "dse.composed").string() + "' --ticks 6 --execute 4 --seed 5";
+  ASSERT_EQ(replan(committing + " --out '" + (out / "committed.npy").string() + "' --plans '" +
+                       (out / "committed-plans.npy").string() + "' --demos '" + (in / "demos.npy").string() + "'",
+                   "committed.txt"),
+            0)
+      << dse::readFile(tiny.dir / "committed.txt");
+  const std::string committed_log = dse::readFile(tiny.dir / "committed.txt");
+  EXPECT_NE(committed_log.find("plans start on up to 28 committed waypoints of the executed path"), std::string::npos)
+      << committed_log;
+  EXPECT_TRUE(committed_log.find("heap allocations in the loop: 0\n") != std::string::npos ||
+              committed_log.find("heap allocations in the loop: not counted") != std::string::npos)
+      << committed_log;
+  EXPECT_NE(committed_log.find("executed / demos: largest step across a replan "), std::string::npos) << committed_log;
+  const auto committed = dse::loadTrajectoryDataset(out / "committed.npy");
+  const auto committed_plans = dse::loadTrajectoryDataset(out / "committed-plans.npy");
+  ASSERT_EQ(committed.horizon(), ticks * execute + 1);
+  ASSERT_EQ(committed_plans.count(), ticks);
+  const dse::FusedMlpComposition<float> fused = composed.fusedComposition();
+  for (int t = 0; t < ticks; ++t) {
+    const dse::Index now = static_cast<dse::Index>(t) * execute, m = now + 1;
+    const dse::PrefixEquations prefix(first.basis(), first.normalizer(), m);
+    dse::LinearConstraint<float> constraint(prefix.matrix(), 1, prefix.softness(0.03, {0, m - 1}));
+    prefix.targets<float>(committed.trajectories().leftCols(m * dof), constraint.targets());
+    const dse::NoiseTape<float> tape(experiment.plan(), 1, first.actionDim(),
+                                     dse::Rng(seed, static_cast<std::uint64_t>(t))());
+    dse::Batch<double> obs = waypoint(committed, 0, 0).transpose();
+    first.normalizer().normalize<double>(obs);
+    dse::Batch<float> x(1, first.actionDim());
+    dse::Sampler<dse::FusedMlpComposition<float>>(experiment.plan())
+        .sample(fused, tape, obs.cast<float>(), constraint, x);
+    dse::Batch<double> joints = first.basis().decode<double>(x.cast<double>());
+    first.normalizer().denormalize<double>(joints);
+    EXPECT_LE((joints.row(0) - committed_plans.trajectories().row(t)).cwiseAbs().maxCoeff(), 1e-12) << "tick " << t;
+    // Exact where the episode started and where the robot is (float rounding of the coefficients).
+    EXPECT_LE((waypoint(committed_plans, t, 0) - waypoint(committed, 0, 0)).cwiseAbs().maxCoeff(), 1e-5) << t;
+    EXPECT_LE((waypoint(committed_plans, t, now) - waypoint(committed, 0, now)).cwiseAbs().maxCoeff(), 1e-5) << t;
+    for (int k = 1; k <= execute; ++k)
+      EXPECT_EQ(Eigen::VectorXd(waypoint(committed, 0, now + k)),
+                Eigen::VectorXd(waypoint(committed_plans, t, now + k)))
+          << "tick " << t << ", waypoint " << k;
+  }
+  // The hand-overs join: from q the robot steps to the plan's next waypoint, no further than
+  // within a plan (this run: 0.035 rad, against 0.77 across a replan conditioned on q alone).
+  double committed_within = 0.0, committed_across = 0.0;
+  for (dse::Index k = 0; k + 1 < committed.horizon(); ++k) {
+    const double step = (waypoint(committed, 0, k + 1) - waypoint(committed, 0, k)).cwiseAbs().maxCoeff();
+    double& largest = k % execute == 0 ? committed_across : committed_within;
+    largest = std::max(largest, step);
+  }
+  std::cout << "dse-replan committing the path: largest step within a plan " << committed_within
+            << " rad, across a replan " << committed_across << " (conditioned on q alone: " << across << ")\n";
+  EXPECT_LE(committed_across, 1.5 * data_step) << "the data's largest step " << data_step;
+  EXPECT_LT(committed_across, across);
+  // --commit out of range: a clear error.
+  EXPECT_NE(replan(committing + " --commit 29", "replan_commit.txt"), 0);
+  EXPECT_NE(dse::readFile(tiny.dir / "replan_commit.txt").find("--commit 29 is outside [0, 28]"), std::string::npos)
+      << dse::readFile(tiny.dir / "replan_commit.txt");
 
   // A start of the wrong number of joints: a clear error naming the file.
   dse::saveTrajectoryDataset(dse::TrajectoryDataset(dse::Batch<double>::Zero(1, 2 * 6), 2), in / "start6.npy");

@@ -17,6 +17,10 @@
 // (dse/diffusion/corrector.hpp); their numbers come from per-row streams of the tape's seed, so
 // corrected samples are bit-identical for any thread count too.
 //
+// With a LinearConstraint (the inpainting overload of sample), each step's denoised estimate is
+// projected onto the row's affine set before the update (dse/diffusion/linear_constraint.hpp), so
+// that the samples satisfy the constraint's equations to rounding.
+//
 // With a SamplerTrace the sampler also records every state x entering a step and the model's eps
 // there: what a reverse-mode (adjoint) pass through the plan needs (denoisingStepVjp in
 // dse/diffusion/sampling_plan.hpp). For a composition (ComposedScoreModel) the trace can also keep
@@ -26,12 +30,11 @@
 // (dse/search/composed_mmd_objective.hpp) samples through this one loop.
 //
 // Errors: DimensionMismatch for shapes (tape B x D, out B x D, obs B x observationDim or empty
-// when observationDim is 0); InvalidArgument for a plan that fails validatePlan, corrector options
-// that fail validateCorrector or ask for MALA on a model without energy, a trace asked of a
-// corrected run (the trace and its reverse pass are the plain sampler's), a tape drawn for
-// another plan, or a model that declares a numTrainSteps() other than the plan's; NumericalError
-// if a sample is not finite (the model produced NaN or Inf). Exceptions thrown by the model pass
-// through. `out` must not alias the tape or obs.
+// when observationDim is 0, a constraint on B x D); InvalidArgument for a plan that fails validatePlan, corrector
+// options that fail validateCorrector or ask for MALA on a model without energy, a trace asked of a corrected run (the
+// trace and its reverse pass are the plain sampler's), a tape drawn for another plan, or a model that declares a
+// numTrainSteps() other than the plan's; NumericalError if a sample is not finite (the model produced NaN or Inf).
+// Exceptions thrown by the model pass through. `out` must not alias the tape or obs.
 //
 // Thread-safety: a Sampler is not re-entrant (it owns its buffers); distinct Samplers may run at
 // the same time on distinct pools.
@@ -46,6 +49,7 @@
 #include "dse/diffusion/composition.hpp"
 #include "dse/diffusion/corrector.hpp"
 #include "dse/diffusion/energy_score_model.hpp"
+#include "dse/diffusion/linear_constraint.hpp"
 #include "dse/diffusion/noise_tape.hpp"
 #include "dse/diffusion/sampling_plan.hpp"
 #include "dse/diffusion/score_model.hpp"
@@ -116,6 +120,22 @@ class Sampler {
   void sample(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, BatchRef<Scalar> out,
               SamplerTrace<Scalar>* trace = nullptr) {
     check(model, tape, obs, out, trace);
+    sampleChecked(model, tape, obs, out, trace, nullptr);
+  }
+
+  // The same, each step's x0 projected onto `constraint` (its targets as they are at this call).
+  void sample(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs,
+              const LinearConstraint<Scalar>& constraint, BatchRef<Scalar> out) {
+    check(model, tape, obs, out, nullptr);
+    if (constraint.rows() != out.rows() || constraint.dim() != out.cols())
+      throw DimensionMismatch(formatMessage("Sampler::sample: a constraint on ", constraint.rows(), " x ",
+                                            constraint.dim(), " for samples ", out.rows(), " x ", out.cols()));
+    sampleChecked(model, tape, obs, out, nullptr, &constraint);
+  }
+
+ private:
+  void sampleChecked(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, BatchRef<Scalar> out,
+                     SamplerTrace<Scalar>* trace, const LinearConstraint<Scalar>* constraint) {
     const Index rows = out.rows(), cols = out.cols(), steps = plan_.numSteps();
     const RowChunks row_chunks = options_.rowChunks(rows);
     chunks_.resize(static_cast<std::size_t>(row_chunks.count));
@@ -140,7 +160,7 @@ class Sampler {
       const ConstBatchRef<Scalar> chunk_obs = empty_obs ? ConstBatchRef<Scalar>(no_obs_.middleRows(begin, n))
                                                         : ConstBatchRef<Scalar>(obs.middleRows(begin, n));
       Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
-      run(model, tape, chunk_obs, c, begin, n, chunk, trace);
+      run(model, tape, chunk_obs, c, begin, n, chunk, trace, constraint);
       out.middleRows(begin, n) = chunk.x;
       if (const auto bad = firstNonFinite(chunk.x)) bad_rows_[static_cast<std::size_t>(c)] = begin + bad->row;
     });
@@ -150,7 +170,6 @@ class Sampler {
                                            " is not finite (the model's noise prediction produced NaN or Inf)"));
   }
 
- private:
   struct Chunk {
     WorkspaceOf<M> workspace;
     Batch<Scalar> x;       // the chunk's state, in the sampler's own (aligned) storage
@@ -159,6 +178,8 @@ class Sampler {
     // The corrector's: normals, momenta, proposals and their noise, energies, uniforms.
     Batch<Scalar> z, p, proposal, proposal_eps;
     Eigen::VectorXd energy, proposal_energy, u;
+    Batch<Scalar> x0;         // a constraint's projected estimate
+    Vector<Scalar> residual;  // and its scratch
   };
 
   static Index numMembers(const M& model) {
@@ -197,9 +218,10 @@ class Sampler {
   }
 
   void run(const M& model, const NoiseTape<Scalar>& tape, ConstBatchRef<Scalar> obs, Index c, Index begin, Index n,
-           Chunk& chunk, SamplerTrace<Scalar>* trace) const {
+           Chunk& chunk, SamplerTrace<Scalar>* trace, const LinearConstraint<Scalar>* constraint) const {
     chunk.x = tape.initial().middleRows(begin, n);
     chunk.eps.resize(n, tape.cols());
+    if (constraint) chunk.x0.resize(n, tape.cols());
     for (std::size_t k = 0; k < plan_.steps.size(); ++k) {
       const DenoisingStep& step = plan_.steps[k];
       if (options_.corrector.enabled()) correct(model, step, k, tape.seed(), obs, begin, n, chunk);
@@ -212,7 +234,11 @@ class Sampler {
       const Batch<Scalar>& noise = tape.stepNoise(static_cast<Index>(k));  // empty for deterministic steps
       const ConstBatchRef<Scalar> z =
           step.isStochastic() ? ConstBatchRef<Scalar>(noise.middleRows(begin, n)) : ConstBatchRef<Scalar>(noise);
-      applyDenoisingStep<Scalar>(step, plan_.clip, chunk.x, chunk.eps, z, chunk.x);
+      if (constraint)
+        applyDenoisingStep<Scalar>(step, plan_.clip, chunk.x, chunk.eps, z, chunk.x, chunk.x0,
+                                   [&](BatchRef<Scalar> x0) { constraint->project(begin, x0, chunk.residual); });
+      else
+        applyDenoisingStep<Scalar>(step, plan_.clip, chunk.x, chunk.eps, z, chunk.x);
     }
     if (trace) trace->states.back().middleRows(begin, n) = chunk.x;
   }

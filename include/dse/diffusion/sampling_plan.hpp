@@ -208,6 +208,30 @@ template <NoiseSchedule S>
                            });
 }
 
+namespace detail {
+
+// x_prev = coef_x0 x0 + coef_x x_t + coef_eps eps (+ sigma noise): `x0` an array expression.
+template <class Scalar, class X0>
+void denoisingUpdate(const DenoisingStep& step, const X0& x0, ConstBatchRef<Scalar> x_t, ConstBatchRef<Scalar> eps,
+                     ConstBatchRef<Scalar> noise, BatchRef<Scalar> x_prev) {
+  const Scalar c0 = Scalar(step.coef_x0), cx = Scalar(step.coef_x), ce = Scalar(step.coef_eps);
+  if (step.isStochastic())
+    x_prev.array() = c0 * x0 + cx * x_t.array() + ce * eps.array() + Scalar(step.sigma) * noise.array();
+  else
+    x_prev.array() = c0 * x0 + cx * x_t.array() + ce * eps.array();
+}
+
+template <class Scalar>
+void checkStepShapes(const char* who, const DenoisingStep& step, ConstBatchRef<Scalar> x_t, ConstBatchRef<Scalar> eps,
+                     ConstBatchRef<Scalar> noise, ConstBatchRef<Scalar> x_prev) {
+  const Index rows = x_t.rows(), cols = x_t.cols();
+  checkBatch(who, "eps", eps.rows(), eps.cols(), rows, cols);
+  checkBatch(who, "x_prev", x_prev.rows(), x_prev.cols(), rows, cols);
+  if (step.isStochastic()) checkBatch(who, "noise", noise.rows(), noise.cols(), rows, cols);
+}
+
+}  // namespace detail
+
 // One step of the plan on a batch (rows are samples): x_prev = step(x_t, eps, noise).
 // x_t, eps and x_prev are B x D; noise is B x D when step.isStochastic() and is not read otherwise
 // (it may then be empty). x_prev may be x_t itself (the update is coefficient-wise). Throws
@@ -215,27 +239,32 @@ template <NoiseSchedule S>
 template <class Scalar>
 void applyDenoisingStep(const DenoisingStep& step, const SampleClipping& clip, ConstBatchRef<Scalar> x_t,
                         ConstBatchRef<Scalar> eps, ConstBatchRef<Scalar> noise, BatchRef<Scalar> x_prev) {
-  constexpr const char* kWho = "applyDenoisingStep";
-  const Index rows = x_t.rows(), cols = x_t.cols();
-  detail::checkBatch(kWho, "eps", eps.rows(), eps.cols(), rows, cols);
-  detail::checkBatch(kWho, "x_prev", x_prev.rows(), x_prev.cols(), rows, cols);
-  if (step.isStochastic()) detail::checkBatch(kWho, "noise", noise.rows(), noise.cols(), rows, cols);
-  const auto x = x_t.array();
-  const auto e = eps.array();
+  detail::checkStepShapes<Scalar>("applyDenoisingStep", step, x_t, eps, noise, x_prev);
   const Scalar inv_sqrt_ab = Scalar(1.0 / std::sqrt(step.alpha_bar));
   const Scalar sqrt_one_minus_ab = Scalar(std::sqrt(1.0 - step.alpha_bar));
-  const Scalar c0 = Scalar(step.coef_x0), cx = Scalar(step.coef_x), ce = Scalar(step.coef_eps);
-  const auto x0_hat = (x - sqrt_one_minus_ab * e) * inv_sqrt_ab;
-  const auto update = [&](const auto& x0) {
-    if (step.isStochastic())
-      x_prev.array() = c0 * x0 + cx * x + ce * e + Scalar(step.sigma) * noise.array();
-    else
-      x_prev.array() = c0 * x0 + cx * x + ce * e;
-  };
+  const auto x0_hat = (x_t.array() - sqrt_one_minus_ab * eps.array()) * inv_sqrt_ab;
   if (clip.enabled)
-    update(x0_hat.max(Scalar(clip.lower)).min(Scalar(clip.upper)));
+    detail::denoisingUpdate<Scalar>(step, x0_hat.max(Scalar(clip.lower)).min(Scalar(clip.upper)), x_t, eps, noise,
+                                    x_prev);
   else
-    update(x0_hat);
+    detail::denoisingUpdate<Scalar>(step, x0_hat, x_t, eps, noise, x_prev);
+}
+
+// The same step with the clipped x0_hat written to `x0` (B x D scratch) and handed to project(x0),
+// which may change it, before the update: how the sampler imposes a LinearConstraint.
+template <class Scalar, class Project>
+void applyDenoisingStep(const DenoisingStep& step, const SampleClipping& clip, ConstBatchRef<Scalar> x_t,
+                        ConstBatchRef<Scalar> eps, ConstBatchRef<Scalar> noise, BatchRef<Scalar> x_prev,
+                        BatchRef<Scalar> x0, Project&& project) {
+  constexpr const char* kWho = "applyDenoisingStep";
+  detail::checkStepShapes<Scalar>(kWho, step, x_t, eps, noise, x_prev);
+  detail::checkBatch(kWho, "x0", x0.rows(), x0.cols(), x_t.rows(), x_t.cols());
+  const Scalar inv_sqrt_ab = Scalar(1.0 / std::sqrt(step.alpha_bar));
+  const Scalar sqrt_one_minus_ab = Scalar(std::sqrt(1.0 - step.alpha_bar));
+  x0.array() = (x_t.array() - sqrt_one_minus_ab * eps.array()) * inv_sqrt_ab;
+  if (clip.enabled) x0.array() = x0.array().max(Scalar(clip.lower)).min(Scalar(clip.upper));
+  project(x0);
+  detail::denoisingUpdate<Scalar>(step, x0.array(), x_t, eps, noise, x_prev);
 }
 
 // The vector-Jacobian product of applyDenoisingStep. For the cotangent g = dL/dx_prev it writes
