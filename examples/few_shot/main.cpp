@@ -55,7 +55,7 @@ struct PriorGate {
 
 PriorGate gatePrior(dse::PriorLibrary& library, const dse::SerialChain<double>& chain, const std::string& name,
                     const dse::FewShotOptions& options) {
-  const auto& names = dse::PriorLibrary::names();
+  const auto& names = library.allNames();
   const auto i = static_cast<std::uint64_t>(std::find(names.begin(), names.end(), name) - names.begin());
   dse::DemonstrationOptions demo = library.options().demonstrations;
   demo.seed = dse::FewShotSeedPlan::priorReference(i);
@@ -115,7 +115,7 @@ int main(int argc, char** argv) try {
   int seeds = 1, floor_draws = 5;
   bool full = false, study = false, priors_only = false;
   int prior_steps = 6000;
-  std::string basis = "dct";
+  std::string basis = "dct", library_kind = "paper";
   dse::PolicyTrainingOptions training_defaults;
   dse::FewShotMemberOptions members;
   dse::FewShotOptions options;
@@ -128,6 +128,15 @@ int main(int argc, char** argv) try {
   app.add_flag("--study", study,
                "the few-shot study: every paper skill at 2, 3 and 5 demos (with --full or --study, an explicit --skill "
                "or --demos keeps only those cells, on their own seeds)");
+  app.add_option("--library", library_kind,
+                 "the priors: paper (the paper's, e.g. the nine base skills) or extended (all 52: the paper's 11 and "
+                 "41 variations of the base skills' directions, planes, radii, cycles and amplitudes)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"paper", "extended"}));
+  app.add_option("--screen-priors", options.screen_priors,
+                 "compose only the K priors whose score alone on the demos is lowest (0: every prior)")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--objective", objective,
                  "DSE's search objective: held-out (cross-fitted, each demo from its own start), held-out-marginal "
                  "(from every demo's start) or in-sample (the paper's)")
@@ -266,8 +275,11 @@ int main(int argc, char** argv) try {
   library_options.cache_directory = cache;
   library_options.standardization_family = family;
   library_options.log = &std::cout;
+  library_options.extended = library_kind == "extended";
   dse::PriorLibrary library(chain, dse::fr3ReadyPose(), library_options);
-  std::cout << "prior data: " << dse::PriorLibrary::names().size() << " sets of " << library_options.demos_per_prior
+  if (library_options.extended)
+    for (NovelSkill& s : skills) s.priors = library.allNames();
+  std::cout << "prior data: " << library.allNames().size() << " sets of " << library_options.demos_per_prior
             << " trajectories (" << seconds(start) << " s)\n";
   members.trained.basis = library_options.training.basis;
   members.trained.coefficients = training_defaults.coefficients;
@@ -281,7 +293,7 @@ int main(int argc, char** argv) try {
     for (const NovelSkill& s : skills)
       for (const std::string& name : s.demo_counts.empty() ? std::vector<std::string>{} : s.priors)
         if (std::find(needed.begin(), needed.end(), name) == needed.end()) needed.push_back(name);
-    if (priors_only) needed = dse::PriorLibrary::names();
+    if (priors_only) needed = library.allNames();
     for (std::size_t i = 0; i < needed.size(); ++i)
       if (ranks.mine(i)) (void)library.policy(needed[i]);
     ranks.barrier();
@@ -290,7 +302,7 @@ int main(int argc, char** argv) try {
     if (ranks.rank() != 0) return 0;
     std::vector<PriorGate> gates;
     std::vector<few_shot::PathPanel> panels;
-    for (const std::string& name : dse::PriorLibrary::names()) {
+    for (const std::string& name : library.allNames()) {
       gates.push_back(gatePrior(library, chain, name, options));
       std::cout << name << ": " << gates.back().quality << "\n";
       panels.push_back({name + " data", gates.back().data});

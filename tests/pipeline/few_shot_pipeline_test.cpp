@@ -66,10 +66,11 @@ struct Tiny {
   };
   Outcome run(dse::PriorLibrary& library, std::span<const dse::TrajectoryDataset> oracles = {},
               const std::function<void(dse::FewShotMemberOptions&)>& edit = {},
-              const dse::FewShotOptions& options = tinyExperiment()) const {
+              const dse::FewShotOptions& options = tinyExperiment(),
+              const std::vector<std::string>& prior_names = {"LineX", "CircleX"}) const {
     std::vector<dse::NamedPolicy> priors;
     std::vector<dse::BasePolicy> bases;
-    for (const char* name : {"LineX", "CircleX"}) {
+    for (const std::string& name : prior_names) {
       bases.push_back(library.base(name));
       priors.push_back({name, bases.back().policy});
     }
@@ -224,6 +225,76 @@ TEST(FewShotPipeline, AnOracleSearchesDsesObjectiveOnItsOwnSet) {
   const std::vector<dse::TrajectoryDataset> shorter{
       dse::generateDemonstrations(tiny.chain, dse::fr3ReadyPose(), dse::mixtureByName("SpiralX"), 2, d)};
   EXPECT_THROW(tiny.run(again, shorter), dse::DimensionMismatch);
+}
+
+// The extended library: 52 priors, of which the paper's 11 are the same policies (the same data,
+// normaliser, basis and cache keys) as in the paper's library.
+TEST(FewShotPipeline, TheExtendedLibraryKeepsThePapersPriors) {
+  Tiny tiny;
+  dse::PriorLibraryOptions options = tinyLibrary(tiny.dir / "cache");
+  dse::PriorLibrary paper(tiny.chain, dse::fr3ReadyPose(), options);
+  options.extended = true;
+  dse::PriorLibrary extended(tiny.chain, dse::fr3ReadyPose(), options);
+  ASSERT_EQ(paper.allNames(), dse::PriorLibrary::names());
+  ASSERT_EQ(extended.allNames().size(), 52u);
+  EXPECT_EQ(std::vector<std::string>(extended.allNames().begin(), extended.allNames().begin() + 11),
+            dse::PriorLibrary::names());
+  EXPECT_EQ(extended.allNames()[11], "Line-X-Y-Z");
+  EXPECT_EQ(extended.allNames().back(), "OscZ-a20");
+  EXPECT_TRUE(extended.normalizer() == paper.normalizer());
+  EXPECT_TRUE(extended.basis() == paper.basis());
+  for (const std::string& name : dse::PriorLibrary::names()) {
+    EXPECT_EQ(extended.config(name).text(), paper.config(name).text()) << name;
+    EXPECT_EQ(extended.data(name).trajectories(), paper.data(name).trajectories()) << name;
+  }
+  EXPECT_THROW((void)paper.data("Line-X"), dse::InvalidArgument);
+  // An extension prior's data is its skill's: a line along -X moves the flange along -X only.
+  const dse::TrajectoryDataset& back = extended.data("Line-X");
+  auto data = tiny.chain.makeData();
+  const dse::Index last = back.horizon() - 1;
+  const Eigen::Vector3d move =
+      tiny.chain.tipPose(data, back.trajectories().row(0).segment(last * 7, 7).transpose()).translation() -
+      tiny.chain.tipPose(data, back.trajectories().row(0).head(7).transpose()).translation();
+  EXPECT_NEAR(move.x(), -0.15, 0.005) << move.transpose();
+  EXPECT_NEAR(move.tail<2>().norm(), 0.0, 0.005) << move.transpose();
+}
+
+// screen_priors = K composes only the K priors whose score alone on the demos is lowest: every
+// composing method's members are those priors (in the library's order) and the member.
+TEST(FewShotPipeline, ScreeningKeepsThePriorsWithTheLowestScoresAlone) {
+  Tiny tiny;
+  dse::PriorLibraryOptions library_options = tinyLibrary(tiny.dir / "cache");
+  library_options.extended = true;
+  dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), library_options);
+  const std::vector<std::string> names{"LineX", "CircleX", "Line-X", "CircleX-r3"};
+  dse::FewShotOptions options = tinyExperiment();
+  options.screen_priors = 2;
+  const auto [members, r] = tiny.run(library, {}, {}, options, names);
+  std::vector<dse::NamedPolicy> priors;
+  for (const std::string& name : names) priors.push_back({name, library.policy(name)});
+  const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), options);
+  const std::vector<double> scores = experiment.priorScores(priors, tiny.demos, r.search_gamma);
+  std::vector<std::size_t> order{0, 1, 2, 3};
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return scores[a] < scores[b]; });
+  std::vector<std::string> kept{names[std::min(order[0], order[1])], names[std::max(order[0], order[1])]};
+  EXPECT_EQ(r.vanilla.members, kept);
+  kept.push_back("SpiralX demos");
+  EXPECT_EQ(r.dse.members, kept);
+  EXPECT_EQ(r.bound.members, kept);
+  ASSERT_EQ(r.dse.weights.size(), 3);
+  expectOnSimplex(r.dse.weights);
+  // The paper's in-sample search starts from the kept priors' scores.
+  dse::FewShotOptions in_sample = options;
+  in_sample.objective = dse::SearchObjective::kInSample;
+  const auto screened_in_sample = tiny.run(library, {}, {}, in_sample, names).result;
+  EXPECT_EQ(screened_in_sample.dse.members, kept);
+  expectOnSimplex(screened_in_sample.dse.weights);
+  // Keeping as many as there are priors, or 0, keeps them all.
+  options.screen_priors = 4;
+  EXPECT_EQ(tiny.run(library, {}, {}, options, names).result.vanilla.members, names);
+  options.screen_priors = -1;
+  EXPECT_THROW(dse::FewShotExperiment(tiny.chain, library.normalizer(), library.schedule(), options),
+               dse::InvalidArgument);
 }
 
 // kChosen: DSE's member is the recipe with the lower held-out score over the same folds, and its

@@ -114,12 +114,61 @@ inline Skill loopLineYSkill() { return makeSkill("LoopLineY", Line::along(Axis::
 // Twice the cycles of any base skill (the oscillations' two): a coil of four turns rising along Z.
 inline Skill coilZSkill() { return makeSkill("CoilZ", Line::along(Axis::kZ) + Circle{Axis::kZ, 0.03, 4.0}); }
 
-// Every named skill, base and novel, by name ("LineX", "SpiralX", ...); InvalidArgument otherwise.
+// The base skills' parameters varied, for a larger prior library (41 skills):
+//   lines along the 26 directions of the cube's faces, edges and corners but +X, +Y and +Z (the
+//     base lines), 15 cm: "Line-X", "Line+X+Y", "Line+X-Y+Z", ...;
+//   circles of 3 and 7 cm normal to X, Y and Z ("CircleX-r3", ...), and of 5 cm normal to the
+//     face diagonals X+Y, X+Z, Y+Z ("Circle+X+Y", ...);
+//   oscillations of 1 and 3 cycles ("OscX-1c", "OscX-3c", ...) and of 0.2 rad ("OscX-a20", ...).
+inline std::vector<Skill> libraryExtensionSkills() {
+  std::vector<Skill> skills;
+  const auto signedAxes = [](const Eigen::Vector3i& d) {
+    std::string name;
+    for (int a = 0; a < 3; ++a)
+      if (d[a] != 0) name += std::string(d[a] > 0 ? "+" : "-") + axisName(static_cast<Axis>(a));
+    return name;
+  };
+  for (int x = -1; x <= 1; ++x)
+    for (int y = -1; y <= 1; ++y)
+      for (int z = -1; z <= 1; ++z) {
+        const Eigen::Vector3i d(x, y, z);
+        if (d.cwiseAbs().sum() == 0 || (d.cwiseAbs().sum() == 1 && d.sum() == 1)) continue;  // none, or a base line
+        skills.push_back(makeSkill("Line" + signedAxes(d), Line{d.cast<double>().normalized() * 0.15}));
+      }
+  for (Axis a : {Axis::kX, Axis::kY, Axis::kZ})
+    for (const int cm : {3, 7})
+      skills.push_back(makeSkill(formatMessage("Circle", axisName(a), "-r", cm), Circle{a, cm / 100.0}));
+  for (const Eigen::Vector3i d : {Eigen::Vector3i(1, 1, 0), Eigen::Vector3i(1, 0, 1), Eigen::Vector3i(0, 1, 1)}) {
+    const Eigen::Vector3d normal = d.cast<double>().normalized(), u = normal.unitOrthogonal(), v = normal.cross(u);
+    skills.push_back(makeSkill("Circle" + signedAxes(d), [=](double s) {
+      const double phase = 2.0 * std::numbers::pi * s;
+      return PoseOffset{0.05 * ((std::cos(phase) - 1.0) * u + std::sin(phase) * v), Eigen::Vector3d::Zero()};
+    }));
+  }
+  for (Axis a : {Axis::kX, Axis::kY, Axis::kZ}) {
+    for (const double cycles : {1.0, 3.0})
+      skills.push_back(makeSkill(formatMessage("Osc", axisName(a), "-", cycles, "c"), Oscillation{a, 0.35, cycles}));
+    skills.push_back(makeSkill(formatMessage("Osc", axisName(a), "-a20"), Oscillation{a, 0.2, 2.0}));
+  }
+  return skills;
+}
+
+// Two skills for the larger library: a line backwards and up, along (-2, 1, 1), 12 cm (no
+// composition of the base lines, all along +X, +Y or +Z, moves backwards; no library line has
+// that direction), and a 6 cm circle normal to Y (between the library's 5 and 7 cm).
+inline Skill lineBackSkill() {
+  return makeSkill("LineBack", Line{Eigen::Vector3d(-2.0, 1.0, 1.0).normalized() * 0.12});
+}
+inline Skill wideCircleYSkill() { return makeSkill("WideCircleY", Circle{Axis::kY, 0.06}); }
+
+// Every named skill, base, novel and the library extension's, by name ("LineX", "SpiralX", ...);
+// InvalidArgument otherwise.
 inline Skill skillByName(const std::string& name) {
   std::vector<Skill> all = baseSkills();
-  for (auto make :
-       {spiralXSkill, stepSkill, oscXLineXZSkill, sMotionSkill, springSkill, helixZSkill, loopLineYSkill, coilZSkill})
+  for (auto make : {spiralXSkill, stepSkill, oscXLineXZSkill, sMotionSkill, springSkill, helixZSkill, loopLineYSkill,
+                    coilZSkill, lineBackSkill, wideCircleYSkill})
     all.push_back(make());
+  for (Skill& skill : libraryExtensionSkills()) all.push_back(std::move(skill));
   std::string known;
   for (auto& skill : all) {
     if (skill.name == name) return skill;

@@ -131,7 +131,11 @@ struct FewShotOptions {
   // dominates the priors' bias, that weight falls as 1 / m (docs/reproduction.md).
   bool fold_size_correction = true;
   OracleForm oracle_form = OracleForm::kDse;  // of the oracles given to run
-  WeightSearchOptions search{};               // starts, iterations, seed of the random starts
+  // A sparse search over a large library: keep only the screen_priors priors whose held-out score
+  // alone, on every demonstration (priorScores: they saw none), is lowest, for every method that
+  // composes priors (0: keep every prior). The searches' cost grows with the members.
+  Index screen_priors = 0;
+  WeightSearchOptions search{};  // starts, iterations, seed of the random starts
   // MCMC corrector of the rollouts that are scored and returned (dse/diffusion/corrector.hpp);
   // the weight searches sample without one (their gradient is the plain sampler's).
   CorrectorOptions corrector{};
@@ -247,6 +251,8 @@ class FewShotExperiment {
     if (options_.member_check_tapes < 1)
       throw InvalidArgument(
           formatMessage("FewShotExperiment: member_check_tapes = ", options_.member_check_tapes, " < 1"));
+    if (options_.screen_priors < 0)
+      throw InvalidArgument(formatMessage("FewShotExperiment: screen_priors = ", options_.screen_priors, " < 0"));
     if (!(options_.clip >= 0.0) || !std::isfinite(options_.clip))
       throw InvalidArgument(formatMessage("FewShotExperiment: clip = ", options_.clip, " is not >= 0"));
     if (options_.inference_steps < 0 || options_.inference_steps > schedule.numTrainSteps())
@@ -387,9 +393,12 @@ class FewShotExperiment {
     const PolicyQualityOptions scoring{.gamma = result.gamma};
     if (reference) result.floor = floorDraws(*reference, fresh, scoring);
 
+    std::vector<NamedPolicy> screened;
+    for (const std::size_t i : screenedPriors(policies.priors, demos, result.search_gamma))
+      screened.push_back(policies.priors[i]);
     std::vector<AnyScoreModel<float>> priors, dse_members;
     std::vector<std::string> prior_names;
-    for (const auto& p : policies.priors) priors.push_back(p.model), prior_names.push_back(p.name);
+    for (const NamedPolicy& p : screened) priors.push_back(p.model), prior_names.push_back(p.name);
     dse_members = priors;
     dse_members.push_back(policies.member.model);
 
@@ -496,7 +505,7 @@ class FewShotExperiment {
       // much as the closest prior; never an in-sample score.
       WeightSearchOptions o = options_.search;
       if (o.initial_weights.empty()) {
-        const std::vector<double> scores = priorScores(policies.priors, demos, g);
+        const std::vector<double> scores = priorScores(screened, demos, g);
         Eigen::VectorXd w(static_cast<Index>(scores.size()) + 1);
         for (std::size_t i = 0; i < scores.size(); ++i) w[static_cast<Index>(i)] = 1.0 / std::max(scores[i], 1e-6);
         w[w.size() - 1] = w.head(w.size() - 1).maxCoeff();
@@ -533,6 +542,24 @@ class FewShotExperiment {
   }
 
  private:
+  // The priors kept by options().screen_priors, in their order: every one, or the lowest scores.
+  std::vector<std::size_t> screenedPriors(const std::vector<NamedPolicy>& priors, const TrajectoryDataset& demos,
+                                          double gamma) const {
+    std::vector<std::size_t> kept(priors.size());
+    for (std::size_t i = 0; i < kept.size(); ++i) kept[i] = i;
+    const auto K = static_cast<std::size_t>(options_.screen_priors);
+    if (K == 0 || K >= priors.size()) return kept;
+    const std::vector<double> scores = priorScores(priors, demos, gamma);
+    std::stable_sort(kept.begin(), kept.end(), [&](std::size_t a, std::size_t b) { return scores[a] < scores[b]; });
+    kept.resize(K);
+    std::sort(kept.begin(), kept.end());
+    if (options_.log) {
+      *options_.log << "  screened " << K << " of " << priors.size() << " priors:";
+      for (const std::size_t i : kept) *options_.log << " " << priors[i].name << " " << scores[i];
+      *options_.log << "\n";
+    }
+    return kept;
+  }
   static std::vector<Index> allIndices(Index n) {
     std::vector<Index> all(static_cast<std::size_t>(n));
     for (Index i = 0; i < n; ++i) all[static_cast<std::size_t>(i)] = i;
