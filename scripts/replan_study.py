@@ -152,10 +152,27 @@ def main():
         for tolerance in ("0", "0.01", "0.03", "0.1"):
             if source == "plan" and commit in ("2", "3") and tolerance != "0":
                 continue
+            if source == "path" and tolerance == "0":  # 91 exact equations on 84 coefficients: rejected
+                continue
             r = replanning("SpiralX", ["--commit-source", source, "--commit", commit, "--commit-tolerance", tolerance],
                            1, f"{source}{commit}-tol{tolerance}")
             lines.append(f"| {source}, {commit} waypoints | {tolerance} | {r['handover']:.2f} | {r['roughness']:.2f} | "
                          f"{r['at_handovers']:.2f} | {r['path_mm']:.1f} |")
+
+    # Episodes three times the skills' length: the plans' start slides along the path.
+    lines += ["", "## Episodes of 25 ticks (100 waypoints, three times the skills' length; seed 1)", "",
+              "| skill | plans start on | hand-over step / demos' | roughness / demos' | speed / demos' | "
+              "outside the joint limits by [rad] |", "|---|---|---|---|---|---|"]
+    for skill in ("SpiralX", "OscX+LineXZ", "SMotion"):
+        for label, extra in (CONFIGS[0], CONFIGS[2]):
+            text = run([replan, "--policy", work / skill / "result/dse.composed", "--start", work / skill / "fresh.npy",
+                        "--episodes", "50", "--demos", work / skill / "fresh.npy", "--ticks", "25", *extra],
+                       logs / f"{skill}-long-{'alone' if extra else 'path'}.txt")
+            outside = re.search(r"outside the joint limits by up to ([0-9.]+) rad", text)
+            lines.append(f"| {skill} | {label} | {number(r'largest step across a replan ([0-9.]+)x', text):.2f} | "
+                         f"{number(r'roughness ([0-9.]+)x, at the hand-overs', text):.2f} | "
+                         f"{number(r'mean waypoint step ([0-9.]+)x', text):.2f} | "
+                         f"{outside.group(1) if outside else 'within'} |")
 
     # Latency with every member evaluated: the OscX+LineXZ composition with weights 0.1 each.
     manifest = (work / "OscX+LineXZ/result/dse.composed").read_text().splitlines()
@@ -163,16 +180,24 @@ def main():
     every.write_text("\n".join([manifest[0]] + [re.sub(r"^member \S+", "member 0.1", m) for m in manifest[1:] if m])
                      + "\n")
     lines += ["", "## Latency with all 10 members evaluated (OscX+LineXZ's members, weights 0.1 each)", "",
+              "Three alternating rounds of 350 plans each; median p50 and p99 over the rounds, plans/s (1 / mean "
+              "latency) as the rounds' range.", "",
               "| network | q alone: p50 / p99 [ms], plans/s | the executed path: p50 / p99 [ms], plans/s |",
               "|---|---|---|"]
     for network in ("fused", "members", "half"):
+        rounds = {"alone": [], "path": []}
+        for r in range(3):
+            for tag, extra in (("alone", ["--commit", "0"]), ("path", [])):
+                text = run([replan, "--policy", every, "--start", work / "OscX+LineXZ/fresh.npy", "--episodes", "50",
+                            "--network", network, *extra], logs / f"latency-{network}-{tag}-round{r + 1}.txt")
+                rounds[tag].append((number(r"p50 ([0-9.]+) ms", text), number(r"p99 ([0-9.]+) ms", text),
+                                    number(r"; ([0-9]+) plans/s", text)))
         cells = []
-        for extra in (["--commit", "0"], []):
-            text = run([replan, "--policy", every, "--start", work / "OscX+LineXZ/fresh.npy", "--episodes", "50",
-                        "--network", network, *extra])
-            p50 = number(r"p50 ([0-9.]+) ms", text)
-            p99 = number(r"p99 ([0-9.]+) ms", text)
-            cells.append(f"{p50:.3f} / {p99:.3f}, {number(r'; ([0-9]+) plans/s', text):.0f}")
+        for tag in ("alone", "path"):
+            p50 = statistics.median(x[0] for x in rounds[tag])
+            p99 = statistics.median(x[1] for x in rounds[tag])
+            rate = [x[2] for x in rounds[tag]]
+            cells.append(f"{p50:.3f} / {p99:.3f}, {min(rate):.0f}–{max(rate):.0f}")
         lines.append(f"| {network} | {cells[0]} | {cells[1]} |")
 
     # One episode's joints, drawn: q alone and the executed path, against the demo from that start.
@@ -196,7 +221,7 @@ def main():
         for j in range(dof):
             plots.append(f"'{dat.name}' u 1:{2 + j} w l lc rgb '#d62728' t '{'q alone' if j == 0 else ''}'")
             plots.append(f"'{dat.name}' u 1:{2 + dof + j} w l lw 2 lc rgb '#1f77b4' t "
-                         f"'{'the executed path committed' if j == 0 else ''}'")
+                         f"'{'plans on the executed path' if j == 0 else ''}'")
             plots.append(f"'{dat.name}' u 1:{2 + 2 * dof + j} w l dt 2 lc rgb 'black' t "
                          f"'{'the demo from that start' if j == 0 else ''}'")
         gp = out / "replan-joints.gp"

@@ -199,8 +199,8 @@ int main(int argc, char** argv) try {
       ->capture_default_str()
       ->check(CLI::IsMember({"plan", "path"}));
   app.add_option("--commit-tolerance", commit_tolerance,
-                 "how far, in normalised joint units, a plan may leave committed waypoints 1 .. commit - 1 to stay "
-                 "smooth (waypoint 0, where the robot is, is exact; 0: all exact)")
+                 "how far, in normalised joint units, a plan may leave its committed waypoints to stay smooth; q, "
+                 "where the robot is, and (from the path) the plan's start are exact; 0: all exact")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
