@@ -138,7 +138,7 @@ inline std::vector<Skill> libraryExtensionSkills() {
   for (Axis a : {Axis::kX, Axis::kY, Axis::kZ})
     for (const int cm : {3, 7})
       skills.push_back(makeSkill(formatMessage("Circle", axisName(a), "-r", cm), Circle{a, cm / 100.0}));
-  for (const Eigen::Vector3i d : {Eigen::Vector3i(1, 1, 0), Eigen::Vector3i(1, 0, 1), Eigen::Vector3i(0, 1, 1)}) {
+  for (const Eigen::Vector3i& d : {Eigen::Vector3i(1, 1, 0), Eigen::Vector3i(1, 0, 1), Eigen::Vector3i(0, 1, 1)}) {
     const Eigen::Vector3d normal = d.cast<double>().normalized(), u = normal.unitOrthogonal(), v = normal.cross(u);
     skills.push_back(makeSkill("Circle" + signedAxes(d), [=](double s) {
       const double phase = 2.0 * std::numbers::pi * s;
