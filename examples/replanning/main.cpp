@@ -118,24 +118,20 @@ Eigen::MatrixXd startConfigurations(const std::filesystem::path& path, int episo
 
 // Over consecutive waypoints of every trajectory of `set`: the largest joint step, and the mean
 // joint-space length of a step (how fast the set moves).
-double largestStep(const dse::TrajectoryDataset& set) {
+struct Steps {
+  double largest = 0.0, mean = 0.0;
+};
+Steps stepsOf(const dse::TrajectoryDataset& set) {
   const dse::Index n = set.dof();
-  double largest = 0.0;
+  Steps steps;
   for (dse::Index i = 0; i < set.count(); ++i)
-    for (dse::Index k = 0; k + 1 < set.horizon(); ++k)
-      largest = std::max(
-          largest, (set.trajectories().row(i).segment((k + 1) * n, n) - set.trajectories().row(i).segment(k * n, n))
-                       .cwiseAbs()
-                       .maxCoeff());
-  return largest;
-}
-double meanStep(const dse::TrajectoryDataset& set) {
-  const dse::Index n = set.dof();
-  double total = 0.0;
-  for (dse::Index i = 0; i < set.count(); ++i)
-    for (dse::Index k = 0; k + 1 < set.horizon(); ++k)
-      total += (set.trajectories().row(i).segment((k + 1) * n, n) - set.trajectories().row(i).segment(k * n, n)).norm();
-  return total / static_cast<double>(set.count() * (set.horizon() - 1));
+    for (dse::Index k = 0; k + 1 < set.horizon(); ++k) {
+      const auto step = set.trajectories().row(i).segment((k + 1) * n, n) - set.trajectories().row(i).segment(k * n, n);
+      steps.largest = std::max(steps.largest, step.cwiseAbs().maxCoeff());
+      steps.mean += step.norm();
+    }
+  steps.mean /= static_cast<double>(set.count() * (set.horizon() - 1));
+  return steps;
 }
 
 // Nearest-rank percentile p (0 < p <= 100) of ascending values.
@@ -425,7 +421,7 @@ int main(int argc, char** argv) try {
               << "; mean waypoint step (joint-space norm) " << fixed(mean_step, 4) << " rad\n";
     if (demos) {
       const double demo_roughness = dse::trajectoryRoughness(demos->trajectories(), dof);
-      const double demo_step = largestStep(*demos), demo_mean_step = meanStep(*demos);
+      const auto [demo_step, demo_mean_step] = stepsOf(*demos);
       std::cout << "the demos (" << demos_path.string() << ", " << demos->count() << "): largest joint step "
                 << fixed(demo_step, 4) << " rad, roughness " << dse::formatMessage(demo_roughness)
                 << ", mean waypoint step " << fixed(demo_mean_step, 4) << " rad"
