@@ -149,8 +149,8 @@ TEST(LinearConstraint, RejectsBadInput) {
 
 // The sampler with a constraint: the samples satisfy its exact equations to rounding, for DDPM
 // and DDIM; and with a diagonal Gaussian and equations that fix coordinates, the free coordinates
-// are the plain sampler's bit for bit (each coordinate's eps depends on that coordinate alone,
-// and the projection moves only the fixed ones).
+// are the plain sampler's (each coordinate's eps depends on that coordinate alone, and the
+// projection moves only the fixed ones).
 TEST(SamplerWithConstraint, SamplesSatisfyTheEquationsAndLeaveIndependentCoordinatesAlone) {
   const auto schedule = dse::BetaSchedule::cosine(100);
   const dse::GaussianScoreModel<double> model(schedule, Eigen::Vector4d(1, -2, 0.5, 3),
@@ -172,8 +172,10 @@ TEST(SamplerWithConstraint, SamplesSatisfyTheEquationsAndLeaveIndependentCoordin
     dse::LinearConstraint<double> fix(select, B);
     fix.targets() = randomMatrix(B, 2, 22);
     sampler.sample(model, tape, Batch<double>(), fix, fixed);
-    EXPECT_EQ(fixed.col(0), plain.col(0));
-    EXPECT_EQ(fixed.col(2), plain.col(2));
+    // To rounding: the constrained step materialises x0, which a compiler may round apart from the
+    // plain step's fused expression (Clang's TSan build does; GCC's release build is bit for bit).
+    EXPECT_LE((fixed.col(0) - plain.col(0)).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LE((fixed.col(2) - plain.col(2)).cwiseAbs().maxCoeff(), 1e-12);
     EXPECT_LE((fixed.col(1) - fix.targets().col(0)).cwiseAbs().maxCoeff(), 1e-12);
     EXPECT_LE((fixed.col(3) - fix.targets().col(1)).cwiseAbs().maxCoeff(), 1e-12);
     // Equations mixing the coordinates hold too, and the same on one thread.
