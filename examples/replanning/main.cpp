@@ -29,7 +29,8 @@
 //
 // The policy is a composed-policy manifest (dse-fewshot's dse.composed or vanilla.composed; see
 // dse/persistence/composed_policy_file.hpp). Episode e starts at the first waypoint of trajectory e
-// of --start (.npy/.npz/.csv, radians), else (one episode) at the FR3 ready pose. A replan is
+// of --start (.npy/.npz/.csv, radians; e modulo their count), else (one episode) at the FR3 ready
+// pose. A replan is
 // sampled as the pipeline samples (dse/pipeline/few_shot_experiment.hpp): the observation q normalised in double
 // and rounded to float, DDIM with trailing spacing (0 steps: DDPM), x0 clipped to +-clip, the
 // model-space sample decoded by the basis and denormalised in double.
@@ -78,9 +79,9 @@ namespace {
 using Model = dse::MlpDenoiser<float>;
 using Clock = std::chrono::steady_clock;
 
-// The episodes' start configurations, one per row: the first waypoints of the first `episodes`
-// trajectories of `path`, or the FR3 ready pose when `path` is empty (one episode).
-// InvalidArgument naming the file for the wrong number of joints, too few trajectories or a start
+// The episodes' start configurations, one per row: the first waypoints of the trajectories of
+// `path` in turn (cycling when there are more episodes), or the FR3 ready pose when `path` is
+// empty (one episode). InvalidArgument naming the file for the wrong number of joints or a start
 // outside the chain's joint limits.
 Eigen::MatrixXd startConfigurations(const std::filesystem::path& path, int episodes,
                                     const std::filesystem::path& policy_path, const dse::SerialChain<double>& chain) {
@@ -101,10 +102,8 @@ Eigen::MatrixXd startConfigurations(const std::filesystem::path& path, int episo
     if (starts.dof() != dof)
       throw dse::InvalidArgument(dse::formatMessage(path.string(), ": waypoints of ", starts.dof(),
                                                     " joints, the policy ", policy_path.string(), " is for ", dof));
-    if (starts.count() < episodes)
-      throw dse::InvalidArgument(dse::formatMessage(path.string(), ": ", starts.count(), " trajectories, --episodes ",
-                                                    episodes, " needs one start each"));
-    q = starts.trajectories().topLeftCorner(episodes, dof);
+    q.resize(episodes, dof);  // episode e from trajectory e, cycling through the file
+    for (int e = 0; e < episodes; ++e) q.row(e) = starts.trajectories().row(e % starts.count()).head(dof);
     source = path.string();
   }
   for (dse::Index e = 0; e < q.rows(); ++e)
@@ -170,7 +169,7 @@ int main(int argc, char** argv) try {
                  "trajectory file (.npy/.npz/.csv); episode e starts at trajectory e's first waypoint (default: the "
                  "FR3 ready pose)")
       ->check(CLI::ExistingFile);
-  app.add_option("--episodes", episodes, "episodes, each from its own start of --start")
+  app.add_option("--episodes", episodes, "episodes, episode e from start e of --start (cycling)")
       ->capture_default_str()
       ->check(CLI::Range(1, 100000));
   app.add_option("--demos", demos_path,
@@ -282,7 +281,9 @@ int main(int argc, char** argv) try {
     dse::Batch<double> coefficients(1, action_dim), joints(1, horizon * dof);
     const dse::Index executed_waypoints = static_cast<dse::Index>(ticks) * execute + 1;
     dse::Batch<double> executed(episodes, executed_waypoints * dof);
-    dse::Batch<double> plans(static_cast<dse::Index>(episodes) * ticks, horizon * dof);
+    // Every plan when they are written, and each episode's first (the flange comparison's).
+    dse::Batch<double> plans(plans_path.empty() ? 0 : static_cast<dse::Index>(episodes) * ticks, horizon * dof);
+    dse::Batch<double> first_plans(episodes, horizon * dof);
     const auto total_ticks = static_cast<std::size_t>(episodes) * static_cast<std::size_t>(ticks);
     std::vector<double> latency_ms(total_ticks), start_gap(total_ticks);
 
@@ -361,7 +362,8 @@ int main(int argc, char** argv) try {
         const dse::Index at_q = replan(seed, e, tick);
         const Clock::time_point t1 = Clock::now();
         latency_ms[global] = std::chrono::duration<double, std::milli>(t1 - t0).count();
-        plans.row(static_cast<dse::Index>(global)) = joints.row(0);
+        if (plans.rows() > 0) plans.row(static_cast<dse::Index>(global)) = joints.row(0);
+        if (tick == 0) first_plans.row(e) = joints.row(0);
         start_gap[global] = (joints.row(0).segment(at_q * dof, dof) - q.transpose()).cwiseAbs().maxCoeff();
         // Execute: the plan's next K waypoints go to the robot, which ends the tick at the last.
         const dse::Index at = (static_cast<dse::Index>(tick) * execute + 1) * dof;
@@ -377,8 +379,9 @@ int main(int argc, char** argv) try {
     for (const double ms : latency) mean_ms += ms / static_cast<double>(latency.size());
     std::cout << "replan latency (batch 1, sample + decode) over " << latency.size() << " ticks: p50 "
               << fixed(percentile(latency, 50), 3) << " ms, p90 " << fixed(percentile(latency, 90), 3) << " ms, p99 "
-              << fixed(percentile(latency, 99), 3) << " ms, max " << fixed(latency.back(), 3) << " ms; "
-              << fixed(1e3 / mean_ms, 0) << " plans/s (the untimed warm-up: " << fixed(warm_ms, 3) << " ms)\n";
+              << fixed(percentile(latency, 99), 3) << " ms, p99.9 " << fixed(percentile(latency, 99.9), 3)
+              << " ms, max " << fixed(latency.back(), 3) << " ms; " << fixed(1e3 / mean_ms, 0)
+              << " plans/s (the untimed warm-up: " << fixed(warm_ms, 3) << " ms)\n";
     if (dse::testing::kCountsHeapAllocations)
       std::cout << "heap allocations in the loop: " << loop_allocations << "\n";
     else
@@ -435,11 +438,9 @@ int main(int argc, char** argv) try {
       const dse::Index n_compare = executed_waypoints * dof;
       if (demos->count() >= episodes && demos->horizon() >= executed_waypoints &&
           (demos->trajectories().topLeftCorner(episodes, dof) - starts).cwiseAbs().maxCoeff() == 0.0) {
-        dse::Batch<double> first_plans(episodes, n_compare);
-        for (dse::Index e = 0; e < episodes; ++e) first_plans.row(e) = plans.row(e * ticks).head(n_compare);
         const dse::Batch<double> own =
             dse::startRelativeTipPaths(chain, demos->trajectories().topLeftCorner(episodes, n_compare));
-        const auto error = [&](const dse::Batch<double>& trajectories) {
+        const auto error = [&](dse::ConstBatchRef<double> trajectories) {
           const dse::Batch<double> paths = dse::startRelativeTipPaths(chain, trajectories);
           double total = 0.0;
           for (dse::Index e = 0; e < episodes; ++e)
@@ -448,7 +449,7 @@ int main(int argc, char** argv) try {
         };
         std::cout << "flange path from each start vs the demo from that start (RMS over " << executed_waypoints
                   << " waypoints, mean over episodes): executed " << fixed(error(executed), 1)
-                  << " mm, the first plan alone " << fixed(error(first_plans), 1) << " mm\n";
+                  << " mm, the first plan alone " << fixed(error(first_plans.leftCols(n_compare)), 1) << " mm\n";
       }
     }
     std::cout << "the plan's waypoint at q vs q, largest joint difference: median " << fixed(percentile(gap, 50), 4)
