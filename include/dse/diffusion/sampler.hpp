@@ -30,10 +30,11 @@
 // (dse/search/composed_mmd_objective.hpp) samples through this one loop.
 //
 // Errors: DimensionMismatch for shapes (tape B x D, out B x D, obs B x observationDim or empty
-// when observationDim is 0, a constraint on B x D); InvalidArgument for a plan that fails validatePlan, corrector
-// options that fail validateCorrector or ask for MALA on a model without energy, a trace asked of a corrected run (the
-// trace and its reverse pass are the plain sampler's), a tape drawn for another plan, or a model that declares a
-// numTrainSteps() other than the plan's; NumericalError if a sample is not finite (the model produced NaN or Inf).
+// when observationDim is 0, a constraint on B x D); InvalidArgument for a plan that fails
+// validatePlan, corrector options that fail validateCorrector or ask for MALA on a model without
+// energy, a trace asked of a corrected run (the trace and its reverse pass are the plain
+// sampler's), a tape drawn for another plan, or a model that declares a numTrainSteps() other
+// than the plan's; NumericalError if a sample is not finite (the model produced NaN or Inf).
 // Exceptions thrown by the model pass through. `out` must not alias the tape or obs.
 //
 // Thread-safety: a Sampler is not re-entrant (it owns its buffers); distinct Samplers may run at
