@@ -13,6 +13,8 @@
 #include <algorithm>
 #include <cstdio>
 #include <exception>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <sstream>
 #include <string>
@@ -44,11 +46,12 @@ dse::SamplingPlan pipelinePlan(const dse::BetaSchedule& schedule, int inference_
       schedule, {.num_inference_steps = inference_steps, .spacing = dse::TimestepSpacing::kTrailing, .clip = clipping});
 }
 
-// Joint trajectories (count x horizon * dof) of `model` conditioned on joint-space observations.
+// Joint trajectories (count x horizon * dof) of `model` conditioned on joint-space observations,
+// sampled by `sampler` (whose buffers a later call reuses).
 template <class Model>
-Batch<double> sampleJoints(const Model& model, const dse::Normalizer& normalizer, const dse::TemporalBasis& basis,
-                           Index horizon, Index dof, dse::ConstBatchRef<double> observations,
-                           const dse::SamplingPlan& plan, std::uint64_t seed, Batch<float>* actions) {
+Batch<double> sampleJoints(const Model& model, dse::Sampler<Model>& sampler, const dse::Normalizer& normalizer,
+                           const dse::TemporalBasis& basis, Index horizon, Index dof,
+                           dse::ConstBatchRef<double> observations, std::uint64_t seed, Batch<float>* actions) {
   const Index count = observations.rows();
   Batch<float> obs;
   if (model.observationDim() > 0) {
@@ -56,15 +59,24 @@ Batch<double> sampleJoints(const Model& model, const dse::Normalizer& normalizer
     normalizer.normalize<double>(normalized);
     obs = normalized.cast<float>();
   }
-  const dse::NoiseTape<float> tape(plan, count, model.actionDim(), seed);
+  const dse::NoiseTape<float> tape(sampler.plan(), count, model.actionDim(), seed);
   Batch<float> out(count, model.actionDim());
-  dse::sample(model, plan, tape, obs, out);
+  sampler.sample(model, tape, obs, out);
   Batch<double> coefficients = out.cast<double>();
   Batch<double> joints(count, horizon * dof);
   basis.decode<double>(coefficients, joints);
   normalizer.denormalize<double>(joints);
   if (actions) *actions = std::move(out);
   return joints;
+}
+
+// The same with a Sampler of `plan` made for this call.
+template <class Model>
+Batch<double> sampleJoints(const Model& model, const dse::Normalizer& normalizer, const dse::TemporalBasis& basis,
+                           Index horizon, Index dof, dse::ConstBatchRef<double> observations,
+                           const dse::SamplingPlan& plan, std::uint64_t seed, Batch<float>* actions) {
+  dse::Sampler<Model> sampler(plan);
+  return sampleJoints(model, sampler, normalizer, basis, horizon, dof, observations, seed, actions);
 }
 
 // Validated observations of `dof` joints as a batch; single: one (dof,) vector was given.
@@ -101,6 +113,60 @@ ComposedPolicy makeComposed(std::vector<Policy> members, const Array<double>& we
   (void)c.composition();
   return c;
 }
+
+// A composed policy as Python holds it. Its members and weights are read-only from Python, so the
+// composition is built once, and each sampling plan's Sampler is kept for the next call: a call
+// then copies no member and reuses the sampler's buffers (a batch-1 call is otherwise dominated by
+// copying the members). A call that finds the plan's sampler busy (another Python thread, the GIL
+// released) samples with a Sampler of its own; the samples are the same either way.
+class CachedComposedPolicy {
+ public:
+  using Composition = dse::DynamicComposition<float>;
+
+  explicit CachedComposedPolicy(ComposedPolicy policy)
+      : policy_(std::move(policy)), composition_(policy_.composition()) {}
+
+  [[nodiscard]] const ComposedPolicy& policy() const { return policy_; }
+
+  // Joint trajectories of the composition for `obs` (count x dof); see Policy.sample.
+  Batch<double> sample(dse::ConstBatchRef<double> obs, std::uint64_t seed, int inference_steps, double clip) {
+    const Policy& first = policy_.members.front();
+    Slot& slot = slotFor(inference_steps, clip);
+    const auto run = [&](dse::Sampler<Composition>& sampler) {
+      return sampleJoints(composition_, sampler, first.normalizer(), first.basis(), first.horizon(), first.dof(), obs,
+                          seed, nullptr);
+    };
+    std::unique_lock lock(slot.busy, std::try_to_lock);
+    if (lock.owns_lock()) return run(*slot.sampler);
+    dse::Sampler<Composition> own(slot.sampler->plan());
+    return run(own);
+  }
+
+ private:
+  struct Slot {
+    int inference_steps;
+    double clip;
+    std::unique_ptr<dse::Sampler<Composition>> sampler;
+    std::mutex busy;
+  };
+
+  Slot& slotFor(int inference_steps, double clip) {
+    std::lock_guard lock(slots_mutex_);
+    for (const auto& s : slots_)
+      if (s->inference_steps == inference_steps && s->clip == clip) return *s;
+    const dse::SamplingPlan plan = pipelinePlan(policy_.members.front().schedule(), inference_steps, clip);
+    auto slot = std::make_unique<Slot>();
+    slot->inference_steps = inference_steps;
+    slot->clip = clip;
+    slot->sampler = std::make_unique<dse::Sampler<Composition>>(plan);
+    return *slots_.emplace_back(std::move(slot));
+  }
+
+  ComposedPolicy policy_;
+  Composition composition_;
+  std::mutex slots_mutex_;
+  std::vector<std::unique_ptr<Slot>> slots_;  // stable addresses: a Slot outlives the lookup's lock
+};
 
 // ---- Policies of any model -------------------------------------------------------------------
 
@@ -340,40 +406,53 @@ void bindPolicies(py::module_& m) {
               "bias), per block attn.qkv, attn.proj, mlp.fc1, mlp.fc2, adaLN_modulation.1, then final_layer.linear, "
               "final_layer.adaLN_modulation.1"});
 
-  py::class_<ComposedPolicy>(m, "ComposedPolicy",
-                             "Policies sampled together through the weighted sum of their noise predictions (weights "
-                             "on the simplex); all members share one normaliser, basis and schedule.")
-      .def(py::init(&makeComposed), py::arg("members"), py::arg("weights"), py::arg("names") = py::none(),
+  py::class_<CachedComposedPolicy>(m, "ComposedPolicy",
+                                   "Policies sampled together through the weighted sum of their noise predictions "
+                                   "(weights on the simplex); all members share one normaliser, basis and schedule.")
+      .def(py::init([](std::vector<Policy> members, const Array<double>& weights,
+                       std::optional<std::vector<std::string>> names) {
+             return std::make_unique<CachedComposedPolicy>(makeComposed(std::move(members), weights, std::move(names)));
+           }),
+           py::arg("members"), py::arg("weights"), py::arg("names") = py::none(),
            "members: a list of Policy; weights: one per member, >= 0, summing to one; names default to member<i>.")
-      .def_static("load", &dse::loadComposedPolicy<dse::MlpDenoiser<float>>, py::arg("path"),
-                  "Reads a composed-policy manifest and its member files (dse.ParseError naming file, line and field).")
-      .def("save", &dse::saveComposedPolicy<dse::MlpDenoiser<float>>, py::arg("path"),
-           "Writes <stem>.member<i>.dsepol beside `path`, then the manifest, each atomically.")
-      .def_readonly("names", &ComposedPolicy::names)
-      .def_readonly("members", &ComposedPolicy::members)
-      .def_property_readonly("weights", [](const ComposedPolicy& c) { return copyVector(c.weights); })
-      .def_property_readonly("horizon", [](const ComposedPolicy& c) { return c.members.front().horizon(); })
-      .def_property_readonly("dof", [](const ComposedPolicy& c) { return c.members.front().dof(); })
+      .def_static(
+          "load",
+          [](const std::filesystem::path& path) {
+            return std::make_unique<CachedComposedPolicy>(dse::loadComposedPolicy<dse::MlpDenoiser<float>>(path));
+          },
+          py::arg("path"),
+          "Reads a composed-policy manifest and its member files (dse.ParseError naming file, line and field).")
+      .def(
+          "save",
+          [](const CachedComposedPolicy& c, const std::filesystem::path& path) {
+            dse::saveComposedPolicy<dse::MlpDenoiser<float>>(c.policy(), path);
+          },
+          py::arg("path"), "Writes <stem>.member<i>.dsepol beside `path`, then the manifest, each atomically.")
+      .def_property_readonly("names", [](const CachedComposedPolicy& c) { return c.policy().names; })
+      .def_property_readonly("members", [](const CachedComposedPolicy& c) { return c.policy().members; })
+      .def_property_readonly("weights", [](const CachedComposedPolicy& c) { return copyVector(c.policy().weights); })
+      .def_property_readonly("horizon",
+                             [](const CachedComposedPolicy& c) { return c.policy().members.front().horizon(); })
+      .def_property_readonly("dof", [](const CachedComposedPolicy& c) { return c.policy().members.front().dof(); })
       .def(
           "sample",
-          [](const ComposedPolicy& c, const Array<double>& observations, std::uint64_t seed, int inference_steps,
+          [](CachedComposedPolicy& c, const Array<double>& observations, std::uint64_t seed, int inference_steps,
              double clip) {
-            const Policy& first = c.members.front();
+            const Policy& first = c.policy().members.front();
             bool single = false;
             const Batch<double> obs = observationBatch(observations, first.dof(), &single);
-            const dse::SamplingPlan plan = pipelinePlan(first.schedule(), inference_steps, clip);
-            const dse::DynamicComposition<float> composition = c.composition();
+            (void)pipelinePlan(first.schedule(), inference_steps, clip);  // bad arguments fail here, GIL held
             Batch<double> joints;
             {
               py::gil_scoped_release release;
-              joints = sampleJoints(composition, first.normalizer(), first.basis(), first.horizon(), first.dof(), obs,
-                                    plan, seed, nullptr);
+              joints = c.sample(obs, seed, inference_steps, clip);
             }
             return samplesFor(std::move(joints), first.horizon(), first.dof(), single);
           },
           py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
           py::arg("clip") = 4.0, kSampleDoc)
-      .def("__repr__", [](const ComposedPolicy& c) {
+      .def("__repr__", [](const CachedComposedPolicy& cached) {
+        const ComposedPolicy& c = cached.policy();
         std::string out = "dse.ComposedPolicy(";
         for (std::size_t i = 0; i < c.names.size(); ++i)
           out += dse::formatMessage(i ? ", " : "", c.names[i], " ", c.weights[static_cast<Index>(i)]);

@@ -1,5 +1,7 @@
 """Policies and composed policies: training, files, sampling (batch and batch-1, by seed)."""
 
+import concurrent.futures
+
 import numpy as np
 import pytest
 
@@ -89,6 +91,23 @@ def test_composed_policy(tmp_path, circle_policy, line_policy, circle):
     assert loaded.sample(obs, seed=4).tobytes() == samples.tobytes()
     with pytest.raises(dse.InvalidArgument, match="weight"):
         dse.ComposedPolicy([circle_policy, line_policy], [0.5, 0.6])
+
+
+def test_composed_policy_reuses_its_samplers_without_changing_samples(circle_policy, line_policy, circle):
+    # The composition and each plan's sampler are kept between calls: calls of other batch sizes,
+    # plans and threads in between must not change a single bit of a call's samples.
+    obs = circle.observations[:6]
+    fresh = dse.compose([circle_policy, line_policy], [0.4, 0.6])
+    expected = fresh.sample(obs, seed=5).tobytes()
+    expected_ddpm = dse.compose([circle_policy, line_policy], [0.4, 0.6]).sample(obs[:2], seed=6, inference_steps=0)
+    reused = dse.compose([circle_policy, line_policy], [0.4, 0.6])
+    reused.sample(obs[0], seed=1)
+    reused.sample(obs[:2], seed=2, inference_steps=5, clip=0.0)
+    assert reused.sample(obs, seed=5).tobytes() == expected
+    np.testing.assert_array_equal(reused.sample(obs[:2], seed=6, inference_steps=0), expected_ddpm)
+    with concurrent.futures.ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(lambda _: reused.sample(obs, seed=5).tobytes(), range(8)))
+    assert all(r == expected for r in results)
 
 
 def test_bad_composed_manifest_names_file_and_line(tmp_path, circle_policy, line_policy):
