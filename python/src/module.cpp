@@ -116,24 +116,15 @@ class MmdFk {
   // through each waypoint's control-point Jacobians.
   py::tuple valueAndGradient(const Array<double>& samples) const {
     const FkFeatures f = checkedFeatures(samples);
-    Batch<double> grad_features(f.positions.rows(), f.positions.cols());
+    const auto x = viewTrajectories(samples, "MmdFk samples", chain_->dof());
+    Batch<double> grad_features(f.positions.rows(), f.positions.cols()), grad;
     double value = 0.0;
     {
       py::gil_scoped_release release;
       value = std::visit([&](const auto& o) { return o.valueAndGradient(f.positions, grad_features); }, objective_);
+      dse::FkFeatureWorkspace<Chain> workspace(*chain_);
+      dse::pullBackFkGradient(*chain_, x, horizon_, grad_features, grad, workspace);
     }
-    const auto x = viewTrajectories(samples, "MmdFk samples", chain_->dof());
-    const Index n = chain_->dof(), H = horizon_, M = chain_->numControlPoints();
-    Batch<double> grad(x.rows(), x.cols());
-    auto data = chain_->makeData();
-    Eigen::MatrixXd jacobian(3 * M, n);
-    Eigen::VectorXd cotangent(3 * M);
-    for (Index r = 0; r < x.rows(); ++r)
-      for (Index k = 0; k < H; ++k) {
-        chain_->controlPointJacobians(data, x.row(r).segment(k * n, n).transpose(), jacobian);
-        for (Index m = 0; m < M; ++m) cotangent.segment<3>(3 * m) = grad_features.row(r).segment<3>((m * H + k) * 3);
-        grad.row(r).segment(k * n, n) = (jacobian.transpose() * cotangent).transpose();
-      }
     return py::make_tuple(value, ownedArray(std::move(grad), {samples.shape(0), samples.shape(1), samples.shape(2)}));
   }
 

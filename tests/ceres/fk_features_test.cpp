@@ -8,6 +8,7 @@
 
 #include <ceres/jet.h>
 
+#include "dse/kinematics/fr3.hpp"
 #include "dse/mmd/fk_features.hpp"
 #include "dse/mmd/fk_kernel.hpp"
 #include "dse/mmd/gaussian_kernel.hpp"
@@ -184,6 +185,77 @@ TEST(FkFeatures, RejectsBadInput) {
   } catch (const dse::InvalidArgument& e) {
     EXPECT_NE(std::string(e.what()).find("trajectory 1, waypoint 2, joint 0"), std::string::npos) << e.what();
   }
+}
+
+// FR3 trajectories near the ready pose and a random feature cotangent G: pullBackFkGradient gives
+// the gradient of <G, features(q)>, checked against central differences of computeFkFeatures.
+struct PullBackCase {
+  dse::SerialChain<double> chain = dse::fr3Chain();
+  Index horizon = 5;
+  Batch<double> q, g;
+  explicit PullBackCase(Index count) {
+    dse::Rng rng(21);
+    q.resize(count, horizon * 7);
+    const Eigen::Matrix<double, 7, 1> ready = dse::fr3ReadyPose();
+    for (Index r = 0; r < count; ++r)
+      for (Index c = 0; c < q.cols(); ++c) q(r, c) = ready[c % 7] + 0.3 * rng.normal();
+    g.resize(count, chain.numControlPoints() * horizon * 3);
+    for (Index i = 0; i < g.size(); ++i) g.data()[i] = rng.normal();
+  }
+};
+
+TEST(FkFeatures, PullBackIsTheGradientOfTheFeaturesAlongACotangent) {
+  PullBackCase c(3);
+  Batch<double> grad;
+  dse::FkFeatureWorkspace<dse::SerialChain<double>> workspace(c.chain);
+  dse::pullBackFkGradient(c.chain, c.q, c.horizon, c.g, grad, workspace);
+  ASSERT_EQ(grad.rows(), 3);
+  ASSERT_EQ(grad.cols(), c.horizon * 7);
+  const auto f = [&](const Batch<double>& q) {
+    return (dse::computeFkFeatures(c.chain, q, c.horizon).positions.array() * c.g.array()).sum();
+  };
+  const double h = 1e-6;
+  for (Index r = 0; r < 3; ++r)
+    for (Index col = 0; col < c.q.cols(); ++col) {
+      Batch<double> plus = c.q, minus = c.q;
+      plus(r, col) += h;
+      minus(r, col) -= h;
+      EXPECT_NEAR(grad(r, col), (f(plus) - f(minus)) / (2.0 * h), 1e-7) << "row " << r << ", column " << col;
+    }
+}
+
+TEST(FkFeatures, PullBackIsBitIdenticalOnAnyThreadCount) {
+  PullBackCase c(23);
+  Batch<double> one;
+  dse::test::onPool(1, [&] {
+    dse::FkFeatureWorkspace<dse::SerialChain<double>> workspace(c.chain);
+    dse::pullBackFkGradient(c.chain, c.q, c.horizon, c.g, one, workspace);
+    return 0;
+  });
+  bool dispatched = false;
+  dse::test::onPool(
+      2,
+      [&] {
+        dse::FkFeatureWorkspace<dse::SerialChain<double>> workspace(c.chain);
+        Batch<double> two;
+        dse::pullBackFkGradient(c.chain, c.q, c.horizon, c.g, two, workspace);
+        EXPECT_TRUE(two == one);
+        return 0;
+      },
+      &dispatched);
+  EXPECT_TRUE(dispatched);
+}
+
+TEST(FkFeatures, PullBackRejectsShapesThatDisagree) {
+  PullBackCase c(2);
+  Batch<double> grad;
+  dse::FkFeatureWorkspace<dse::SerialChain<double>> workspace(c.chain), other(c.chain);
+  EXPECT_THROW(dse::pullBackFkGradient(c.chain, c.q, c.horizon + 1, c.g, grad, workspace), dse::DimensionMismatch);
+  EXPECT_THROW(dse::pullBackFkGradient(c.chain, c.q, c.horizon, c.g.leftCols(3), grad, workspace),
+               dse::DimensionMismatch);
+  EXPECT_THROW(dse::pullBackFkGradient(c.chain, c.q, 0, c.g, grad, workspace), dse::InvalidArgument);
+  const dse::SerialChain<double> second = dse::fr3Chain();
+  EXPECT_THROW(dse::pullBackFkGradient(second, c.q, c.horizon, c.g, grad, other), dse::InvalidArgument);
 }
 
 TEST(FkKernel, GramMatchesPairwiseEvaluationAndIsExactOnTheDiagonal) {

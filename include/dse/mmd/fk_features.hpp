@@ -50,7 +50,9 @@ class FkFeatureWorkspace {
     typename Chain::Data data;
     Eigen::Matrix<Scalar, Eigen::Dynamic, 1> q;
     Eigen::Matrix<Scalar, 3, Eigen::Dynamic> points;
-    Batch<Scalar> waypoint_points;  // H x 3M, for a BatchedKinematicChain
+    Batch<Scalar> waypoint_points;                                   // H x 3M, for a BatchedKinematicChain
+    Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic> jacobian;  // 3M x n, for pullBackFkGradient
+    Eigen::Matrix<Scalar, Eigen::Dynamic, 1> cotangent;              // 3M
   };
 
   explicit FkFeatureWorkspace(const Chain& chain) : chain_(&chain) {}
@@ -60,9 +62,11 @@ class FkFeatureWorkspace {
   // Makes sure there are at least `num_workers` workers.
   void reserveWorkers(int num_workers) {
     while (static_cast<int>(workers_.size()) < num_workers)
-      workers_.push_back(Worker{chain_->makeData(), Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(chain_->dof()),
-                                Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints()),
-                                Batch<Scalar>()});
+      workers_.push_back(
+          Worker{chain_->makeData(), Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(chain_->dof()),
+                 Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints()), Batch<Scalar>(),
+                 Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>(3 * chain_->numControlPoints(), chain_->dof()),
+                 Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(3 * chain_->numControlPoints())});
   }
 
   [[nodiscard]] Worker& worker(int w) { return workers_[static_cast<std::size_t>(w)]; }
@@ -132,6 +136,44 @@ void computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar>
       for (Index m = 0; m < num_points; ++m)
         out.positions.row(i).template segment<3>((m * horizon + k) * 3) =
             worker.points.col(m).template cast<double>().transpose();
+    }
+  });
+}
+
+// The vector-Jacobian product of computeFkFeatures: given d f / d positions (`feature_gradient`,
+// count x M * H * 3, the layout of FkFeatures::positions) at `trajectories`, writes d f / d joints
+// into `joint_gradient` (count x H * n, resized when its shape differs), each waypoint's block
+// J_k^T g_k through the control points' Jacobians. Runs in parallel over trajectories on the default
+// pool; bit-identical for any thread count. Throws DimensionMismatch on shapes that disagree, and
+// InvalidArgument as computeFkFeatures for horizon and workspace.
+template <DifferentiableKinematicChain Chain>
+requires std::floating_point<typename Chain::Scalar>
+void pullBackFkGradient(const Chain& chain, ConstBatchRef<typename Chain::Scalar> trajectories, Index horizon,
+                        ConstBatchRef<double> feature_gradient, Batch<typename Chain::Scalar>& joint_gradient,
+                        FkFeatureWorkspace<Chain>& workspace) {
+  using Scalar = typename Chain::Scalar;
+  if (&workspace.chain() != &chain)
+    throw InvalidArgument("pullBackFkGradient: the workspace was made for another chain");
+  if (horizon < 1) throw InvalidArgument(formatMessage("pullBackFkGradient: horizon must be >= 1, got ", horizon));
+  const Index n = chain.dof(), num_points = chain.numControlPoints(), count = trajectories.rows();
+  if (trajectories.cols() != horizon * n || feature_gradient.rows() != count ||
+      feature_gradient.cols() != num_points * horizon * 3)
+    throw DimensionMismatch(formatMessage("pullBackFkGradient: trajectories ", count, " x ", trajectories.cols(),
+                                          " and a feature gradient ", feature_gradient.rows(), " x ",
+                                          feature_gradient.cols(), " for horizon ", horizon, ", ", n, " joints and ",
+                                          num_points, " control points"));
+  if (joint_gradient.rows() != count || joint_gradient.cols() != horizon * n) joint_gradient.resize(count, horizon * n);
+  ThreadPool& pool = currentThreadPool();
+  workspace.reserveWorkers(pool.numThreads());
+  pool.parallelFor(count, [&](Index r, int w) {
+    auto& worker = workspace.worker(w);
+    for (Index k = 0; k < horizon; ++k) {
+      worker.q = trajectories.row(r).segment(k * n, n).transpose();
+      chain.controlPointJacobians(worker.data, worker.q, worker.jacobian);
+      for (Index m = 0; m < num_points; ++m)
+        worker.cotangent.template segment<3>(3 * m) =
+            feature_gradient.row(r).template segment<3>((m * horizon + k) * 3).template cast<Scalar>().transpose();
+      joint_gradient.row(r).segment(k * n, n).noalias() = (worker.jacobian.transpose() * worker.cotangent).transpose();
     }
   });
 }

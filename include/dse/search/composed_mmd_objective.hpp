@@ -247,25 +247,10 @@ class ComposedMmdObjective {
     const double f = mmd_.valueAndGradient(features_.positions, grad_features_, mmd_workspace_);
     if constexpr (DifferentiableKinematicChain<Chain>) {
       // Features -> joints through the control points' Jacobians, then joints -> model space.
-      ThreadPool& pool = currentThreadPool();
-      const Index M = chain_->numControlPoints();
-      if (static_cast<int>(jacobian_workers_.size()) < pool.numThreads())
-        for (int i = static_cast<int>(jacobian_workers_.size()); i < pool.numThreads(); ++i)
-          jacobian_workers_.push_back({chain_->makeData(), Eigen::MatrixXd(3 * M, n), Eigen::VectorXd(n),
-                                       Eigen::VectorXd(3 * M), Eigen::VectorXd(n)});
-      grad_joints_.resize(B, H * n);
+      pullBackFkGradient(*chain_, joints_, H, grad_features_, grad_joints_, fk_workspace_);
       const Eigen::VectorXd& scale = setup_.normalizer.scale();
-      pool.parallelFor(B, [&](Index r, int worker) {
-        JacobianWorker& jw = jacobian_workers_[static_cast<std::size_t>(worker)];
-        for (Index k = 0; k < H; ++k) {
-          jw.q = joints_.row(r).segment(k * n, n).transpose();
-          chain_->controlPointJacobians(jw.data, jw.q, jw.jacobian);
-          for (Index m = 0; m < M; ++m)
-            jw.cotangent.template segment<3>(3 * m) = grad_features_.row(r).template segment<3>((m * H + k) * 3);
-          jw.g_q.noalias() = jw.jacobian.transpose() * jw.cotangent;
-          for (Index j = 0; j < n; ++j) grad_joints_(r, k * n + j) = jw.g_q[j] * scale[j];
-        }
-      });
+      for (Index r = 0; r < B; ++r)
+        for (Index k = 0; k < H; ++k) grad_joints_.row(r).segment(k * n, n).array() *= scale.transpose().array();
       grad_coefficients_.resize(B, samples_.cols());
       setup_.basis.template decodeTranspose<double>(grad_joints_, grad_coefficients_);
       grad_samples_ = grad_coefficients_.template cast<Scalar>();
@@ -302,12 +287,6 @@ class ComposedMmdObjective {
     return f;
   }
 
-  struct JacobianWorker {
-    typename Chain::Data data;
-    Eigen::MatrixXd jacobian;
-    Eigen::VectorXd q, cotangent, g_q;
-  };
-
   ComposedSamplingSetup<Scalar> setup_;
   const Chain* chain_;
   Metric mmd_;
@@ -320,7 +299,6 @@ class ComposedMmdObjective {
   bool exact_gradient_ = false;
   long evaluations_ = 0;
   std::vector<Chunk> chunks_;
-  std::vector<JacobianWorker> jacobian_workers_;
   Batch<Scalar> samples_, grad_samples_;
   Batch<double> coefficients_, joints_, grad_joints_, grad_coefficients_;
   FkFeatures features_;
