@@ -1,7 +1,25 @@
 #!/usr/bin/env bash
 # Installs the Debian packages dse needs, only those missing: quick when all are there.
 # Runs apt-get as root, or through sudo when not root.
+#
+#     scripts/setup.sh            what the build, the tests and the examples need
+#     scripts/setup.sh --bench    also PyTorch and perf, for benchmarks/compare/side_by_side.sh
 set -euo pipefail
+
+bench=0
+for arg in "$@"; do
+  case "$arg" in
+    --bench) bench=1 ;;
+    -h | --help)
+      sed -n '2,6p' "$0" | sed 's/^# \{0,1\}//'
+      exit 0
+      ;;
+    *)
+      echo "setup: unknown option '$arg' (see --help)" >&2
+      exit 2
+      ;;
+  esac
+done
 
 packages=(
   g++ cmake make pkg-config
@@ -15,6 +33,9 @@ packages=(
   pybind11-dev python3-dev python3-numpy python3-pytest   # the Python package dse (python/)
   openmpi-bin libopenmpi-dev            # mpirun -n N few_shot: training spread over processes
 )
+if ((bench)); then
+  packages+=(python3-torch linux-perf)  # the PyTorch side of the comparisons; perf for the clock when exposed
+fi
 
 missing=()
 for p in "${packages[@]}"; do

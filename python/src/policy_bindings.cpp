@@ -115,25 +115,53 @@ ComposedPolicy makeComposed(std::vector<Policy> members, const Array<double>& we
 }
 
 // A composed policy as Python holds it. Its members and weights are read-only from Python, so the
-// composition is built once, and each sampling plan's Sampler is kept for the next call: a call
-// then copies no member and reuses the sampler's buffers (a batch-1 call is otherwise dominated by
-// copying the members). A call that finds the plan's sampler busy (another Python thread, the GIL
-// released) samples with a Sampler of its own; the samples are the same either way.
+// composition is built once (the fused network on the first fused call), and each sampling plan's
+// Sampler is kept for the next call: a call then copies no member and reuses the sampler's buffers
+// (a batch-1 call is otherwise dominated by copying the members). A call that finds the plan's
+// sampler busy (another Python thread, the GIL released) samples with a Sampler of its own; the
+// samples are the same either way.
 class CachedComposedPolicy {
  public:
-  using Composition = dse::DynamicComposition<float>;
+  using Unfused = dse::DynamicComposition<float>;
+  using Fused = dse::FusedMlpComposition<float>;
 
-  explicit CachedComposedPolicy(ComposedPolicy policy)
-      : policy_(std::move(policy)), composition_(policy_.composition()) {}
+  explicit CachedComposedPolicy(ComposedPolicy policy) : policy_(std::move(policy)), unfused_(policy_.composition()) {}
 
   [[nodiscard]] const ComposedPolicy& policy() const { return policy_; }
 
-  // Joint trajectories of the composition for `obs` (count x dof); see Policy.sample.
-  Batch<double> sample(dse::ConstBatchRef<double> obs, std::uint64_t seed, int inference_steps, double clip) {
+  // Joint trajectories of the composition for `obs` (count x dof); see Policy.sample. fused: the
+  // members evaluated as one network (dse/models/fused_mlp_composition.hpp), the same function to
+  // rounding, faster at small batches.
+  Batch<double> sample(dse::ConstBatchRef<double> obs, std::uint64_t seed, int inference_steps, double clip,
+                       bool fused) {
+    if (!fused) return sampleWith(unfused_, unfused_slots_, obs, seed, inference_steps, clip);
+    const Fused* network = nullptr;
+    {
+      std::lock_guard lock(slots_mutex_);
+      if (!fused_) fused_.emplace(policy_.fusedComposition());
+      network = &*fused_;
+    }
+    return sampleWith(*network, fused_slots_, obs, seed, inference_steps, clip);
+  }
+
+ private:
+  template <class Composition>
+  struct Slot {
+    int inference_steps;
+    double clip;
+    std::unique_ptr<dse::Sampler<Composition>> sampler;
+    std::mutex busy;
+  };
+  template <class Composition>
+  using Slots = std::vector<std::unique_ptr<Slot<Composition>>>;  // stable addresses beyond the lookup's lock
+
+  template <class Composition>
+  Batch<double> sampleWith(const Composition& composition, Slots<Composition>& slots, dse::ConstBatchRef<double> obs,
+                           std::uint64_t seed, int inference_steps, double clip) {
     const Policy& first = policy_.members.front();
-    Slot& slot = slotFor(inference_steps, clip);
+    Slot<Composition>& slot = slotFor(slots, inference_steps, clip);
     const auto run = [&](dse::Sampler<Composition>& sampler) {
-      return sampleJoints(composition_, sampler, first.normalizer(), first.basis(), first.horizon(), first.dof(), obs,
+      return sampleJoints(composition, sampler, first.normalizer(), first.basis(), first.horizon(), first.dof(), obs,
                           seed, nullptr);
     };
     std::unique_lock lock(slot.busy, std::try_to_lock);
@@ -142,30 +170,25 @@ class CachedComposedPolicy {
     return run(own);
   }
 
- private:
-  struct Slot {
-    int inference_steps;
-    double clip;
-    std::unique_ptr<dse::Sampler<Composition>> sampler;
-    std::mutex busy;
-  };
-
-  Slot& slotFor(int inference_steps, double clip) {
+  template <class Composition>
+  Slot<Composition>& slotFor(Slots<Composition>& slots, int inference_steps, double clip) {
     std::lock_guard lock(slots_mutex_);
-    for (const auto& s : slots_)
+    for (const auto& s : slots)
       if (s->inference_steps == inference_steps && s->clip == clip) return *s;
-    const dse::SamplingPlan plan = pipelinePlan(policy_.members.front().schedule(), inference_steps, clip);
-    auto slot = std::make_unique<Slot>();
+    auto slot = std::make_unique<Slot<Composition>>();
     slot->inference_steps = inference_steps;
     slot->clip = clip;
-    slot->sampler = std::make_unique<dse::Sampler<Composition>>(plan);
-    return *slots_.emplace_back(std::move(slot));
+    slot->sampler = std::make_unique<dse::Sampler<Composition>>(
+        pipelinePlan(policy_.members.front().schedule(), inference_steps, clip));
+    return *slots.emplace_back(std::move(slot));
   }
 
   ComposedPolicy policy_;
-  Composition composition_;
-  std::mutex slots_mutex_;
-  std::vector<std::unique_ptr<Slot>> slots_;  // stable addresses: a Slot outlives the lookup's lock
+  Unfused unfused_;
+  std::optional<Fused> fused_;
+  std::mutex slots_mutex_;  // guards both slot lists and fused_'s construction
+  Slots<Unfused> unfused_slots_;
+  Slots<Fused> fused_slots_;
 };
 
 // ---- Policies of any model -------------------------------------------------------------------
@@ -223,6 +246,11 @@ const char* kSampleDoc =
     "(dof,) configuration gives (horizon, dof) [rad]. Deterministic in seed (the noise tape's). inference_steps: "
     "DDIM (eta 0) over that many trailing steps, 0 for DDPM over every training step; clip: x0 clipped to +-clip in "
     "the model's units (standardised coefficients; 0: off). The defaults are the pipeline's.";
+
+const std::string kComposedSampleDoc = std::string(kSampleDoc) +
+                                       " fused: evaluate the members as one network (the same function to float "
+                                       "rounding, not the same bits; faster at small batches, e.g. replanning); the "
+                                       "default evaluates them one by one, as the pipeline's search does.";
 
 // What differs between the Python classes of DiffusionPolicy<Model>: the name and the docstrings.
 struct PolicyClassDocs {
@@ -437,7 +465,7 @@ void bindPolicies(py::module_& m) {
       .def(
           "sample",
           [](CachedComposedPolicy& c, const Array<double>& observations, std::uint64_t seed, int inference_steps,
-             double clip) {
+             double clip, bool fused) {
             const Policy& first = c.policy().members.front();
             bool single = false;
             const Batch<double> obs = observationBatch(observations, first.dof(), &single);
@@ -445,12 +473,12 @@ void bindPolicies(py::module_& m) {
             Batch<double> joints;
             {
               py::gil_scoped_release release;
-              joints = c.sample(obs, seed, inference_steps, clip);
+              joints = c.sample(obs, seed, inference_steps, clip, fused);
             }
             return samplesFor(std::move(joints), first.horizon(), first.dof(), single);
           },
           py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
-          py::arg("clip") = 4.0, kSampleDoc)
+          py::arg("clip") = 4.0, py::arg("fused") = false, kComposedSampleDoc.c_str())
       .def("__repr__", [](const CachedComposedPolicy& cached) {
         const ComposedPolicy& c = cached.policy();
         std::string out = "dse.ComposedPolicy(";

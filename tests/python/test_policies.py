@@ -108,6 +108,11 @@ def test_composed_policy_reuses_its_samplers_without_changing_samples(circle_pol
     with concurrent.futures.ThreadPoolExecutor(4) as pool:
         results = list(pool.map(lambda _: reused.sample(obs, seed=5).tobytes(), range(8)))
     assert all(r == expected for r in results)
+    # The fused network: the same function to float rounding, deterministic, its own samplers.
+    fused = reused.sample(obs, seed=5, fused=True)
+    np.testing.assert_allclose(fused, fresh.sample(obs, seed=5), atol=1e-4)
+    assert reused.sample(obs, seed=5, fused=True).tobytes() == fused.tobytes()
+    assert reused.sample(obs, seed=5).tobytes() == expected
 
 
 def test_bad_composed_manifest_names_file_and_line(tmp_path, circle_policy, line_policy):
