@@ -33,7 +33,7 @@ import scipy.optimize
 import torch
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from torch_reference import MlpDenoiser, cosine_alpha_bars, loaded_blas  # noqa: E402
+from torch_reference import MlpDenoiser, cosine_alpha_bars, require_blas  # noqa: E402
 
 
 def ddpm_plan(alpha_bars):
@@ -191,17 +191,16 @@ def main():
     parser.add_argument("--starts", type=int, default=0, help="run only the first N starts (default: all)")
     parser.add_argument("--tolerance", type=float, default=1e-4,
                         help="largest relative difference from dse's f(uniform) accepted (default 1e-4)")
+    parser.add_argument("--allow-atlas", action="store_true", help="measure even if torch loaded ATLAS")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    require_blas(args.allow_atlas)  # prints the BLAS; ATLAS (2-4x slower than users' BLAS) is refused
     export = pathlib.Path(args.export)
     npz = dict(np.load(export / "workload.npz"))
 
     f = ComposedMmdObjective(npz)
     num_weights = len(f.models)
     print(f"torch {torch.__version__}, scipy {scipy.__version__}, {torch.get_num_threads()} threads, float32 models")
-    print("BLAS loaded:", ", ".join(loaded_blas()) or "(none found in /proc/self/maps)")
-    blas = [line.strip() for line in torch.__config__.show().splitlines() if "BLAS" in line or "LAPACK" in line]
-    print("torch build:", " | ".join(blas))
     print(f"workload: {num_weights} models, {f.samples} samples, {f.demo_features.shape[0]} demos, "
           f"{len(f.plan)} steps, gamma {f.gamma:g}; plan |diff| {f.plan_difference:.1e}, "
           f"demo FK |diff| {f.fk_difference:.1e} m")

@@ -26,6 +26,8 @@ using dse::testing::randomConfiguration;
 
 static_assert(dse::BatchedKinematicChain<SerialChain<double>>);
 static_assert(dse::BatchedKinematicChain<SerialChain<float>>);
+static_assert(dse::BatchedDifferentiableKinematicChain<SerialChain<double>>);
+static_assert(!dse::BatchedDifferentiableKinematicChain<dse::testing::DifferentiableForwardingChain>);
 
 // Against libm, double: within one ulp of 1 in absolute terms, and relative for tiny arguments;
 // exact at 0; correct (through the fallback) for huge, infinite and NaN arguments.
@@ -195,6 +197,100 @@ TEST(BatchedControlPoints, FkFeaturesOfBothPathsAgree) {
   ASSERT_EQ(batched.positions.cols(), looped.positions.cols());
   EXPECT_LE(maxAbs(batched.positions - looped.positions), 2e-15);
   EXPECT_GT(maxAbs(batched.positions), 0.5) << "the features are not trivial";
+}
+
+// The batched VJP against J^T g from the one-configuration Jacobians, row by row.
+template <class Scalar>
+double worstVjpDifference(const SerialChain<Scalar>& chain, const Batch<Scalar>& q, std::uint64_t seed) {
+  const Index m3 = 3 * chain.numControlPoints(), n = chain.dof();
+  Rng rng(seed);
+  Batch<Scalar> g(q.rows(), m3), batched(q.rows(), n);
+  for (Index i = 0; i < g.size(); ++i) g.data()[i] = static_cast<Scalar>(rng.normal());
+  chain.controlPointVjp(q, g, batched);
+  auto data = chain.makeData();
+  Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic> jacobian(m3, n);
+  double worst = 0.0;
+  for (Index c = 0; c < q.rows(); ++c) {
+    chain.controlPointJacobians(data, q.row(c).transpose(), jacobian);
+    const Eigen::Matrix<Scalar, Eigen::Dynamic, 1> expected = jacobian.transpose() * g.row(c).transpose();
+    for (Index j = 0; j < n; ++j) worst = std::max(worst, std::abs(static_cast<double>(batched(c, j) - expected[j])));
+  }
+  return worst;
+}
+
+TEST(BatchedControlPointVjp, Fr3AgreesWithTheJacobians) {
+  const auto fr3 = dse::fr3Chain<double>();
+  for (Index count : {1, 7, 8, 9, 50}) {
+    EXPECT_LE(worstVjpDifference(fr3, randomConfigurations(fr3, count, 60 + count), 1), 1e-14) << count;
+    EXPECT_LE(worstVjpDifference(fr3, randomConfigurations(fr3, count, 80 + count, 200.0), 2), 1e-13) << count;
+  }
+  const auto tcp = fr3.withControlPoints(
+      {{std::string("fr3_link8"), {0, 0, 0.1034}, 2.0}, {Index{3}, {0.1, 0, 0}, 1.0}, {Index{0}, {0, 0.2, 0}, 1.0}});
+  EXPECT_LE(worstVjpDifference(tcp, randomConfigurations(tcp, 77, 5), 3), 1e-14);
+}
+
+// General and signed axes, prismatic joints along both, constant rotations, a fixed tool.
+TEST(BatchedControlPointVjp, EveryJointKindAgreesWithTheJacobians) {
+  const auto arm = mixedArm();
+  const auto offsets = arm.withControlPoints({{std::string("tool"), {0.01, -0.02, 0.05}, 1.0},
+                                              {Index{2}, {0.1, 0.2, -0.3}, 1.0},
+                                              {std::string("l2"), {0, 0, 0.1}, 1.0}});
+  for (const auto& chain : {arm, offsets})
+    for (Index count : {1, 5, 8, 33})
+      EXPECT_LE(worstVjpDifference(chain, randomConfigurations(chain, count, 3), 4), 1e-14) << count;
+  const auto arm_float = arm.cast<float>();
+  EXPECT_LE(worstVjpDifference(arm_float, randomConfigurations(arm_float, 40, 4), 5), 2e-5);
+}
+
+TEST(BatchedControlPointVjp, ARowsResultDoesNotDependOnItsLane) {
+  const auto fr3 = dse::fr3Chain<double>();
+  const Batch<double> q = randomConfigurations(fr3, 29, 9);
+  Batch<double> g(29, 15), all(29, 7);
+  Rng rng(6);
+  for (Index i = 0; i < g.size(); ++i) g.data()[i] = rng.normal();
+  fr3.controlPointVjp(q, g, all);
+  for (Index start : {1, 3, 7, 13}) {
+    Batch<double> part(29 - start, 7);
+    fr3.controlPointVjp(q.bottomRows(29 - start), g.bottomRows(29 - start), part);
+    ASSERT_EQ(std::memcmp(part.data(), all.row(start).data(), sizeof(double) * part.size()), 0) << start;
+  }
+}
+
+TEST(BatchedControlPointVjp, BadArgumentsAreTypedErrors) {
+  const auto fr3 = dse::fr3Chain<double>();
+  Batch<double> q = Batch<double>::Zero(4, 7), g = Batch<double>::Zero(4, 15), grad(4, 7), short_grad(3, 7);
+  EXPECT_THROW(fr3.controlPointVjp(Batch<double>::Zero(4, 6), g, grad), dse::DimensionMismatch);
+  EXPECT_THROW(fr3.controlPointVjp(q, Batch<double>::Zero(4, 14), grad), dse::DimensionMismatch);
+  EXPECT_THROW(fr3.controlPointVjp(q, g, short_grad), dse::DimensionMismatch);
+  q(1, 5) = std::numeric_limits<double>::infinity();
+  try {
+    fr3.controlPointVjp(q, g, grad);
+    FAIL() << "an infinite joint was accepted";
+  } catch (const dse::InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("q(1, 5) (fr3_joint6)"), std::string::npos) << e.what();
+  }
+}
+
+// pullBackFkGradient takes the batched VJP for the SerialChain and the Jacobians for a chain
+// without it; the two gradients agree to rounding.
+TEST(BatchedControlPointVjp, FkGradientOfBothPathsAgree) {
+  const auto fr3 = dse::fr3Chain<double>();
+  const dse::testing::DifferentiableForwardingChain plain(fr3);
+  constexpr Index kHorizon = 32;
+  Batch<double> trajectories(12, kHorizon * 7), g(12, 5 * kHorizon * 3);
+  const Batch<double> q = randomConfigurations(fr3, 12 * kHorizon, 18, 50.0);
+  for (Index i = 0; i < 12; ++i)
+    for (Index k = 0; k < kHorizon; ++k) trajectories.row(i).segment(k * 7, 7) = q.row(i * kHorizon + k);
+  Rng rng(7);
+  for (Index i = 0; i < g.size(); ++i) g.data()[i] = rng.normal();
+  Batch<double> batched, looped;
+  dse::FkFeatureWorkspace<SerialChain<double>> ws_batched(fr3);
+  dse::FkFeatureWorkspace<dse::testing::DifferentiableForwardingChain> ws_looped(plain);
+  dse::pullBackFkGradient(fr3, trajectories, kHorizon, g, batched, ws_batched);
+  dse::pullBackFkGradient(plain, trajectories, kHorizon, g, looped, ws_looped);
+  ASSERT_EQ(batched.cols(), looped.cols());
+  EXPECT_LE(maxAbs(batched - looped), 1e-13);
+  EXPECT_GT(maxAbs(batched), 0.1) << "the gradient is not trivial";
 }
 
 }  // namespace

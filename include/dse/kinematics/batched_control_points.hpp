@@ -6,6 +6,16 @@
 // configuration at a time with scalar libm calls; this is the same recursion
 // (dse/kinematics/serial_chain.hpp, "Frames") for the FK features of MMD-FK and any batch.
 //
+// batchedControlPointVjp is its vector-Jacobian product, g^T d points / d q for a cotangent g per
+// configuration, from the same forward pass: for a revolute joint i with base-frame axis z_i
+// through o_i (signed as the joint's angle), d p_m / d q_i = z_i x (p_m - o_i) for every control
+// point m the joint moves, so
+//
+//   (g^T dp/dq)_i = z_i . (A_i - o_i x B_i),   A_i = sum_m p_m x g_m,   B_i = sum_m g_m
+//
+// over those points, and z_i . B_i for a prismatic joint: sums accumulated from the tip down, with
+// no Jacobian formed (SerialChain::controlPointJacobians forms the 3M x n matrix per configuration).
+//
 // It agrees with the per-configuration path to a few ulps: the two differ only in the sines and
 // cosines (dse/kinematics/lane_sincos.hpp) and in the order of a few additions. A configuration's
 // result does not depend on the other rows or on its lane, so any split of a batch (threads,
@@ -26,6 +36,8 @@ namespace dse {
 inline constexpr int kFkLanes = 8;
 // Joints whose sines and cosines are computed in one call (dse/kinematics/lane_sincos.hpp).
 inline constexpr int kFkSinCosJoints = 8;
+// The most joints batchedControlPointVjp keeps axes for (on the stack).
+inline constexpr Index kMaxBatchedVjpJoints = 16;
 
 namespace detail {
 
@@ -168,6 +180,108 @@ void batchedControlPointPositions(const ChainGeometry<Scalar>& geometry, std::sp
     frame.translate(geometry.tip_translation);
     frame.rotate(geometry.tip_rotation);
     emitPoints(n, c0, valid);
+  }
+}
+
+// grad (count x n), row c = cotangent.row(c) d points / d q at q.row(c): the vector-Jacobian
+// product of batchedControlPointPositions (see the header comment), cotangent count x 3M in the
+// points' layout. Inputs are checked by the caller (SerialChain).
+template <class Scalar>
+void batchedControlPointVjp(const ChainGeometry<Scalar>& geometry, std::span<const Index> point_frames,
+                            const Eigen::Matrix<Scalar, 3, Eigen::Dynamic>& offsets,
+                            const Eigen::Ref<const Batch<Scalar>>& q, const Eigen::Ref<const Batch<Scalar>>& cotangent,
+                            Eigen::Ref<Batch<Scalar>> grad) {
+  constexpr int L = kFkLanes;
+  using Lanes = typename detail::LaneFrame<Scalar>::Lanes;
+  const Index n = static_cast<Index>(geometry.joints.size()), count = q.rows();
+  const auto num_points = static_cast<Index>(point_frames.size());
+  DSE_ASSERT(q.cols() == n && cotangent.rows() == count && cotangent.cols() == 3 * num_points && grad.rows() == count &&
+             grad.cols() == n);
+  // Per joint its signed base-frame axis and a point on it; per frame the sums of p x g and g over
+  // the control points on that frame.
+  constexpr Index kMaxVjpJoints = kMaxBatchedVjpJoints;
+  DSE_ASSERT(n <= kMaxVjpJoints);
+  detail::LaneFrame<Scalar> frame;
+  Lanes angle[kFkSinCosJoints], sine[kFkSinCosJoints], cosine[kFkSinCosJoints];
+  Lanes axis[kMaxVjpJoints][3], origin[kMaxVjpJoints][3], moment[kMaxVjpJoints + 1][3], force[kMaxVjpJoints + 1][3];
+  const auto collectPoints = [&](Index frame_index, Index c0, int valid) {
+    auto& a_sum = moment[frame_index];
+    auto& b_sum = force[frame_index];
+    for (int a = 0; a < 3; ++a) {
+      a_sum[a].setZero();
+      b_sum[a].setZero();
+    }
+    for (Index m = 0; m < num_points; ++m) {
+      if (point_frames[static_cast<std::size_t>(m)] != frame_index) continue;
+      const Eigen::Matrix<Scalar, 3, 1> o = offsets.col(m);
+      Lanes p[3], g[3];
+      for (int a = 0; a < 3; ++a) {
+        p[a] = frame.p[a] + frame.rowTimes(a, o);
+        for (int l = 0; l < L; ++l) g[a][l] = cotangent(c0 + std::min(l, valid - 1), 3 * m + a);
+        b_sum[a] += g[a];
+      }
+      a_sum[0] += p[1] * g[2] - p[2] * g[1];
+      a_sum[1] += p[2] * g[0] - p[0] * g[2];
+      a_sum[2] += p[0] * g[1] - p[1] * g[0];
+    }
+  };
+  for (Index c0 = 0; c0 < count; c0 += L) {
+    const int valid = static_cast<int>(std::min<Index>(L, count - c0));
+    frame.setIdentity();
+    for (Index i = 0; i < n; ++i) {
+      const auto g = static_cast<int>(i % kFkSinCosJoints);
+      if (g == 0) {
+        const int joints = static_cast<int>(std::min<Index>(kFkSinCosJoints, n - i));
+        for (int k = 0; k < joints; ++k) {
+          const ChainJoint<Scalar>& jk = geometry.joints[static_cast<std::size_t>(i + k)];
+          for (int l = 0; l < L; ++l) {
+            const Scalar qi = q(c0 + std::min(l, valid - 1), i + k);
+            angle[k][l] = jk.axis_sign < 0 ? Scalar(-qi) : qi;
+          }
+        }
+        laneSinCos(angle[0].data(), sine[0].data(), cosine[0].data(), joints * L);
+      }
+      const ChainJoint<Scalar>& j = geometry.joints[static_cast<std::size_t>(i)];
+      frame.translate(j.translation);
+      frame.rotate(j.rotation);
+      // The joint's axis in the base frame, signed as its angle: rotating about (or sliding along)
+      // it leaves the frame's origin on the axis.
+      const Scalar sign = j.axis_sign < 0 ? Scalar(-1) : Scalar(1);
+      for (int a = 0; a < 3; ++a) {
+        axis[i][a] =
+            (j.axis_index >= 0 && j.axis_index < 3 ? frame.r[a][j.axis_index] : frame.rowTimes(a, j.axis)) * sign;
+        origin[i][a] = frame.p[a];
+      }
+      frame.move(j, angle[g], sine[g], cosine[g]);
+      collectPoints(i, c0, valid);
+    }
+    frame.translate(geometry.tip_translation);
+    frame.rotate(geometry.tip_rotation);
+    collectPoints(n, c0, valid);
+    // From the tip down: joint i moves the points of frames i .. n.
+    Lanes a_sum[3], b_sum[3];
+    for (int a = 0; a < 3; ++a) {
+      a_sum[a] = moment[n][a];
+      b_sum[a] = force[n][a];
+    }
+    for (Index i = n - 1; i >= 0; --i) {
+      for (int a = 0; a < 3; ++a) {
+        a_sum[a] += moment[i][a];
+        b_sum[a] += force[i][a];
+      }
+      const auto& z = axis[i];
+      Lanes out;
+      if (geometry.joints[static_cast<std::size_t>(i)].type == JointType::kPrismatic) {
+        out = z[0] * b_sum[0] + z[1] * b_sum[1] + z[2] * b_sum[2];
+      } else {
+        const auto& o = origin[i];
+        const Lanes t0 = a_sum[0] - (o[1] * b_sum[2] - o[2] * b_sum[1]);
+        const Lanes t1 = a_sum[1] - (o[2] * b_sum[0] - o[0] * b_sum[2]);
+        const Lanes t2 = a_sum[2] - (o[0] * b_sum[1] - o[1] * b_sum[0]);
+        out = z[0] * t0 + z[1] * t1 + z[2] * t2;
+      }
+      for (int l = 0; l < valid; ++l) grad(c0 + l, i) = out[l];
+    }
   }
 }
 

@@ -32,6 +32,12 @@
 //                                        points: count x 3M, row c = [x_0 y_0 z_0 x_1 ...]
 // which computeFkFeatures (dse/mmd/fk_features.hpp) uses when a chain has it; SerialChain's runs
 // the configurations side by side in SIMD lanes (dse/kinematics/batched_control_points.hpp).
+//
+// BatchedDifferentiableKinematicChain refines both with the vector-Jacobian product of the batched
+// control points
+//   c.controlPointVjp(q, cotangent, grad) cotangent: count x 3M (the points' layout); grad: count x n,
+//                                         row c = cotangent.row(c) d points / d q at q.row(c)
+// which pullBackFkGradient (dse/mmd/fk_features.hpp) uses when a chain has it.
 
 #include <concepts>
 
@@ -76,6 +82,13 @@ template <class C>
 concept BatchedKinematicChain = KinematicChain<C> &&
     requires(const C& c, const Batch<typename C::Scalar>& q, Batch<typename C::Scalar>& points) {
   c.controlPointPositions(q, points);
+};
+
+template <class C>
+concept BatchedDifferentiableKinematicChain = BatchedKinematicChain<C> && DifferentiableKinematicChain<C> &&
+    requires(const C& c, const Batch<typename C::Scalar>& q, const Batch<typename C::Scalar>& cotangent,
+             Batch<typename C::Scalar>& grad) {
+  c.controlPointVjp(q, cotangent, grad);
 };
 
 }  // namespace dse

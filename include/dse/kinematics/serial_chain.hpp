@@ -172,6 +172,29 @@ class SerialChain {
     batchedControlPointPositions(geometry_, std::span<const Index>(point_frame_), point_offset_, q, points);
   }
 
+  // grad (count x n), row c = cotangent.row(c) d points / d q at q.row(c), for cotangent (count x
+  // 3M) in the layout of the batched controlPointPositions (the BatchedDifferentiableKinematicChain
+  // concept): the control points' Jacobians applied without forming them, the configurations in
+  // SIMD lanes (dse/kinematics/batched_control_points.hpp); agrees with controlPointJacobians^T g
+  // to rounding. Errors as the batched controlPointPositions; allocates nothing.
+  void controlPointVjp(const Eigen::Ref<const Batch<Scalar>>& q, const Eigen::Ref<const Batch<Scalar>>& cotangent,
+                       Eigen::Ref<Batch<Scalar>> grad) const requires std::floating_point<Scalar> {
+    const char* who = "SerialChain::controlPointVjp";
+    if (q.cols() != dof())
+      throw DimensionMismatch(formatMessage(who, ": q has ", q.cols(), " columns, the chain has ", dof(), " joints"));
+    if (cotangent.rows() != q.rows() || cotangent.cols() != 3 * numControlPoints() || grad.rows() != q.rows() ||
+        grad.cols() != dof())
+      throw DimensionMismatch(formatMessage(
+          who, ": cotangent ", cotangent.rows(), " x ", cotangent.cols(), " and grad ", grad.rows(), " x ", grad.cols(),
+          " for ", q.rows(), " configurations, ", numControlPoints(), " control points and ", dof(), " joints"));
+    if (dof() > kMaxBatchedVjpJoints)
+      throw InvalidArgument(formatMessage(who, ": ", dof(), " joints, at most ", kMaxBatchedVjpJoints));
+    if (const auto bad = firstNonFinite(q))
+      throw InvalidArgument(formatMessage(who, ": q(", bad->row, ", ", bad->col, ") (",
+                                          jointNames()[static_cast<std::size_t>(bad->col)], ") is not finite"));
+    batchedControlPointVjp(geometry_, std::span<const Index>(point_frame_), point_offset_, q, cotangent, grad);
+  }
+
   // The geometric Jacobian of the tip at q, J (6 x n): rows 0-2 map qdot to the linear velocity of
   // the tip origin, rows 3-5 to the angular velocity, both in the base frame. Column i of a revolute
   // joint is [z_i x (p_tip - o_i); z_i], of a prismatic joint [z_i; 0], with z_i the joint's unit

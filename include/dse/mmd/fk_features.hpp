@@ -53,6 +53,7 @@ class FkFeatureWorkspace {
     Batch<Scalar> waypoint_points;                                   // H x 3M, for a BatchedKinematicChain
     Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic> jacobian;  // 3M x n, for pullBackFkGradient
     Eigen::Matrix<Scalar, Eigen::Dynamic, 1> cotangent;              // 3M
+    Batch<Scalar> waypoint_cotangents;                               // H x 3M, for a batched VJP
   };
 
   explicit FkFeatureWorkspace(const Chain& chain) : chain_(&chain) {}
@@ -66,7 +67,7 @@ class FkFeatureWorkspace {
           Worker{chain_->makeData(), Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(chain_->dof()),
                  Eigen::Matrix<Scalar, 3, Eigen::Dynamic>(3, chain_->numControlPoints()), Batch<Scalar>(),
                  Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>(3 * chain_->numControlPoints(), chain_->dof()),
-                 Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(3 * chain_->numControlPoints())});
+                 Eigen::Matrix<Scalar, Eigen::Dynamic, 1>(3 * chain_->numControlPoints()), Batch<Scalar>()});
   }
 
   [[nodiscard]] Worker& worker(int w) { return workers_[static_cast<std::size_t>(w)]; }
@@ -143,7 +144,8 @@ void computeFkFeatures(const Chain& chain, ConstBatchRef<typename Chain::Scalar>
 // The vector-Jacobian product of computeFkFeatures: given d f / d positions (`feature_gradient`,
 // count x M * H * 3, the layout of FkFeatures::positions) at `trajectories`, writes d f / d joints
 // into `joint_gradient` (count x H * n, resized when its shape differs), each waypoint's block
-// J_k^T g_k through the control points' Jacobians. Runs in parallel over trajectories on the default
+// J_k^T g_k: a BatchedDifferentiableKinematicChain's batched VJP over each trajectory's waypoints,
+// any other chain's Jacobians one waypoint at a time. Runs in parallel over trajectories on the default
 // pool; bit-identical for any thread count. Throws DimensionMismatch on shapes that disagree, and
 // InvalidArgument as computeFkFeatures for horizon and workspace.
 template <DifferentiableKinematicChain Chain>
@@ -167,6 +169,19 @@ void pullBackFkGradient(const Chain& chain, ConstBatchRef<typename Chain::Scalar
   workspace.reserveWorkers(pool.numThreads());
   pool.parallelFor(count, [&](Index r, int w) {
     auto& worker = workspace.worker(w);
+    if constexpr (BatchedDifferentiableKinematicChain<Chain>) {
+      // The trajectory's waypoints as one H x n block, their cotangents gathered into H x 3M.
+      if (worker.waypoint_cotangents.rows() != horizon || worker.waypoint_cotangents.cols() != 3 * num_points)
+        worker.waypoint_cotangents.resize(horizon, 3 * num_points);
+      for (Index m = 0; m < num_points; ++m)
+        for (Index k = 0; k < horizon; ++k)
+          worker.waypoint_cotangents.row(k).template segment<3>(3 * m) =
+              feature_gradient.row(r).template segment<3>((m * horizon + k) * 3).template cast<Scalar>();
+      const Eigen::Map<const Batch<Scalar>> waypoints(trajectories.row(r).data(), horizon, n);
+      Eigen::Map<Batch<Scalar>> out(joint_gradient.row(r).data(), horizon, n);
+      chain.controlPointVjp(waypoints, worker.waypoint_cotangents, out);
+      return;
+    }
     for (Index k = 0; k < horizon; ++k) {
       worker.q = trajectories.row(r).segment(k * n, n).transpose();
       chain.controlPointJacobians(worker.data, worker.q, worker.jacobian);
