@@ -9,6 +9,7 @@
 //              objective's rollouts; BM_PipelineReplan the same at batch 1 on one thread
 //   training   one DdpmTrainer step at batch 256 with the pipeline's clipping, EMA and schedule
 //   MMD-FK     value and gradient in the joints: 50 rollouts of 32 waypoints against 15 demos
+//   Scaling    the fused composition's sampling run over members, batch, horizon and threads
 //   FmaPeak    the FP32 FMA rate of this machine, the denominator of every fraction of peak
 //   ReadBandwidth  the rate one thread streams a buffer of range(0) MB: what a batch-1 call that
 //              streams its weights from L3 (or memory) can reach
@@ -170,6 +171,49 @@ void BM_PipelineReplan(benchmark::State& state) {
   const Composition composition = composed<Composition>(state.range(0));
   dse::ThreadPool pool(static_cast<int>(state.range(1)));
   timeSampling(state, composition, 1, pool);
+}
+
+// Scaling: range = (members, batch, horizon, threads), the fused composition's DDIM-10 run. At
+// horizon 32 the members are the pipeline's (12 DCT coefficients a joint: 84 actions); since that
+// size does not depend on the horizon, other horizons use the identity basis (7 H actions, the
+// reference workload's form), so that the cost follows the horizon.
+void BM_PipelineScaling(benchmark::State& state) {
+  const Index count = state.range(0), rows = state.range(1), horizon = state.range(2);
+  const Index actions = horizon == kHorizon ? kCoefficients * kDof : horizon * kDof;
+  const dse::MlpArchitecture arch{actions, kDof, 512, 2, 64};
+  std::vector<Model> models;
+  for (Index i = 0; i < count; ++i) {
+    dse::Rng rng(300, static_cast<std::uint64_t>(i));
+    models.emplace_back(arch, rng);
+  }
+  const Fused composition(models, equalWeights(count));
+  dse::ThreadPool pool(static_cast<int>(state.range(3)));
+  dse::Sampler<Fused> sampler(pipelinePlan(), {.pool = &pool});
+  const dse::NoiseTape<float> tape(sampler.plan(), rows, actions, 7);
+  const Batch<float> obs = observations(rows);
+  Batch<float> out(rows, actions);
+  sampler.sample(composition, tape, obs, out);
+  for (auto _ : state) {
+    sampler.sample(composition, tape, obs, out);
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+  const double w = 512.0, a = static_cast<double>(actions), m = static_cast<double>(count),
+               r = static_cast<double>(rows);
+  const double flops =
+      kInferenceSteps * (2.0 * r * m * (a * w + w * w + w * a) + 2.0 * m * 64.0 * w) + 2.0 * r * m * 7.0 * w;
+  state.counters["GFLOP"] = flops * 1e-9;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+void scalingArgs(benchmark::internal::Benchmark* b) {
+  b->ArgNames({"members", "batch", "horizon", "threads"});
+  for (const int threads : {1, 2}) {
+    for (const int members : {1, 2, 5, 11, 20, 50}) b->Args({members, kRollouts, kHorizon, threads});
+    for (const int batch : {1, 8, 256}) b->Args({kMembers, batch, kHorizon, threads});
+    for (const int horizon : {16, 64, 128}) b->Args({kMembers, kRollouts, horizon, threads});
+  }
+  b->UseRealTime()->Unit(benchmark::kMillisecond);
 }
 
 // One training step of one member at the pipeline's options, on range(0) threads. The data are
@@ -375,6 +419,7 @@ BENCHMARK_TEMPLATE(BM_PipelineReplan, FusedHalf)
     ->ArgsProduct({{10, 11}, {1, 2}})
     ->UseRealTime()
     ->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineScaling)->Apply(scalingArgs);
 BENCHMARK(BM_PipelineTrainingStep)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineMmdFk)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_ReadBandwidth)->ArgNames({"MB"})->Arg(16)->Arg(512)->UseRealTime()->Unit(benchmark::kMillisecond);

@@ -11,7 +11,8 @@
 # denormals flushed). After the rounds, one more run of dse and of torch without flushing shows
 # whether subnormal numbers matter. side_by_side_table.py then writes DIR/table.md: every figure's
 # median and range over the rounds, each ratio paired within its round, executed FLOPs and
-# fractions of the FMA peak measured in the same round.
+# fractions of the FMA peak measured in the same round; a last run of BM_PipelineScaling gives
+# DIR/scaling.png (members 1-50, batch 1-256, horizon 16-128, threads 1-2) and its table.
 #
 # Needs python3-torch and python3-numpy for /usr/bin/python3 (scripts/setup.sh --bench installs
 # them). Run it on an otherwise idle machine: the 1-minute load average is recorded in every torch
@@ -108,6 +109,7 @@ run_dse_cpp() {  # $1: output stem, $2...: extra flags
   local stem="$1"
   shift
   "$bench/dse_bench_pipeline" --benchmark_min_time="$min_time" --benchmark_format=json \
+    --benchmark_filter='^BM_(FmaPeak|PipelineComposed|PipelineReplan|PipelineTrainingStep|PipelineMmdFk|ReadBandwidth)' \
     --benchmark_out="$stem-pipeline.json" --benchmark_out_format=json "$@" >/dev/null 2>"$stem-pipeline.log"
 }
 
@@ -137,6 +139,19 @@ echo "side_by_side.sh: without flushing denormals: dse C++, torch" >&2
 run_dse_cpp "$out/noflush"
 run_torch "$out/noflush" --no-flush-denormal
 
+echo "side_by_side.sh: the scaling of the fused composition (members, batch, horizon, threads)" >&2
+"$bench/dse_bench_pipeline" --benchmark_min_time="$min_time" --benchmark_filter='^BM_(PipelineScaling|FmaPeak)' \
+  --flush_denormals --benchmark_format=json --benchmark_out="$out/scaling.json" --benchmark_out_format=json \
+  >/dev/null 2>"$out/scaling.log"
+
 "$python" "$here/side_by_side_table.py" "$out" >"$out/table.md"
+{
+  echo
+  echo "## Scaling (one run after the rounds)"
+  echo
+  "$python" "$here/scaling_plot.py" "$out/scaling.json" "$out/scaling.png" 2>/dev/null
+  echo
+  echo "![The fused composition's executed GFLOP/s over members, batch and horizon](scaling.png)"
+} >>"$out/table.md"
 echo "side_by_side.sh: wrote $out/table.md" >&2
 cat "$out/table.md"
