@@ -126,6 +126,25 @@ struct LaneFrame {
   }
 };
 
+// The signed angles of joints i .. i + kFkSinCosJoints - 1 (those the chain has) of rows c0 ..
+// c0 + valid - 1, and their sines and cosines, in one call. Lanes past the batch repeat its last
+// row, so that every lane holds a valid angle.
+template <class Scalar, class Lanes>
+void laneAngles(const ChainGeometry<Scalar>& geometry, const Eigen::Ref<const Batch<Scalar>>& q, Index c0, int valid,
+                Index i, Lanes* angle, Lanes* sine, Lanes* cosine) {
+  const Index n = static_cast<Index>(geometry.joints.size());
+  const int joints = static_cast<int>(std::min<Index>(kFkSinCosJoints, n - i));
+  for (int k = 0; k < joints; ++k) {
+    const ChainJoint<Scalar>& jk = geometry.joints[static_cast<std::size_t>(i + k)];
+    for (int l = 0; l < kFkLanes; ++l) {
+      const Scalar qi = q(c0 + std::min(l, valid - 1), i + k);
+      angle[k][l] = jk.axis_sign < 0 ? Scalar(-qi) : qi;
+    }
+  }
+  static_assert(sizeof(Lanes) == kFkLanes * sizeof(Scalar), "laneSinCos reads the arrays of lanes as one array");
+  laneSinCos(angle[0].data(), sine[0].data(), cosine[0].data(), joints * kFkLanes);
+}
+
 }  // namespace detail
 
 // points (count x 3M, row c = [x_0 y_0 z_0 x_1 ...]) = the base-frame positions of the M control
@@ -142,7 +161,6 @@ void batchedControlPointPositions(const ChainGeometry<Scalar>& geometry, std::sp
   DSE_ASSERT(q.cols() == n && points.rows() == count && points.cols() == 3 * num_points);
   detail::LaneFrame<Scalar> frame;
   Lanes angle[kFkSinCosJoints], sine[kFkSinCosJoints], cosine[kFkSinCosJoints];
-  static_assert(sizeof(Lanes) == L * sizeof(Scalar), "laneSinCos reads the arrays of lanes as one array");
   const auto emitPoints = [&](Index frame_index, Index c0, int valid) {
     for (Index m = 0; m < num_points; ++m) {
       if (point_frames[static_cast<std::size_t>(m)] != frame_index) continue;
@@ -158,19 +176,7 @@ void batchedControlPointPositions(const ChainGeometry<Scalar>& geometry, std::sp
     frame.setIdentity();
     for (Index i = 0; i < n; ++i) {
       const auto g = static_cast<int>(i % kFkSinCosJoints);
-      if (g == 0) {
-        // The next joints' signed angles and their sines and cosines, in one call. Lanes past the
-        // batch repeat its last row, so that every lane holds a valid angle.
-        const int joints = static_cast<int>(std::min<Index>(kFkSinCosJoints, n - i));
-        for (int k = 0; k < joints; ++k) {
-          const ChainJoint<Scalar>& jk = geometry.joints[static_cast<std::size_t>(i + k)];
-          for (int l = 0; l < L; ++l) {
-            const Scalar qi = q(c0 + std::min(l, valid - 1), i + k);
-            angle[k][l] = jk.axis_sign < 0 ? Scalar(-qi) : qi;
-          }
-        }
-        laneSinCos(angle[0].data(), sine[0].data(), cosine[0].data(), joints * L);
-      }
+      if (g == 0) detail::laneAngles(geometry, q, c0, valid, i, angle, sine, cosine);
       const ChainJoint<Scalar>& j = geometry.joints[static_cast<std::size_t>(i)];
       frame.translate(j.translation);
       frame.rotate(j.rotation);
@@ -230,17 +236,7 @@ void batchedControlPointVjp(const ChainGeometry<Scalar>& geometry, std::span<con
     frame.setIdentity();
     for (Index i = 0; i < n; ++i) {
       const auto g = static_cast<int>(i % kFkSinCosJoints);
-      if (g == 0) {
-        const int joints = static_cast<int>(std::min<Index>(kFkSinCosJoints, n - i));
-        for (int k = 0; k < joints; ++k) {
-          const ChainJoint<Scalar>& jk = geometry.joints[static_cast<std::size_t>(i + k)];
-          for (int l = 0; l < L; ++l) {
-            const Scalar qi = q(c0 + std::min(l, valid - 1), i + k);
-            angle[k][l] = jk.axis_sign < 0 ? Scalar(-qi) : qi;
-          }
-        }
-        laneSinCos(angle[0].data(), sine[0].data(), cosine[0].data(), joints * L);
-      }
+      if (g == 0) detail::laneAngles(geometry, q, c0, valid, i, angle, sine, cosine);
       const ChainJoint<Scalar>& j = geometry.joints[static_cast<std::size_t>(i)];
       frame.translate(j.translation);
       frame.rotate(j.rotation);
