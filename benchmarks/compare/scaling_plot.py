@@ -30,8 +30,12 @@ def main(argv=None):
     with open(args.json) as f:
         data = json.load(f)
     points, peak = [], {}
+    repeated = any(b.get("run_type") == "aggregate" for b in data["benchmarks"])
     for b in data["benchmarks"]:
-        if b.get("run_type", "iteration") != "iteration":
+        # With --benchmark_repetitions, the medians; otherwise the one run of each.
+        if repeated and b.get("aggregate_name") != "median":
+            continue
+        if not repeated and b.get("run_type", "iteration") != "iteration":
             continue
         m = re.match(r"BM_PipelineScaling/members:(\d+)/batch:(\d+)/horizon:(\d+)/threads:(\d+)", b["name"])
         if m:

@@ -141,13 +141,13 @@ run_torch "$out/noflush" --no-flush-denormal
 
 echo "side_by_side.sh: the scaling of the fused composition (members, batch, horizon, threads)" >&2
 "$bench/dse_bench_pipeline" --benchmark_min_time="$min_time" --benchmark_filter='^BM_(PipelineScaling|FmaPeak)' \
-  --flush_denormals --benchmark_format=json --benchmark_out="$out/scaling.json" --benchmark_out_format=json \
+  --benchmark_repetitions=3 --flush_denormals --benchmark_format=json --benchmark_out="$out/scaling.json" --benchmark_out_format=json \
   >/dev/null 2>"$out/scaling.log"
 
 "$python" "$here/side_by_side_table.py" "$out" >"$out/table.md"
 {
   echo
-  echo "## Scaling (one run after the rounds)"
+  echo "## Scaling (after the rounds: medians of 3 repetitions)"
   echo
   "$python" "$here/scaling_plot.py" "$out/scaling.json" "$out/scaling.png" 2>/dev/null
   echo
