@@ -3,7 +3,7 @@
 # Runs apt-get as root, or through sudo when not root.
 #
 #     scripts/setup.sh            what the build, the tests and the examples need
-#     scripts/setup.sh --bench    also PyTorch and perf, for benchmarks/compare/side_by_side.sh
+#     scripts/setup.sh --bench    also PyTorch, SciPy and perf, for benchmarks/compare/
 set -euo pipefail
 
 bench=0
@@ -34,7 +34,7 @@ packages=(
   openmpi-bin libopenmpi-dev            # mpirun -n N few_shot: training spread over processes
 )
 if ((bench)); then
-  packages+=(python3-torch linux-perf)  # the PyTorch side of the comparisons; perf for the clock when exposed
+  packages+=(python3-torch python3-scipy linux-perf)  # the PyTorch and SciPy sides of the comparisons; perf for the clock
 fi
 
 missing=()
