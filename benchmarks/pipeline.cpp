@@ -312,7 +312,7 @@ void BM_FmaPeak(benchmark::State& state) {
   const auto splat = [](float x) { return _mm512_set1_ps(x); };
   const auto sum = [](V v) { return _mm512_reduce_add_ps(v); };
   state.SetLabel("AVX-512, 16 lanes");
-#elif defined(__AVX2__)
+#elif defined(__AVX2__) && defined(__FMA__)
   using V = __m256;
   constexpr int kLanes = 8;
   const auto fma = [](V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); };
