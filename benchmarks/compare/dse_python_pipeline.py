@@ -22,23 +22,11 @@ import argparse
 import json
 import os
 import sys
-import time
 
 import numpy as np
 
 import dse
-
-
-def median_range(fn, repeats, warmup):
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    times.sort()
-    return times[len(times) // 2], times[0], times[-1]
+from single_call_timing import median_range
 
 
 def emit(figure, seconds, threads, repeats, **extra):

@@ -70,7 +70,6 @@ import math
 import os
 import pathlib
 import re
-import statistics
 import sys
 import time
 import xml.etree.ElementTree as ElementTree
@@ -78,6 +77,7 @@ import xml.etree.ElementTree as ElementTree
 import numpy as np
 import torch
 
+from single_call_timing import median_range
 from torch_reference import (
     DEFAULT_WORKLOAD,
     MlpDenoiser,
@@ -109,18 +109,6 @@ AGREEMENT = 1e-3
 
 def log(*parts):
     print(*parts, file=sys.stderr, flush=True)
-
-
-def median_range(fn, repeats, warmup):
-    """(median, min, max) seconds of single calls of fn after `warmup` untimed calls."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), min(times), max(times)
 
 
 # ---- schedule, plan, data ------------------------------------------------------------------------
