@@ -177,23 +177,28 @@ TEST(FusedMlpComposition, CachedTermsAreNeverStale) {
   EXPECT_LE(maxAbsDifference(eps, expected), 2e-6 * expected.cwiseAbs().maxCoeff());
 }
 
+// 70 rows are three chunks of rows; one row is one task per member, which a pool of two splits
+// between its threads (batch-1 replanning streams half the weights on each core).
 TEST(FusedMlpComposition, OneAndTwoThreadsGiveTheSameBits) {
   const auto m = members<float>(4);
   const dse::FusedMlpComposition<float> fused(m, weightCases()[0]);
-  const Batch<float> a = randomBatch<float>(70, 12, 1), o = randomBatch<float>(70, 3, 2),
-                     c = randomBatch<float>(70, 12, 3);
-  Batch<float> eps[2], grad[2];
-  for (int threads = 1; threads <= 2; ++threads) {
-    dse::ThreadPool pool(threads);
-    const dse::ThreadPoolScope scope(&pool);
-    dse::FusedMlpComposition<float>::Workspace ws;
-    eps[threads - 1].resize(70, 12);
-    grad[threads - 1].resize(70, 12);
-    fused.predictNoise(a, 3, o, eps[threads - 1], ws);
-    fused.noiseVjp(a, 3, o, c, grad[threads - 1], ws);
+  for (const Index rows : {Index{70}, Index{1}}) {
+    const Batch<float> a = randomBatch<float>(rows, 12, 1), o = randomBatch<float>(rows, 3, 2),
+                       c = randomBatch<float>(rows, 12, 3);
+    Batch<float> eps[2], grad[2];
+    for (int threads = 1; threads <= 2; ++threads) {
+      dse::ThreadPool pool(threads);
+      const dse::ThreadPoolScope scope(&pool);
+      dse::FusedMlpComposition<float>::Workspace ws;
+      eps[threads - 1].resize(rows, 12);
+      grad[threads - 1].resize(rows, 12);
+      fused.predictNoise(a, 3, o, eps[threads - 1], ws);
+      if (threads == 2) EXPECT_GE(pool.numDispatches(), 1u) << rows << " rows: predictNoise ran on one thread";
+      fused.noiseVjp(a, 3, o, c, grad[threads - 1], ws);
+    }
+    EXPECT_TRUE(sameBits(eps[0], eps[1])) << rows;
+    EXPECT_TRUE(sameBits(grad[0], grad[1])) << rows;
   }
-  EXPECT_TRUE(sameBits(eps[0], eps[1]));
-  EXPECT_TRUE(sameBits(grad[0], grad[1]));
 }
 
 // Half storage: at a vertex (output weights scaled by 1) it is the float composition of the members

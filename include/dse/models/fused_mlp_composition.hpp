@@ -3,12 +3,18 @@
 // eps_comp = sum_i w_i eps_i) evaluated as ONE network. All members see the same (a_t, t, obs), so
 // for the M members of non-zero weight, with width W:
 //
-//   h_1     = SiLU([a_t, obs] [W0_1; ...; W0_M]^T + b0(t))          one product, M W outputs
-//   h_{l+1} = SiLU(h_l^(i) W_{l,i}^T + b_{l,i})                       per member i, l = 1 .. depth-1
-//   eps     = [h^(1), ..., h^(M)] [w_1 Wout_1, ..., w_M Wout_M]^T + sum_i w_i bout_i   one product, K = M W
+//   h_1^(i) = SiLU(obs W0o_i^T + a_t W0a_i^T + b0_i(t))                    the obs term kept, see below
+//   h_{l+1}^(i) = SiLU(h_l^(i) W_{l,i}^T + b_{l,i})                        l = 1 .. depth-1
+//   eps     = sum_i h^(i) (w_i Wout_i)^T + sum_i w_i bout_i                the members' terms in order
 //
-// where h^(i) is member i's block of W columns. Members of weight 0 are not packed and cost
-// nothing; the weights scale the output layer when they are set (setWeights repacks).
+// Members of weight 0 are not packed and cost nothing; the weights scale the output layer when
+// they are set (setWeights repacks).
+//
+// predictNoise splits the work into (row chunk, member) tasks on dse::currentThreadPool(): each
+// task runs one member's whole network on one chunk of rows, its activations in a per-thread
+// scratch that stays in cache, and leaves that member's output term; the terms are then summed in
+// member order. So a batch-1 call streams half the members' weights on each core, and a batch of
+// a few chunks keeps both cores busy.
 //
 // Work that does not change within a sampling run is done once per Workspace: the first layer's
 // time-embedding term b0(t) = [b0_i + W0_i[:, emb] emb(t)]_i for each step t < kCachedSteps met,
@@ -23,14 +29,15 @@
 // 65504 (InvalidArgument naming the member, layer and entry otherwise).
 //
 // Rounding: the same function as Composition over the members, not the same bits: the first layer
-// adds the observation term first, and the output sums over the members inside one product. With
-// half storage the function is that of the rounded weights.
+// adds the observation term first, and a member's output term is w_i eps_i without its bias, the
+// biases added after the terms' sum. With half storage the function is that of the rounded weights.
 //
 // Models dse::DifferentiableScoreModel: noiseVjp is the exact VJP of the fused form (of the
-// rounded weights with half storage). Rows are split into ceil(B / kRowsPerChunk) chunks on
-// dse::currentThreadPool(), so results are bit-identical for any number of threads; const calls are
-// safe from several threads with distinct Workspaces; setWeights must not run concurrently with
-// any call. The composition copies the members' parameters: they need not outlive it.
+// rounded weights with half storage), its rows split into ceil(B / kRowsPerChunk) chunks. Every
+// split depends on the sizes alone, so results are bit-identical for any number of threads; const
+// calls are safe from several threads with distinct Workspaces; setWeights must not run
+// concurrently with any call. The composition copies the members' parameters: they need not
+// outlive it.
 
 #include <algorithm>
 #include <array>
@@ -76,7 +83,8 @@ class FusedMlpComposition {
     std::vector<Batch<Scalar>> hidden;   // h_1 .. h_depth, rows x M W
     std::vector<Batch<Scalar>> sigmoid;  // for noiseVjp
     std::array<Batch<Scalar>, 2> back;
-    std::array<Batch<Scalar>, 2> scratch;  // rows x W: predictNoise's layers between h_1 and h_depth
+    std::vector<std::array<Batch<Scalar>, 2>> scratch;  // per thread, chunk x W: predictNoise's layers
+    Batch<Scalar> terms;                                // rows x M A: predictNoise's output terms
     Vector<Scalar> embedding;
     Batch<Scalar> step_bias;  // row t: b0(t), valid where step_ready[t]
     std::vector<char> step_ready;
@@ -115,9 +123,12 @@ class FusedMlpComposition {
   [[nodiscard]] const std::vector<Index>& activeMembers() const { return active_; }
   // Bytes of packed weights one predictNoise streams (each once, whatever the batch).
   [[nodiscard]] Index forwardBytes() const {
-    Index bytes = first_actions_.bytes() + first_observations_.bytes() + output_.bytes();
-    for (const auto& layer : hidden_)
-      for (const Weights& w : layer) bytes += w.bytes();
+    Index bytes = 0;
+    for (std::size_t m = 0; m < active_.size(); ++m) {
+      bytes += first_actions_[m].bytes() + first_observations_[m].bytes() + output_[m].bytes();
+      for (const auto& layer : hidden_)
+        if (!layer.empty()) bytes += layer[m].bytes();
+    }
     return bytes;
   }
 
@@ -138,7 +149,41 @@ class FusedMlpComposition {
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                     Workspace& ws) const {
     detail::checkNoiseCall("FusedMlpComposition::predictNoise", actionDim(), observationDim(), t, 0, a_t, obs, eps);
-    forEachHiddenChunk(a_t, t, obs, false, ws, [&](Index r0, Index n) { output(r0, n, ws, eps); });
+    const Index rows = a_t.rows(), a = actionDim(), depth = architecture_.depth;
+    const RowChunks chunks = RowChunks::of(rows, kRowsPerChunk);
+    ThreadPool& pool = currentThreadPool();
+    prepare(ws, rows, false);
+    growBatch(ws.terms, rows, static_cast<Index>(active_.size()) * a);
+    ws.scratch.resize(static_cast<std::size_t>(pool.numThreads()));
+    for (auto& worker : ws.scratch)
+      for (auto& s : worker) growBatch(s, (rows + chunks.count - 1) / chunks.count, width());  // the largest chunk
+    const Scalar* bias = stepBias(t, ws);
+    const bool fresh_obs = refreshObservations(obs, ws);
+    const auto members = static_cast<Index>(active_.size());
+    pool.parallelFor(chunks.count * members, [&](Index task, int worker) {
+      const Index r0 = chunks.begin(task / members), n = chunks.size(task / members);
+      const auto m = static_cast<std::size_t>(task % members);
+      auto& scratch = ws.scratch[static_cast<std::size_t>(worker)];
+      std::size_t in = 0;
+      auto first = scratch[0].topRows(n);
+      firstLayer(m, a_t, obs, fresh_obs, bias, r0, n, ws, first);
+      silu<Scalar>(first, first);
+      for (Index l = 1; l < depth; ++l, in = 1 - in) {
+        auto from = scratch[in].topRows(n);
+        auto to = scratch[1 - in].topRows(n);
+        multiply(from, hidden_[static_cast<std::size_t>(l)][m], biasOf(active_[m], l).data(), to);
+        silu<Scalar>(to, to);
+      }
+      const auto h = scratch[in].topRows(n);
+      auto term = ws.terms.middleRows(r0, n).middleCols(static_cast<Index>(m) * a, a);
+      multiply(h, output_[m], nullptr, term);
+    });
+    forEachRowChunk(chunks, [&](Index, Index r0, Index n, int) {
+      auto out = eps.middleRows(r0, n);
+      out = ws.terms.middleRows(r0, n).leftCols(a);
+      for (Index m = 1; m < members; ++m) out += ws.terms.middleRows(r0, n).middleCols(m * a, a);
+      out.rowwise() += output_bias_;
+    });
   }
 
   // grad = cotangent d eps / d a_t of the fused form, by hand-written reverse mode; shapes and
@@ -147,7 +192,7 @@ class FusedMlpComposition {
                 BatchRef<Scalar> grad, Workspace& ws) const {
     detail::checkVjpCall("FusedMlpComposition::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent,
                          grad);
-    forEachHiddenChunk(a_t, t, obs, true, ws, [&](Index r0, Index n) {
+    forEachHiddenChunk(a_t, t, obs, ws, [&](Index r0, Index n) {
       const Index depth = architecture_.depth;
       Batch<Scalar>* current = &ws.back[0];
       auto first = current->middleRows(r0, n);
@@ -202,35 +247,37 @@ class FusedMlpComposition {
       }
   }
 
-  // Packs the active members: the first layer's blocks side by side, each hidden layer per member,
-  // the output layer scaled by the weights; forward and transposed for noiseVjp.
+  // Packs the active members: each layer per member, the output layer scaled by the weights; for
+  // the embedding term and noiseVjp's first and last layers, the members side by side.
   void pack() {
     const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim(), W = width();
     const Index fused = fusedWidth(), depth = architecture_.depth;
-    Batch<Scalar> actions(fused, a), embedding(fused, e), observations(fused, o), output(a, fused);
+    Batch<Scalar> actions(fused, a), embedding(fused, e), output(a, fused);
     first_bias_.resize(fused);
     Eigen::Matrix<double, 1, Eigen::Dynamic> output_bias = Eigen::Matrix<double, 1, Eigen::Dynamic>::Zero(a);
     hidden_.assign(static_cast<std::size_t>(depth), {});
     hidden_back_.assign(static_cast<std::size_t>(depth), {});
+    first_actions_.assign(active_.size(), {});
+    first_observations_.assign(active_.size(), {});
+    output_.assign(active_.size(), {});
     for (std::size_t m = 0; m < active_.size(); ++m) {
       const Index i = active_[m];
       const WeightMap<Scalar> w0 = weightOf(i, 0);
       actions.middleRows(block(m), W) = w0.leftCols(a);
       embedding.middleRows(block(m), W) = w0.middleCols(a, e);
-      observations.middleRows(block(m), W) = w0.rightCols(o);
+      first_actions_[m].pack(w0.leftCols(a));
+      first_observations_[m].pack(w0.rightCols(o));
       first_bias_.segment(block(m), W) = biasOf(i, 0).transpose();
       for (Index l = 1; l < depth; ++l) {
         hidden_[static_cast<std::size_t>(l)].emplace_back(weightOf(i, l));
         hidden_back_[static_cast<std::size_t>(l)].emplace_back(weightOf(i, l).transpose());
       }
       output.middleCols(block(m), W) = Scalar(weights_[i]) * weightOf(i, depth);
+      output_[m].pack(output.middleCols(block(m), W));
       output_bias += weights_[i] * biasOf(i, depth).template cast<double>();
     }
-    first_actions_.pack(actions);
     first_actions_back_.pack(actions.transpose());
     first_embedding_.pack(embedding);
-    first_observations_.pack(observations);
-    output_.pack(output);
     output_back_.pack(output.transpose());
     output_bias_ = output_bias.template cast<Scalar>();
     packing_ = next_packing_.fetch_add(1);
@@ -244,11 +291,9 @@ class FusedMlpComposition {
   void prepare(Workspace& ws, Index rows, bool with_sigmoid) const {
     const auto depth = static_cast<std::size_t>(architecture_.depth);
     const Index fused = fusedWidth();
-    ws.hidden.resize(depth);
-    for (std::size_t l = 0; l < depth; ++l)  // predictNoise keeps only h_1 and h_depth
-      if (with_sigmoid || l == 0 || l + 1 == depth) growBatch(ws.hidden[l], rows, fused);
-    for (auto& s : ws.scratch) growBatch(s, rows, width());
-    if (with_sigmoid) {
+    if (with_sigmoid) {  // predictNoise keeps its activations in ws.scratch
+      ws.hidden.resize(depth);
+      for (auto& h : ws.hidden) growBatch(h, rows, fused);
       ws.sigmoid.resize(depth);
       for (auto& s : ws.sigmoid) growBatch(s, rows, fused);
       for (auto& b : ws.back) growBatch(b, rows, fused);
@@ -297,39 +342,45 @@ class FusedMlpComposition {
     return true;
   }
 
-  template <class Body>
-  void forEachHiddenChunk(const ConstBatchRef<Scalar>& a_t, int t, const ConstBatchRef<Scalar>& obs, bool with_sigmoid,
-                          Workspace& ws, Body&& body) const {
-    const Index rows = a_t.rows();
-    prepare(ws, rows, with_sigmoid);
-    const Scalar* bias = stepBias(t, ws);
-    const bool with_obs = observationDim() > 0;
-    const bool fresh_obs = with_obs && !observationTermCurrent(obs, ws);
-    if (fresh_obs) {
-      ws.observations = obs;
-      growBatch(ws.observation_term, rows, fusedWidth());
-    }
-    forEachRowChunk(RowChunks::of(rows, kRowsPerChunk), [&](Index, Index r0, Index n, int) {
-      auto h0 = ws.hidden[0].middleRows(r0, n);
-      const auto actions = std::array{packedOperand(a_t.middleRows(r0, n), first_actions_)};
-      if (with_obs) {
-        auto term = ws.observation_term.middleRows(r0, n);
-        if (fresh_obs) multiply(obs.middleRows(r0, n), first_observations_, nullptr, term);
-        packedProductOnto(term.data(), term.outerStride(), actions, n, bias, h0.data(), h0.outerStride());
-      } else {
-        packedProduct(actions, n, bias, h0.data(), h0.outerStride());
-      }
-      hiddenLayers(r0, n, with_sigmoid, ws);
-      body(r0, n);
-    });
+  // Whether ws's observation term must be computed afresh for obs; if so, keeps obs and sizes the
+  // term.
+  bool refreshObservations(const ConstBatchRef<Scalar>& obs, Workspace& ws) const {
+    if (observationDim() == 0 || observationTermCurrent(obs, ws)) return false;
+    ws.observations = obs;
+    growBatch(ws.observation_term, obs.rows(), fusedWidth());
+    return true;
   }
 
-  // hidden[0] holds the first pre-activation; leaves h_1 and h_depth (with the sigmoids, every
-  // h_l: noiseVjp needs them).
-  void hiddenLayers(Index r0, Index n, bool with_sigmoid, Workspace& ws) const {
+  // Member m's block of the first layer's pre-activation for rows [r0, r0 + n): into h (n x W).
+  template <class H>
+  void firstLayer(std::size_t m, const ConstBatchRef<Scalar>& a_t, const ConstBatchRef<Scalar>& obs, bool fresh_obs,
+                  const Scalar* bias, Index r0, Index n, Workspace& ws, H& h) const {
+    const auto actions = std::array{packedOperand(a_t.middleRows(r0, n), first_actions_[m])};
+    const Scalar* member_bias = bias + block(m);
+    if (observationDim() == 0) {
+      packedProduct(actions, n, member_bias, h.data(), h.outerStride());
+      return;
+    }
+    auto term = ws.observation_term.middleRows(r0, n).middleCols(block(m), width());
+    if (fresh_obs) multiply(obs.middleRows(r0, n), first_observations_[m], nullptr, term);
+    packedProductOnto(term.data(), term.outerStride(), actions, n, member_bias, h.data(), h.outerStride());
+  }
+
+  // noiseVjp's forward pass, by row chunk: leaves every h_l and its sigmoid, M W wide, then runs
+  // body(r0, n) on the chunk.
+  template <class Body>
+  void forEachHiddenChunk(const ConstBatchRef<Scalar>& a_t, int t, const ConstBatchRef<Scalar>& obs, Workspace& ws,
+                          Body&& body) const {
+    prepare(ws, a_t.rows(), true);
+    const Scalar* bias = stepBias(t, ws);
+    const bool fresh_obs = refreshObservations(obs, ws);
     const Index depth = architecture_.depth;
-    auto first = ws.hidden[0].middleRows(r0, n);
-    if (with_sigmoid) {
+    forEachRowChunk(RowChunks::of(a_t.rows(), kRowsPerChunk), [&](Index, Index r0, Index n, int) {
+      auto first = ws.hidden[0].middleRows(r0, n);
+      for (std::size_t m = 0; m < active_.size(); ++m) {
+        auto h = first.middleCols(block(m), width());
+        firstLayer(m, a_t, obs, fresh_obs, bias, r0, n, ws, h);
+      }
       silu<Scalar>(first, first, ws.sigmoid[0].middleRows(r0, n));
       for (Index l = 1; l < depth; ++l) {
         const auto idx = static_cast<std::size_t>(l);
@@ -341,29 +392,8 @@ class FusedMlpComposition {
         }
         silu<Scalar>(h, h, ws.sigmoid[idx].middleRows(r0, n));
       }
-      return;
-    }
-    // Member by member, the same operations: a member's block of h_1 is read and its block of
-    // h_depth written while its weights stream, with the layers between in two small scratch
-    // buffers, so that its activations stay in cache; layer by layer, those of all M members
-    // (M W wide, three layers) did not, and sampling at batch 50 was no faster than unfused.
-    silu<Scalar>(first, first);
-    auto last = ws.hidden[static_cast<std::size_t>(depth - 1)].middleRows(r0, n);
-    for (std::size_t m = 0; m < active_.size(); ++m)
-      for (Index l = 1; l < depth; ++l) {
-        BatchRef<Scalar> in = l == 1 ? BatchRef<Scalar>(first.middleCols(block(m), width()))
-                                     : BatchRef<Scalar>(ws.scratch[(l - 1) % 2].middleRows(r0, n));
-        BatchRef<Scalar> out = l == depth - 1 ? BatchRef<Scalar>(last.middleCols(block(m), width()))
-                                              : BatchRef<Scalar>(ws.scratch[l % 2].middleRows(r0, n));
-        multiply(in, hidden_[static_cast<std::size_t>(l)][m], biasOf(active_[m], l).data(), out);
-        silu<Scalar>(out, out);
-      }
-  }
-
-  void output(Index r0, Index n, Workspace& ws, BatchRef<Scalar>& eps) const {
-    auto out = eps.middleRows(r0, n);
-    multiply(ws.hidden[static_cast<std::size_t>(architecture_.depth - 1)].middleRows(r0, n), output_,
-             output_bias_.data(), out);
+      body(r0, n);
+    });
   }
 
   MlpArchitecture architecture_;
@@ -371,10 +401,11 @@ class FusedMlpComposition {
   std::vector<LinearLayer> layers_;
   Eigen::VectorXd weights_;
   std::vector<Index> active_;
-  Weights first_actions_, first_embedding_, first_observations_, first_actions_back_, output_, output_back_;
-  std::vector<std::vector<Weights>> hidden_, hidden_back_;  // [l][m], l in [1, depth)
-  Vector<Scalar> first_bias_;                               // the b0_i side by side
-  Eigen::Matrix<Scalar, 1, Eigen::Dynamic> output_bias_;    // sum_i w_i bout_i
+  std::vector<Weights> first_actions_, first_observations_, output_;  // [m]: per active member
+  Weights first_embedding_, first_actions_back_, output_back_;        // all active members, M W
+  std::vector<std::vector<Weights>> hidden_, hidden_back_;            // [l][m], l in [1, depth)
+  Vector<Scalar> first_bias_;                                         // the b0_i side by side
+  Eigen::Matrix<Scalar, 1, Eigen::Dynamic> output_bias_;              // sum_i w_i bout_i
   std::uint64_t packing_ = 0;
   static inline std::atomic<std::uint64_t> next_packing_{1};
 };
