@@ -11,8 +11,8 @@
 //   MMD-FK     value and gradient in the joints: 50 rollouts of 32 waypoints against 15 demos
 //   Scaling    the fused composition's sampling run over members, batch, horizon and threads
 //   FmaPeak    the FP32 FMA rate of this machine, the denominator of every fraction of peak
-//   ReadBandwidth  the rate one thread streams a buffer of range(0) MB: what a batch-1 call that
-//              streams its weights from L3 (or memory) can reach
+//   ReadBandwidth  the rate 1 or 2 threads stream a buffer of range(0) MB: what a batch-1 call
+//              that streams its weights from L3 (or memory) can reach
 //
 // --flush_denormals (this binary's own flag) sets FTZ and DAZ before any pool is made (threads
 // inherit the floating-point environment), so a run with and one without show whether subnormal
@@ -356,13 +356,16 @@ void BM_FmaPeak(benchmark::State& state) {
   state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-// One thread reading range(0) MB of floats again and again, summed into 8 independent vector
-// accumulators (so that the adds' latency does not bound the loads): the buffer is the size of a
-// fused composition's weights (L3) or larger than L3 (memory).
+// range(1) threads reading range(0) MB of floats again and again, each its own contiguous share,
+// summed into 8 independent vector accumulators (so that the adds' latency does not bound the
+// loads): the buffer is the size of a fused composition's weights (L3) or larger than L3 (memory).
+// With two threads it is the rate a batch-1 call that splits its members between the cores can
+// reach.
 void BM_ReadBandwidth(benchmark::State& state) {
   const Index floats = state.range(0) * 1000 * 1000 / 4;
+  const int threads = static_cast<int>(state.range(1));
+  dse::ThreadPool pool(threads);
   const Eigen::VectorXf buffer = Eigen::VectorXf::Random(floats);
-  const float* data = buffer.data();
 #if defined(__AVX512F__)
   constexpr Index kLanes = 16;
   using V = __m512;
@@ -378,23 +381,31 @@ void BM_ReadBandwidth(benchmark::State& state) {
   const auto zero = [] { return 0.0f; };
   const auto total = [](V v) { return v; };
 #endif
+  constexpr Index kStep = 8 * kLanes;
+  const Index per_thread = floats / threads - (floats / threads) % kStep;
+  std::vector<float> sums(static_cast<std::size_t>(threads));
   const auto pass = [&] {
-    V acc[8];
-    for (V& v : acc) v = zero();
-    const Index step = 8 * kLanes, end = floats - floats % step;
-    for (Index i = 0; i < end; i += step)
-      for (Index j = 0; j < 8; ++j) acc[j] = add(acc[j], load(data + i + j * kLanes));
-    float sum = 0.0f;
-    for (const V& v : acc) sum += total(v);
-    return sum;
+    pool.parallelFor(
+        threads,
+        [&](Index t, int) {
+          const float* data = buffer.data() + t * per_thread;
+          V acc[8];
+          for (V& v : acc) v = zero();
+          for (Index i = 0; i < per_thread; i += kStep)
+            for (Index j = 0; j < 8; ++j) acc[j] = add(acc[j], load(data + i + j * kLanes));
+          float sum = 0.0f;
+          for (const V& v : acc) sum += total(v);
+          sums[static_cast<std::size_t>(t)] += sum;
+        },
+        dse::TaskSchedule::kContiguous);
   };
-  float sum = pass();
+  pass();
   for (auto _ : state) {
-    sum += pass();
-    benchmark::DoNotOptimize(sum);
+    pass();
+    benchmark::DoNotOptimize(sums.data());
   }
-  state.counters["GB/s"] =
-      benchmark::Counter(static_cast<double>(floats) * 4e-9, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["GB/s"] = benchmark::Counter(static_cast<double>(per_thread * threads) * 4e-9,
+                                              benchmark::Counter::kIsIterationInvariantRate);
 }
 
 void threadsArg(benchmark::internal::Benchmark* b) { b->ArgNames({"threads"})->Arg(1)->Arg(2)->UseRealTime(); }
@@ -422,7 +433,11 @@ BENCHMARK_TEMPLATE(BM_PipelineReplan, FusedHalf)
 BENCHMARK(BM_PipelineScaling)->Apply(scalingArgs);
 BENCHMARK(BM_PipelineTrainingStep)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineMmdFk)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_ReadBandwidth)->ArgNames({"MB"})->Arg(16)->Arg(512)->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_ReadBandwidth)
+    ->ArgNames({"MB", "threads"})
+    ->ArgsProduct({{16, 512}, {1, 2}})
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 
 int main(int argc, char** argv) {
   std::vector<char*> args;

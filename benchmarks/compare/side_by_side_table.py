@@ -200,14 +200,22 @@ def main(argv=None):
     print(f"- Replanning with the fused network's weights stored in half precision (float sums; no torch "
           f"counterpart measured): {summary([h[0] for h in half], fmt_time)} for 10 members on 1 thread, "
           f"{summary([f[0] / h[0] for f, h in zip(fused, half)], lambda v: f'{v:.2f}×')} the float weights' speed.")
-    stream = [rd.pipeline["BM_PipelineReplan<Fused>/members:10/threads:1/real_time"]["weight_GB/s"] for rd in rounds]
-    l3 = [rd.pipeline["BM_ReadBandwidth/MB:16/real_time"]["GB/s"] for rd in rounds]
-    mem = [rd.pipeline["BM_ReadBandwidth/MB:512/real_time"]["GB/s"] for rd in rounds]
-    print(f"- Batch 1 streams its weights (15.7 MB for 11 members, 14.3 MB for 10) each step: the fused float call "
-          f"reads {summary(stream, lambda v: f'{v:.0f}')} GB/s, against {summary(l3, lambda v: f'{v:.0f}')} GB/s "
-          f"that one thread reads from a 16 MB buffer (L3) and {summary(mem, lambda v: f'{v:.0f}')} GB/s from "
-          f"512 MB (memory): {summary([s / b * 100 for s, b in zip(stream, l3)], lambda v: f'{v:.0f}')} % of the "
-          f"L3 rate.")
+    def rate(name):
+        return [rd.pipeline[name]["GB/s"] for rd in rounds]
+
+    def percent(values):
+        return summary(values, lambda v: f"{v:.0f}")
+
+    for threads in (1, 2):
+        stream = [rd.pipeline[f"BM_PipelineReplan<Fused>/members:10/threads:{threads}/real_time"]["weight_GB/s"]
+                  for rd in rounds]
+        l3 = rate(f"BM_ReadBandwidth/MB:16/threads:{threads}/real_time")
+        mem = rate(f"BM_ReadBandwidth/MB:512/threads:{threads}/real_time")
+        lead = ("Batch 1 streams its weights (15.7 MB for 11 members, 14.3 MB for 10) each step: on 1 thread "
+                if threads == 1 else "On 2 threads (each streams the weights of half the members) ")
+        print(f"- {lead}the fused float call reads {percent(stream)} GB/s, against {percent(l3)} GB/s that "
+              f"{threads} thread(s) read from a 16 MB buffer (L3) and {percent(mem)} GB/s from 512 MB (memory): "
+              f"{percent([s / b * 100 for s, b in zip(stream, l3)])} % of that L3 rate.")
 
     def kin(name):
         return [rd.kinematics[name]["seconds"] if "per_configuration" not in rd.kinematics[name]
