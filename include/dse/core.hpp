@@ -9,6 +9,7 @@
 #include "dse/erased_value.hpp"
 #include "dse/error.hpp"
 #include "dse/finite_scan.hpp"
+#include "dse/memory_budget.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/squared_norm.hpp"

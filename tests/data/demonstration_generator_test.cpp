@@ -3,9 +3,12 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <numbers>
+#include <string>
 
 #include "dse/kinematics/fr3.hpp"
+#include "dse/memory_budget.hpp"
 #include "dse/motion/skill_library.hpp"
 #include "dse/motion/skill_mixture.hpp"
 
@@ -169,6 +172,31 @@ TEST(DemonstrationGenerator, RejectsBadOptionsAndReportsFailure) {
   EXPECT_EQ(report.accepted, 0);
   EXPECT_EQ(report.attempts, 6);
   EXPECT_EQ(report.failed_tracking + report.failed_start, 6);
+}
+
+// A count no machine can hold is refused, naming it, before anything is allocated (it was
+// std::bad_alloc); so is a horizon whose rows overflow.
+TEST(DemonstrationGenerator, RejectsACountTooLargeToStore) {
+  const auto chain = dse::fr3Chain<double>();
+  const auto skill = dse::SkillMixture::of(dse::lineSkill(Axis::kX));
+  try {
+    (void)dse::generateDemonstrations(chain, dse::fr3ReadyPose(), skill, dse::Index{1000000000000});
+    ADD_FAILURE() << "no error";
+  } catch (const dse::InvalidArgument& e) {
+    EXPECT_NE(std::string(e.what()).find("count = 1000000000000 of 1792 bytes each"), std::string::npos) << e.what();
+  }
+  dse::DemonstrationOptions o;
+  o.horizon = std::numeric_limits<dse::Index>::max() / 4;
+  EXPECT_THROW((void)dse::generateDemonstrations(chain, dse::fr3ReadyPose(), skill, 2, o), dse::InvalidArgument);
+}
+
+TEST(MemoryBudget, NamesTheRequestThatExceedsTheMachine) {
+  EXPECT_NO_THROW(dse::checkMemoryBudget("f", "n", 1000, 8));
+  EXPECT_THROW(dse::checkMemoryBudget("f", "n", std::numeric_limits<dse::Index>::max(), 16), dse::InvalidArgument);
+  ASSERT_GT(dse::physicalMemoryBytes(), 0u);  // Linux says
+  const auto over = static_cast<dse::Index>(dse::physicalMemoryBytes() / 8 + 1);
+  EXPECT_NO_THROW(dse::checkMemoryBudget("f", "n", over - 1, 8));
+  EXPECT_THROW(dse::checkMemoryBudget("f", "n", over, 8), dse::InvalidArgument);
 }
 
 }  // namespace

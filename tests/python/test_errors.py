@@ -67,6 +67,9 @@ def test_domain_errors_are_invalid_arguments(chain, circle):
         dse.mmd_fk(chain, circle.trajectories, circle.trajectories, 1.0, statistic="w")
     with pytest.raises(dse.InvalidArgument, match="unknown skill"):
         dse.generate_demonstrations(chain, "NoSuchSkill", 2)
+    # Refused before anything is allocated (it was MemoryError from std::bad_alloc).
+    with pytest.raises(dse.InvalidArgument, match="count = 1000000000000 of 1792 bytes each"):
+        dse.generate_demonstrations(chain, "CircleX", 10**12)
 
 
 def test_numerical_error_for_coinciding_trajectories(chain, circle):

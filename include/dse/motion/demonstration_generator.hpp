@@ -26,6 +26,7 @@
 #include <cmath>
 #include <concepts>
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -35,6 +36,7 @@
 #include "dse/error.hpp"
 #include "dse/kinematics/dls_ik.hpp"
 #include "dse/kinematics/kinematic_chain.hpp"
+#include "dse/memory_budget.hpp"
 #include "dse/motion/skill_mixture.hpp"
 #include "dse/rng.hpp"
 #include "dse/thread_pool.hpp"
@@ -196,6 +198,14 @@ inline void checkDemonstrationOptions(const DemonstrationOptions& o, Index count
   if (o.max_attempts < 0) throw fail("max_attempts", double(o.max_attempts), ">= 0");
 }
 
+// The dataset's rows, before anything is allocated: count x horizon x dof doubles.
+inline void checkDemonstrationSize(const DemonstrationOptions& o, Index count, Index dof) {
+  if (o.horizon > std::numeric_limits<Index>::max() / Index{sizeof(double)} / std::max<Index>(dof, 1))
+    throw InvalidArgument(
+        formatMessage("generateDemonstrations: DemonstrationOptions::horizon = ", o.horizon, " is too long to store"));
+  checkMemoryBudget("generateDemonstrations", "count", count, o.horizon * dof * Index{sizeof(double)});
+}
+
 }  // namespace detail
 
 // `count` demonstrations of `skill` on `chain`, starting around the configuration `home` (e.g.
@@ -208,6 +218,7 @@ requires std::same_as<typename Chain::Scalar, double> TrajectoryDataset generate
     const Chain& chain, const Eigen::VectorXd& home, const SkillMixture& skill, Index count,
     const DemonstrationOptions& options = {}, DemonstrationReport* report = nullptr, ThreadPool* pool = nullptr) {
   detail::checkDemonstrationOptions(options, count);
+  detail::checkDemonstrationSize(options, count, chain.dof());
   skill.validate();
   if (home.size() != chain.dof())
     throw DimensionMismatch(formatMessage("generateDemonstrations: home has ", home.size(), " entries, the chain has ",
