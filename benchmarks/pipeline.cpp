@@ -264,7 +264,7 @@ void BM_PipelineMmdFk(benchmark::State& state) {
   dse::setNumThreads(threads);
   const auto trajectories = [&](Index count, std::uint64_t seed) {
     dse::Rng rng(seed);
-    const Eigen::Matrix<double, 7, 1> ready = dse::fr3ReadyPose();
+    const Eigen::VectorXd ready = dse::fr3ReadyPose();
     Batch<double> q(count, kHorizon * kDof);
     for (Index r = 0; r < count; ++r)
       for (Index j = 0; j < kDof; ++j) {

@@ -608,8 +608,7 @@ void bindData(py::module_& m) {
         o.seed = seed;
         o.joint_noise = joint_noise;
         o.timing_jitter = timing_jitter;
-        const Eigen::VectorXd start =
-            home ? toVector(*home, "generate_demonstrations home") : Eigen::VectorXd(dse::fr3ReadyPose());
+        const Eigen::VectorXd start = home ? toVector(*home, "generate_demonstrations home") : dse::fr3ReadyPose();
         const dse::SkillMixture mixture = dse::mixtureByName(skill);
         py::gil_scoped_release release;
         return dse::generateDemonstrations(chain, start, mixture, count, o);

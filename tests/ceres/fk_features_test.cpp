@@ -196,7 +196,7 @@ struct PullBackCase {
   explicit PullBackCase(Index count) {
     dse::Rng rng(21);
     q.resize(count, horizon * 7);
-    const Eigen::Matrix<double, 7, 1> ready = dse::fr3ReadyPose();
+    const Eigen::VectorXd ready = dse::fr3ReadyPose();
     for (Index r = 0; r < count; ++r)
       for (Index c = 0; c < q.cols(); ++c) q(r, c) = ready[c % 7] + 0.3 * rng.normal();
     g.resize(count, chain.numControlPoints() * horizon * 3);

@@ -417,7 +417,7 @@ TEST(FewShotPipeline, RejectsBadInput) {
       dse::trainPolicy(tiny.demos, library.normalizer(), other, library.schedule(), t);
   try {
     const std::vector<dse::AnyScoreModel<float>> members{prior, elsewhere};
-    (void)dse::DynamicComposition<float>(members, Eigen::Vector2d(0.5, 0.5));
+    (void)dse::DynamicComposition<float>(members, Eigen::VectorXd::Constant(2, 0.5));
     ADD_FAILURE() << "a member in another basis was composed";
   } catch (const dse::InvalidArgument& e) {
     EXPECT_THAT(e.what(), testing::HasSubstr("temporal bases differ"));
@@ -431,7 +431,8 @@ TEST(ComposedPolicyFile, RoundTripsAndRejectsDamage) {
   dse::ComposedPolicy<Model> composed;
   composed.names = {"LineX", "CircleX"};
   composed.members = {library.policy("LineX"), library.policy("CircleX")};
-  composed.weights = Eigen::Vector2d(0.1 + 0.2, 1.0 - (0.1 + 0.2));
+  composed.weights.resize(2);
+  composed.weights << 0.1 + 0.2, 1.0 - (0.1 + 0.2);
   const auto path = tiny.dir / "policy.composed";
   dse::saveComposedPolicy(composed, path);
   const auto loaded = dse::loadComposedPolicy<Model>(path);

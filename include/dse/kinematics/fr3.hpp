@@ -101,9 +101,13 @@ SerialChain<Scalar> fr3Chain() {
 }
 
 // The ready pose [0, -pi/4, 0, -3pi/4, 0, pi/2, pi/4] (libfranka's and MoveIt's home).
-inline Eigen::Matrix<double, kFr3Dof, 1> fr3ReadyPose() {
+// A dynamic vector, as every chain's configurations are: a fixed-size one converted to it at the
+// call sites made GCC 12 warn of a 64-byte packet copy that Eigen never executes on 7 entries.
+inline Eigen::VectorXd fr3ReadyPose() {
   constexpr double kPi = std::numbers::pi;
-  return (Eigen::Matrix<double, kFr3Dof, 1>() << 0.0, -kPi / 4, 0.0, -3 * kPi / 4, 0.0, kPi / 2, kPi / 4).finished();
+  Eigen::VectorXd q(kFr3Dof);
+  q << 0.0, -kPi / 4, 0.0, -3 * kPi / 4, 0.0, kPi / 2, kPi / 4;
+  return q;
 }
 
 }  // namespace dse

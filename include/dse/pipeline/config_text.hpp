@@ -43,7 +43,10 @@ class ConfigText {
   ConfigText& add(std::string_view key, double value) { return add(key, number(value)); }
   ConfigText& add(std::string_view key, const Eigen::VectorXd& values) {
     std::string out;
-    for (Eigen::Index i = 0; i < values.size(); ++i) out += (i ? " " : "") + number(values[i]);
+    for (Eigen::Index i = 0; i < values.size(); ++i) {
+      if (i > 0) out += ' ';
+      out += number(values[i]);
+    }
     return add(key, out);
   }
   // Every line of `other`, its key prefixed by "prefix.".
