@@ -52,7 +52,7 @@ if(DSE_BUILD_TESTS AND TARGET dse_tests)
       WORKING_DIRECTORY "${PROJECT_BINARY_DIR}")
     set_tests_properties(python.${_name} PROPERTIES
       ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PYTHONDONTWRITEBYTECODE=1"
-      SKIP_REGULAR_EXPRESSION "python3-torch is not installed"
+      SKIP_REGULAR_EXPRESSION "python3-(torch|hypothesis|h5py|zarr) is not installed"
       TIMEOUT 600)
   endforeach()
   # The example end to end, with a recipe small enough for a test.
