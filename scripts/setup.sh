@@ -31,6 +31,8 @@ packages=(
   clang-format                          # tests: the sources match .clang-format
   clang libclang-rt-14-dev              # the ASan + UBSan preset and the fuzzers (Clang's sanitizers, libFuzzer)
   pybind11-dev python3-dev python3-numpy python3-pytest   # the Python package dse (python/)
+  python3-hypothesis                    # tests: property tests of the Python bindings
+  python3-h5py python3-zarr             # dse.read_episodes: robomimic HDF5, Diffusion Policy zarr
   openmpi-bin libopenmpi-dev            # mpirun -n N few_shot: training spread over processes
 )
 if ((bench)); then
