@@ -153,3 +153,23 @@ def test_bad_files_get_typed_errors_naming_them(tmp_path):
         dse.read_episodes(ends, "joint_pos", 8)
     with pytest.raises(dse.ParseError, match=r"no array data/q \(data/ has \['joint_pos', 'timestamp'\]\)"):
         dse.read_episodes(tmp_path / "ends.zarr", "q", 8)
+
+
+def test_the_command_writes_what_dse_fewshot_reads(tmp_path, capsys):
+    from dse import convert_episodes as episodes
+
+    path = tmp_path / "demo.hdf5"
+    write_robomimic(path, recorded())
+    out = tmp_path / "demos.npy"
+    assert episodes.main([str(path), "robot0_joint_pos", "--horizon", "32", "--out", str(out)]) == 0
+    assert "10 episodes of 20-47 samples, resampled in time to 32 waypoints of 7 joints" in capsys.readouterr().out
+    assert np.array_equal(np.load(out), dse.read_episodes(path, "robot0_joint_pos", 32).dataset.trajectories)
+    assert episodes.main([str(path), "nothing", "--horizon", "32", "--out", str(tmp_path / "x.npy")]) == 1
+    assert "data/demo_0/obs has no 'nothing'" in capsys.readouterr().err
+    assert not (tmp_path / "x.npy").exists()
+    with pytest.raises(SystemExit) as unknown:
+        episodes.main([str(path), "k", "--horizon", "3", "--out", "y.npy", "--fast"])
+    assert unknown.value.code == 2
+    with pytest.raises(SystemExit) as helped:
+        episodes.main(["--help"])
+    assert helped.value.code == 0
