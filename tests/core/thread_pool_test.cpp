@@ -30,6 +30,35 @@ TEST(ThreadPool, ReusableManyTimes) {
   EXPECT_EQ(total.load(), 2000L * 10);
 }
 
+// Tiny dynamic and contiguous calls back to back, on more threads than cores, so that workers
+// are often late: every task runs once, a contiguous call's on the thread of its block. Each
+// call's tasks write to vectors of that call alone, gone when it returns: a worker still running
+// an old call would be caught here (or by the sanitizers).
+TEST(ThreadPool, BackToBackCallsOfBothSchedulesRunEachTaskOnce) {
+  for (int threads : {2, 3, 8}) {
+    dse::ThreadPool pool(threads);
+    for (int round = 0; round < 3000; ++round) {
+      const bool contiguous = round % 3 == 2;
+      const dse::Index n = 1 + round % 7;
+      std::vector<int> hits(static_cast<std::size_t>(n), 0), by(static_cast<std::size_t>(n), -1);
+      pool.parallelFor(
+          n,
+          [&](dse::Index i, int worker) {
+            ++hits[static_cast<std::size_t>(i)];
+            by[static_cast<std::size_t>(i)] = worker;
+          },
+          contiguous ? dse::TaskSchedule::kContiguous : dse::TaskSchedule::kDynamic);
+      for (dse::Index i = 0; i < n; ++i) {
+        ASSERT_EQ(hits[static_cast<std::size_t>(i)], 1) << threads << " threads, round " << round;
+        if (!contiguous || n == 1) continue;  // one task runs inline
+        int owner = 0;                        // the thread whose block [w n / threads, (w + 1) n / threads) holds i
+        while (i >= (owner + 1) * n / threads) ++owner;
+        ASSERT_EQ(by[static_cast<std::size_t>(i)], owner) << threads << " threads, round " << round << ", task " << i;
+      }
+    }
+  }
+}
+
 TEST(ThreadPool, RethrowsTheTaskException) {
   dse::ThreadPool pool(2);
   EXPECT_THROW(pool.parallelFor(100,
