@@ -70,6 +70,11 @@ def resample(positions, horizon, times=None, *, who="resample"):
     return out
 
 
+def _time_key(*groups):
+    """(group, name) of the first time-stamp array in the groups, in order, or None."""
+    return next(((g, t) for g in groups for t in _TIME_KEYS if t in g), None)
+
+
 def _demo_index(name):
     match = re.fullmatch(r"demo_(\d+)", name)
     return int(match.group(1)) if match else None
@@ -90,11 +95,8 @@ def _read_hdf5(path, key):
             if "obs" not in demo or key not in demo["obs"]:
                 present = sorted(demo["obs"]) if "obs" in demo else []
                 raise ParseError(f"read_episodes: {path}: data/{name}/obs has no '{key}' (it has {present})")
-            times = None
-            for group in (demo["obs"], demo):
-                for t in _TIME_KEYS:
-                    if t in group and times is None:
-                        times = np.asarray(group[t], dtype=np.float64)
+            stamps = _time_key(demo["obs"], demo)
+            times = None if stamps is None else np.asarray(stamps[0][stamps[1]], dtype=np.float64)
             episodes.append((f"data/{name}", np.asarray(demo["obs"][key]), times))
         return episodes
 
@@ -117,13 +119,13 @@ def _read_zarr(path, key):
             or ends[-1] != data.shape[0]:
         raise ParseError(f"read_episodes: {path}: meta/episode_ends = {ends.tolist()[:8]}... must increase strictly "
                          f"to the {data.shape[0]} samples of data/{key}")
-    times = None
-    for t in _TIME_KEYS:
-        if t in root["data"]:
-            times = np.asarray(root["data"][t], dtype=np.float64).reshape(-1)
-            if times.shape[0] != data.shape[0]:
-                raise ParseError(f"read_episodes: {path}: data/{t} has {times.shape[0]} entries, data/{key} "
-                                 f"{data.shape[0]}")
+    times, stamps = None, _time_key(root["data"])
+    if stamps is not None:
+        t = stamps[1]
+        times = np.asarray(root["data"][t], dtype=np.float64).reshape(-1)
+        if times.shape[0] != data.shape[0]:
+            raise ParseError(f"read_episodes: {path}: data/{t} has {times.shape[0]} entries, data/{key} "
+                             f"{data.shape[0]}")
     starts = np.concatenate([[0], ends[:-1]])
     return [(f"episode {e}", data[b:f], None if times is None else times[b:f])
             for e, (b, f) in enumerate(zip(starts, ends))]
