@@ -32,6 +32,8 @@ endfunction()
 dse_add_test_suite(dse_core_tests core LIBRARIES dse::core)
 dse_add_test_suite(dse_data_tests data LIBRARIES dse::core)
 dse_add_test_suite(dse_models_tests models LIBRARIES dse::core)
+# Its oracle needs the file to set a warning option before any include (the file says why).
+set_source_files_properties(models/minibatch_noise_test.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 # Every reader's fuzz seeds and past findings through the fuzzers' own harness (tests/fuzz/*_readers.hpp),
 # and the degenerate shapes a reader can hand to the packed kernel: a small binary of its own, so that
 # scripts/sanitize.sh asan --quick runs them under ASan + UBSan (undefined behaviour that Release hides).

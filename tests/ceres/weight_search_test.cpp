@@ -83,7 +83,7 @@ struct Fixture {
 
 TEST(ComposedMmdObjective, ExactGradientMatchesCentralDifferences) {
   Fixture fx;
-  const Eigen::Vector4d w_true(0.6, 0.3, 0.1, 0.0);
+  const Eigen::VectorXd w_true = (Eigen::VectorXd(4) << 0.6, 0.3, 0.1, 0.0).finished();
   Objective f = fx.objective(fx.composedSamples(w_true, 60, 7), 50, 11, fx.members);
   ASSERT_TRUE(f.hasExactGradient());
   for (const Eigen::Vector4d& w : {Eigen::Vector4d(0.25, 0.25, 0.25, 0.25), Eigen::Vector4d(0.5, 0.1, 0.2, 0.2),
@@ -142,7 +142,7 @@ TEST(ComposedMmdObjective, ExactGradientThroughATemporalBasisMatchesCentralDiffe
 
 TEST(ComposedMmdObjective, RequiresTheMembersNormaliser) {
   Fixture fx;
-  const dse::Batch<double> demos = fx.composedSamples(Eigen::Vector4d(0.25, 0.25, 0.25, 0.25), 20, 3);
+  const dse::Batch<double> demos = fx.composedSamples(Eigen::VectorXd::Constant(4, 0.25), 20, 3);
   const auto policy = [&](const dse::Normalizer& n) -> dse::AnyScoreModel<double> {
     return dse::DiffusionPolicy<dse::GaussianScoreModel<double>>(
         *fx.members[0].target<dse::GaussianScoreModel<double>>(), fx.schedule, n, 1, 3);
@@ -216,14 +216,14 @@ TEST(ComposedMmdObjective, IsDefinedOffTheSimplex) {
 
 TEST(WeightSearch, RecoversAKnownComposition) {
   Fixture fx;
-  const Eigen::Vector4d w_true(0.6, 0.3, 0.1, 0.0);
+  const Eigen::VectorXd w_true = (Eigen::VectorXd(4) << 0.6, 0.3, 0.1, 0.0).finished();
   Objective f = fx.objective(fx.composedSamples(w_true, 400, 2024), 400, 77, fx.members);
   dse::WeightSearchOptions options;
   options.seed = 1;
   const dse::WeightSearchResult result = dse::searchWeights(f, options);
   EXPECT_TRUE(result.exact_gradient);
   EXPECT_EQ(result.starts.size(), 4u);
-  EXPECT_LT((result.weights - Eigen::VectorXd(w_true)).cwiseAbs().maxCoeff(), 0.03) << result.weights.transpose();
+  EXPECT_LT((result.weights - w_true).cwiseAbs().maxCoeff(), 0.03) << result.weights.transpose();
   EXPECT_DOUBLE_EQ(result.weights.sum(), 1.0);
   EXPECT_GE(result.weights.minCoeff(), 0.0);
   for (const auto& start : result.starts) {
@@ -235,7 +235,7 @@ TEST(WeightSearch, RecoversAKnownComposition) {
 
 TEST(WeightSearch, CentralDifferenceFallbackReachesTheSameOptimum) {
   Fixture fx;
-  const Eigen::Vector4d w_true(0.2, 0.5, 0.0, 0.3);
+  const Eigen::VectorXd w_true = (Eigen::VectorXd(4) << 0.2, 0.5, 0.0, 0.3).finished();
   Objective f = fx.objective(fx.composedSamples(w_true, 200, 8), 200, 9, fx.members);
   dse::WeightSearchOptions options;
   options.starts = 2;
@@ -245,7 +245,7 @@ TEST(WeightSearch, CentralDifferenceFallbackReachesTheSameOptimum) {
   EXPECT_FALSE(numeric.exact_gradient);
   EXPECT_LT((exact.weights - numeric.weights).cwiseAbs().maxCoeff(), 5e-3)
       << exact.weights.transpose() << " vs " << numeric.weights.transpose();
-  EXPECT_LT((exact.weights - Eigen::VectorXd(w_true)).cwiseAbs().maxCoeff(), 0.03);
+  EXPECT_LT((exact.weights - w_true).cwiseAbs().maxCoeff(), 0.03);
   // The fallback pays 2(N+1) evaluations per gradient.
   EXPECT_GT(numeric.evaluations, 3 * exact.evaluations);
 }
@@ -253,7 +253,7 @@ TEST(WeightSearch, CentralDifferenceFallbackReachesTheSameOptimum) {
 TEST(WeightSearch, VanillaCompositionUsesOnlyTheBaseMembers) {
   // The same function with fewer members: weights over the first three Gaussians only.
   Fixture fx;
-  const Eigen::Vector4d w_true(0.5, 0.5, 0.0, 0.0);
+  const Eigen::VectorXd w_true = (Eigen::VectorXd(4) << 0.5, 0.5, 0.0, 0.0).finished();
   std::vector<dse::AnyScoreModel<double>> base(fx.members.begin(), fx.members.begin() + 3);
   Objective f = fx.objective(fx.composedSamples(w_true, 200, 4), 200, 5, base);
   dse::WeightSearchOptions options;

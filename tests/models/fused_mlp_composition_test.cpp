@@ -193,7 +193,9 @@ TEST(FusedMlpComposition, OneAndTwoThreadsGiveTheSameBits) {
       eps[threads - 1].resize(rows, 12);
       grad[threads - 1].resize(rows, 12);
       fused.predictNoise(a, 3, o, eps[threads - 1], ws);
-      if (threads == 2) EXPECT_GE(pool.numDispatches(), 1u) << rows << " rows: predictNoise ran on one thread";
+      if (threads == 2) {
+        EXPECT_GE(pool.numDispatches(), 1u) << rows << " rows: predictNoise ran on one thread";
+      }
       fused.noiseVjp(a, 3, o, c, grad[threads - 1], ws);
     }
     EXPECT_TRUE(sameBits(eps[0], eps[1])) << rows;

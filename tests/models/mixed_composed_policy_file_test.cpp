@@ -47,7 +47,7 @@ struct Fixture {
     Mixed c;
     c.names = {"line (mlp)", "circle (dit)"};
     c.members = {mlp(), dit()};
-    c.weights = Eigen::Vector2d(0.3, 0.7);
+    c.weights = (Eigen::VectorXd(2) << 0.3, 0.7).finished();
     return c;
   }
 };
@@ -78,7 +78,7 @@ TEST(MixedComposedPolicyFile, AnMlpAndADitRoundTripAndSampleTheSameBits) {
   EXPECT_TRUE(sampleOf(after) == expected);
   // The check can fail: other weights sample other points.
   Mixed other = before;
-  other.weights = Eigen::Vector2d(0.7, 0.3);
+  other.weights = (Eigen::VectorXd(2) << 0.7, 0.3).finished();
   EXPECT_FALSE(sampleOf(other) == expected);
   // The member files say which architecture they hold.
   EXPECT_EQ(dse::policyArchitectureTag(dse::readFile(fx.dir / "mixed.member0.dsepol")), "mlp");

@@ -3,7 +3,9 @@
 // uniform with replacement, a step t_i uniform in [0, T) and a noise eps_i ~ N(0, I) per row, all
 // from one Rng, so that a stream fixes the minibatch.
 
+#include <cmath>
 #include <cstdint>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -12,6 +14,42 @@
 #include "dse/rng.hpp"
 
 namespace dse {
+
+namespace detail {
+
+// out[i] = radius[i] * cos(angle[i]) (Sine: sin), with the same bits as Eigen's array expression
+// `radius * angle.cos()` on an AVX-512 build: the elements before out's first 64-byte boundary and
+// after the last whole 16 lanes through std::cos / std::sin, the 16-lane blocks between through
+// Eigen's vectorised sine and cosine, taken as two 8-lane halves. The halves run the same
+// polynomial lane by lane; what they avoid is GCC 12's warning inside the 512-bit integer shifts
+// of Eigen's psincos_float (avx512fintrin.h's deliberately undefined operand, GCC bug 105593).
+template <bool Sine>
+inline void radiusTimesCosOrSin(const float* radius, const float* angle, float* out, Index size) {
+  const auto scalar = [&](Index i) { out[i] = radius[i] * (Sine ? std::sin(angle[i]) : std::cos(angle[i])); };
+#if defined(EIGEN_VECTORIZE_AVX512)
+  using Half = Eigen::internal::Packet8f;
+  constexpr Index kLanes = 16;
+  const Index start = Eigen::internal::first_aligned<64>(out, size);
+  const Index end = start + (size - start) / kLanes * kLanes;
+  for (Index i = 0; i < start; ++i) scalar(i);
+  for (Index i = start; i < end; i += 8) {
+    using namespace Eigen::internal;
+    const Half a = ploadu<Half>(angle + i);
+    pstoreu(out + i, pmul(ploadu<Half>(radius + i), Sine ? psin(a) : pcos(a)));
+  }
+  for (Index i = end; i < size; ++i) scalar(i);
+#else
+  Eigen::Map<Eigen::ArrayXf> y(out, size);
+  const Eigen::Map<const Eigen::ArrayXf> r(radius, size), a(angle, size);
+  if constexpr (Sine)
+    y = r * a.sin();
+  else
+    y = r * a.cos();
+  (void)scalar;
+#endif
+}
+
+}  // namespace detail
 
 // One minibatch of `rows` rows and the scratch its noise is drawn in.
 template <class Scalar>
@@ -72,8 +110,13 @@ class MinibatchSampler {
     }
     boxMullerPolar(radius, angle);
     Eigen::Map<Vector<Scalar>> eps(batch.eps.data(), n);
-    eps.head(pairs).array() = radius * angle.cos();
-    eps.tail(n - pairs).array() = radius.head(n - pairs) * angle.head(n - pairs).sin();
+    if constexpr (std::is_same_v<Scalar, float>) {
+      detail::radiusTimesCosOrSin<false>(radius.data(), angle.data(), eps.data(), pairs);
+      detail::radiusTimesCosOrSin<true>(radius.data(), angle.data(), eps.data() + pairs, n - pairs);
+    } else {
+      eps.head(pairs).array() = radius * angle.cos();
+      eps.tail(n - pairs).array() = radius.head(n - pairs) * angle.head(n - pairs).sin();
+    }
   }
 
   Batch<Scalar> trajectories_, observations_;
