@@ -41,7 +41,8 @@ install(FILES ${_dse_python_sources} DESTINATION "${DSE_PYTHON_INSTALL_DIR}/dse"
 # One ctest entry per file of tests/python, run by Debian's pytest on the package in the build
 # tree; `dse_tests` (what scripts/test.sh builds) builds the extension first. A test that needs
 # PyTorch skips itself with the message below when python3-torch is not installed, and ctest reports
-# it as skipped. No bytecode or pytest cache is written into the source tree.
+# it as skipped; so do the ONNX tests without python3-onnx, or without node and onnxruntime-node
+# (npm ci --prefix tests/onnx). No bytecode or pytest cache is written into the source tree.
 if(DSE_BUILD_TESTS AND TARGET dse_tests)
   add_dependencies(dse_tests dse_python)
   file(GLOB _dse_python_tests CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/tests/python/test_*.py")
@@ -52,7 +53,7 @@ if(DSE_BUILD_TESTS AND TARGET dse_tests)
       WORKING_DIRECTORY "${PROJECT_BINARY_DIR}")
     set_tests_properties(python.${_name} PROPERTIES
       ENVIRONMENT "PYTHONPATH=${PROJECT_BINARY_DIR}/python;PYTHONDONTWRITEBYTECODE=1"
-      SKIP_REGULAR_EXPRESSION "python3-(torch|hypothesis|h5py|zarr) is not installed"
+      SKIP_REGULAR_EXPRESSION "python3-(torch|hypothesis|h5py|zarr|onnx) is not installed;onnxruntime-node is not installed"
       TIMEOUT 600)
   endforeach()
   # The example end to end, with a recipe small enough for a test.

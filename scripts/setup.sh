@@ -33,10 +33,23 @@ packages=(
   pybind11-dev python3-dev python3-numpy python3-pytest   # the Python package dse (python/)
   python3-hypothesis                    # tests: property tests of the Python bindings
   python3-h5py python3-zarr             # dse.read_episodes: robomimic HDF5, Diffusion Policy zarr
+  python3-onnx                          # dse.export_onnx (tests run the graphs in tests/onnx's onnxruntime-node)
   openmpi-bin libopenmpi-dev            # mpirun -n N few_shot: training spread over processes
 )
 if ((bench)); then
   packages+=(python3-torch python3-scipy linux-perf)  # the PyTorch and SciPy sides of the comparisons; perf for the clock
+fi
+
+# onnxruntime-node (CPU; its native library ships inside the npm package) for tests/python/test_onnx.py,
+# at the version tests/onnx/package-lock.json pins, only when that version is not there yet.
+# tests/onnx/.npmrc skips the package's install script, which would fetch CUDA libraries from
+# outside the npm registry.
+onnx_runner="$(cd "$(dirname "$0")/../tests/onnx" && pwd)"
+if command -v npm >/dev/null && ! node -e "const d = process.argv[1];
+    process.exit(require(d + '/node_modules/onnxruntime-node/package.json').version ===
+                 require(d + '/package.json').dependencies['onnxruntime-node'] ? 0 : 1)" "$onnx_runner" 2>/dev/null; then
+  echo "setup: npm ci --prefix tests/onnx (onnxruntime-node)"
+  npm ci --prefix "$onnx_runner" --no-audit --no-fund --loglevel=error
 fi
 
 missing=()

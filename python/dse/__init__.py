@@ -13,8 +13,10 @@ Policies (dse.Policy, dse.ComposedPolicy; dse.DitPolicy over the DiT) load, save
 dse.train_policy trains one; dse.ComposedMmdObjective and dse.search_weights find composition
 weights (DSE: priors + a few-shot policy; vanilla composition: the priors). dse.torch_modules holds
 the equivalent torch.nn.Modules (MLP and DiT) and dse.export_torch / dse.import_torch move policies
-to and from PyTorch as a state_dict .npz. dse.read_episodes reads demonstrations from robomimic
-HDF5 files and Diffusion Policy zarr replay buffers, resampled to a policy's horizon.
+to and from PyTorch as a state_dict .npz; dse.export_onnx writes a policy or a composition as an
+ONNX graph, the network or the whole sampler unrolled (docs/onnx.md). dse.read_episodes reads
+demonstrations from robomimic HDF5 files and Diffusion Policy zarr replay buffers, resampled to a
+policy's horizon.
 """
 
 from ._dse import (  # noqa: F401  (the public API, re-exported)
@@ -61,6 +63,7 @@ from ._dse import (  # noqa: F401  (the public API, re-exported)
 from .progress import progress_bar  # noqa: F401
 from .composition import compose, search_composition  # noqa: F401
 from .torch_interop import export_torch, import_torch  # noqa: F401
+from .onnx_export import export_onnx  # noqa: F401  (onnx itself is imported by the call)
 from .episodes import Episodes, read_episodes, resample as resample_episode  # noqa: F401
 
 load_policy = Policy.load
