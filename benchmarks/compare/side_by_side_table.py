@@ -158,10 +158,17 @@ def main(argv=None):
     for members in (10, 11):
         row(f"replanning, batch 1, {members} members, DDIM-10, 1 thread",
             rf"BM_PipelineReplan<Fused>/members:{members}/threads:1/real_time",
-            ("replan", {"members": members, "threads": 1}), ("replan", {"members": members, "threads": 1}))
+            ("replan", {"members": members, "threads": 1, "half_weights": False}),
+            ("replan", {"members": members, "threads": 1, "dtype": "float32"}))
         row("the same, either side's best thread count",
             rf"BM_PipelineReplan<(Fused|Unfused)>/members:{members}/threads:\d/real_time",
-            ("replan", {"members": members}), ("replan", {"members": members}))
+            ("replan", {"members": members, "half_weights": False}),
+            ("replan", {"members": members, "dtype": "float32"}))
+        row("the same, 16-bit weights: dse's in half precision (float sums), torch's in bfloat16; "
+            "either side's best thread count",
+            rf"BM_PipelineReplan<FusedHalf>/members:{members}/threads:\d/real_time",
+            ("replan", {"members": members, "half_weights": True}),
+            ("replan", {"members": members, "dtype": "bfloat16"}), flops=False)
     row("training step, one member, batch 256 (clip, EMA, warm-up + cosine)",
         r"BM_PipelineTrainingStep/threads:\d/real_time", ("train", {}), ("train", {}))
     row("MMD-FK value + gradient in the joints, 50 × 32 × 7 against 15 demos, float64",
@@ -180,10 +187,10 @@ def main(argv=None):
          "BM_PipelineComposed<Fused>/threads:2/real_time", ("composed", {"threads": 2, "fused": True})),
         ("replanning, 10 members, batch 1, one by one, 1 thread",
          "BM_PipelineReplan<Unfused>/members:10/threads:1/real_time",
-         ("replan", {"threads": 1, "members": 10, "fused": False})),
+         ("replan", {"threads": 1, "members": 10, "fused": False, "half_weights": False})),
         ("replanning, 10 members, batch 1, fused, 1 thread",
          "BM_PipelineReplan<Fused>/members:10/threads:1/real_time",
-         ("replan", {"threads": 1, "members": 10, "fused": True})),
+         ("replan", {"threads": 1, "members": 10, "fused": True, "half_weights": False})),
         ("training step, batch 256, 2 threads", "BM_PipelineTrainingStep/threads:2/real_time", ("train", {"threads": 2})),
         ("MMD-FK value + gradient, 2 threads", "BM_PipelineMmdFk/threads:2/real_time", ("mmd", {"threads": 2})),
     ]

@@ -358,6 +358,49 @@ def sampling_formulations(models, plan, obs, embeddings):
     }
 
 
+def bfloat16_formulations(models, plan, obs, embeddings):
+    """stacked_split and stacked_split_wide with the weights stored in bfloat16 (converted once, as a
+    bf16 deployment would) and the products taken in bf16, the DDIM update in float32: torch's
+    counterpart of dse's half-precision weights. name -> (run(x_T) -> samples, executed FLOPs)."""
+    bf16 = torch.bfloat16
+    members, rows = len(models), obs.shape[0]
+    s = Stacked(models, [1.0 / members] * members)
+    w = [t.to(bf16) for t in s.w]
+    b = [t.to(bf16) for t in s.b]
+    w0_action, w0_time, w0_obs = s.w0_action.to(bf16), s.w0_time.to(bf16), s.w0_obs.to(bf16)
+    w0_action_wide, mix = s.w0_action_wide.to(bf16), s.mix.to(bf16)
+    emb = [e.to(bf16) for e in embeddings]
+    obs16 = obs.to(bf16)
+    macs = linear_macs(models[0])
+    a, e, o = ACTION_DIM, TIME_EMBEDDING, OBS_DIM
+    split = (2.0 * rows * o * WIDTH * members
+             + len(plan) * members * (2.0 * e * WIDTH + 2.0 * rows * (a * WIDTH + sum(macs[1:]))))
+
+    def obs_part():
+        return torch.baddbmm(b[0], obs16.expand(members, -1, -1), w0_obs)
+
+    def run_split(x_T):
+        base = obs_part()
+
+        def eps(x, k):
+            pre = base + torch.bmm(emb[k].expand(members, -1, -1), w0_time)
+            out = hidden_and_output(torch.baddbmm(pre, x.to(bf16).expand(members, -1, -1), w0_action), w, b)
+            return torch.mm(mix, out.reshape(members, -1)).reshape(rows, -1).float()
+        return ddim_run(plan, x_T, eps)
+
+    def run_split_wide(x_T):
+        base = obs_part()
+
+        def eps(x, k):
+            pre = base + torch.bmm(emb[k].expand(members, -1, -1), w0_time)
+            wide = torch.mm(x.to(bf16), w0_action_wide).reshape(rows, members, WIDTH).transpose(0, 1)
+            out = hidden_and_output(pre.add_(wide), w, b)
+            return torch.mm(mix, out.reshape(members, -1)).reshape(rows, -1).float()
+        return ddim_run(plan, x_T, eps)
+
+    return {"stacked_split_bf16": (run_split, split), "stacked_split_wide_bf16": (run_split_wide, split)}
+
+
 # ---- FR3 forward kinematics and MMD-FK ------------------------------------------------------------
 
 def rpy_matrix(rpy):
@@ -602,9 +645,13 @@ class Context:
         return 1 if self.args.quick else (self.args.warmup if self.args.warmup is not None else default)
 
 
-def measure_sampling(ctx, figure, models, plan, obs, embeddings, x_T, repeats, warmup, dse_run=None):
-    """Times every formulation at each thread count; checks they agree with loop_modules first."""
+def measure_sampling(ctx, figure, models, plan, obs, embeddings, x_T, repeats, warmup, dse_run=None,
+                     bfloat16=False):
+    """Times every formulation at each thread count; checks the float32 ones agree with loop_modules
+    first. bfloat16: also the bf16-weight formulations, whose difference is reported, not bounded."""
     forms = sampling_formulations(models, plan, obs, embeddings)
+    low = bfloat16_formulations(models, plan, obs, embeddings) if bfloat16 else {}
+    forms.update(low)
     members, rows = len(models), obs.shape[0]
     with torch.inference_mode():
         for run, _ in forms.values():  # the JIT's profiling runs, and everyone's first allocation
@@ -614,7 +661,7 @@ def measure_sampling(ctx, figure, models, plan, obs, embeddings, x_T, repeats, w
         differences = {name: (run(x_T) - reference).abs().max().item() for name, (run, _) in forms.items()}
     log(f"{figure}: {members} members, batch {rows}, DDIM-{len(plan)}; max |x| {reference.abs().max().item():.3f}, "
         "max |formulation - loop_modules| " + ", ".join(f"{n} {d:.2e}" for n, d in differences.items()))
-    bad = {n: d for n, d in differences.items() if not d < AGREEMENT}
+    bad = {n: d for n, d in differences.items() if not d < AGREEMENT and n not in low}
     if bad:
         raise SystemExit(f"{figure}: formulations differ from loop_modules by {bad} (>= {AGREEMENT})")
     if dse_run is not None:
@@ -630,7 +677,8 @@ def measure_sampling(ctx, figure, models, plan, obs, embeddings, x_T, repeats, w
         fastest = min(results, key=lambda n: results[n][0][0])
         for name, (seconds, flops) in results.items():
             ctx.emit(figure, name, threads, seconds, repeats, flops, members=members, batch=rows,
-                     inference_steps=len(plan), dtype="float32", fastest=name == fastest,
+                     inference_steps=len(plan), dtype="bfloat16" if name in low else "float32",
+                     fastest=name == fastest,
                      max_abs_difference=differences[name])
         split, plain = results["stacked_split"][0][0], results["stacked_baddbmm"][0][0]
         jit_gain = results["stacked_baddbmm"][0][0] / results["stacked_baddbmm_jit"][0][0]
@@ -662,7 +710,7 @@ def figure_replan(ctx, setup):
     x_T = torch.randn(REPLAN_BATCH, ACTION_DIM, generator=torch.Generator().manual_seed(8))
     for members in REPLAN_MEMBERS:
         measure_sampling(ctx, "replan", setup["members"][:members], setup["plan"], obs, setup["embeddings"], x_T,
-                         ctx.repeats(15), ctx.warmup(5))
+                         ctx.repeats(15), ctx.warmup(5), bfloat16=True)
 
 
 def figure_train(ctx, setup):

@@ -124,6 +124,7 @@ class CachedComposedPolicy {
  public:
   using Unfused = dse::DynamicComposition<float>;
   using Fused = dse::FusedMlpComposition<float>;
+  using FusedHalf = dse::FusedMlpComposition<float, Eigen::half>;
 
   explicit CachedComposedPolicy(ComposedPolicy policy) : policy_(std::move(policy)), unfused_(policy_.composition()) {}
 
@@ -131,10 +132,20 @@ class CachedComposedPolicy {
 
   // Joint trajectories of the composition for `obs` (count x dof); see Policy.sample. fused: the
   // members evaluated as one network (dse/models/fused_mlp_composition.hpp), the same function to
-  // rounding, faster at small batches.
-  Batch<double> sample(dse::ConstBatchRef<double> obs, std::uint64_t seed, int inference_steps, double clip,
-                       bool fused) {
+  // rounding, faster at small batches; half_weights: that network's weights stored in half
+  // precision (a batch-1 call streams half the bytes).
+  Batch<double> sample(dse::ConstBatchRef<double> obs, std::uint64_t seed, int inference_steps, double clip, bool fused,
+                       bool half_weights) {
     if (!fused) return sampleWith(unfused_, unfused_slots_, obs, seed, inference_steps, clip);
+    if (half_weights) {
+      const FusedHalf* network = nullptr;
+      {
+        std::lock_guard lock(slots_mutex_);
+        if (!fused_half_) fused_half_.emplace(policy_.fusedComposition<Eigen::half>());
+        network = &*fused_half_;
+      }
+      return sampleWith(*network, fused_half_slots_, obs, seed, inference_steps, clip);
+    }
     const Fused* network = nullptr;
     {
       std::lock_guard lock(slots_mutex_);
@@ -186,9 +197,11 @@ class CachedComposedPolicy {
   ComposedPolicy policy_;
   Unfused unfused_;
   std::optional<Fused> fused_;
-  std::mutex slots_mutex_;  // guards both slot lists and fused_'s construction
+  std::optional<FusedHalf> fused_half_;
+  std::mutex slots_mutex_;  // guards the slot lists and the fused networks' construction
   Slots<Unfused> unfused_slots_;
   Slots<Fused> fused_slots_;
+  Slots<FusedHalf> fused_half_slots_;
 };
 
 // ---- Policies of any model -------------------------------------------------------------------
@@ -250,7 +263,11 @@ const char* kSampleDoc =
 const std::string kComposedSampleDoc = std::string(kSampleDoc) +
                                        " fused: evaluate the members as one network (the same function to float "
                                        "rounding, not the same bits; faster at small batches, e.g. replanning); the "
-                                       "default evaluates them one by one, as the pipeline's search does.";
+                                       "default evaluates them one by one, as the pipeline's search does. "
+                                       "half_weights (with fused): that network's weights stored in half precision, "
+                                       "the sums in float (about 1.8x as fast at batch 1, which streams the weights; "
+                                       "plans within a few 1e-4 rad of float's); InvalidArgument without fused or "
+                                       "for a weight beyond half's range.";
 
 // What differs between the Python classes of DiffusionPolicy<Model>: the name and the docstrings.
 struct PolicyClassDocs {
@@ -465,7 +482,9 @@ void bindPolicies(py::module_& m) {
       .def(
           "sample",
           [](CachedComposedPolicy& c, const Array<double>& observations, std::uint64_t seed, int inference_steps,
-             double clip, bool fused) {
+             double clip, bool fused, bool half_weights) {
+            if (half_weights && !fused)
+              throw dse::InvalidArgument("ComposedPolicy.sample: half_weights=True needs fused=True");
             const Policy& first = c.policy().members.front();
             bool single = false;
             const Batch<double> obs = observationBatch(observations, first.dof(), &single);
@@ -473,12 +492,12 @@ void bindPolicies(py::module_& m) {
             Batch<double> joints;
             {
               py::gil_scoped_release release;
-              joints = c.sample(obs, seed, inference_steps, clip, fused);
+              joints = c.sample(obs, seed, inference_steps, clip, fused, half_weights);
             }
             return samplesFor(std::move(joints), first.horizon(), first.dof(), single);
           },
           py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
-          py::arg("clip") = 4.0, py::arg("fused") = false, kComposedSampleDoc.c_str())
+          py::arg("clip") = 4.0, py::arg("fused") = false, py::arg("half_weights") = false, kComposedSampleDoc.c_str())
       .def("__repr__", [](const CachedComposedPolicy& cached) {
         const ComposedPolicy& c = cached.policy();
         std::string out = "dse.ComposedPolicy(";

@@ -112,6 +112,14 @@ def test_composed_policy_reuses_its_samplers_without_changing_samples(circle_pol
     fused = reused.sample(obs, seed=5, fused=True)
     np.testing.assert_allclose(fused, fresh.sample(obs, seed=5), atol=1e-4)
     assert reused.sample(obs, seed=5, fused=True).tobytes() == fused.tobytes()
+    # Its weights in half precision: near the float network's samples, not its bits, deterministic.
+    half = reused.sample(obs, seed=5, fused=True, half_weights=True)
+    np.testing.assert_allclose(half, fused, atol=2e-3)
+    assert half.tobytes() != fused.tobytes()
+    assert reused.sample(obs, seed=5, fused=True, half_weights=True).tobytes() == half.tobytes()
+    assert reused.sample(obs, seed=5, fused=True).tobytes() == fused.tobytes()
+    with pytest.raises(dse.InvalidArgument, match="half_weights=True needs fused=True"):
+        reused.sample(obs, seed=5, half_weights=True)
     assert reused.sample(obs, seed=5).tobytes() == expected
 
 
