@@ -84,6 +84,9 @@ if(TARGET GTest::gtest)
   target_link_libraries(dse_testing INTERFACE dse_core GTest::gtest)
 endif()
 
+# The 3-D viewer's page template, bundled from data/viewer with npm's three.js (cmake/dseViewer.cmake).
+include(dseViewer)
+
 add_library(dse INTERFACE)
 add_library(dse::dse ALIAS dse)
 set_target_properties(dse PROPERTIES EXPORT_NAME dse)
@@ -98,7 +101,9 @@ if(DSE_INSTALL)
 
   # The C++ package is the install component "cxx" (the Python package is "python").
   install(DIRECTORY include/dse DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT cxx)
-  install(DIRECTORY data/ DESTINATION ${DSE_DATA_INSTALL_DIR} COMPONENT cxx)
+  # data/viewer holds the template's sources; the bundled template is installed in their place.
+  install(DIRECTORY data/ DESTINATION ${DSE_DATA_INSTALL_DIR} COMPONENT cxx PATTERN viewer EXCLUDE)
+  install(FILES "${DSE_VIEW_TEMPLATE}" DESTINATION ${DSE_DATA_INSTALL_DIR}/viewer COMPONENT cxx OPTIONAL)
   set(_components core urdf ceres pipeline)
   if(TARGET dse_testing)
     list(APPEND _components testing)

@@ -5,12 +5,13 @@
 # Everything comes from Debian packages: pybind11-dev, python3-dev, python3-numpy, python3-pytest.
 include(dsePython)
 
-# Three translation units, each including the umbrella headers it needs once. NO_EXTRAS: no LTO
+# Four translation units, each including the umbrella headers it needs once. NO_EXTRAS: no LTO
 # (a link of minutes on 2 cores for nothing measurable: the hot loops are inside dse).
 pybind11_add_module(dse_python MODULE NO_EXTRAS
   src/module.cpp
   src/policy_bindings.cpp
-  src/search_bindings.cpp)
+  src/search_bindings.cpp
+  src/view_bindings.cpp)
 set_target_properties(dse_python PROPERTIES
   OUTPUT_NAME _dse
   LIBRARY_OUTPUT_DIRECTORY "${DSE_PYTHON_PACKAGE_DIR}"
@@ -31,6 +32,15 @@ foreach(_source IN LISTS _dse_python_sources)
     DEPENDS "${_source}" VERBATIM)
   list(APPEND _dse_python_copies "${DSE_PYTHON_PACKAGE_DIR}/${_name}")
 endforeach()
+# The viewer's page template (cmake/dseViewer.cmake) ships inside the package: dse.write_view finds it
+# beside _dse, in the build tree and installed.
+if(TARGET dse_view_template)
+  add_custom_command(OUTPUT "${DSE_PYTHON_PACKAGE_DIR}/view_template.html"
+    COMMAND ${CMAKE_COMMAND} -E copy_if_different "${DSE_VIEW_TEMPLATE}" "${DSE_PYTHON_PACKAGE_DIR}/view_template.html"
+    DEPENDS "${DSE_VIEW_TEMPLATE}" dse_view_template VERBATIM)
+  list(APPEND _dse_python_copies "${DSE_PYTHON_PACKAGE_DIR}/view_template.html")
+  install(FILES "${DSE_VIEW_TEMPLATE}" DESTINATION "${DSE_PYTHON_INSTALL_DIR}/dse" COMPONENT python)
+endif()
 add_custom_target(dse_python_files DEPENDS ${_dse_python_copies})
 add_dependencies(dse_python dse_python_files)
 

@@ -34,10 +34,29 @@ packages=(
   python3-hypothesis                    # tests: property tests of the Python bindings
   python3-h5py python3-zarr             # dse.read_episodes: robomimic HDF5, Diffusion Policy zarr
   python3-onnx                          # dse.export_onnx (tests run the graphs in tests/onnx's onnxruntime-node)
+  chromium                              # tests: the viewer page in a real browser (tests/browser, headless)
   openmpi-bin libopenmpi-dev            # mpirun -n N few_shot: training spread over processes
 )
+# Node.js and npm bundle the viewer's page at build time (cmake/dseViewer.cmake) and run the browser
+# and ONNX Runtime tests; the machine may have them already (then Debian's are not put over them).
+if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
+  packages+=(nodejs npm)
+fi
 if ((bench)); then
   packages+=(python3-torch python3-scipy linux-perf)  # the PyTorch and SciPy sides of the comparisons; perf for the clock
+fi
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#packages[@]} Debian packages present"
+else
+  if [ "$(id -u)" -eq 0 ]; then sudo=(); else sudo=(sudo); fi
+  echo "setup: installing ${missing[*]}"
+  "${sudo[@]}" apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
 # onnxruntime-node (CPU; its native library ships inside the npm package) for tests/python/test_onnx.py,
@@ -51,17 +70,3 @@ if command -v npm >/dev/null && ! node -e "const d = process.argv[1];
   echo "setup: npm ci --prefix tests/onnx (onnxruntime-node)"
   npm ci --prefix "$onnx_runner" --no-audit --no-fund --loglevel=error
 fi
-
-missing=()
-for p in "${packages[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
-done
-if [ ${#missing[@]} -eq 0 ]; then
-  echo "setup: all ${#packages[@]} Debian packages present"
-  exit 0
-fi
-
-if [ "$(id -u)" -eq 0 ]; then sudo=(); else sudo=(sudo); fi
-echo "setup: installing ${missing[*]}"
-"${sudo[@]}" apt-get update -qq
-DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"

@@ -51,6 +51,13 @@ else()
                   "(Debian: liborocos-kdl-dev libkdl-parser-dev)")
 endif()
 
+# The viewer's scenes and pages (dse/view); the bundled template too, when node built it.
+dse_add_test_suite(dse_view_tests view LIBRARIES dse::urdf)
+dse_use_view_template(dse_view_tests)
+if(TARGET dse_view_template)
+  target_compile_definitions(dse_view_tests PRIVATE DSE_VIEW_TEMPLATE_BUILT)
+endif()
+
 dse_add_test_suite(dse_ceres_tests ceres LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
 dse_add_test_suite(dse_pipeline_tests pipeline LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
 # The pipeline tests also run the dse-fewshot tool on files, and dse-replan on its composed
@@ -80,6 +87,9 @@ add_test(NAME layering.fails_on_a_broken_tree
           -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layering.cmake)
 set_tests_properties(layering.fails_on_a_broken_tree PROPERTIES PASS_REGULAR_EXPRESSION
   "dse/data/unlisted.hpp: not included by dse/core.hpp.*dse/data/upward.hpp: includes dse/models/mlp_denoiser.hpp")
+
+# The 3-D viewer page in headless chromium (tests/browser/CMakeLists.txt).
+add_subdirectory(browser)
 
 # The sources match .clang-format (when clang-format is installed: Debian's clang-format).
 find_program(DSE_CLANG_FORMAT NAMES clang-format clang-format-14)

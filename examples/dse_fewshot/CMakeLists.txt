@@ -1,1 +1,2 @@
 dse_add_tool(dse_fewshot dse-fewshot)
+dse_use_view_template(dse_fewshot)

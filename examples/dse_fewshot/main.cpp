@@ -14,7 +14,10 @@
 // (the two baselines), dse.composed and vanilla.composed (composed policies: members + weights,
 // loadable with dse::loadComposedPolicy), weights.csv, rollouts-<method>.npy (vanilla, trained, fine-tuned, dse, bound)
 // shaped (count, horizon, dof), and report.md; with --reference, MMD-FK of each method against it, from the starts of
-// --fresh (independent trajectories of the skill), which scored themselves give the floor.
+// --fresh (independent trajectories of the skill), which scored themselves give the floor. With --view,
+// also view.html: the 3-D viewer page of the demos, every method's rollouts and the reference (one
+// self-contained file that opens from the file system; dse/view/view_page.hpp), each rollout's path
+// error and, with --reference, its share of its method's MMD-FK shown on hover.
 //   dse-fewshot --sample dse.composed --demos starts.npy --out DIR
 // draws rollouts of a saved composed policy from the initial configurations of a trajectory file.
 #include <CLI/CLI.hpp>
@@ -30,6 +33,8 @@
 #include "../common/member_cli.hpp"
 #include "dse/dse.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
+#include "dse/pipeline/rollout_figures.hpp"
+#include "dse/view/view_page.hpp"
 
 namespace {
 
@@ -113,7 +118,12 @@ int main(int argc, char** argv) try {
                  "x0 clipping bound in the model's units, standardised basis coefficients (0: off)")
       ->capture_default_str();
   app.add_option("--seed", options.seed, "seed of training, search and sampling")->capture_default_str();
+  bool view = false;
+  app.add_flag("--view", view,
+               "also write <out>/view.html, the 3-D viewer page of the demos, the rollouts and the reference");
   CLI11_PARSE(app, argc, argv);
+  // The template first: a run of minutes should not end on a missing file.
+  const std::filesystem::path view_template = view ? dse::viewTemplatePath() : std::filesystem::path();
   std::filesystem::create_directories(out);
   const dse::SerialChain<double> chain = dse::loadUrdfChain(urdf, {.base_link = base_link, .tip_link = tip_link});
   const dse::TrajectoryDataset demos = loadTrajectories(demos_path, chain, 0);
@@ -130,6 +140,13 @@ int main(int argc, char** argv) try {
         experiment.sample(members_of, composed.weights, demos, options.rollouts, options.seed);
     writeRollouts(rollouts, horizon, out / "rollouts.npy");
     std::cout << "wrote " << (out / "rollouts.npy").string() << " (" << rollouts.rows() << " rollouts)\n";
+    if (view) {
+      dse::ViewScene scene(chain, "dse-fewshot --sample " + sample_path.filename().string());
+      scene.addGroup("starts", demos.trajectories());
+      scene.addGroup("rollouts", rollouts);
+      dse::writeViewPage(out / "view.html", scene, view_template);
+      std::cout << "wrote " << (out / "view.html").string() << "\n";
+    }
     return 0;
   }
   // Every count and shape is checked before anything trains.
@@ -251,14 +268,14 @@ int main(int argc, char** argv) try {
   std::string report = dse::formatMessage(
       "| method | MMD-FK vs reference | excess over the floor | p-value | roughness ratio | path error [mm] | MSE to "
       "the demos [rad^2] |\n|---|---|---|---|---|---|---|\n");
-  const auto file = [&](const dse::MethodResult* m) {
-    const std::string slug = m == &r.vanilla      ? "vanilla"
-                             : m == &r.trained    ? "trained"
-                             : m == &r.fine_tuned ? "fine-tuned"
-                             : m == &r.dse        ? "dse"
-                                                  : "bound";
-    return "rollouts-" + slug + ".npy";
+  const auto slug = [&](const dse::MethodResult* m) -> std::string {
+    return m == &r.vanilla      ? "vanilla"
+           : m == &r.trained    ? "trained"
+           : m == &r.fine_tuned ? "fine-tuned"
+           : m == &r.dse        ? "dse"
+                                : "bound";
   };
+  const auto file = [&](const dse::MethodResult* m) { return "rollouts-" + slug(m) + ".npy"; };
   for (const dse::MethodResult* method : r.methods()) {
     for (dse::Index i = 0; i < method->weights.size(); ++i)
       weights += dse::formatMessage(method->name, ",", method->members[static_cast<std::size_t>(i)], ",",
@@ -283,9 +300,27 @@ int main(int argc, char** argv) try {
                          m.base, ", ", m.fine_tune_steps, " fine-tuning steps); ", fixed(r.seconds, 1), " s\n");
   dse::writeFileAtomically(out / "weights.csv", weights);
   dse::writeFileAtomically(out / "report.md", report);
+  if (view) {
+    // Each rollout's figures against the reference (the demos without one), as the report scores them.
+    const dse::TrajectoryDataset& target = reference ? *reference : demos;
+    const auto figures = [&](const dse::Batch<double>& set) {
+      std::vector<dse::ViewFigure> f{{reference ? "path error to the reference [mm]" : "path error to the demos [mm]",
+                                      1e3 * dse::rolloutPathErrors(chain, set, target.trajectories())}};
+      if (reference) f.push_back({"MMD-FK share", dse::mmdShares(chain, set, reference->trajectories(), r.gamma)});
+      return f;
+    };
+    dse::ViewScene scene(chain, "dse-fewshot: " + demos_path.filename().string());
+    scene.addGroup("demos", demos.trajectories(),
+                   reference ? figures(demos.trajectories()) : std::vector<dse::ViewFigure>{});
+    for (const dse::MethodResult* method : r.methods())
+      scene.addGroup(slug(method), method->rollouts, figures(method->rollouts));
+    if (reference) scene.addGroup("reference", reference->trajectories());
+    dse::writeViewPage(out / "view.html", scene, view_template);
+  }
   std::cout << "\n"
             << report << "wrote " << out.string() << "/{fewshot.dsepol, trained.dsepol, fine-tuned.dsepol, "
-            << "dse.composed, vanilla.composed, weights.csv, rollouts-*.npy, report.md}\n";
+            << "dse.composed, vanilla.composed, weights.csv, rollouts-*.npy, report.md" << (view ? ", view.html" : "")
+            << "}\n";
   return 0;
 } catch (const dse::Error& e) {
   std::cerr << "dse-fewshot: " << e.what() << "\n";

@@ -9,7 +9,8 @@
 // For each (skill, demos, seed): the vanilla composition, the policy trained on the demos, the
 // fine-tuned prior, DSE and the bound (dse/pipeline/few_shot_experiment.hpp), scored by MMD-FK of
 // 50 rollouts against 50 held-out trajectories of the skill, beside the floor. Writes to --out:
-// results.md, runs.csv (every run and method), paths-<skill>.png.
+// results.md, runs.csv (every run and method), paths-<skill>.png; with --view also view-<skill>.html, the
+// 3-D viewer page of the same demos and rollouts beside the reference (dse/view/view_page.hpp).
 #include <CLI/CLI.hpp>
 
 #include <algorithm>
@@ -24,6 +25,8 @@
 #include "../common/member_cli.hpp"
 #include "../common/process_ranks.hpp"
 #include "dse/dse.hpp"
+#include "dse/pipeline/rollout_figures.hpp"
+#include "dse/view/view_page.hpp"
 #include "path_plot.hpp"
 #include "report.hpp"
 
@@ -216,7 +219,12 @@ int main(int argc, char** argv) try {
   const examples::CorrectorCli corrector_cli(app, options.corrector);
   app.add_option("--out", out, "output directory")->capture_default_str();
   app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
+  bool view = false;
+  app.add_flag(
+      "--view", view,
+      "also write view-<skill>.html: the 3-D viewer page of the demos and rollouts drawn in paths-<skill>.png");
   CLI11_PARSE(app, argc, argv);
+  const std::filesystem::path view_template = view ? dse::viewTemplatePath() : std::filesystem::path();
   corrector_cli.apply();
   if (full && study) throw dse::InvalidArgument("few_shot: --full and --study are separate runs");
   if (app.count("--seeds") == 0) seeds = study ? 10 : (full ? 3 : 1);
@@ -404,6 +412,7 @@ int main(int argc, char** argv) try {
     for (int d = 0; d < floor_draws; ++d)
       fresh.push_back(generate(s.name, 50, s.noisy, dse::FewShotSeedPlan::fresh(si, static_cast<std::uint64_t>(d))));
     std::vector<few_shot::PathPanel> panels;
+    std::vector<std::string> view_names;  // the panels' groups on the viewer page, as dse-fewshot names them
     for (const dse::Index count : s.demo_counts) {
       std::vector<const few_shot::Run*> cell;
       const std::size_t first_run = runs.size();
@@ -464,8 +473,16 @@ int main(int argc, char** argv) try {
         dse::writeFileAtomically(out / "runs.csv", runs_csv);  // after every run: a long run keeps its results
         if (seed == 1 && (panels.empty() || count == 15)) {
           panels = {{s.name + dse::formatMessage(" demos (", count, ")"), demos.trajectories()}};
-          for (const dse::MethodResult* method : run.result.methods())
+          view_names = {"demos"};
+          for (const dse::MethodResult* method : run.result.methods()) {
             panels.push_back({method->name, method->rollouts});
+            const dse::FewShotResult& r = run.result;
+            view_names.push_back(method == &r.vanilla      ? "vanilla"
+                                 : method == &r.trained    ? "trained"
+                                 : method == &r.fine_tuned ? "fine-tuned"
+                                 : method == &r.dse        ? "dse"
+                                                           : "bound");
+          }
         }
         runs.push_back(std::move(run));
       }
@@ -478,6 +495,20 @@ int main(int argc, char** argv) try {
     for (char& c : stem)
       if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
     few_shot::plotPaths(chain, horizon, panels, 5, out / ("paths-" + stem), 3);
+    if (view && !panels.empty()) {
+      // The panels' sets with each trajectory's path error and MMD-FK share against the reference.
+      const double gamma = runs.back().result.gamma;
+      dse::ViewScene scene(chain, "few_shot: " + panels.front().title);
+      for (std::size_t p = 0; p < panels.size(); ++p) {
+        const few_shot::PathPanel& panel = panels[p];
+        scene.addGroup(view_names[p], panel.trajectories,
+                       {{"path error to the reference [mm]",
+                         1e3 * dse::rolloutPathErrors(chain, panel.trajectories, reference.trajectories())},
+                        {"MMD-FK share", dse::mmdShares(chain, panel.trajectories, reference.trajectories(), gamma)}});
+      }
+      scene.addGroup("reference", reference.trajectories());
+      dse::writeViewPage(out / ("view-" + stem + ".html"), scene, view_template);
+    }
   }
   table += dse::formatMessage(
       "\nExcess MMD^2_u-FK over the floor (a method's MMD-FK minus the floor's mean) of 50 rollouts against 50 "

@@ -133,3 +133,8 @@
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/persistence/policy_file.hpp"
 #include "dse/persistence/trajectory_dataset_file.hpp"
+
+// view: the 3-D viewer's scenes and its self-contained HTML page
+#include "dse/view/view_page.hpp"
+#include "dse/view/view_scene.hpp"
+#include "dse/view/view_scene_json.hpp"

@@ -9,4 +9,5 @@
 #include "dse/pipeline/policy_quality.hpp"
 #include "dse/pipeline/policy_training.hpp"
 #include "dse/pipeline/prior_library.hpp"
+#include "dse/pipeline/rollout_figures.hpp"
 #include "dse/pipeline/seed_plan.hpp"

@@ -16,7 +16,8 @@ the equivalent torch.nn.Modules (MLP and DiT) and dse.export_torch / dse.import_
 to and from PyTorch as a state_dict .npz; dse.export_onnx writes a policy or a composition as an
 ONNX graph, the network or the whole sampler unrolled (docs/onnx.md). dse.read_episodes reads
 demonstrations from robomimic HDF5 files and Diffusion Policy zarr replay buffers, resampled to a
-policy's horizon.
+policy's horizon. dse.write_view writes the 3-D viewer page of groups of trajectories: one HTML file
+that opens from the file system.
 """
 
 from ._dse import (  # noqa: F401  (the public API, re-exported)
@@ -59,6 +60,7 @@ from ._dse import (  # noqa: F401  (the public API, re-exported)
     WeightSearchResult,
     weight_search_starts,
     search_weights,
+    write_view,
 )
 from .progress import progress_bar  # noqa: F401
 from .composition import compose, search_composition  # noqa: F401

@@ -430,3 +430,11 @@ def search_weights(objective: ComposedMmdObjective, *, starts: int = 4, restarts
                    gradient: Literal["auto", "exact", "central"] = "auto", difference_step: float = 1e-4,
                    seed: int = 0, initial_weights: Optional[Sequence[ArrayLike]] = None,
                    progress: Optional[Callable[[WeightSearchProgress], None]] = None) -> WeightSearchResult: ...
+
+def write_view(path: Path, chain: Chain, groups: Dict[str, Union[ArrayLike, TrajectoryDataset]], *,
+               figures: Dict[str, Dict[str, ArrayLike]] = ..., title: str = "",
+               page_template: Optional[Path] = None) -> None:
+    """The 3-D viewer page of `groups` (name -> trajectories (count, horizon, dof) or a TrajectoryDataset, drawn
+    in the dict's order): one self-contained HTML file that opens from the file system, the arm drawn from the
+    chain, every flange path a line. figures: group name -> {figure name -> one value per trajectory}, shown on
+    hovering a path. Written atomically."""

@@ -27,5 +27,6 @@ void bindMmd(py::module_& m);         // module.cpp
 void bindData(py::module_& m);        // module.cpp
 void bindPolicies(py::module_& m);    // policy_bindings.cpp
 void bindSearch(py::module_& m);      // search_bindings.cpp
+void bindView(py::module_& m);        // view_bindings.cpp
 
 }  // namespace dse_python

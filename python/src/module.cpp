@@ -630,4 +630,5 @@ PYBIND11_MODULE(_dse, m) {
   dse_python::bindData(m);
   dse_python::bindPolicies(m);
   dse_python::bindSearch(m);
+  dse_python::bindView(m);
 }

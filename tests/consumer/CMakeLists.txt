@@ -10,3 +10,9 @@ endif()
 
 add_executable(dse_consumer main.cpp)
 target_link_libraries(dse_consumer PRIVATE dse::dse)
+
+# The installed package's viewer template (share/dse/viewer, when dse was built with node and npm):
+# the consumer writes a page with it, found without a path.
+if(NOT DSE_SOURCE_DIR AND EXISTS "${DSE_DATA_DIR}/viewer/view_template.html")
+  target_compile_definitions(dse_consumer PRIVATE DSE_CONSUMER_WRITES_A_VIEW)
+endif()
