@@ -51,7 +51,13 @@ struct TrajectoryCsv {
 
 namespace detail {
 
-[[nodiscard]] inline std::string defaultJointName(Index j) { return "q" + std::to_string(j + 1); }
+// Appended rather than "q" + std::to_string(...): GCC 12 warns (-Wstringop-overflow, a false
+// positive of its string-insert inlining, GCC bug 105651) on the operator+ form.
+[[nodiscard]] inline std::string defaultJointName(Index j) {
+  std::string name(1, 'q');
+  name += std::to_string(j + 1);
+  return name;
+}
 
 // The next field of `line` from `pos`: [pos, next ',' or end).
 [[nodiscard]] inline std::string_view nextCsvField(std::string_view line, std::size_t& pos) {
