@@ -146,8 +146,8 @@ TEST(TemporalBasis, RejectsBadShapesWithClearErrors) {
   }
   Batch<double> out(2, 3 * 4);
   EXPECT_THROW(b.encode<double>(Batch<double>::Zero(2, 8 * 2), out), DimensionMismatch);
-  EXPECT_THROW(TemporalBasis().decode<double>(Batch<double>::Zero(1, 4)), InvalidArgument);
-  EXPECT_THROW(b.withStandardization(Normalizer::identity(5)), DimensionMismatch);
+  EXPECT_THROW((void)TemporalBasis().decode<double>(Batch<double>::Zero(1, 4)), InvalidArgument);
+  EXPECT_THROW((void)b.withStandardization(Normalizer::identity(5)), DimensionMismatch);
   // A standardisation for 7 joints does not decode 3.
   const TemporalBasis s = b.withStandardization(Normalizer::identity(4 * 7));
   EXPECT_THROW((void)s.decode<double>(Batch<double>::Zero(1, 4 * 3)), DimensionMismatch);
