@@ -24,6 +24,7 @@ option(DSE_INSTALL "Generate dse's install rules" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_LONG_TESTS "Also register the long-running tests (minutes each)" OFF)
 option(DSE_BUILD_FUZZERS "Build the libFuzzer targets in tests/fuzz (Clang only; scripts/fuzz.sh)" OFF)
 option(DSE_BUILD_PYTHON "Build the Python package dse (pybind11; python/) and its tests" OFF)
+option(DSE_WITH_HDF5 "Build dse::hdf5 (robomimic HDF5 episode files; HDF5's C library) when HDF5 is found" ON)
 # Sanitizer builds run 5-50x slower; their presets raise this.
 set(DSE_TEST_TIMEOUT 600 CACHE STRING "Timeout of one test in seconds")
 
@@ -41,13 +42,24 @@ foreach(_component core urdf ceres pipeline)
   dse_find_component_dependencies(${_component} _found)
 endforeach()
 find_package(GTest QUIET)  # only for dse::testing
+# HDF5 (Debian: libhdf5-dev) is optional: without it there is no dse::hdf5. FindHDF5 compiles a C
+# test program, so C is enabled for it.
+if(DSE_WITH_HDF5 AND NOT TARGET hdf5::hdf5)
+  include(CheckLanguage)
+  check_language(C)
+  if(CMAKE_C_COMPILER)
+    enable_language(C)
+    find_package(HDF5 COMPONENTS C QUIET)
+  endif()
+endif()
 
 # ---- Targets, one per component, split along dependency lines ---------------------------------
 # dse::core      the diffusion core, kinematics, MMD, models, training, data, persistence (Eigen only)
 # dse::urdf      + kinematic chains from URDF (urdfdom)
 # dse::ceres     + the simplex manifold, the MMD-FK cost and the weight search (Ceres)
 # dse::pipeline  + the prior library, the model cache and the few-shot experiment (Ceres)
-# dse::dse       everything
+# dse::hdf5      + robomimic's HDF5 episode files (HDF5's C library), only where HDF5 is found
+# dse::dse       everything but dse::hdf5
 
 add_library(dse_core INTERFACE)
 add_library(dse::core ALIAS dse_core)
@@ -84,6 +96,18 @@ if(TARGET GTest::gtest)
   target_link_libraries(dse_testing INTERFACE dse_core GTest::gtest)
 endif()
 
+# dse::hdf5: robomimic's HDF5 episode files (dse/hdf5.hpp). DSE_HAS_HDF5 tells its users it is there.
+if(TARGET hdf5::hdf5)
+  add_library(dse_hdf5 INTERFACE)
+  add_library(dse::hdf5 ALIAS dse_hdf5)
+  set_target_properties(dse_hdf5 PROPERTIES EXPORT_NAME hdf5)
+  target_link_libraries(dse_hdf5 INTERFACE dse_core hdf5::hdf5)
+  target_compile_definitions(dse_hdf5 INTERFACE DSE_HAS_HDF5)
+  message(STATUS "dse::hdf5: HDF5 ${HDF5_VERSION}")
+elseif(DSE_WITH_HDF5)
+  message(STATUS "HDF5's C library not found: no dse::hdf5, and dse-fewshot refuses .hdf5 files (Debian: libhdf5-dev)")
+endif()
+
 # The 3-D viewer's page template, bundled from data/viewer with npm's three.js (cmake/dseViewer.cmake).
 include(dseViewer)
 
@@ -107,6 +131,9 @@ if(DSE_INSTALL)
   set(_components core urdf ceres pipeline)
   if(TARGET dse_testing)
     list(APPEND _components testing)
+  endif()
+  if(TARGET dse_hdf5)
+    list(APPEND _components hdf5)
   endif()
   foreach(_component IN LISTS _components)
     install(TARGETS dse_${_component} EXPORT dse-${_component} COMPONENT cxx)

@@ -5,6 +5,7 @@
 #   ceres     + Ceres 2.1
 #   pipeline  + Ceres (the weight search)
 #   testing   + GoogleTest (the concepts' property suites in dse/testing)
+#   hdf5      + HDF5's C library (robomimic episode files in dse/hdf5; FindHDF5 needs C enabled)
 # Each is skipped when its target already exists, so a parent project may provide its own.
 #
 # dse_find_component_dependencies(<component> <result-variable>): finds what <component> needs;
@@ -22,8 +23,10 @@ function(dse_find_component_dependencies component result)
     set(packages "Ceres 2.1|Ceres::ceres")
   elseif(component STREQUAL "testing")
     set(packages "GTest|GTest::gtest")
+  elseif(component STREQUAL "hdf5")
+    set(packages "HDF5 COMPONENTS C|hdf5::hdf5")
   else()
-    message(FATAL_ERROR "dse: unknown component '${component}' (core, urdf, ceres, pipeline, testing)")
+    message(FATAL_ERROR "dse: unknown component '${component}' (core, urdf, ceres, pipeline, testing, hdf5)")
   endif()
   foreach(entry IN LISTS packages)
     string(REGEX REPLACE "\\|.*$" "" arguments "${entry}")

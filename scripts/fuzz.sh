@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-readers=(npy npz csv urdf policy composed_policy model_cache)
+readers=(npy npz csv urdf stl policy composed_policy model_cache)
 
 usage() {
   cat <<EOF

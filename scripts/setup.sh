@@ -33,6 +33,7 @@ packages=(
   pybind11-dev python3-dev python3-numpy python3-pytest   # the Python package dse (python/)
   python3-hypothesis                    # tests: property tests of the Python bindings
   python3-h5py python3-zarr             # dse.read_episodes: robomimic HDF5, Diffusion Policy zarr
+  libhdf5-dev                           # dse::hdf5: robomimic HDF5 episode files in C++ (dse-fewshot --demos/--prior FILE.hdf5)
   python3-onnx                          # dse.export_onnx (tests run the graphs in tests/onnx's onnxruntime-node)
   chromium                              # tests: the viewer page in a real browser (tests/browser, headless)
   openmpi-bin libopenmpi-dev            # mpirun -n N few_shot: training spread over processes

@@ -6,12 +6,13 @@ add_custom_target(dse_tests)
 
 # One test binary per component: every *.cpp in tests/<component>/ belongs to it, so adding a test
 # file needs no CMake change. Each binary precompiles its heavy headers once. SOURCES adds files of
-# other folders (they then belong to this binary only: see DSE_OTHER_BINARY_SOURCES).
+# other folders (they then belong to this binary only: see DSE_OTHER_BINARY_SOURCES); TEST_PROPERTIES
+# are set on every test of the binary.
 set(DSE_OTHER_BINARY_SOURCES
   # What the readers construct, in the binary that CI runs under ASan + UBSan (the fuzz replay).
   "${CMAKE_CURRENT_SOURCE_DIR}/models/packed_weights_degenerate_test.cpp")
 function(dse_add_test_suite name folder)
-  cmake_parse_arguments(ARG "" "" "LIBRARIES;PRECOMPILE;SOURCES" ${ARGN})
+  cmake_parse_arguments(ARG "" "" "LIBRARIES;PRECOMPILE;SOURCES;TEST_PROPERTIES" ${ARGN})
   file(GLOB _sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp")
   list(REMOVE_ITEM _sources ${DSE_OTHER_BINARY_SOURCES})
   list(TRANSFORM ARG_SOURCES PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/")
@@ -26,7 +27,7 @@ function(dse_add_test_suite name folder)
   # GCC 12 reports hundreds of false -Wmaybe-uninitialized inside Eigen's AVX-512 kernels.
   target_compile_options(${name} PRIVATE -Wall -Wextra -Wpedantic $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
   target_precompile_headers(${name} PRIVATE <gtest/gtest.h> <gmock/gmock.h> <Eigen/Dense> ${ARG_PRECOMPILE})
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT} ${ARG_TEST_PROPERTIES})
 endfunction()
 
 dse_add_test_suite(dse_core_tests core LIBRARIES dse::core)
@@ -66,6 +67,37 @@ if(TARGET dse_pipeline_tests AND DSE_BUILD_EXAMPLES)
   add_dependencies(dse_tests dse_fewshot dse_replan)
   target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>"
                                                         DSE_REPLAN_TOOL="$<TARGET_FILE:dse_replan>")
+endif()
+
+# robomimic HDF5 episode files (dse::hdf5) written by h5py, not by dse: the fixture
+# hdf5.write_episode_files writes them and python/dse/episodes.py's reading of them (the reference)
+# into one directory, once (the tests run the script themselves when started outside ctest).
+if(TARGET dse::hdf5)
+  if(DEFINED Python3_EXECUTABLE)
+    set(_dse_h5py_python "${Python3_EXECUTABLE}")
+  elseif(EXISTS /usr/bin/python3)
+    set(_dse_h5py_python /usr/bin/python3)  # Debian's, which python3-h5py is built for
+  else()
+    find_program(_dse_h5py_python python3)
+  endif()
+  execute_process(COMMAND "${_dse_h5py_python}" -c "import h5py, numpy" RESULT_VARIABLE _dse_h5py_missing
+                  OUTPUT_QUIET ERROR_QUIET)
+  if(_dse_h5py_missing)
+    message(WARNING "h5py not found for ${_dse_h5py_python}: the HDF5 episode tests are not built (Debian: python3-h5py)")
+  else()
+    set(_dse_hdf5_files "${CMAKE_CURRENT_BINARY_DIR}/hdf5-files")
+    add_test(NAME hdf5.write_episode_files
+             COMMAND "${_dse_h5py_python}" "${CMAKE_CURRENT_SOURCE_DIR}/hdf5/write_episode_files.py" "${_dse_hdf5_files}")
+    set_tests_properties(hdf5.write_episode_files PROPERTIES FIXTURES_SETUP dse_hdf5_files)
+    dse_add_test_suite(dse_hdf5_tests hdf5 LIBRARIES dse::hdf5 TEST_PROPERTIES FIXTURES_REQUIRED dse_hdf5_files)
+    target_compile_definitions(dse_hdf5_tests PRIVATE DSE_HDF5_TEST_FILES="${_dse_hdf5_files}"
+      DSE_HDF5_PYTHON="${_dse_h5py_python}" DSE_HDF5_WRITER="${CMAKE_CURRENT_SOURCE_DIR}/hdf5/write_episode_files.py")
+    # dse-fewshot on the episode files, when the examples are built.
+    if(DSE_BUILD_EXAMPLES)
+      add_dependencies(dse_tests dse_fewshot)
+      target_compile_definitions(dse_hdf5_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>")
+    endif()
+  endif()
 endif()
 
 # The crash-safety tests' child process (tests/pipeline/crash_safety_test.cpp).

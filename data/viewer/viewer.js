@@ -1,12 +1,13 @@
-// dse's 3-D trajectory viewer: the arm drawn as capsules between its joint origins, animated over
-// the waypoints of named groups of trajectories (demos, each method's rollouts, ...), every
-// trajectory's flange path as a line. The scene is the JSON that dse::writeViewPage embeds
-// (dse/view/view_scene_json.hpp documents its fields); positions are metres in the robot's base
-// frame, z up. bundle.mjs bundles this file with three.js into the page template.
+// dse's 3-D trajectory viewer: the arm drawn as capsules between its joint origins, or as its
+// links' meshes where the scene has them, animated over the waypoints of named groups of
+// trajectories (demos, each method's rollouts, ...), every trajectory's flange path as a line. The
+// scene is the JSON that dse::writeViewPage embeds (dse/view/view_scene_json.hpp documents its
+// fields); positions are metres in the robot's base frame, z up. bundle.mjs bundles this file with
+// three.js into the page template.
 //
 // window.dseView is the page's interface for scripts and the browser tests (tests/browser):
 // stats(), setStep(k), setLayout('overlay' | 'side'), pick(group, index), play(), pause(),
-// screenPoint(group, index, step) and tooltip().
+// setMeshes(shown), meshPose(group, mesh), screenPoint(group, index, step) and tooltip().
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { Line2 } from 'three/addons/lines/Line2.js';
@@ -21,6 +22,9 @@ const PANEL_WIDTH = 320;     // the panel covers the left of the canvas: the sce
 // path wide and opaque, the others thin and faint.
 const PATH_WIDTH = 1.5;
 const STRONG_PATH_WIDTH = 3.5;
+// A mesh's normals: the mean of its faces' around each vertex, within this angle of the face's own
+// (smooth surfaces stay smooth, a box keeps its edges).
+const CREASE_ANGLE = Math.PI / 6;
 
 const $ = (id) => document.getElementById(id);
 
@@ -28,6 +32,92 @@ function showMessage(text) {
   const box = $('dse-message');
   box.textContent = text;
   box.hidden = false;
+}
+
+// The little-endian numbers of a base64 string: Float32Array, Uint16Array or Uint32Array.
+function decodeArray(text, Type, count, what) {
+  const binary = atob(text);
+  if (binary.length !== count * Type.BYTES_PER_ELEMENT)
+    throw new Error(`${what}: ${binary.length} bytes for ${count} values`);
+  const view = new DataView(Uint8Array.from(binary, (c) => c.charCodeAt(0)).buffer);
+  const out = new Type(count);
+  const read = Type === Float32Array ? (o) => view.getFloat32(o, true)
+    : Type === Uint16Array ? (o) => view.getUint16(o, true) : (o) => view.getUint32(o, true);
+  for (let i = 0; i < count; ++i) out[i] = read(i * Type.BYTES_PER_ELEMENT);
+  return out;
+}
+
+// The scene's meshes decoded and checked: positions, triangle indices, the posed point of each.
+function readMeshes(scene) {
+  scene.posed = scene.posed ?? [];
+  scene.meshes = scene.meshes ?? [];
+  scene.notes = scene.notes ?? [];
+  scene.meshes.forEach((m, i) => {
+    const what = `meshes[${i}] (link ${m.link})`;
+    m.slot = scene.posed.indexOf(m.point);
+    if (m.slot < 0) throw new Error(`${what}: point ${m.point} is not posed`);
+    if (m.origin.length !== 7 || m.scale.length !== 3) throw new Error(`${what}: origin or scale of the wrong size`);
+    m.positions = decodeArray(m.vertices, Float32Array, m.vertexCount * 3, what + ' vertices');
+    m.indices = decodeArray(m.triangles, m.index === 'uint16' ? Uint16Array : Uint32Array, m.triangleCount * 3,
+      what + ' triangles');
+    for (const k of m.indices) if (k >= m.vertexCount) throw new Error(`${what}: index ${k} of ${m.vertexCount}`);
+  });
+}
+
+// An indexed mesh as a non-indexed geometry with crease normals (CREASE_ANGLE).
+function meshGeometry(m) {
+  const p = m.positions;
+  const idx = m.indices;
+  const triangles = idx.length / 3;
+  const face = new Float32Array(triangles * 3);  // area-weighted normals
+  const unit = new Float32Array(triangles * 3);
+  const a = new THREE.Vector3();
+  const b = new THREE.Vector3();
+  const c = new THREE.Vector3();
+  for (let t = 0; t < triangles; ++t) {
+    a.fromArray(p, idx[3 * t] * 3);
+    b.fromArray(p, idx[3 * t + 1] * 3);
+    c.fromArray(p, idx[3 * t + 2] * 3);
+    c.sub(b);
+    a.sub(b);
+    c.cross(a);  // (c - b) x (a - b): counter-clockwise faces point out
+    c.toArray(face, 3 * t);
+    c.normalize().toArray(unit, 3 * t);
+  }
+  // The faces of each vertex (compressed rows).
+  const start = new Uint32Array(m.vertexCount + 1);
+  for (const k of idx) ++start[k + 1];
+  for (let v = 0; v < m.vertexCount; ++v) start[v + 1] += start[v];
+  const fill = start.slice(0, m.vertexCount);
+  const faces = new Uint32Array(idx.length);
+  idx.forEach((k, i) => (faces[fill[k]++] = Math.floor(i / 3)));
+  const positions = new Float32Array(idx.length * 3);
+  const normals = new Float32Array(idx.length * 3);
+  const cos = Math.cos(CREASE_ANGLE);
+  const n = new THREE.Vector3();
+  for (let i = 0; i < idx.length; ++i) {
+    const v = idx[i];
+    const t = Math.floor(i / 3);
+    n.set(0, 0, 0);
+    for (let j = start[v]; j < start[v + 1]; ++j) {
+      const u = faces[j];
+      const dot = unit[3 * u] * unit[3 * t] + unit[3 * u + 1] * unit[3 * t + 1] + unit[3 * u + 2] * unit[3 * t + 2];
+      if (u !== t && dot < cos) continue;
+      n.x += face[3 * u];
+      n.y += face[3 * u + 1];
+      n.z += face[3 * u + 2];
+    }
+    if (n.lengthSq() === 0) n.fromArray(unit, 3 * t);
+    n.normalize().toArray(normals, 3 * i);
+    positions[3 * i] = p[3 * v];
+    positions[3 * i + 1] = p[3 * v + 1];
+    positions[3 * i + 2] = p[3 * v + 2];
+  }
+  const geometry = new THREE.BufferGeometry();
+  geometry.setAttribute('position', new THREE.BufferAttribute(positions, 3));
+  geometry.setAttribute('normal', new THREE.BufferAttribute(normals, 3));
+  geometry.computeBoundingSphere();
+  return geometry;
 }
 
 // The embedded scene, checked for what the drawing relies on; throws naming the field.
@@ -42,11 +132,16 @@ function readScene() {
   if (scene.format !== 'dse-view' || scene.version !== 1) throw new Error('not a dse-view scene of version 1');
   const points = scene.points.length;
   if (points < 2) throw new Error('a scene needs at least 2 points per waypoint');
+  readMeshes(scene);
+  const posed = scene.meshes.length ? scene.posed.length : 0;
   scene.groups.forEach((group, g) => {
     group.trajectories.forEach((t, i) => {
       if (t.xyz.length !== t.steps * points * 3 || t.steps < 1)
         throw new Error(`groups[${g}].trajectories[${i}]: ${t.xyz.length} coordinates for ${t.steps} steps`);
       t.xyz = Float32Array.from(t.xyz);
+      if (posed && t.quat?.length !== t.steps * posed * 4)
+        throw new Error(`groups[${g}].trajectories[${i}]: ${t.quat?.length} quaternion values for ${t.steps} steps`);
+      if (posed) t.quat = Float32Array.from(t.quat);
     });
   });
   return scene;
@@ -54,10 +149,12 @@ function readScene() {
 
 // One group's objects: every trajectory's flange path, and the arm of the picked trajectory.
 class GroupView {
-  constructor(group, index, pointCount, radius) {
+  constructor(group, index, pointCount, radius, meshes) {
     this.group = group;
     this.index = index;
     this.pointCount = pointCount;
+    this.meshes = meshes;  // {scene: the scene's meshes, geometries, posed: the posed points}
+    this.showMeshes = true;
     this.color = new THREE.Color(PALETTE[index % PALETTE.length]);
     this.node = new THREE.Group();
     this.picked = 0;
@@ -89,6 +186,22 @@ class GroupView {
     const sphere = new THREE.SphereGeometry(radius * 1.12, 20, 14);
     const links = [];
     const joints = [];
+    // Each posed point's frame, holding the meshes of the links that move with it.
+    const meshMaterial = new THREE.MeshStandardMaterial({ color: this.color.clone().lerp(new THREE.Color('#ffffff'),
+      0.2), roughness: 0.5, metalness: 0.1, side: THREE.DoubleSide });
+    const anchors = this.meshes.posed.map(() => new THREE.Group());
+    this.meshed = new Array(this.pointCount).fill(false);
+    const meshes = this.meshes.scene.map((m, i) => {
+      const mesh = new THREE.Mesh(this.meshes.geometries[i], meshMaterial);
+      mesh.position.fromArray(m.origin, 0);
+      mesh.quaternion.fromArray(m.origin, 3).normalize();
+      mesh.scale.fromArray(m.scale);
+      mesh.userData = { mesh: i };
+      anchors[m.slot].add(mesh);
+      this.meshed[m.point] = true;
+      return mesh;
+    });
+    for (const anchor of anchors) root.add(anchor);
     for (let p = 0; p < this.pointCount; ++p) {
       const joint = new THREE.Mesh(sphere, jointMaterial);
       joints.push(joint);
@@ -99,12 +212,12 @@ class GroupView {
         root.add(link);
       }
     }
-    return { root, links, joints, material, jointMaterial };
+    return { root, links, joints, anchors, meshes, material, jointMaterial, meshMaterial };
   }
 
   // The picked trajectory opaque when this group is the picker's, a little translucent otherwise.
   styleArm(selected) {
-    for (const m of [this.arm.material, this.arm.jointMaterial]) {
+    for (const m of [this.arm.material, this.arm.jointMaterial, this.arm.meshMaterial]) {
       m.transparent = !selected;
       m.opacity = selected ? 1 : 0.3;
       m.depthWrite = selected;
@@ -134,14 +247,25 @@ class GroupView {
     const a = new THREE.Vector3();
     const b = new THREE.Vector3();
     const up = new THREE.Vector3(0, 1, 0);
+    // A point's link drawn as its meshes replaces the capsule to the next point; a joint's sphere
+    // stays where a capsule ends.
+    const capsule = (p) => p >= 0 && p + 1 < this.pointCount && !(this.showMeshes && this.meshed[p]);
+    const k = Math.min(step, t.steps - 1);
+    const posed = this.meshes.posed.length;
+    this.arm.anchors.forEach((anchor, i) => {
+      anchor.visible = this.showMeshes;
+      this.point(t, step, this.meshes.posed[i], anchor.position);
+      anchor.quaternion.fromArray(t.quat, (k * posed + i) * 4).normalize();  // 5 decimals: renormalised
+    });
     for (let p = 0; p < this.pointCount; ++p) {
       this.point(t, step, p, a);
       this.arm.joints[p].position.copy(a);
+      this.arm.joints[p].visible = capsule(p) || capsule(p - 1);
       if (p + 1 === this.pointCount) break;
       this.point(t, step, p + 1, b);
       const link = this.arm.links[p];
       const length = a.distanceTo(b);
-      link.visible = length > 1e-6;  // frames that coincide (FR3's link1 and link2) draw no link
+      link.visible = length > 1e-6 && capsule(p);  // frames that coincide (FR3's link1 and link2) draw no link
       if (!link.visible) continue;
       link.position.addVectors(a, b).multiplyScalar(0.5);
       link.quaternion.setFromUnitVectors(up, b.clone().sub(a).divideScalar(length));
@@ -189,7 +313,9 @@ class Viewer {
     this.reach = reach > 1e-6 ? reach : 1;
     this.radius = Math.max(0.002, 0.035 * this.reach);
 
-    this.groups = scene.groups.map((g, i) => new GroupView(g, i, this.pointCount, this.radius));
+    this.showMeshes = scene.meshes.length > 0;
+    const meshes = { scene: scene.meshes, geometries: scene.meshes.map(meshGeometry), posed: scene.posed };
+    this.groups = scene.groups.map((g, i) => new GroupView(g, i, this.pointCount, this.radius, meshes));
     for (const g of this.groups) this.world.add(g.node);
     this.bounds = this.groupBounds();
     this.floor = null;
@@ -236,8 +362,20 @@ class Viewer {
     $('dse-title').textContent = this.scene.title || 'dse viewer';
     document.title = this.scene.title || 'dse viewer';
     const total = this.groups.reduce((n, g) => n + g.paths.length, 0);
-    $('dse-robot').textContent =
-      `${this.scene.robot} · ${this.pointCount} joint origins · ${total} trajectories`;
+    const meshes = this.scene.meshes.length;
+    $('dse-robot').textContent = `${this.scene.robot} · ${this.pointCount} joint origins · ` +
+      (meshes ? `${meshes} mesh${meshes > 1 ? 'es' : ''} · ` : '') + `${total} trajectories`;
+    const meshBox = $('dse-meshes');
+    $('dse-mesh-row').hidden = meshes === 0;
+    meshBox.checked = this.showMeshes;
+    meshBox.addEventListener('change', () => this.setMeshes(meshBox.checked));
+    const notes = $('dse-notes');
+    notes.hidden = this.scene.notes.length === 0;
+    for (const [link, text] of this.scene.notes) {
+      const item = document.createElement('li');
+      item.textContent = `${link}: ${text}`;
+      notes.append(item);
+    }
     const time = $('dse-time');
     time.max = String(this.steps - 1);
     time.addEventListener('input', () => this.setStep(Number(time.value)));
@@ -359,6 +497,17 @@ class Viewer {
     this.render();
   }
 
+  // Draws the links that have meshes as their meshes (true) or every link as a capsule (false).
+  setMeshes(shown) {
+    this.showMeshes = Boolean(shown) && this.scene.meshes.length > 0;
+    $('dse-meshes').checked = this.showMeshes;
+    for (const g of this.groups) {
+      g.showMeshes = this.showMeshes;
+      g.setStep(this.step);
+    }
+    this.render();
+  }
+
   pick(group, index) {
     const g = this.groups[group];
     if (!g) throw new Error(`group ${group}: the scene has ${this.groups.length}`);
@@ -442,6 +591,19 @@ class Viewer {
     this.render();
   }
 
+  // Mesh i of a group's arm as drawn: its world position, orientation (x, y, z, w) and scale.
+  meshPose(group, i) {
+    const mesh = this.groups[group].arm.meshes[i];
+    if (!mesh) throw new Error(`mesh ${i}: the scene has ${this.scene.meshes.length}`);
+    mesh.updateWorldMatrix(true, false);
+    const position = new THREE.Vector3();
+    const quaternion = new THREE.Quaternion();
+    const scale = new THREE.Vector3();
+    mesh.matrixWorld.decompose(position, quaternion, scale);
+    return { position: position.toArray(), quaternion: quaternion.toArray(), scale: scale.toArray(),
+      visible: this.groups[group].visible && mesh.parent.visible };
+  }
+
   screenPoint(group, index, step) {
     const g = this.groups[group];
     const t = g.group.trajectories[index];
@@ -495,6 +657,13 @@ class Viewer {
       layout: this.layout,
       playing: this.playing,
       picked: { group: this.selectedGroup, index: this.groups[this.selectedGroup]?.picked ?? -1 },
+      // The scene's meshes, the mesh objects drawn (each shown group's arm draws every mesh) and
+      // their triangles, the notes on links not drawn as meshes.
+      meshes: this.scene.meshes.length,
+      meshesDrawn: visible.reduce((n, g) => n + g.arm.meshes.filter((m) => m.parent.visible).length, 0),
+      meshTriangles: this.scene.meshes.reduce((n, m) => n + m.triangleCount, 0),
+      capsulesDrawn: visible.reduce((n, g) => n + g.arm.links.filter((l) => l.visible).length, 0),
+      notes: this.scene.notes.map(([link, text]) => `${link}: ${text}`),
       webgl2: this.renderer.capabilities.isWebGL2,
     };
   }
@@ -523,6 +692,8 @@ try {
     pick: (g, i) => viewer.pick(g, i),
     play: () => viewer.play(),
     pause: () => viewer.pause(),
+    setMeshes: (shown) => viewer.setMeshes(shown),
+    meshPose: (g, i) => viewer.meshPose(g, i),
     screenPoint: (g, i, k) => viewer.screenPoint(g, i, k),
     tooltip: () => viewer.tooltipText,
   };

@@ -2,12 +2,17 @@
 // prior policies (Diffusion Score Equilibrium), on any serial robot described by a URDF.
 //
 //   dse-fewshot --demos my_demos.npy --prior line.npy --prior circle.dsepol [--reference ref.npy]
+//   dse-fewshot --demos demo.hdf5 --key robot0_joint_pos --prior line.hdf5 --horizon 32
 //
 // Inputs: trajectories as .npy (shape (count, horizon, dof), radians), .npz or .csv
-// (dse/data/trajectory_dataset.hpp); priors as datasets (trained here, cached under --cache) or as
-// trained policy files (.dsepol, e.g. a previous run's). All policies share one normaliser: the
-// one the given policy files carry (they must agree), else a min-max fit over the prior datasets
-// and the demos.
+// (dse/data/trajectory_dataset.hpp), or as robomimic HDF5 episode files (.hdf5/.h5: data/demo_<k>/
+// obs/<--key>, dse/hdf5/episode_file.hpp), each episode resampled to the horizon in time when every
+// episode has time stamps, else in phase (--resample-by; the run prints which). The horizon is
+// --horizon, else that of the first input that has one (the demos, --sample's composed policy, a
+// prior policy or dataset, the reference, the fresh set); every input must agree with it. Priors
+// are datasets (trained here, cached under --cache) or trained policy files (.dsepol, e.g. a
+// previous run's). All policies share one normaliser: the one the given policy files carry (they
+// must agree), else a min-max fit over the prior datasets and the demos.
 // DSE's weights come from the held-out search (dse/pipeline/few_shot_experiment.hpp): every demo
 // scored, from its own start, against a composition whose few-shot member never saw it.
 // Outputs in --out: fewshot.dsepol (DSE's few-shot member), trained.dsepol and fine-tuned.dsepol
@@ -22,6 +27,7 @@
 // draws rollouts of a saved composed policy from the initial configurations of a trajectory file.
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <cctype>
 #include <cstdio>
 #include <filesystem>
@@ -35,6 +41,9 @@
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/pipeline/rollout_figures.hpp"
 #include "dse/view/view_page.hpp"
+#if defined(DSE_HAS_HDF5)
+#include "dse/hdf5.hpp"
+#endif
 
 namespace {
 
@@ -42,12 +51,54 @@ using Model = dse::MlpDenoiser<float>;
 
 bool isPolicyFile(const std::filesystem::path& p) { return p.extension() == ".dsepol"; }
 
+// A robomimic episode file (.hdf5 or .h5, any case): read with dse::readHdf5Episodes.
+bool isEpisodeFile(const std::filesystem::path& p) {
+  std::string extension = p.extension().string();
+  for (char& c : extension) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return extension == ".hdf5" || extension == ".h5";
+}
+
+struct EpisodeReading {
+  std::string key;
+  dse::EpisodeTiming timing = dse::EpisodeTiming::kAutomatic;
+};
+
+// Built without HDF5, an episode file is refused (dse::Error) before anything else is read.
+void requireEpisodeReader([[maybe_unused]] const std::filesystem::path& path, [[maybe_unused]] const std::string& key) {
+#if !defined(DSE_HAS_HDF5)
+  if (isEpisodeFile(path))
+    throw dse::Error(dse::formatMessage(path.string(),
+                                        ": dse-fewshot was built without HDF5, so it cannot read HDF5 episode files "
+                                        "(install libhdf5-dev and rebuild, or convert the file: python3 -m "
+                                        "dse.convert_episodes ",
+                                        path.string(), " ", key, " --horizon H --out demos.npy)"));
+#endif
+}
+
+// The trajectories of a file; an episode file's resampled to `horizon` (which must then be > 0).
 dse::TrajectoryDataset loadTrajectories(const std::filesystem::path& path, const dse::SerialChain<double>& chain,
-                                        dse::Index horizon) {
+                                        dse::Index horizon, const EpisodeReading& episodes) {
   dse::DatasetLoadOptions o;
   o.expected_dof = chain.dof();
   o.lower_limits = chain.lowerLimits();
   o.upper_limits = chain.upperLimits();
+  if (isEpisodeFile(path)) {
+#if defined(DSE_HAS_HDF5)
+    const dse::Hdf5Episodes e = dse::readHdf5Episodes(path, episodes.key, horizon, {episodes.timing, o});
+    const auto [shortest, longest] = std::minmax_element(e.lengths.begin(), e.lengths.end());
+    const bool chosen = episodes.timing == dse::EpisodeTiming::kAutomatic;
+    std::cout << path.string() << ": " << e.dataset.count() << " episodes of " << *shortest << "-" << *longest
+              << " samples of " << episodes.key << ", resampled in " << dse::episodeTimingName(e.resampled_by) << " to "
+              << horizon << " waypoints ("
+              << (!chosen                                       ? "--resample-by"
+                  : e.resampled_by == dse::EpisodeTiming::kTime ? "every episode has time stamps"
+                                                                : "not every episode has time stamps")
+              << ")\n";
+    return e.dataset;
+#else
+    requireEpisodeReader(path, episodes.key);
+#endif
+  }
   dse::TrajectoryDataset d = dse::loadTrajectoryDataset(path, o);
   if (horizon > 0 && d.horizon() != horizon)
     throw dse::InvalidArgument(
@@ -79,11 +130,30 @@ int main(int argc, char** argv) try {
   app.add_option("--urdf", urdf, "robot description (default: the bundled FR3)")->check(CLI::ExistingFile);
   app.add_option("--base-link", base_link, "first link of the chain (default: the URDF's root)");
   app.add_option("--tip-link", tip_link, "last link of the chain (default: the single leaf)");
-  app.add_option("--demos", demos_path, "few-shot demonstrations (.npy/.npz/.csv), at least 2")
+  app.add_option("--demos", demos_path,
+                 "few-shot demonstrations (.npy/.npz/.csv, or a robomimic .hdf5/.h5 episode file), at least 2")
       ->required()
       ->check(CLI::ExistingFile);
-  app.add_option("--prior", prior_paths, "a prior: a dataset (.npy/.npz/.csv) or a policy (.dsepol); repeatable")
+  app.add_option("--prior", prior_paths,
+                 "a prior: a dataset (.npy/.npz/.csv or a robomimic .hdf5/.h5 episode file) or a policy (.dsepol); "
+                 "repeatable")
       ->check(CLI::ExistingFile);
+  EpisodeReading episodes{"robot0_joint_pos"};
+  std::string resample_by = "automatic";
+  dse::Index horizon_option = 0;
+  app.add_option("--key", episodes.key,
+                 "the joint positions in every HDF5 episode file given (demos, priors, reference, fresh): "
+                 "data/demo_<k>/obs/<key>")
+      ->capture_default_str();
+  app.add_option("--resample-by", resample_by,
+                 "episodes of HDF5 files resampled to the horizon in time (needs time stamps), in phase (the sample "
+                 "index), or automatic: in time when every episode of a file has time stamps")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"automatic", "time", "phase"}));
+  app.add_option("--horizon", horizon_option,
+                 "waypoints per trajectory, for HDF5 episode files (default: the horizon of the first input that has "
+                 "one: a .npy/.npz/.csv file or a policy)")
+      ->check(CLI::Range(dse::Index{1}, dse::Index{1000000}));
   app.add_option("--reference", reference_path, "held-out trajectories of the skill to score against")
       ->check(CLI::ExistingFile);
   app.add_option("--fresh", fresh_path,
@@ -122,22 +192,62 @@ int main(int argc, char** argv) try {
   app.add_flag("--view", view,
                "also write <out>/view.html, the 3-D viewer page of the demos, the rollouts and the reference");
   CLI11_PARSE(app, argc, argv);
+  for (const auto& p : {demos_path, reference_path, fresh_path}) requireEpisodeReader(p, episodes.key);
+  for (const auto& p : prior_paths) requireEpisodeReader(p, episodes.key);
   // The template first: a run of minutes should not end on a missing file.
   const std::filesystem::path view_template = view ? dse::viewTemplatePath() : std::filesystem::path();
   std::filesystem::create_directories(out);
   const dse::SerialChain<double> chain = dse::loadUrdfChain(urdf, {.base_link = base_link, .tip_link = tip_link});
-  const dse::TrajectoryDataset demos = loadTrajectories(demos_path, chain, 0);
-  const dse::Index horizon = demos.horizon();
+  episodes.timing = dse::episodeTimingByName(resample_by);
+
+  // The horizon: --horizon, else the first input's that has one; episode files are resampled to it.
+  dse::Index horizon = horizon_option;
+  std::optional<dse::TrajectoryDataset> demos_read;
+  if (!isEpisodeFile(demos_path)) {
+    demos_read = loadTrajectories(demos_path, chain, horizon, episodes);
+    horizon = demos_read->horizon();
+  }
+  std::optional<dse::ComposedPolicy<Model>> composed;
+  std::vector<std::optional<dse::PipelinePolicy>> loaded(prior_paths.size());
+  std::vector<std::optional<dse::TrajectoryDataset>> datasets(prior_paths.size());
+  std::optional<dse::TrajectoryDataset> reference, fresh;
+  if (!sample_path.empty()) {
+    composed = dse::loadComposedPolicy<Model>(sample_path);
+    if (horizon == 0) horizon = composed->members.front().horizon();
+  } else {
+    for (std::size_t i = 0; i < prior_paths.size(); ++i) {
+      if (isPolicyFile(prior_paths[i])) {
+        loaded[i] = dse::loadPolicy<Model>(prior_paths[i]);
+        if (horizon == 0) horizon = loaded[i]->horizon();
+      } else if (!isEpisodeFile(prior_paths[i])) {
+        datasets[i] = loadTrajectories(prior_paths[i], chain, horizon, episodes);
+        horizon = datasets[i]->horizon();
+      }
+    }
+    if (!reference_path.empty() && !isEpisodeFile(reference_path)) {
+      reference = loadTrajectories(reference_path, chain, horizon, episodes);
+      horizon = reference->horizon();
+    }
+    if (!fresh_path.empty() && !isEpisodeFile(fresh_path)) {
+      fresh = loadTrajectories(fresh_path, chain, horizon, episodes);
+      horizon = fresh->horizon();
+    }
+  }
+  if (horizon == 0)
+    throw dse::InvalidArgument(
+        "dse-fewshot: every input is an HDF5 episode file, so none fixes the horizon: give --horizon H (waypoints "
+        "per trajectory)");
+  const dse::TrajectoryDataset demos =
+      demos_read ? std::move(*demos_read) : loadTrajectories(demos_path, chain, horizon, episodes);
   std::cout << "robot: " << urdf.string() << " (" << chain.dof() << " joints); " << demos.count()
             << " demonstrations of horizon " << horizon << "\n";
 
-  if (!sample_path.empty()) {
-    const auto composed = dse::loadComposedPolicy<Model>(sample_path);
-    std::vector<dse::AnyScoreModel<float>> members_of(composed.members.begin(), composed.members.end());
-    const dse::FewShotExperiment experiment(chain, composed.members.front().normalizer(),
-                                            composed.members.front().schedule(), options);
+  if (composed) {
+    std::vector<dse::AnyScoreModel<float>> members_of(composed->members.begin(), composed->members.end());
+    const dse::FewShotExperiment experiment(chain, composed->members.front().normalizer(),
+                                            composed->members.front().schedule(), options);
     const dse::Batch<double> rollouts =
-        experiment.sample(members_of, composed.weights, demos, options.rollouts, options.seed);
+        experiment.sample(members_of, composed->weights, demos, options.rollouts, options.seed);
     writeRollouts(rollouts, horizon, out / "rollouts.npy");
     std::cout << "wrote " << (out / "rollouts.npy").string() << " (" << rollouts.rows() << " rollouts)\n";
     if (view) {
@@ -154,11 +264,10 @@ int main(int argc, char** argv) try {
     throw dse::InvalidArgument(dse::formatMessage("dse-fewshot: ", demos_path.string(), ": ", demos.count(),
                                                   " demonstration; the weight search and MMD^2_u need at least 2"));
   if (prior_paths.empty()) throw dse::InvalidArgument("dse-fewshot: give at least one --prior");
-  std::optional<dse::TrajectoryDataset> reference, fresh;
-  if (!reference_path.empty()) reference = loadTrajectories(reference_path, chain, horizon);
+  if (!reference_path.empty() && !reference) reference = loadTrajectories(reference_path, chain, horizon, episodes);
   if (!fresh_path.empty()) {
     if (!reference) throw dse::InvalidArgument("dse-fewshot: --fresh scores against --reference; give both");
-    fresh = loadTrajectories(fresh_path, chain, horizon);
+    if (!fresh) fresh = loadTrajectories(fresh_path, chain, horizon, episodes);
     if (fresh->count() < 2)
       throw dse::InvalidArgument(dse::formatMessage("dse-fewshot: ", fresh_path.string(), ": ", fresh->count(),
                                                     " trajectory; the floor needs at least 2"));
@@ -168,16 +277,14 @@ int main(int argc, char** argv) try {
                                                   " trajectory; MMD^2_u needs at least 2"));
 
   // The shared normaliser: the policies' own, or fitted over the prior datasets and the demos.
-  std::vector<std::optional<dse::PipelinePolicy>> loaded;
-  std::vector<std::optional<dse::TrajectoryDataset>> datasets;
   std::optional<dse::Normalizer> normalizer;
   std::optional<dse::TemporalBasis> basis;
   std::optional<dse::BetaSchedule> schedule;
   dse::Batch<double> pooled = demos.trajectories();
-  for (const auto& p : prior_paths) {
-    if (isPolicyFile(p)) {
-      loaded.push_back(dse::loadPolicy<Model>(p));
-      const dse::PipelinePolicy& policy = *loaded.back();
+  for (std::size_t i = 0; i < prior_paths.size(); ++i) {
+    const std::filesystem::path& p = prior_paths[i];
+    if (loaded[i]) {
+      const dse::PipelinePolicy& policy = *loaded[i];
       if (policy.horizon() != horizon || policy.dof() != chain.dof())
         throw dse::InvalidArgument(dse::formatMessage(p.string(), ": the policy is for horizon ", policy.horizon(),
                                                       " x ", policy.dof(), " joints, the demos are ", horizon, " x ",
@@ -187,12 +294,10 @@ int main(int argc, char** argv) try {
       normalizer = policy.normalizer();
       basis = policy.basis();
       schedule = policy.schedule();
-      datasets.emplace_back();
     } else {
-      datasets.push_back(loadTrajectories(p, chain, horizon));
-      loaded.emplace_back();
-      pooled.conservativeResize(pooled.rows() + datasets.back()->count(), Eigen::NoChange);
-      pooled.bottomRows(datasets.back()->count()) = datasets.back()->trajectories();
+      if (!datasets[i]) datasets[i] = loadTrajectories(p, chain, horizon, episodes);
+      pooled.conservativeResize(pooled.rows() + datasets[i]->count(), Eigen::NoChange);
+      pooled.bottomRows(datasets[i]->count()) = datasets[i]->trajectories();
     }
   }
   if (!normalizer) normalizer = dse::Normalizer::fit(dse::Normalizer::Kind::kMinMax, pooled, chain.dof());

@@ -8,6 +8,11 @@
 // dse/persistence/trajectory_dataset_file.hpp), shown in the order given. --figures NAME=FILE.csv
 // gives group NAME's per-trajectory figures, shown on hover: a header of figure names, then one
 // row of numbers per trajectory.
+//
+// Links whose URDF visuals name STL meshes are drawn as those meshes (dse/urdf/urdf_meshes.hpp:
+// package:// filenames are looked for from the URDF's folder and its parents, then in each
+// --mesh-path folder); the others as capsules, the page noting why (a file not found, a format
+// other than STL, ...). --no-meshes draws every link as a capsule.
 #include <CLI/CLI.hpp>
 
 #include <cstdlib>
@@ -76,6 +81,8 @@ int main(int argc, char** argv) try {
   std::filesystem::path urdf = dse::fr3UrdfPath(), out = "view.html";
   std::string base_link, tip_link, title;
   std::vector<std::string> groups, figure_files;
+  std::vector<std::filesystem::path> mesh_path;
+  bool no_meshes = false;
   app.add_option("--group", groups, "NAME=FILE: a group of trajectories (.npy/.npz/.csv); repeatable, in order")
       ->required();
   app.add_option("--figures", figure_files,
@@ -83,6 +90,11 @@ int main(int argc, char** argv) try {
   app.add_option("--urdf", urdf, "robot description (default: the bundled FR3)")->check(CLI::ExistingFile);
   app.add_option("--base-link", base_link, "first link of the chain (default: the URDF's root)");
   app.add_option("--tip-link", tip_link, "last link of the chain (default: the single leaf)");
+  app.add_option("--mesh-path", mesh_path,
+                 "DIR: where package:// meshes are looked for after the URDF's folder and its parents (a folder of "
+                 "packages or a package folder); repeatable")
+      ->check(CLI::ExistingDirectory);
+  app.add_flag("--no-meshes", no_meshes, "draw every link as a capsule, whatever meshes the URDF names");
   app.add_option("--title", title, "the page's title (default: the robot's name)");
   app.add_option("--out", out, "the page to write")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
@@ -94,7 +106,9 @@ int main(int argc, char** argv) try {
     if (!figures.emplace(name, readFigures(path)).second)
       throw dse::InvalidArgument("--figures " + name + " is given twice");
   }
-  dse::ViewScene scene(chain, title.empty() ? urdf.stem().string() : title);
+  dse::LinkMeshes meshes;
+  if (!no_meshes) meshes = dse::loadUrdfMeshes(urdf, chain, dse::UrdfMeshOptions{mesh_path});
+  dse::ViewScene scene(chain, title.empty() ? urdf.stem().string() : title, std::move(meshes));
   dse::DatasetLoadOptions load;
   load.expected_dof = chain.dof();
   for (const std::string& g : groups) {
@@ -109,7 +123,10 @@ int main(int argc, char** argv) try {
   }
   if (!figures.empty()) throw dse::InvalidArgument("--figures " + figures.begin()->first + " names no --group");
   dse::writeViewPage(out, scene);
-  std::cout << "wrote " << out.string() << " (" << groups.size() << " groups)\n";
+  std::cout << "wrote " << out.string() << " (" << groups.size() << " groups";
+  if (!scene.meshes().empty()) std::cout << ", " << scene.meshes().size() << " link meshes";
+  std::cout << ")\n";
+  for (const dse::LinkMeshNote& note : scene.notes()) std::cout << "  link " << note.link << ": " << note.text << "\n";
   return 0;
 } catch (const dse::Error& e) {
   std::cerr << "dse-view: " << e.what() << "\n";

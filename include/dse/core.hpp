@@ -1,7 +1,7 @@
 #pragma once
 // The Eigen-only part of dse (target dse::core, find_package(dse COMPONENTS core)): every header
-// below dse/ but for dse/ceres, dse/urdf, dse/pipeline and dse/testing. A check in the test suite
-// (tests/layering) fails when a header is missing here.
+// below dse/ but for dse/ceres, dse/urdf, dse/pipeline, dse/testing and dse/hdf5. A check in the
+// test suite (tests/layering) fails when a header is missing here.
 
 // the base: errors, batches, weights, random numbers, the thread pool
 #include "dse/assert.hpp"
@@ -30,7 +30,9 @@
 #include "dse/io/read_file.hpp"
 #include "dse/io/utf32.hpp"
 
-// data: trajectory datasets, the normaliser, temporal bases, waypoints as equations on a sample
+// data: trajectory datasets, the normaliser, temporal bases, waypoints as equations on a sample,
+// recorded episodes resampled to a horizon
+#include "dse/data/episode_resampling.hpp"
 #include "dse/data/normalizer.hpp"
 #include "dse/data/prefix_equations.hpp"
 #include "dse/data/temporal_basis.hpp"
@@ -47,6 +49,7 @@
 #include "dse/kinematics/joint_spec.hpp"
 #include "dse/kinematics/kinematic_chain.hpp"
 #include "dse/kinematics/lane_sincos.hpp"
+#include "dse/kinematics/link_meshes.hpp"
 #include "dse/kinematics/serial_chain.hpp"
 
 // mmd: kernels, MMD-FK, the permutation test
@@ -135,6 +138,7 @@
 #include "dse/persistence/trajectory_dataset_file.hpp"
 
 // view: the 3-D viewer's scenes and its self-contained HTML page
+#include "dse/view/view_mesh.hpp"
 #include "dse/view/view_page.hpp"
 #include "dse/view/view_scene.hpp"
 #include "dse/view/view_scene_json.hpp"

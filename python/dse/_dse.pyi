@@ -433,8 +433,10 @@ def search_weights(objective: ComposedMmdObjective, *, starts: int = 4, restarts
 
 def write_view(path: Path, chain: Chain, groups: Dict[str, Union[ArrayLike, TrajectoryDataset]], *,
                figures: Dict[str, Dict[str, ArrayLike]] = ..., title: str = "",
-               page_template: Optional[Path] = None) -> None:
+               page_template: Optional[Path] = None, urdf: Optional[Path] = None,
+               mesh_path: List[Path] = ...) -> None:
     """The 3-D viewer page of `groups` (name -> trajectories (count, horizon, dof) or a TrajectoryDataset, drawn
     in the dict's order): one self-contained HTML file that opens from the file system, the arm drawn from the
     chain, every flange path a line. figures: group name -> {figure name -> one value per trajectory}, shown on
-    hovering a path. Written atomically."""
+    hovering a path. urdf: the chain's URDF file, whose links' STL meshes are drawn (package:// filenames found
+    from the URDF's folder and its parents, then mesh_path); the other links as capsules. Written atomically."""

@@ -15,6 +15,10 @@ demo_<k>/timestamp; the replay buffer: data/timestamp). Each is resampled to `ho
 evenly spaced from its first sample to its last by linear interpolation of every joint: in time when
 every episode has time stamps (or by="time" insists), else in phase, the sample index (by="phase").
 Bad files get dse's typed errors naming the file, the episode and the key.
+
+The C++ side reads robomimic files the same way (dse::readHdf5Episodes, dse/hdf5/episode_file.hpp,
+with resample's rule in dse/data/episode_resampling.hpp; dse-fewshot --demos/--prior FILE.hdf5):
+tests/hdf5 holds the two to the same trajectories on files h5py writes. Keep them in step.
 """
 
 import os

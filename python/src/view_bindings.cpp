@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "bindings.hpp"
+#include "dse/urdf/urdf_meshes.hpp"
 #include "dse/view/view_page.hpp"
 #include "numpy_batch.hpp"
 
@@ -31,8 +32,11 @@ void bindView(py::module_& m) {
   m.def(
       "write_view",
       [](const std::filesystem::path& path, const Chain& chain, const py::dict& groups, const py::dict& figures,
-         const std::string& title, const std::optional<std::filesystem::path>& page_template) {
-        dse::ViewScene scene(chain, title);
+         const std::string& title, const std::optional<std::filesystem::path>& page_template,
+         const std::optional<std::filesystem::path>& urdf, const std::vector<std::filesystem::path>& mesh_path) {
+        dse::LinkMeshes meshes;
+        if (urdf) meshes = dse::loadUrdfMeshes(*urdf, chain, dse::UrdfMeshOptions{mesh_path});
+        dse::ViewScene scene(chain, title, std::move(meshes));
         for (const auto& [key, value] : groups) {
           const auto name = py::cast<std::string>(key);
           const std::string what = "write_view: group '" + name + "'";
@@ -55,10 +59,13 @@ void bindView(py::module_& m) {
         dse::writeViewPage(path, scene, page_template ? *page_template : packageTemplate());
       },
       py::arg("path"), py::arg("chain"), py::arg("groups"), py::kw_only(), py::arg("figures") = py::dict(),
-      py::arg("title") = "", py::arg("page_template") = py::none(),
+      py::arg("title") = "", py::arg("page_template") = py::none(), py::arg("urdf") = py::none(),
+      py::arg("mesh_path") = std::vector<std::filesystem::path>{},
       "Writes the 3-D viewer page of `groups` (name -> trajectories shaped (count, horizon, dof) or a "
       "TrajectoryDataset, drawn in the dict's order) to `path`: one self-contained HTML file that opens from the "
       "file system. figures: group name -> {figure name -> one value per trajectory}, shown on hovering a path. "
+      "urdf: the chain's URDF file, whose links' STL meshes are drawn (package:// found from the URDF's folder and "
+      "its parents, then the folders of mesh_path); the other links are capsules, the page noting why. "
       "Written atomically; dse.InvalidArgument / dse.DimensionMismatch name the group, trajectory and figure.");
 }
 

@@ -4,6 +4,7 @@
 # chromium is not installed (Debian: apt-get install chromium); without node and npm at configure
 # time there is no viewer template, and one placeholder test says so.
 #   browser.viewer            pages of dse-view: the FR3 and a three-link arm (viewer.test.mjs)
+#   browser.meshes            a page of dse-view whose arm has an STL mesh link (meshes.test.mjs)
 #   browser.fewshot_episodes  a robomimic file of 10 episodes of different lengths through
 #                             dse.convert_episodes and dse-fewshot --view to the page (fewshot_episodes.test.mjs)
 find_program(DSE_CHROMIUM NAMES chromium chromium-browser)
@@ -42,6 +43,10 @@ set(_environment
 add_test(NAME browser.viewer
   COMMAND ${DSE_NODE} --test --test-reporter=spec "${CMAKE_CURRENT_SOURCE_DIR}/viewer.test.mjs")
 set_tests_properties(browser.viewer PROPERTIES ENVIRONMENT "${_environment}" TIMEOUT 120
+                                               SKIP_REGULAR_EXPRESSION "${_skip_message}")
+add_test(NAME browser.meshes
+  COMMAND ${DSE_NODE} --test --test-reporter=spec "${CMAKE_CURRENT_SOURCE_DIR}/meshes.test.mjs")
+set_tests_properties(browser.meshes PROPERTIES ENVIRONMENT "${_environment}" TIMEOUT 120
                                                SKIP_REGULAR_EXPRESSION "${_skip_message}")
 
 # The episode file's way needs the Python package (dse.convert_episodes, dse.generate_demonstrations),

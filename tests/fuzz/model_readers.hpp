@@ -1,6 +1,6 @@
 #pragma once
-// The readers of outside data that need dse::urdf or the pipeline: URDF -> chain, the policy file,
-// the composed-policy manifest and the model cache's lookup. Same contract as data_readers.hpp:
+// The readers of outside data that need dse::urdf or the pipeline: URDF -> chain, STL -> mesh, the
+// policy file, the composed-policy manifest and the model cache's lookup. Same contract as data_readers.hpp:
 // each takes arbitrary bytes and returns; a dse::Error is swallowed, anything else is a finding.
 
 #include <unistd.h>
@@ -22,7 +22,9 @@
 #include "dse/pipeline/config_text.hpp"
 #include "dse/pipeline/model_cache.hpp"
 #include "dse/rng.hpp"
+#include "dse/urdf/stl_mesh.hpp"
 #include "dse/urdf/urdf_chain.hpp"
+#include "dse/view/view_mesh.hpp"
 
 namespace dse::fuzz {
 
@@ -87,6 +89,21 @@ inline void readUrdf(std::string_view bytes) {
          link = link->NextSiblingElement("link"))
       if (const char* name = link->Attribute("name")) links.emplace_back(name);
   for (const std::string& tip : links) chainTo({.base_link = "", .tip_link = tip, .require_limits = false});
+}
+
+// parseStl (binary or ASCII): a mesh that loads has finite vertices and indices below their count,
+// and so does its decimation to a few triangles (dse/view/view_mesh.hpp).
+inline void readStl(std::string_view bytes) {
+  const auto check = [](const TriangleMesh& mesh, const char* what) {
+    if (!mesh.vertices.allFinite()) throw Finding(std::string(what) + ": a vertex is not finite");
+    if (mesh.triangleCount() > 0 && mesh.triangles.maxCoeff() >= static_cast<std::uint32_t>(mesh.vertexCount()))
+      throw Finding(std::string(what) + ": a triangle index beyond the vertices");
+  };
+  attempt([&] {
+    const TriangleMesh mesh = parseStl(bytes, "fuzz.stl");
+    check(mesh, "parseStl");
+    check(decimateMesh(mesh, 4), "decimateMesh");
+  });
 }
 
 // decodePolicy as float and double, on the bytes as given and with the checksum made to match; a

@@ -20,17 +20,18 @@ set(allowed_view         . io kinematics view)
 set(allowed_ceres        . data diffusion kinematics mmd search ceres)
 set(allowed_pipeline     . io data kinematics mmd diffusion training models motion search persistence ceres urdf view pipeline)
 set(allowed_testing      . data diffusion kinematics mmd testing)
+set(allowed_hdf5         . io data persistence hdf5)
 # Umbrella headers gather folders and are not part of the layering.
-set(umbrellas core.hpp dse.hpp ceres.hpp urdf.hpp pipeline.hpp)
-# Folders outside dse::core (their own components) and dse/testing (GoogleTest).
-set(not_core ceres urdf pipeline testing)
+set(umbrellas core.hpp dse.hpp ceres.hpp urdf.hpp pipeline.hpp hdf5.hpp)
+# Folders outside dse::core (their own components), dse/testing (GoogleTest) and dse/hdf5 (HDF5).
+set(not_core ceres urdf pipeline testing hdf5)
 
 if(NOT DSE_INCLUDE_DIR)
   message(FATAL_ERROR "check_layering.cmake: pass -DDSE_INCLUDE_DIR=<repo>/include")
 endif()
 # The rules themselves must form layers: no cycle of folders (peel off folders whose allowed
 # includes are all peeled off already, until none is left).
-set(folders . io kinematics data mmd diffusion training models motion search persistence urdf view ceres pipeline testing)
+set(folders . io kinematics data mmd diffusion training models motion search persistence urdf view ceres pipeline testing hdf5)
 set(remaining ${folders})
 set(peeled "")
 while(remaining)

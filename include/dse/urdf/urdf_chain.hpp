@@ -338,35 +338,37 @@ inline JointSpec jointSpecFromUrdf(const urdf::Joint& joint, const UrdfChainOpti
 
 }  // namespace detail
 
-// The chain of the URDF document `xml` in the scalar type Scalar (double, float or ceres::Jet; the
-// chain is built in double and cast); source_name names it in error messages. Errors: see above.
-template <class Scalar = double>
-SerialChain<Scalar> parseUrdfChain(const std::string& xml, const UrdfChainOptions& options = {},
-                                   std::string_view source_name = "<string>") {
+namespace detail {
+
+// Parses the URDF document `xml` and finds the path from the options' base link to their tip link:
+// returns use(model, base, path), with path the joints from the base down to the tip. The model
+// lives while `use` runs. Errors: see above.
+template <class Use>
+auto withUrdfPath(const std::string& xml, const UrdfChainOptions& options, std::string_view source_name, Use&& use) {
   const auto fail = [&](auto&&... args) {
     return ParseError(formatMessage(source_name, ": ", std::forward<decltype(args)>(args)...));
   };
-  if (const std::size_t depth = detail::xmlNestingDepth(xml); depth > detail::kMaxUrdfNesting)
-    throw fail("elements nested ", depth, " deep, more than ", detail::kMaxUrdfNesting,
+  if (const std::size_t depth = xmlNestingDepth(xml); depth > kMaxUrdfNesting)
+    throw fail("elements nested ", depth, " deep, more than ", kMaxUrdfNesting,
                " (the XML parser recurses once per level)");
-  detail::rejectJointCycles(xml, source_name);
+  rejectJointCycles(xml, source_name);
   urdf::ModelInterfaceSharedPtr model;
   {
-    detail::UrdfdomLog::Capture capture;
+    UrdfdomLog::Capture capture;
     model = urdf::parseURDF(xml);
     if (!model) {
       const std::string& why = capture.text();
       throw fail("not a valid URDF (urdfdom: ", why.empty() ? std::string("no message") : why, ")");
     }
   }
-  const detail::UrdfModelGuard free_links(model);
+  const UrdfModelGuard free_links(model);
 
   urdf::LinkConstSharedPtr base = options.base_link.empty() ? model->getRoot() : model->getLink(options.base_link);
   if (!base) throw fail("no link '", options.base_link, "' (UrdfChainOptions::base_link)");
 
   urdf::LinkConstSharedPtr tip;
   if (options.tip_link.empty()) {
-    std::vector<std::string> leaves = detail::collectLeaves(*base, source_name);
+    std::vector<std::string> leaves = collectLeaves(*base, source_name);
     if (leaves.size() != 1) {
       std::sort(leaves.begin(), leaves.end());
       std::string names;
@@ -381,7 +383,7 @@ SerialChain<Scalar> parseUrdfChain(const std::string& xml, const UrdfChainOption
   }
   if (tip->name == base->name) throw fail("the base and tip are the same link '", base->name, "'");
 
-  std::vector<const urdf::Joint*> path;  // tip to base
+  std::vector<const urdf::Joint*> path;  // tip to base, reversed below
   for (const urdf::Link* link = tip.get(); link->name != base->name;) {
     const urdf::JointSharedPtr& joint = link->parent_joint;
     if (!joint)
@@ -393,23 +395,13 @@ SerialChain<Scalar> parseUrdfChain(const std::string& xml, const UrdfChainOption
     if (!parent) throw fail("joint '", joint->name, "': no parent link '", joint->parent_link_name, "'");
     link = parent.get();
   }
-
-  std::vector<JointSpec> specs;
-  for (auto it = path.rbegin(); it != path.rend(); ++it)
-    specs.push_back(detail::jointSpecFromUrdf(**it, options, source_name));
-  try {
-    if constexpr (std::is_same_v<Scalar, double>)
-      return SerialChain<double>::fromJoints(base->name, specs);
-    else
-      return SerialChain<double>::fromJoints(base->name, specs).template cast<Scalar>();
-  } catch (const InvalidArgument& error) {
-    throw fail(error.what());
-  }
+  std::reverse(path.begin(), path.end());
+  return use(static_cast<const urdf::ModelInterface&>(*model), static_cast<const urdf::Link&>(*base),
+             static_cast<const std::vector<const urdf::Joint*>&>(path));
 }
 
-// The chain of the URDF file at `path`. Errors: see above; an unreadable file is a ParseError too.
-template <class Scalar = double>
-SerialChain<Scalar> loadUrdfChain(const std::filesystem::path& path, const UrdfChainOptions& options = {}) {
+// The text of the URDF file at `path`; ParseError when it is missing or unreadable.
+inline std::string readUrdfFile(const std::filesystem::path& path) {
   std::error_code error;
   if (!std::filesystem::is_regular_file(path, error))
     throw ParseError(formatMessage(path.string(), ": no such URDF file"));
@@ -417,7 +409,36 @@ SerialChain<Scalar> loadUrdfChain(const std::filesystem::path& path, const UrdfC
   std::string text;
   if (in) text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
   if (!in.is_open() || in.bad()) throw ParseError(formatMessage(path.string(), ": the URDF file cannot be read"));
-  return parseUrdfChain<Scalar>(text, options, path.string());
+  return text;
+}
+
+}  // namespace detail
+
+// The chain of the URDF document `xml` in the scalar type Scalar (double, float or ceres::Jet; the
+// chain is built in double and cast); source_name names it in error messages. Errors: see above.
+template <class Scalar = double>
+SerialChain<Scalar> parseUrdfChain(const std::string& xml, const UrdfChainOptions& options = {},
+                                   std::string_view source_name = "<string>") {
+  return detail::withUrdfPath(
+      xml, options, source_name,
+      [&](const urdf::ModelInterface&, const urdf::Link& base, const std::vector<const urdf::Joint*>& path) {
+        std::vector<JointSpec> specs;
+        for (const urdf::Joint* joint : path) specs.push_back(detail::jointSpecFromUrdf(*joint, options, source_name));
+        try {
+          if constexpr (std::is_same_v<Scalar, double>)
+            return SerialChain<double>::fromJoints(base.name, specs);
+          else
+            return SerialChain<double>::fromJoints(base.name, specs).template cast<Scalar>();
+        } catch (const InvalidArgument& error) {
+          throw ParseError(formatMessage(source_name, ": ", error.what()));
+        }
+      });
+}
+
+// The chain of the URDF file at `path`. Errors: see above; an unreadable file is a ParseError too.
+template <class Scalar = double>
+SerialChain<Scalar> loadUrdfChain(const std::filesystem::path& path, const UrdfChainOptions& options = {}) {
+  return parseUrdfChain<Scalar>(detail::readUrdfFile(path), options, path.string());
 }
 
 }  // namespace dse

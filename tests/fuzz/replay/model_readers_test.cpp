@@ -1,4 +1,4 @@
-// Every seed and every past finding of the URDF, policy-file, composed-policy and model-cache
+// Every seed and every past finding of the URDF, STL, policy-file, composed-policy and model-cache
 // fuzzers (tests/fuzz/) through the fuzzers' own reader code: each must load or throw a dse::Error,
 // and the properties the readers check (finite kinematics, a cache that hits or retrains) hold.
 #include <gmock/gmock.h>
@@ -10,6 +10,7 @@
 namespace {
 
 TEST(FuzzRegression, UrdfInputsGiveFiniteChainsOrThrowDseErrors) { dse::fuzz::replay("urdf", dse::fuzz::readUrdf); }
+TEST(FuzzRegression, StlFilesGiveValidMeshesOrThrowDseErrors) { dse::fuzz::replay("stl", dse::fuzz::readStl); }
 TEST(FuzzRegression, PolicyFilesLoadOrThrowDseErrors) { dse::fuzz::replay("policy", dse::fuzz::readPolicy); }
 TEST(FuzzRegression, ComposedPolicyManifestsLoadOrThrowDseErrors) {
   dse::fuzz::replay("composed_policy", dse::fuzz::readComposedPolicy);
