@@ -9,6 +9,19 @@
 #   dse_view_template           the target that builds it (when node and npm exist)
 #   dse_use_view_template(t)    t's sources find the build tree's template (DSE_BUILD_DATA_DIR)
 find_program(DSE_NODE NAMES node nodejs)
+
+# `stamp`, made by installing source's package-lock.json into work with `npm ci` (the pinned
+# versions, outside the source tree), again whenever source's package files change.
+function(dse_npm_ci source work stamp comment)
+  add_custom_command(OUTPUT "${stamp}"
+    COMMAND ${CMAKE_COMMAND} -E copy_if_different "${source}/package.json" "${source}/package-lock.json" "${work}"
+    COMMAND ${DSE_NPM} ci --no-audit --no-fund --loglevel=error
+    COMMAND ${CMAKE_COMMAND} -E touch "${stamp}"
+    WORKING_DIRECTORY "${work}"
+    DEPENDS "${source}/package.json" "${source}/package-lock.json"
+    COMMENT "${comment}"
+    VERBATIM)
+endfunction()
 find_program(DSE_NPM npm)
 set(DSE_BUILD_DATA_DIR "${PROJECT_BINARY_DIR}/data")
 set(DSE_VIEW_TEMPLATE "${DSE_BUILD_DATA_DIR}/viewer/view_template.html")
@@ -18,15 +31,8 @@ if(DSE_NODE AND DSE_NPM)
   set(_viewer_work "${PROJECT_BINARY_DIR}/viewer-npm")
   set(_viewer_stamp "${_viewer_work}/npm-ci.stamp")
   file(MAKE_DIRECTORY "${_viewer_work}" "${DSE_BUILD_DATA_DIR}/viewer")
-  add_custom_command(OUTPUT "${_viewer_stamp}"
-    COMMAND ${CMAKE_COMMAND} -E copy_if_different "${_viewer_source}/package.json"
-            "${_viewer_source}/package-lock.json" "${_viewer_work}"
-    COMMAND ${DSE_NPM} ci --no-audit --no-fund --loglevel=error
-    COMMAND ${CMAKE_COMMAND} -E touch "${_viewer_stamp}"
-    WORKING_DIRECTORY "${_viewer_work}"
-    DEPENDS "${_viewer_source}/package.json" "${_viewer_source}/package-lock.json"
-    COMMENT "npm ci: three.js and esbuild for the viewer (data/viewer/package-lock.json)"
-    VERBATIM)
+  dse_npm_ci("${_viewer_source}" "${_viewer_work}" "${_viewer_stamp}"
+             "npm ci: three.js and esbuild for the viewer (data/viewer/package-lock.json)")
   set(_viewer_files viewer.js page.html bundle.mjs)
   list(TRANSFORM _viewer_files PREPEND "${_viewer_source}/" OUTPUT_VARIABLE _viewer_inputs)
   add_custom_command(OUTPUT "${DSE_VIEW_TEMPLATE}"

@@ -23,15 +23,8 @@ endif()
 set(_work "${CMAKE_CURRENT_BINARY_DIR}/npm")
 set(_stamp "${_work}/npm-ci.stamp")
 file(MAKE_DIRECTORY "${_work}")
-add_custom_command(OUTPUT "${_stamp}"
-  COMMAND ${CMAKE_COMMAND} -E copy_if_different "${CMAKE_CURRENT_SOURCE_DIR}/package.json"
-          "${CMAKE_CURRENT_SOURCE_DIR}/package-lock.json" "${_work}"
-  COMMAND ${DSE_NPM} ci --no-audit --no-fund --loglevel=error
-  COMMAND ${CMAKE_COMMAND} -E touch "${_stamp}"
-  WORKING_DIRECTORY "${_work}"
-  DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/package.json" "${CMAKE_CURRENT_SOURCE_DIR}/package-lock.json"
-  COMMENT "npm ci: puppeteer-core for the browser tests (tests/browser/package-lock.json)"
-  VERBATIM)
+dse_npm_ci("${CMAKE_CURRENT_SOURCE_DIR}" "${_work}" "${_stamp}"
+           "npm ci: puppeteer-core for the browser tests (tests/browser/package-lock.json)")
 add_custom_target(dse_browser_test_modules DEPENDS "${_stamp}")
 add_dependencies(dse_tests dse_browser_test_modules dse_view_template dse_view)
 

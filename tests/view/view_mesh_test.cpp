@@ -28,6 +28,7 @@
 #include "dse/view/view_mesh.hpp"
 #include "dse/view/view_scene.hpp"
 #include "dse/view/view_scene_json.hpp"
+#include "error_message.hpp"
 #include "scratch_directory.hpp"
 
 namespace {
@@ -36,17 +37,7 @@ using ::testing::HasSubstr;
 using ::testing::Not;
 using Triangle = std::array<Eigen::Vector3f, 3>;
 
-template <class E, class F>
-std::string messageOf(F&& f) {
-  try {
-    f();
-  } catch (const E& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    return std::string("wrong exception type: ") + e.what();
-  }
-  return "no exception";
-}
+using dse_tests::messageOf;
 
 // A tetrahedron of 0.1 m edges along the axes, its faces counter-clockwise seen from outside.
 std::vector<Triangle> tetrahedron() {

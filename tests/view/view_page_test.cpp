@@ -13,6 +13,7 @@
 #include "dse/kinematics/fr3.hpp"
 #include "dse/urdf/urdf_chain.hpp"
 #include "dse/view/view_page.hpp"
+#include "error_message.hpp"
 #include "scratch_directory.hpp"
 
 namespace {
@@ -32,17 +33,7 @@ dse::Batch<double> twoTrajectories() {
   return q;
 }
 
-template <class E, class F>
-std::string messageOf(F&& f) {
-  try {
-    f();
-  } catch (const E& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    return std::string("wrong exception type: ") + e.what();
-  }
-  return "no exception";
-}
+using dse_tests::messageOf;
 
 TEST(ViewScene, PointsAreTheBaseOriginThenEveryFrameOriginAtEachWaypoint) {
   const auto chain = dse::fr3Chain<double>();
