@@ -137,25 +137,20 @@ class CachedComposedPolicy {
   Batch<double> sample(dse::ConstBatchRef<double> obs, std::uint64_t seed, int inference_steps, double clip, bool fused,
                        bool half_weights) {
     if (!fused) return sampleWith(unfused_, unfused_slots_, obs, seed, inference_steps, clip);
-    if (half_weights) {
-      const FusedHalf* network = nullptr;
-      {
-        std::lock_guard lock(slots_mutex_);
-        if (!fused_half_) fused_half_.emplace(policy_.fusedComposition<Eigen::half>());
-        network = &*fused_half_;
-      }
-      return sampleWith(*network, fused_half_slots_, obs, seed, inference_steps, clip);
-    }
-    const Fused* network = nullptr;
-    {
-      std::lock_guard lock(slots_mutex_);
-      if (!fused_) fused_.emplace(policy_.fusedComposition());
-      network = &*fused_;
-    }
-    return sampleWith(*network, fused_slots_, obs, seed, inference_steps, clip);
+    if (half_weights) return sampleWith(builtOnce(fused_half_), fused_half_slots_, obs, seed, inference_steps, clip);
+    return sampleWith(builtOnce(fused_), fused_slots_, obs, seed, inference_steps, clip);
   }
 
  private:
+  // The fused network of the policy's members, built on the first call that needs it.
+  template <class Stored>
+  const dse::FusedMlpComposition<float, Stored>& builtOnce(
+      std::optional<dse::FusedMlpComposition<float, Stored>>& network) {
+    std::lock_guard lock(slots_mutex_);
+    if (!network) network.emplace(policy_.fusedComposition<Stored>());
+    return *network;
+  }
+
   template <class Composition>
   struct Slot {
     int inference_steps;
