@@ -158,6 +158,7 @@ if(DSE_INSTALL)
 endif()
 
 # ---- Tests, Python package, examples, benchmarks ---------------------------------------------
+include(dseSystemPython)  # before tests/ and python/: both run Python
 if(DSE_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

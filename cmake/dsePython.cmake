@@ -2,13 +2,8 @@
 #   DSE_PYTHON_PACKAGE_DIR   <build>/python/dse: the package as it is imported from the build tree
 #   DSE_PYTHON_INSTALL_DIR   where the package directory is installed (relative: under the prefix)
 #
-# The interpreter is the system's: on Debian /usr/bin/python3, which is what `python3` means on a
-# fresh machine and what python3-numpy and python3-pytest are built for. A python3 earlier on PATH
-# (pyenv, a virtualenv) would otherwise be found first and have neither; pass -DPython3_EXECUTABLE
-# to build for another interpreter.
-if(NOT DEFINED Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
-  set(Python3_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "The Python interpreter dse's Python package is built for")
-endif()
+# The interpreter: dseSystemPython.cmake.
+include(dseSystemPython)
 find_package(Python3 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
 # Python3_FOUND makes pybind11 use FindPython's targets (its "new" mode).
 find_package(pybind11 2.6 CONFIG REQUIRED)

@@ -73,10 +73,8 @@ endif()
 # hdf5.write_episode_files writes them and python/dse/episodes.py's reading of them (the reference)
 # into one directory, once (the tests run the script themselves when started outside ctest).
 if(TARGET dse::hdf5)
-  if(DEFINED Python3_EXECUTABLE)
+  if(DEFINED Python3_EXECUTABLE)  # cmake/dseSystemPython.cmake: Debian's, which python3-h5py is built for
     set(_dse_h5py_python "${Python3_EXECUTABLE}")
-  elseif(EXISTS /usr/bin/python3)
-    set(_dse_h5py_python /usr/bin/python3)  # Debian's, which python3-h5py is built for
   else()
     find_program(_dse_h5py_python python3)
   endif()
