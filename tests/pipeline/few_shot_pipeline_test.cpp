@@ -335,6 +335,39 @@ TEST(FewShotPipeline, TheChosenMemberIsTheRecipeWithTheLowerHeldOutScore) {
                dse::InvalidArgument);
 }
 
+// The cell's trainings run side by side, one per thread (IndependentTrainings): the same models,
+// scores, member and weights as on one thread, to the bit, with the trained recipe's folds too.
+TEST(FewShotPipeline, TrainingsSideBySideGiveTheResultsOfOneThread) {
+  Tiny tiny;
+  const auto runOn = [&](int threads) {
+    dse::ThreadPool pool(threads);
+    const dse::ThreadPoolScope scope(&pool);
+    dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(),
+                              tinyLibrary(tiny.dir / ("cache-" + std::to_string(threads))));
+    Tiny::Outcome outcome = tiny.run(library, {}, [](dse::FewShotMemberOptions& o) {
+      o.choose_trained_from = 2;
+      o.trained.steps = 60;
+    });
+    EXPECT_EQ(library.cache().misses(), 2 + 1 + 4 + (outcome.members.fine_tune_steps > 0 ? 1 : 0) + 4)
+        << "two priors, the trained policy, four fold fine-tunes, the chosen one, four trained folds";
+    return outcome;
+  };
+  const Tiny::Outcome one = runOn(1), two = runOn(2);
+  EXPECT_EQ(one.members.trained.model().parameters(), two.members.trained.model().parameters());
+  EXPECT_EQ(one.members.fine_tuned.model().parameters(), two.members.fine_tuned.model().parameters());
+  ASSERT_EQ(one.members.fold_members.size(), 4u);
+  ASSERT_EQ(two.members.fold_members.size(), 4u);
+  for (std::size_t k = 0; k < 4; ++k)
+    EXPECT_EQ(one.members.fold_members[k].model().parameters(), two.members.fold_members[k].model().parameters())
+        << "fold " << k;
+  EXPECT_EQ(one.members.step_scores, two.members.step_scores);
+  EXPECT_EQ(one.members.trained_score, two.members.trained_score);
+  EXPECT_TRUE(std::isfinite(one.members.trained_score));
+  EXPECT_EQ(one.members.member, two.members.member);
+  EXPECT_EQ(one.result.dse.weights, two.result.dse.weights);
+  EXPECT_EQ(one.result.dse.mmd_fk, two.result.dse.mmd_fk);
+}
+
 // A fine-tune's checkpoint after s steps is the policy of a run of s steps: one run serves every
 // candidate step count.
 TEST(FewShotPipeline, FineTuneCheckpointsAreThePoliciesOfShorterRuns) {

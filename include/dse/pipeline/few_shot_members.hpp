@@ -18,10 +18,14 @@
 // trained recipe trains a new MLP on each fold's other demonstrations.
 //
 // Every model goes through the ModelCache under its full configuration. Seeds: FewShotTrainingSeeds.
+// The trainings the folds' scores need run side by side, one per thread (IndependentTrainings):
+// the models are those of a serial run.
 
 #include <algorithm>
 #include <cstdint>
+#include <functional>
 #include <limits>
+#include <optional>
 #include <ostream>
 #include <string>
 #include <string_view>
@@ -31,6 +35,7 @@
 #include "dse/data/trajectory_dataset.hpp"
 #include "dse/error.hpp"
 #include "dse/pipeline/few_shot_experiment.hpp"
+#include "dse/pipeline/independent_trainings.hpp"
 #include "dse/pipeline/model_cache.hpp"
 #include "dse/pipeline/policy_training.hpp"
 
@@ -135,15 +140,6 @@ template <class Chain>
   const std::vector<std::vector<Index>> folds = crossFitFoldsOf(demos.count(), o.leave_one_out_up_to, o.folds);
   const double gamma = experiment.medianGamma(demos);
 
-  const auto train = [&](const TrajectoryDataset& data, const std::string& name) {
-    const ConfigText config = policyTrainingConfig(data, normalizer, basis, schedule, o.trained);
-    return cache.getOrTrain<MlpDenoiser<float>>(name, config, [&] {
-      if (o.log) *o.log << "training " << name << " on " << data.count() << " demos, " << o.trained.steps << " steps\n";
-      return trainPolicy(data, normalizer, basis, schedule, o.trained);
-    });
-  };
-  PipelinePolicy trained = train(demos, label + "-trained");
-
   // The closest prior: the lowest held-out score alone.
   std::vector<NamedPolicy> named;
   for (const BasePolicy& b : bases) named.push_back({b.name, b.policy});
@@ -152,48 +148,93 @@ template <class Chain>
       static_cast<std::size_t>(std::min_element(base_scores.begin(), base_scores.end()) - base_scores.begin());
   const BasePolicy& base = bases[closest];
 
-  // The checkpoints `steps` of a fine-tune of `base` on `data`, from the cache or from one run.
-  const auto fineTuned = [&](const TrajectoryDataset& data, const std::string& name, const std::vector<int>& steps) {
-    std::vector<PipelinePolicy> found;
+  // Every training the scores need (the trained policy, each fold's fine-tune and, with the trained
+  // recipe, each fold's trained policy) is looked up in the cache here, and those it misses run
+  // side by side below; the cache and the log are used on this thread only.
+  IndependentTrainings trainings;
+  const auto trainedOrQueued = [&](const TrajectoryDataset& data, std::string name,
+                                   std::optional<PipelinePolicy>& out) {
+    ConfigText config = policyTrainingConfig(data, normalizer, basis, schedule, o.trained);
+    out = cache.find<MlpDenoiser<float>>(name, config);
+    if (out) return std::function<void()>{};
+    if (o.log) *o.log << "training " << name << " on " << data.count() << " demos, " << o.trained.steps << " steps\n";
+    trainings.add(static_cast<double>(o.trained.steps) * static_cast<double>(o.trained.batch_size),
+                  [&data, &out, &o, &normalizer, &basis, &schedule] {
+                    out = trainPolicy(data, normalizer, basis, schedule, o.trained);
+                  });
+    return std::function<void()>{
+        [&cache, &out, name = std::move(name), config = std::move(config)] { cache.store(name, config, *out); }};
+  };
+  // The checkpoints `steps` of a fine-tune of `base` on `data`: from the cache, else queued as one
+  // run (out left empty until it has run). Returns what stores the run's checkpoints afterwards.
+  const auto fineTunedOrQueued = [&](const TrajectoryDataset& data, const std::string& name,
+                                     const std::vector<int>& steps, std::vector<PipelinePolicy>& out) {
     std::vector<ConfigText> configs;
     for (const int s : steps) configs.push_back(fineTuneConfig(base.config, data, o.fine_tune, s));
+    out.clear();
     for (std::size_t i = 0; i < steps.size(); ++i) {
       if (steps[i] == 0) {
-        found.push_back(base.policy);
+        out.push_back(base.policy);
       } else if (auto hit = cache.find<MlpDenoiser<float>>(formatMessage(name, "-", steps[i]), configs[i])) {
-        found.push_back(std::move(*hit));
+        out.push_back(std::move(*hit));
       } else {
-        found.clear();
+        out.clear();
         break;
       }
     }
-    if (found.size() == steps.size()) return found;
+    if (out.size() == steps.size()) return std::function<void()>{};
     if (o.log)
       *o.log << "fine-tuning " << base.name << " on " << data.count() << " demos (" << name << ", up to "
              << steps.back() << " steps)\n";
-    fineTunePolicy(base.policy, data, o.fine_tune, steps, [&](int s, PipelinePolicy policy) {
-      const auto i = static_cast<std::size_t>(std::find(steps.begin(), steps.end(), s) - steps.begin());
-      if (s > 0) cache.store(formatMessage(name, "-", s), configs[i], policy);
-      found.push_back(std::move(policy));
-    });
-    return found;
+    trainings.add(static_cast<double>(std::max(steps.back(), o.fine_tune.warmup_steps)) *
+                      static_cast<double>(o.fine_tune.batch_size),
+                  [&data, &steps, &out, &o, &base] {
+                    fineTunePolicy(base.policy, data, o.fine_tune, steps,
+                                   [&](int, PipelinePolicy policy) { out.push_back(std::move(policy)); });
+                  });
+    return std::function<void()>{[&cache, &out, name, &steps, configs = std::move(configs)] {
+      for (std::size_t i = 0; i < steps.size(); ++i)
+        if (steps[i] > 0) cache.store(formatMessage(name, "-", steps[i]), configs[i], out[i]);
+    }};
   };
 
+  const bool try_trained = o.member == FewShotMember::kTrained ||
+                           (o.member == FewShotMember::kChosen && demos.count() >= o.choose_trained_from);
+  std::vector<TrajectoryDataset> fold_data;
+  for (const std::vector<Index>& fold : folds) fold_data.push_back(withoutDemos(demos, fold));
+  std::vector<std::function<void()>> stores;
+  std::optional<PipelinePolicy> trained;
+  stores.push_back(trainedOrQueued(demos, label + "-trained", trained));
+  std::vector<std::vector<PipelinePolicy>> fold_checkpoints(folds.size());
+  for (std::size_t k = 0; k < folds.size(); ++k)
+    stores.push_back(
+        fineTunedOrQueued(fold_data[k], formatMessage(label, "-fold", k), o.fine_tune_steps, fold_checkpoints[k]));
+  std::vector<std::optional<PipelinePolicy>> trained_folds(try_trained ? folds.size() : 0);
+  for (std::size_t k = 0; k < trained_folds.size(); ++k)
+    stores.push_back(trainedOrQueued(fold_data[k], formatMessage(label, "-trained-fold", k), trained_folds[k]));
+  trainings.run();
+  for (const std::function<void()>& store : stores)
+    if (store) store();
+
   // The step count: the held-out score of each checkpoint over the folds, weighted by their sizes.
-  std::vector<std::vector<PipelinePolicy>> fold_checkpoints;
   std::vector<double> step_scores(o.fine_tune_steps.size(), 0.0);
-  for (std::size_t k = 0; k < folds.size(); ++k) {
-    fold_checkpoints.push_back(
-        fineTuned(withoutDemos(demos, folds[k]), formatMessage(label, "-fold", k), o.fine_tune_steps));
+  for (std::size_t k = 0; k < folds.size(); ++k)
     for (std::size_t i = 0; i < o.fine_tune_steps.size(); ++i)
       step_scores[i] +=
           static_cast<double>(folds[k].size()) / static_cast<double>(demos.count()) *
           experiment.heldOutScore({fold_checkpoints[k][i]}, Eigen::VectorXd::Ones(1), demos, folds[k], gamma,
                                   fewShotTapeSeed(experiment.options().seed, FewShotTape::kStepScore, k));
-  }
   const auto chosen =
       static_cast<std::size_t>(std::min_element(step_scores.begin(), step_scores.end()) - step_scores.begin());
-  FewShotMembers out(std::move(trained), fineTuned(demos, label + "-fine-tuned", {o.fine_tune_steps[chosen]}).front());
+  // The chosen count on every demonstration: one training, on the whole pool.
+  const std::vector<int> chosen_steps{o.fine_tune_steps[chosen]};
+  std::vector<PipelinePolicy> fine_tuned;
+  const std::function<void()> store_fine_tuned =
+      fineTunedOrQueued(demos, label + "-fine-tuned", chosen_steps, fine_tuned);
+  trainings.run();
+  if (store_fine_tuned) store_fine_tuned();
+
+  FewShotMembers out(std::move(*trained), std::move(fine_tuned.front()));
   out.folds = folds;
   out.base = base.name;
   out.base_scores = base_scores;
@@ -207,18 +248,13 @@ template <class Chain>
   }
 
   // The trained recipe over the same folds, on the same tapes as the step counts.
-  const bool try_trained = o.member == FewShotMember::kTrained ||
-                           (o.member == FewShotMember::kChosen && demos.count() >= o.choose_trained_from);
-  std::vector<PipelinePolicy> trained_folds;
   if (try_trained) {
     out.trained_score = 0.0;
-    for (std::size_t k = 0; k < folds.size(); ++k) {
-      trained_folds.push_back(train(withoutDemos(demos, folds[k]), formatMessage(label, "-trained-fold", k)));
+    for (std::size_t k = 0; k < folds.size(); ++k)
       out.trained_score +=
           static_cast<double>(folds[k].size()) / static_cast<double>(demos.count()) *
-          experiment.heldOutScore({trained_folds.back()}, Eigen::VectorXd::Ones(1), demos, folds[k], gamma,
+          experiment.heldOutScore({*trained_folds[k]}, Eigen::VectorXd::Ones(1), demos, folds[k], gamma,
                                   fewShotTapeSeed(experiment.options().seed, FewShotTape::kStepScore, k));
-    }
   }
   out.member = o.member == FewShotMember::kChosen
                    ? (try_trained && out.trained_score < step_scores[chosen] ? FewShotMember::kTrained
@@ -229,7 +265,7 @@ template <class Chain>
            << step_scores[chosen] << ": DSE's member is the " << fewShotMemberName(out.member) << " policy\n";
   for (std::size_t k = 0; k < out.folds.size(); ++k)
     out.fold_members.push_back(out.member == FewShotMember::kFineTuned ? fold_checkpoints[k][chosen]
-                                                                       : trained_folds[k]);
+                                                                       : *trained_folds[k]);
   return out;
 }
 
