@@ -252,7 +252,7 @@ void BM_ExactGradientRecomputing(benchmark::State& state) { gradient(state, *wor
 void BM_CentralDifferenceGradient(benchmark::State& state) {
   Workload& w = workload();
   Eigen::VectorXd g;
-  for (auto _ : state) benchmark::DoNotOptimize(w.objective->centralDifferenceGradient(w.weights, g));
+  for (auto _ : state) benchmark::DoNotOptimize(dse::centralDifferenceGradient(*w.objective, w.weights, g));
 }
 
 // Wall time is the benchmark's real time; the counters are those of the last search.

@@ -5,10 +5,13 @@
 # Everything comes from Debian packages: pybind11-dev, python3-dev, python3-numpy, python3-pytest.
 include(dsePython)
 
-# Four translation units, each including the umbrella headers it needs once. NO_EXTRAS: no LTO
-# (a link of minutes on 2 cores for nothing measurable: the hot loops are inside dse).
+# Six translation units, one per area of bindings.hpp, each including the umbrella headers it needs
+# once. NO_EXTRAS: no LTO (a link of minutes on 2 cores for nothing measurable: the hot loops are
+# inside dse).
 pybind11_add_module(dse_python MODULE NO_EXTRAS
   src/module.cpp
+  src/data_bindings.cpp
+  src/kinematics_bindings.cpp
   src/policy_bindings.cpp
   src/search_bindings.cpp
   src/view_bindings.cpp)

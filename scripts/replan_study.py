@@ -95,8 +95,8 @@ def main():
     args = parser.parse_args()
     build, out, work = pathlib.Path(args.build), pathlib.Path(args.out), pathlib.Path(args.work)
     few_shot = build / "examples/few_shot/few_shot"
-    fewshot = build / "examples/dse_fewshot/dse-fewshot"
-    replan = build / "examples/replanning/dse-replan"
+    fewshot = build / "tools/dse_fewshot/dse-fewshot"
+    replan = build / "tools/dse_replan/dse-replan"
     for tool in (few_shot, fewshot, replan):
         if not tool.exists():
             sys.exit(f"replan_study: {tool} is missing: build the examples first (scripts/build.sh)")

@@ -4,16 +4,22 @@ include(GoogleTest)
 # `dse_tests` builds what ctest runs, and nothing else (scripts/test.sh builds only this).
 add_custom_target(dse_tests)
 
-# One test binary per component: every *.cpp in tests/<component>/ belongs to it, so adding a test
-# file needs no CMake change. Each binary precompiles its heavy headers once. SOURCES adds files of
-# other folders (they then belong to this binary only: see DSE_OTHER_BINARY_SOURCES); TEST_PROPERTIES
-# are set on every test of the binary.
+# tests/ mirrors include/dse: tests/<folder>/ holds the tests of include/dse/<folder>/ (tests/core those
+# of the headers directly in include/dse). A few test binaries each take several folders, every
+# *.cpp in them, so adding a test file needs no CMake change, and each binary precompiles its heavy
+# headers once (one binary per folder would compile and link many more). FOLDERS adds folders;
+# SOURCES adds files of other folders (they then belong to this binary only: see
+# DSE_OTHER_BINARY_SOURCES); TEST_PROPERTIES are set on every test of the binary.
 set(DSE_OTHER_BINARY_SOURCES
   # What the readers construct, in the binary that CI runs under ASan + UBSan (the fuzz replay).
   "${CMAKE_CURRENT_SOURCE_DIR}/models/packed_weights_degenerate_test.cpp")
 function(dse_add_test_suite name folder)
-  cmake_parse_arguments(ARG "" "" "LIBRARIES;PRECOMPILE;SOURCES;TEST_PROPERTIES" ${ARGN})
-  file(GLOB _sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cpp")
+  cmake_parse_arguments(ARG "" "" "FOLDERS;LIBRARIES;PRECOMPILE;SOURCES;TEST_PROPERTIES" ${ARGN})
+  set(_sources "")
+  foreach(_folder IN ITEMS ${folder} ${ARG_FOLDERS})
+    file(GLOB _folder_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/${_folder}/*.cpp")
+    list(APPEND _sources ${_folder_sources})
+  endforeach()
   list(REMOVE_ITEM _sources ${DSE_OTHER_BINARY_SOURCES})
   list(TRANSFORM ARG_SOURCES PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/")
   list(APPEND _sources ${ARG_SOURCES})
@@ -30,11 +36,11 @@ function(dse_add_test_suite name folder)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT} ${ARG_TEST_PROPERTIES})
 endfunction()
 
-dse_add_test_suite(dse_core_tests core LIBRARIES dse::core)
-dse_add_test_suite(dse_data_tests data LIBRARIES dse::core)
-dse_add_test_suite(dse_models_tests models LIBRARIES dse::core)
+dse_add_test_suite(dse_core_tests core FOLDERS diffusion search LIBRARIES dse::core)
+dse_add_test_suite(dse_data_tests data FOLDERS io motion LIBRARIES dse::core)
+dse_add_test_suite(dse_models_tests models FOLDERS training LIBRARIES dse::core)
 # Its oracle needs the file to set a warning option before any include (the file says why).
-set_source_files_properties(models/minibatch_noise_test.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+set_source_files_properties(training/minibatch_noise_test.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 # Every reader's fuzz seeds and past findings through the fuzzers' own harness (tests/fuzz/*_readers.hpp),
 # and the degenerate shapes a reader can hand to the packed kernel: a small binary of its own, so that
 # scripts/sanitize.sh asan --quick runs them under ASan + UBSan (undefined behaviour that Release hides).
@@ -59,11 +65,12 @@ if(TARGET dse_view_template)
   target_compile_definitions(dse_view_tests PRIVATE DSE_VIEW_TEMPLATE_BUILT)
 endif()
 
-dse_add_test_suite(dse_ceres_tests ceres LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
+# MMD-FK's tests live here for ceres::Jet (the features and kernels are checked against autodiff).
+dse_add_test_suite(dse_ceres_tests ceres FOLDERS mmd LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
 dse_add_test_suite(dse_pipeline_tests pipeline LIBRARIES dse::dse PRECOMPILE <ceres/manifold.h>)
 # The pipeline tests also run the dse-fewshot tool on files, and dse-replan on its composed
-# policy, when the examples are built.
-if(TARGET dse_pipeline_tests AND DSE_BUILD_EXAMPLES)
+# policy, when the tools are built.
+if(TARGET dse_pipeline_tests AND DSE_BUILD_TOOLS)
   add_dependencies(dse_tests dse_fewshot dse_replan)
   target_compile_definitions(dse_pipeline_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>"
                                                         DSE_REPLAN_TOOL="$<TARGET_FILE:dse_replan>")
@@ -90,8 +97,8 @@ if(TARGET dse::hdf5)
     dse_add_test_suite(dse_hdf5_tests hdf5 LIBRARIES dse::hdf5 TEST_PROPERTIES FIXTURES_REQUIRED dse_hdf5_files)
     target_compile_definitions(dse_hdf5_tests PRIVATE DSE_HDF5_TEST_FILES="${_dse_hdf5_files}"
       DSE_HDF5_PYTHON="${_dse_h5py_python}" DSE_HDF5_WRITER="${CMAKE_CURRENT_SOURCE_DIR}/hdf5/write_episode_files.py")
-    # dse-fewshot on the episode files, when the examples are built.
-    if(DSE_BUILD_EXAMPLES)
+    # dse-fewshot on the episode files, when the tools are built.
+    if(DSE_BUILD_TOOLS)
       add_dependencies(dse_tests dse_fewshot)
       target_compile_definitions(dse_hdf5_tests PRIVATE DSE_FEWSHOT_TOOL="$<TARGET_FILE:dse_fewshot>")
     endif()
@@ -117,6 +124,18 @@ add_test(NAME layering.fails_on_a_broken_tree
           -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layering.cmake)
 set_tests_properties(layering.fails_on_a_broken_tree PROPERTIES PASS_REGULAR_EXPRESSION
   "dse/data/unlisted.hpp: not included by dse/core.hpp.*dse/data/upward.hpp: includes dse/models/mlp_denoiser.hpp")
+
+# Every header the README's header map names exists (tests/layering/check_readme_headers.cmake),
+# and the check failing on a map with a renamed header.
+add_test(NAME layering.readme_header_map
+  COMMAND ${CMAKE_COMMAND} -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_readme_headers.cmake)
+add_test(NAME layering.readme_header_map_fails_on_a_stale_map
+  COMMAND ${CMAKE_COMMAND} -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+          -DDSE_README=${CMAKE_CURRENT_SOURCE_DIR}/layering/stale_readme/README.md
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_readme_headers.cmake)
+set_tests_properties(layering.readme_header_map_fails_on_a_stale_map PROPERTIES PASS_REGULAR_EXPRESSION
+  "names headers that do not exist:[ \n]*composition_of_old.hpp")
 
 # The 3-D viewer page in headless chromium (tests/browser/CMakeLists.txt).
 add_subdirectory(browser)

@@ -15,7 +15,8 @@
 #include <string>
 #include <vector>
 
-#include "../common/corrector_cli.hpp"
+#include "common/corrector_cli.hpp"
+#include "common/sampling_cli.hpp"
 #include "dse/dse.hpp"
 
 namespace {
@@ -33,7 +34,7 @@ int main(int argc, char** argv) try {
   int prior_steps = 6000;
   dse::Index family = 400;
   app.add_option("--out", out, "output directory")->capture_default_str();
-  app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
+  dse_tools::addCacheOption(app, cache);
   app.add_option("--prior-steps", prior_steps, "training steps per prior")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -41,7 +42,7 @@ int main(int argc, char** argv) try {
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
   dse::FewShotOptions options;
-  const examples::CorrectorCli corrector_cli(app, options.corrector);
+  const dse_tools::CorrectorCli corrector_cli(app, options.corrector);
   CLI11_PARSE(app, argc, argv);
   corrector_cli.apply();
   std::filesystem::create_directories(out);

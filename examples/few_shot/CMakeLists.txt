@@ -1,6 +1,5 @@
-find_package(CLI11 REQUIRED)
 add_executable(few_shot main.cpp)
-target_link_libraries(few_shot PRIVATE dse::dse CLI11::CLI11)
+target_link_libraries(few_shot PRIVATE dse::dse dse_cli)
 # mpirun -n N few_shot ...: each rank trains its share of the priors and members (optional).
 option(DSE_WITH_MPI "few_shot spreads its training over MPI ranks when MPI is found" ON)
 if(DSE_WITH_MPI)
@@ -21,3 +20,4 @@ else()
   message(STATUS "MPI not found: few_shot runs as one process (Debian: openmpi-bin libopenmpi-dev)")
 endif()
 dse_use_view_template(few_shot)
+dse_add_cli_tests(few_shot)

@@ -21,9 +21,10 @@
 #include <string>
 #include <vector>
 
-#include "../common/corrector_cli.hpp"
-#include "../common/member_cli.hpp"
-#include "../common/process_ranks.hpp"
+#include "common/corrector_cli.hpp"
+#include "common/member_cli.hpp"
+#include "common/process_ranks.hpp"
+#include "common/sampling_cli.hpp"
 #include "dse/dse.hpp"
 #include "dse/pipeline/rollout_figures.hpp"
 #include "dse/view/view_page.hpp"
@@ -111,7 +112,7 @@ dse::DemonstrationOptions demoOptions(bool noisy, std::uint64_t seed) {
 }  // namespace
 
 int main(int argc, char** argv) try {
-  const examples::ProcessRanks ranks(&argc, &argv);
+  const dse_tools::ProcessRanks ranks(&argc, &argv);
   CLI::App app{"Few-shot learning of new FR3 movements by composing diffusion policies (DSE)"};
   std::string skill = "SpiralX", objective = "held-out";
   std::vector<dse::Index> demo_counts{5};
@@ -145,7 +146,7 @@ int main(int argc, char** argv) try {
                  "(from every demo's start) or in-sample (the paper's)")
       ->capture_default_str()
       ->check(CLI::IsMember({"held-out", "held-out-marginal", "in-sample"}));
-  const examples::MemberCli member_cli(app, members);
+  const dse_tools::MemberCli member_cli(app, members);
   bool no_member_check = false;
   app.add_flag("--no-member-check", no_member_check,
                "keep DSE's weights even where its member alone scores as well on another noise tape");
@@ -210,15 +211,10 @@ int main(int argc, char** argv) try {
   app.add_option("--depth", training_defaults.depth, "MLP hidden layers")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
-      ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
-  app.add_option("--clip", options.clip, "x0 clipping bound in model units (0: off)")
-      ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
-  const examples::CorrectorCli corrector_cli(app, options.corrector);
+  dse_tools::addSamplingOptions(app, options);
+  const dse_tools::CorrectorCli corrector_cli(app, options.corrector);
   app.add_option("--out", out, "output directory")->capture_default_str();
-  app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
+  dse_tools::addCacheOption(app, cache);
   bool view = false;
   app.add_flag(
       "--view", view,

@@ -42,4 +42,10 @@ void growBatch(Batch<Scalar>& m, Index rows, Index cols) {
   if (m.rows() < rows || m.cols() != cols) m.resize(std::max(rows, m.rows()), cols);
 }
 
+// A workspace vector grown to at least `size` entries, never shrunk.
+template <class Scalar>
+void growVector(Vector<Scalar>& v, Index size) {
+  if (v.size() < size) v.resize(size);
+}
+
 }  // namespace dse

@@ -65,11 +65,15 @@
 
 // diffusion: score models, schedules, compositions, the sampler, its correctors and constraints
 #include "dse/diffusion/any_score_model.hpp"
+#include "dse/diffusion/composed_score_model.hpp"
 #include "dse/diffusion/composition.hpp"
+#include "dse/diffusion/composition_common.hpp"
 #include "dse/diffusion/corrector.hpp"
+#include "dse/diffusion/dynamic_composition.hpp"
 #include "dse/diffusion/energy_score_model.hpp"
 #include "dse/diffusion/gaussian_score_model.hpp"
 #include "dse/diffusion/linear_constraint.hpp"
+#include "dse/diffusion/linearizing_composition.hpp"
 #include "dse/diffusion/linearizing_score_model.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/diffusion/noise_tape.hpp"
@@ -88,6 +92,7 @@
 #include "dse/training/gradient_clipping.hpp"
 #include "dse/training/learning_rate_schedule.hpp"
 #include "dse/training/minibatch_sampler.hpp"
+#include "dse/training/parameter_passes.hpp"
 #include "dse/training/plateau_detector.hpp"
 #include "dse/training/trainable_model.hpp"
 #include "dse/training/training_progress.hpp"
@@ -96,7 +101,10 @@
 #include "dse/models/adaptive_layer_norm.hpp"
 #include "dse/models/conv1d.hpp"
 #include "dse/models/conv_unet_architecture.hpp"
+#include "dse/models/conv_unet_block.hpp"
 #include "dse/models/conv_unet_denoiser.hpp"
+#include "dse/models/conv_unet_upsample.hpp"
+#include "dse/models/conv_unet_workspace.hpp"
 #include "dse/models/denoiser_base.hpp"
 #include "dse/models/diffusion_policy.hpp"
 #include "dse/models/dit_architecture.hpp"
@@ -135,6 +143,7 @@
 // persistence: library types on disk: datasets, policies, composed policies
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/persistence/policy_file.hpp"
+#include "dse/persistence/policy_file_sections.hpp"
 #include "dse/persistence/trajectory_dataset_file.hpp"
 
 // view: the 3-D viewer's scenes and its self-contained HTML page

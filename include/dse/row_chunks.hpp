@@ -30,11 +30,6 @@ struct RowChunks {
   [[nodiscard]] Index size(Index c) const { return end(c) - begin(c); }
 };
 
-// The segment length of the element-wise passes over a parameter vector (Adam, the EMA, a model's
-// setParameters): a thread's share is worth a hand-off, and one length for all of them makes their
-// contiguous blocks (TaskSchedule::kContiguous) cover the same entries on the same thread.
-inline constexpr Index kParameterPassSegment = Index{1} << 15;
-
 // body(chunk, begin, size, worker) for every chunk, on currentThreadPool() (one chunk runs inline),
 // the chunks handed out as `schedule` says (dse/thread_pool.hpp).
 template <class Body>

@@ -13,12 +13,11 @@
 // Tasks go to whichever thread is free (TaskSchedule::kDynamic), or in contiguous blocks, thread w
 // running tasks [w n / threads, (w + 1) n / threads) (TaskSchedule::kContiguous, for tasks of equal
 // cost): successive passes over one index range then run each part on the same thread, and its
-// data stay in that core's cache. A training step's parameter passes (gradient sum, Adam, the
-// model's copy and check) took 1.6-2.4 times as long when each pass handed its segments out anew
-// and a core read what the other had just written (docs/performance.md).
+// data stay in that core's cache, where a pass that read what the other core had just written was
+// much slower (docs/design.md, "Determinism independent of the thread count").
 //
 // Hand-offs spin briefly (detail::spinUntil) before they block: a training step makes six
-// parallelFor calls back to back, and a futex wake-up took 10-25 us each in a VM.
+// parallelFor calls back to back, and a futex wake-up is slow in a VM (same section).
 //
 // The default pool has DSE_NUM_THREADS threads if that environment variable is a positive integer,
 // otherwise std::thread::hardware_concurrency(). Library code runs on currentThreadPool(): the pool

@@ -12,6 +12,11 @@
 
 namespace dse {
 
+// How far a list of weights may be from the simplex and still count as on it: |sum - 1| (and, for
+// SimplexManifold's points, the most negative entry), absolute. One value for compositions and the
+// weight search's manifold, so a point the search moves along the simplex stays a valid composition.
+inline constexpr double kSimplexTolerance = 1e-9;
+
 // Returns the sum of w[0 .. size) (an Eigen vector or a std::vector<double>). Throws
 // InvalidArgument "<who>: <what>[i] = v is not a finite number >= 0" or "<who>: the <what> sum to
 // S, need a positive sum".

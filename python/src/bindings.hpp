@@ -22,9 +22,9 @@ using ChainPtr = std::shared_ptr<Chain>;
 using Policy = dse::DiffusionPolicy<dse::MlpDenoiser<float>>;  // = dse::PipelinePolicy
 
 void bindErrors(py::module_& m);      // module.cpp
-void bindKinematics(py::module_& m);  // module.cpp
-void bindMmd(py::module_& m);         // module.cpp
-void bindData(py::module_& m);        // module.cpp
+void bindKinematics(py::module_& m);  // kinematics_bindings.cpp
+void bindMmd(py::module_& m);         // kinematics_bindings.cpp
+void bindData(py::module_& m);        // data_bindings.cpp
 void bindPolicies(py::module_& m);    // policy_bindings.cpp
 void bindSearch(py::module_& m);      // search_bindings.cpp
 void bindView(py::module_& m);        // view_bindings.cpp

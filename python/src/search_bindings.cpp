@@ -163,7 +163,7 @@ void bindSearch(py::module_& m) {
             double value = 0.0;
             {
               py::gil_scoped_release release;
-              value = o.objective().centralDifferenceGradient(weights, gradient, h);
+              value = centralDifferenceGradient(o.objective(), weights, gradient, h);
             }
             return py::make_tuple(value, ownedVector(std::move(gradient)));
           },

@@ -10,9 +10,9 @@
 find_program(DSE_CHROMIUM NAMES chromium chromium-browser)
 set(_skip_message "chromium is not installed|python3-h5py is not installed|SKIP: ")
 
-if(NOT TARGET dse_view_template OR NOT DSE_BUILD_EXAMPLES)
+if(NOT TARGET dse_view_template OR NOT DSE_BUILD_TOOLS)
   add_test(NAME browser.viewer COMMAND ${CMAKE_COMMAND} -E echo
-           "SKIP: no viewer page template (node and npm were not found at configure time) or no examples")
+           "SKIP: no viewer page template (node and npm were not found at configure time) or no tools")
   set_tests_properties(browser.viewer PROPERTIES SKIP_REGULAR_EXPRESSION "SKIP: ")
   return()
 endif()

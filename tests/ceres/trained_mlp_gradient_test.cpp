@@ -121,7 +121,7 @@ void expectExactMatchesCentralDifferences(const Eigen::VectorXd& w) {
   ASSERT_TRUE(f.hasExactGradient());
   Eigen::VectorXd exact, numeric;
   const double value = f.valueAndGradient(w, exact);
-  const double same = f.centralDifferenceGradient(w, numeric, kStep);
+  const double same = dse::centralDifferenceGradient(f, w, numeric, kStep);
   EXPECT_EQ(value, same);  // common random numbers: f is a deterministic function of w
   // A landscape that matters: under-trained members (300 steps at width 64) give samples the
   // kernel barely tells apart, |grad f| ~ 1e-4, and agreement would say little.

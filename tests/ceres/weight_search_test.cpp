@@ -90,7 +90,7 @@ TEST(ComposedMmdObjective, ExactGradientMatchesCentralDifferences) {
                                    Eigen::Vector4d(0.6, 0.3, 0.1, 0.0)}) {
     Eigen::VectorXd exact, numeric;
     const double value = f.valueAndGradient(w, exact);
-    const double same = f.centralDifferenceGradient(w, numeric, 1e-5);
+    const double same = dse::centralDifferenceGradient(f, w, numeric, 1e-5);
     EXPECT_EQ(value, same);  // common random numbers: f is a deterministic function of w
     EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm())
         << "exact " << exact.transpose() << "\nnumeric " << numeric.transpose();
@@ -132,7 +132,7 @@ TEST(ComposedMmdObjective, ExactGradientThroughATemporalBasisMatchesCentralDiffe
     const Eigen::Vector3d w(0.5, 0.3, 0.2);
     Eigen::VectorXd exact, numeric;
     f.valueAndGradient(w, exact);
-    f.centralDifferenceGradient(w, numeric, 1e-5);
+    dse::centralDifferenceGradient(f, w, numeric, 1e-5);
     EXPECT_LT((exact - numeric).norm(), 1e-5 * exact.norm())
         << "exact " << exact.transpose() << "\nnumeric " << numeric.transpose();
     // The samples it reports are decoded trajectories: horizon x dof columns.

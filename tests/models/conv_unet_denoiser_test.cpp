@@ -21,12 +21,12 @@
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/persistence/policy_file.hpp"
 #include "dse/testing/score_model_properties.hpp"
+#include "dse/testing/trainable_model_properties.hpp"
 #include "dse/thread_pool.hpp"
 #include "dse/training/ddpm_loss.hpp"
 #include "dse/training/ddpm_trainer.hpp"
 #include "models/gradient_check.hpp"
 #include "models/naive_reference.hpp"
-#include "models/trainable_model_contract.hpp"
 #include "pool_runs.hpp"
 
 namespace {
@@ -769,7 +769,7 @@ TEST(ConvUnetDenoiser, HugeActivationsStayFinite) {
 
 TEST(ConvUnetDenoiser, RejectsBadArguments) {
   const ConvUnetArchitecture observes_three{4, 3, 3, 4, 2, 3, 2, 4};
-  dse::test::expectTrainableModelRejectsBadArguments(perturbedModel<double>(observes_three, 1));
+  EXPECT_TRUE(dse::testing::trainableModelRejectsBadArguments(perturbedModel<double>(observes_three, 1)));
   const ConvUnetDenoiser<double> model = perturbedModel<double>(observes_three, 1);
   ConvUnetDenoiser<double>::Workspace ws;
   // An empty batch is a no-op.

@@ -9,10 +9,10 @@
 #include <vector>
 
 #include "dse/testing/score_model_properties.hpp"
+#include "dse/testing/trainable_model_properties.hpp"
 #include "dse/thread_pool.hpp"
 #include "models/gradient_check.hpp"
 #include "models/naive_reference.hpp"
-#include "models/trainable_model_contract.hpp"
 #include "pool_runs.hpp"
 
 namespace {
@@ -464,7 +464,7 @@ TEST(DitDenoiser, HugeActivationsStayFinite) {
 }
 
 TEST(DitDenoiser, RejectsBadArguments) {
-  dse::test::expectTrainableModelRejectsBadArguments(perturbedModel<double>(kSmall, 1));
+  EXPECT_TRUE(dse::testing::trainableModelRejectsBadArguments(perturbedModel<double>(kSmall, 1)));
   DitDenoiser<double> model = perturbedModel<double>(kSmall, 1);
   DitDenoiser<double>::Workspace ws;
   const Batch<double> a = randomBatch<double>(4, 15, 1), o = randomBatch<double>(4, 3, 2);

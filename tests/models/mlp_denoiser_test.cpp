@@ -8,9 +8,9 @@
 #include <string>
 #include <vector>
 
+#include "dse/testing/trainable_model_properties.hpp"
 #include "dse/thread_pool.hpp"
 #include "models/gradient_check.hpp"
-#include "models/trainable_model_contract.hpp"
 #include "pool_runs.hpp"
 
 namespace {
@@ -400,8 +400,25 @@ TEST(MlpDenoiser, InitialisationIsPyTorchsUniformAndSeeded) {
 TEST(MlpDenoiser, RejectsBadArguments) {
   Rng rng(1);
   const MlpDenoiser<double> model(kSmall, rng);
-  dse::test::expectTrainableModelRejectsBadArguments(model);
+  EXPECT_TRUE(dse::testing::trainableModelRejectsBadArguments(model));
   EXPECT_THROW(static_cast<void>(model.weight(4)), dse::InvalidArgument);
+}
+
+// The contract fails on a model that takes non-finite parameters without a word.
+struct AcceptsNan : MlpDenoiser<double> {
+  using MlpDenoiser<double>::MlpDenoiser;
+  void setParameters(const Eigen::Ref<const Vector<double>>& p) {
+    if (p.size() == numParameters() && p.hasNaN()) return;
+    MlpDenoiser<double>::setParameters(p);
+  }
+};
+
+TEST(MlpDenoiser, TheArgumentContractFailsOnAModelThatTakesNan) {
+  Rng rng(1);
+  const AcceptsNan model(kSmall, rng);
+  const ::testing::AssertionResult r = dse::testing::trainableModelRejectsBadArguments(model);
+  EXPECT_FALSE(r);
+  EXPECT_NE(std::string(r.message()).find("setParameters with a NaN: no error"), std::string::npos) << r.message();
 }
 
 // setParameters checks and copies in segments on the pool: with non-finite entries in several

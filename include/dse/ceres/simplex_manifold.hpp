@@ -22,16 +22,10 @@
 //   direction, Ceres' stationarity measure |x - Plus(x, -gradient)|_inf is the KKT residual, and a
 //   zero weight is lifted exactly when that lowers the cost. Rows that do not push a zero weight
 //   down (in particular every row at an interior point) get exactly a V.
-// The two textbook alternatives both stall on faces. Measured on 600 quadratics
-// 0.5 (w - t)' diag(a) (w - t) (n = 3, 5, 11; t_i = 1/n + 0.5 N(0, 1), a_i = exp(U(-3, 3)); a third
-// of the starts on a vertex; function and parameter tolerance 1e-14), the fraction of L-BFGS runs
-// that end at the KKT point (residual < 1e-6): with V alone 20% (the solver keeps pushing into the
-// clipped weights and its line searches fail), with V restricted to the face's tangent space 21%
-// (a zero weight never returns; from a vertex the gradient is 0). With the rule above: 46% in one
-// L-BFGS solve (its curvature pairs mix in the blocked directions) and 99.5% when L-BFGS is
-// restarted from its result up to 3 times; NONLINEAR_CONJUGATE_GRADIENT 99.3% in one solve and
-// 100% restarted, STEEPEST_DESCENT 98.8% and 100%. For weights that may end on a face, prefer
-// NONLINEAR_CONJUGATE_GRADIENT or restart.
+// The two textbook alternatives (V alone; V restricted to the face) both stall on faces; with the
+// rule above L-BFGS restarted from its result, or NONLINEAR_CONJUGATE_GRADIENT, reaches the KKT
+// point (measured: docs/design.md, "The simplex as a Ceres manifold"). For weights that may end on
+// a face, prefer NONLINEAR_CONJUGATE_GRADIENT or restart.
 //
 // Exact membership. Every Plus result w satisfies w_i >= 0 and is an integer multiple of 2^-53,
 // and the multiples add up to exactly 2^53. Every partial sum of such numbers is a multiple of
@@ -56,13 +50,14 @@
 #include <ceres/manifold.h>
 
 #include "dse/error.hpp"
+#include "dse/weights.hpp"
 
 namespace dse {
 
 class SimplexManifold final : public ceres::Manifold {
  public:
   // Tolerance of the membership test on x: sum and negativity, absolute.
-  static constexpr double kTolerance = 1e-9;
+  static constexpr double kTolerance = kSimplexTolerance;
   // Largest supported number of weights (keeps the integer rounding correction exact).
   static constexpr int kMaxWeights = 1 << 20;
 

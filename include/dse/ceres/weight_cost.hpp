@@ -44,7 +44,7 @@ class WeightCost final : public ceres::FirstOrderFunction {
         *cost = objective_->value(w_);
       } else {
         *cost = exact_ ? objective_->valueAndGradient(w_, g_)
-                       : objective_->centralDifferenceGradient(w_, g_, difference_step_);
+                       : centralDifferenceGradient(*objective_, w_, g_, difference_step_);
         Eigen::Map<Eigen::VectorXd>(gradient, objective_->numWeights()) = g_;
       }
       history_.push_back(*cost);

@@ -32,6 +32,7 @@
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
+#include "dse/weights.hpp"
 
 namespace dse {
 
@@ -160,7 +161,7 @@ class GaussianMixtureScoreModel {
     Vector<Scalar> row;       // B
   };
 
-  // weights: K entries, finite, > 0, summing to 1 within 1e-12; means, variances: K x D (row k
+  // weights: K entries, finite, > 0, summing to 1 within kSimplexTolerance; means, variances: K x D (row k
   // is component k), variances >= 0. Throws DimensionMismatch / InvalidArgument naming the entry.
   GaussianMixtureScoreModel(Schedule schedule, Eigen::VectorXd weights, Eigen::MatrixXd means,
                             Eigen::MatrixXd variances, Index observation_dim = 0)
@@ -180,7 +181,8 @@ class GaussianMixtureScoreModel {
         throw InvalidArgument(formatMessage(kWho, ": weights[", k, "] = ", weights_[k], " must be finite and > 0"));
       sum += weights_[k];
     }
-    if (std::abs(sum - 1.0) > 1e-12) throw InvalidArgument(formatMessage(kWho, ": weights sum to ", sum, ", not 1"));
+    if (std::abs(sum - 1.0) > kSimplexTolerance)
+      throw InvalidArgument(formatMessage(kWho, ": weights sum to ", sum, ", not 1"));
     const int T = schedule_.numTrainSteps();
     const Index K = numComponents(), d = actionDim();
     center_.resize(T * K, d);

@@ -46,26 +46,49 @@ struct WorkspaceOf<M> {
 template <class M>
 using WorkspaceOf = typename detail::WorkspaceOf<std::remove_cvref_t<M>>::type;
 
+namespace detail {
+// The parts of the concepts below, named so that each concept is a plain conjunction.
 template <class M>
-concept ScoreModel = requires(const M& m) {
+concept HasScoreModelDims = requires(const M& m) {
   typename M::Scalar;
   { m.actionDim() } -> std::convertible_to<Index>;
   { m.observationDim() } -> std::convertible_to<Index>;
-}
-&&(
-    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
-             BatchRef<typename M::Scalar> eps, WorkspaceOf<M>& ws) { m.predictNoise(a_t, t, obs, eps, ws); } ||
-    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
-             BatchRef<typename M::Scalar> eps) { m.predictNoise(a_t, t, obs, eps); });
+};
+template <class M>
+concept PredictsNoiseInWorkspace = requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
+                                            ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> eps,
+                                            dse::WorkspaceOf<M>& ws) {
+  m.predictNoise(a_t, t, obs, eps, ws);
+};
+template <class M>
+concept PredictsNoiseAlone = requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
+                                      ConstBatchRef<typename M::Scalar> obs, BatchRef<typename M::Scalar> eps) {
+  m.predictNoise(a_t, t, obs, eps);
+};
+template <class M>
+concept PredictsNoise = PredictsNoiseInWorkspace<M> || PredictsNoiseAlone<M>;
+template <class M>
+concept NoiseVjpInWorkspace = requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
+                                       ConstBatchRef<typename M::Scalar> obs,
+                                       ConstBatchRef<typename M::Scalar> cotangent, BatchRef<typename M::Scalar> grad,
+                                       dse::WorkspaceOf<M>& ws) {
+  m.noiseVjp(a_t, t, obs, cotangent, grad, ws);
+};
+template <class M>
+concept NoiseVjpAlone = requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t,
+                                 ConstBatchRef<typename M::Scalar> obs, ConstBatchRef<typename M::Scalar> cotangent,
+                                 BatchRef<typename M::Scalar> grad) {
+  m.noiseVjp(a_t, t, obs, cotangent, grad);
+};
+template <class M>
+concept HasNoiseVjp = NoiseVjpInWorkspace<M> || NoiseVjpAlone<M>;
+}  // namespace detail
 
 template <class M>
-concept DifferentiableScoreModel = ScoreModel<M> &&(
-    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
-             ConstBatchRef<typename M::Scalar> cotangent, BatchRef<typename M::Scalar> grad,
-             WorkspaceOf<M>& ws) { m.noiseVjp(a_t, t, obs, cotangent, grad, ws); } ||
-    requires(const M& m, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,
-             ConstBatchRef<typename M::Scalar> cotangent,
-             BatchRef<typename M::Scalar> grad) { m.noiseVjp(a_t, t, obs, cotangent, grad); });
+concept ScoreModel = detail::HasScoreModelDims<M> && detail::PredictsNoise<M>;
+
+template <class M>
+concept DifferentiableScoreModel = ScoreModel<M> && detail::HasNoiseVjp<M>;
 
 template <ScoreModel M>
 void predictNoise(const M& model, ConstBatchRef<typename M::Scalar> a_t, int t, ConstBatchRef<typename M::Scalar> obs,

@@ -23,6 +23,7 @@
 #include "dse/finite_scan.hpp"
 #include "dse/models/linear_layout.hpp"
 #include "dse/row_chunks.hpp"
+#include "dse/training/parameter_passes.hpp"
 
 namespace dse {
 
@@ -50,26 +51,20 @@ class DenoiserBase {
       throw DimensionMismatch(
           formatMessage(kName(), "::setParameters: got ", p.size(), " parameters, expected ", params_.size()));
     // Checked, then copied, in segments on currentThreadPool(): a trainer calls this at every step,
-    // with a megabyte of parameters, and one thread took 4 % of the step.
-    const RowChunks segments = RowChunks::of(p.size(), kParameterPassSegment);
+    // with a megabyte of parameters.
     std::atomic<Index> first_bad = p.size();
-    forEachRowChunk(
-        segments,
-        [&](Index, Index begin, Index length, int) {
-          if (const auto bad = firstNonFinite(p.segment(begin, length))) {
-            Index seen = first_bad.load();
-            while (begin + bad->row < seen && !first_bad.compare_exchange_weak(seen, begin + bad->row)) {
-            }
-          }
-        },
-        TaskSchedule::kContiguous);
+    forEachParameterSegment(p.size(), [&](Index begin, Index length) {
+      if (const auto bad = firstNonFinite(p.segment(begin, length))) {
+        Index seen = first_bad.load();
+        while (begin + bad->row < seen && !first_bad.compare_exchange_weak(seen, begin + bad->row)) {
+        }
+      }
+    });
     if (const Index bad = first_bad.load(); bad < p.size())
       throw InvalidArgument(
           formatMessage(kName(), "::setParameters: parameter ", bad, " = ", p[bad], " is not finite"));
-    forEachRowChunk(
-        segments,
-        [&](Index, Index begin, Index length, int) { params_.segment(begin, length) = p.segment(begin, length); },
-        TaskSchedule::kContiguous);
+    forEachParameterSegment(
+        p.size(), [&](Index begin, Index length) { params_.segment(begin, length) = p.segment(begin, length); });
     // A model that keeps a derived form of its weights (MlpDenoiser's packed copies) refreshes it.
     auto& model = static_cast<Model<Scalar>&>(*this);
     if constexpr (requires { model.parametersChanged(); }) model.parametersChanged();
@@ -97,9 +92,7 @@ class DenoiserBase {
 
   // Workspace buffers grow to the largest batch seen and are reused afterwards.
   static void grow(Batch<Scalar>& m, Index rows, Index cols) { growBatch(m, rows, cols); }
-  static void grow(Vector<Scalar>& v, Index size) {
-    if (v.size() < size) v.resize(size);
-  }
+  static void grow(Vector<Scalar>& v, Index size) { growVector(v, size); }
 
   // trainingForward's arguments: a_t, eps B x actionDim, obs as in predictNoise, t B steps >= 0.
   // `who` names the call in messages.

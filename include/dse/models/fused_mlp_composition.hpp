@@ -171,12 +171,12 @@ class FusedMlpComposition {
       for (Index l = 1; l < depth; ++l, in = 1 - in) {
         auto from = scratch[in].topRows(n);
         auto to = scratch[1 - in].topRows(n);
-        multiply(from, hidden_[static_cast<std::size_t>(l)][m], biasOf(active_[m], l).data(), to);
+        packedMultiply(from, hidden_[static_cast<std::size_t>(l)][m], biasOf(active_[m], l).data(), to);
         silu<Scalar>(to, to);
       }
       const auto h = scratch[in].topRows(n);
       auto term = ws.terms.middleRows(r0, n).middleCols(static_cast<Index>(m) * a, a);
-      multiply(h, output_[m], nullptr, term);
+      packedMultiply(h, output_[m], nullptr, term);
     });
     forEachRowChunk(chunks, [&](Index, Index r0, Index n, int) {
       auto out = eps.middleRows(r0, n);
@@ -196,7 +196,7 @@ class FusedMlpComposition {
       const Index depth = architecture_.depth;
       Batch<Scalar>* current = &ws.back[0];
       auto first = current->middleRows(r0, n);
-      multiply(cotangent.middleRows(r0, n), output_back_, nullptr, first);
+      packedMultiply(cotangent.middleRows(r0, n), output_back_, nullptr, first);
       for (Index l = depth - 1; l >= 0; --l) {
         const auto idx = static_cast<std::size_t>(l);
         auto dz = current->middleRows(r0, n);
@@ -205,12 +205,12 @@ class FusedMlpComposition {
         Batch<Scalar>* next = current == &ws.back[0] ? &ws.back[1] : &ws.back[0];
         for (std::size_t m = 0; m < active_.size(); ++m) {
           auto to = next->middleRows(r0, n).middleCols(block(m), width());
-          multiply(dz.middleCols(block(m), width()), hidden_back_[idx][m], nullptr, to);
+          packedMultiply(dz.middleCols(block(m), width()), hidden_back_[idx][m], nullptr, to);
         }
         current = next;
       }
       auto out = grad.middleRows(r0, n);
-      multiply(current->middleRows(r0, n), first_actions_back_, nullptr, out);
+      packedMultiply(current->middleRows(r0, n), first_actions_back_, nullptr, out);
     });
   }
 
@@ -281,11 +281,6 @@ class FusedMlpComposition {
     output_back_.pack(output.transpose());
     output_bias_ = output_bias.template cast<Scalar>();
     packing_ = next_packing_.fetch_add(1);
-  }
-
-  template <class X, class Y>
-  static void multiply(const X& x, const Weights& weights, const Scalar* bias, Y& y) {
-    packedProduct(std::array{packedOperand(x, weights)}, x.rows(), bias, y.data(), y.outerStride());
   }
 
   void prepare(Workspace& ws, Index rows, bool with_sigmoid) const {
@@ -362,7 +357,7 @@ class FusedMlpComposition {
       return;
     }
     auto term = ws.observation_term.middleRows(r0, n).middleCols(block(m), width());
-    if (fresh_obs) multiply(obs.middleRows(r0, n), first_observations_[m], nullptr, term);
+    if (fresh_obs) packedMultiply(obs.middleRows(r0, n), first_observations_[m], nullptr, term);
     packedProductOnto(term.data(), term.outerStride(), actions, n, member_bias, h.data(), h.outerStride());
   }
 
@@ -387,8 +382,8 @@ class FusedMlpComposition {
         auto h = ws.hidden[idx].middleRows(r0, n);
         for (std::size_t m = 0; m < active_.size(); ++m) {
           auto to = h.middleCols(block(m), width());
-          multiply(ws.hidden[idx - 1].middleRows(r0, n).middleCols(block(m), width()), hidden_[idx][m],
-                   biasOf(active_[m], l).data(), to);
+          packedMultiply(ws.hidden[idx - 1].middleRows(r0, n).middleCols(block(m), width()), hidden_[idx][m],
+                         biasOf(active_[m], l).data(), to);
         }
         silu<Scalar>(h, h, ws.sigmoid[idx].middleRows(r0, n));
       }

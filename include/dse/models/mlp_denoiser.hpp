@@ -136,7 +136,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     forEachHiddenChunk(a_t, t, obs, true, ws, [&](Index r0, Index n) {
       Batch<Scalar>* last = backThroughHidden(cotangent.middleRows(r0, n), r0, n, ws, nullptr);
       auto out = grad.middleRows(r0, n);
-      multiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
+      packedMultiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
     });
   }
 
@@ -176,7 +176,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       const auto slope = [&](std::size_t l, auto& dz) { dz.array() *= lin.slopes[l].middleRows(r0, n).array(); };
       Batch<Scalar>* last = backThroughHidden(cotangent.middleRows(r0, n), r0, n, ws, nullptr, slope);
       auto out = grad.middleRows(r0, n);
-      multiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
+      packedMultiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
     });
   }
 
@@ -285,13 +285,6 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     packedProductAddTransposed(dz.data(), dz.outerStride(), ws.activations_t, dz.cols(), grad_w, stride);
   }
 
-  // y = x W^T (+ bias) for the packed W^T of `weights`: rows of x and y are samples.
-  template <class X, class Y>
-  static void multiply(const X& x, const PackedWeights<Scalar>& weights, const Scalar* bias, Y& y) {
-    const std::array operands{packedOperand(x, weights)};
-    packedProduct(operands, x.rows(), bias, y.data(), y.outerStride());
-  }
-
   const LinearLayer& layerAt(Index l) const {
     if (l < 0 || l >= numLayers())
       throw InvalidArgument(formatMessage("MlpDenoiser: layer ", l, " is outside [0, ", numLayers(), ")"));
@@ -343,7 +336,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
                                 packedOperand(obs.middleRows(r0, n), packed_.first_observations)};
       packedProduct(operands, n, ws.first_bias.data(), h0.data(), h0.outerStride());
     } else {
-      multiply(a_t.middleRows(r0, n), packed_.first_actions, ws.first_bias.data(), h0);
+      packedMultiply(a_t.middleRows(r0, n), packed_.first_actions, ws.first_bias.data(), h0);
     }
   }
 
@@ -352,8 +345,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     for (Index l = 0; l < architecture_.depth; ++l) {
       auto h = ws.hidden[static_cast<std::size_t>(l)].middleRows(r0, n);
       if (l > 0)
-        multiply(ws.hidden[static_cast<std::size_t>(l - 1)].middleRows(r0, n),
-                 packed_.forward[static_cast<std::size_t>(l)], bias(l).data(), h);
+        packedMultiply(ws.hidden[static_cast<std::size_t>(l - 1)].middleRows(r0, n),
+                       packed_.forward[static_cast<std::size_t>(l)], bias(l).data(), h);
       if (with_sigmoid)
         silu<Scalar>(h, h, ws.sigmoid[static_cast<std::size_t>(l)].middleRows(r0, n));
       else
@@ -364,8 +357,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   void output(Index r0, Index n, Workspace& ws, BatchRef<Scalar>& eps) const {
     const Index depth = architecture_.depth;
     auto out = eps.middleRows(r0, n);
-    multiply(ws.hidden[static_cast<std::size_t>(depth - 1)].middleRows(r0, n),
-             packed_.forward[static_cast<std::size_t>(depth)], bias(depth).data(), out);
+    packedMultiply(ws.hidden[static_cast<std::size_t>(depth - 1)].middleRows(r0, n),
+                   packed_.forward[static_cast<std::size_t>(depth)], bias(depth).data(), out);
   }
 
   // Back-propagates d_out (n x actionDim, rows r0 .. r0+n of the workspace) through the output and
@@ -389,7 +382,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     }
     Batch<Scalar>* current = &ws.back[0];
     auto first = current->middleRows(r0, n);
-    multiply(d_out, packed_.back[static_cast<std::size_t>(depth)], nullptr, first);
+    packedMultiply(d_out, packed_.back[static_cast<std::size_t>(depth)], nullptr, first);
     for (Index l = depth - 1; l >= 0; --l) {
       const auto idx = static_cast<std::size_t>(l);
       auto dz = current->middleRows(r0, n);
@@ -401,7 +394,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       }
       Batch<Scalar>* next = current == &ws.back[0] ? &ws.back[1] : &ws.back[0];
       auto back = next->middleRows(r0, n);
-      multiply(dz, packed_.back[static_cast<std::size_t>(l)], nullptr, back);
+      packedMultiply(dz, packed_.back[static_cast<std::size_t>(l)], nullptr, back);
       current = next;
     }
     return current;

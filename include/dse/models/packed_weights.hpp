@@ -3,9 +3,9 @@
 // model makes many times with the same weights (every step of a sampling run, every row chunk of a
 // training step), and that product, packedProduct.
 //
-// Eigen's general product packs both operands again on every call. For the denoisers' shapes (a
-// chunk of <= 32 rows, K <= 300, N <= 256) packing the weights took a third of a composed sampling
-// run (docs/performance.md, "Against PyTorch on OpenBLAS"). Here M (N outputs x K inputs) is packed
+// Eigen's general product packs both operands again on every call, which at the denoisers' shapes
+// (a chunk of <= 32 rows, K <= 300, N <= 256) costs a large share of a composed sampling run
+// (docs/design.md, "Packed weights"). Here M (N outputs x K inputs) is packed
 // once, in panels of kPanelPackets SIMD packets of outputs: panel p holds, for k = 0 .. K-1, the
 // entries M(p P + j, k), j < P, contiguously (P = kPanelPackets * packet size; zero past N; the
 // last panel has only the packets it needs). The product keeps a block of up to kMaxRows rows x one
@@ -47,7 +47,7 @@ class PackedWeights {
   static constexpr int kPacketSize = Eigen::internal::unpacket_traits<Packet>::size;
   // The tile of accumulators as large as the vector registers allow: with 32 (AVX-512), 8 rows x
   // 3 packets (24 accumulators + 3 weights + 1 broadcast); with 16 (AVX2, SSE), 6 rows x 2 packets
-  // (12 + 2 + 1), which on AVX2 ran the composed benchmark in 152 ms where 4 rows x 3 took 199 ms.
+  // (12 + 2 + 1; faster than 4 rows x 3 on AVX2, docs/design.md, "Packed weights").
   static constexpr int kPanelPackets = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 3 : 2;
   static constexpr int kPanel = kPanelPackets * kPacketSize;
   static constexpr int kMaxRows = EIGEN_ARCH_DEFAULT_NUMBER_OF_REGISTERS >= 32 ? 8 : 6;
@@ -314,7 +314,7 @@ void packedProductInto(std::span<const PackedOperand<Scalar, Stored>> operands, 
   // Near-equal row blocks of at most kMaxRows: 25 rows are 7 + 6 + 6 + 6, not 8 + 8 + 8 + 1.
   // Panels outside, row blocks inside: each panel comes from memory once and is then reused from
   // L1 by every row block, whereas rows outside streamed the whole matrix once per block (with ten
-  // composed members the weights do not stay in L2: the composed run took 1.3x as long).
+  // composed members the weights do not stay in L2).
   const Index blocks = (rows + Weights::kMaxRows - 1) / Weights::kMaxRows;
   const Index base = rows / blocks, taller = rows % blocks;
   Index p = 0;
@@ -349,6 +349,14 @@ template <class Scalar, class Stored, std::size_t N>
 void packedProduct(const std::array<PackedOperand<Scalar, Stored>, N>& operands, Index rows,
                    std::type_identity_t<const Scalar*> bias, Scalar* y, Index y_stride) {
   packedProduct(std::span<const PackedOperand<Scalar, Stored>>(operands), rows, bias, y, y_stride);
+}
+
+// y = x M^T + bias for one operand: x and y row-major Eigen blocks whose rows are samples (y's
+// rows x N), bias a row of N or null. The layers' product, as packedProduct.
+template <class X, class Scalar, class Stored, class Y>
+void packedMultiply(const X& x, const PackedWeights<Scalar, Stored>& weights, std::type_identity_t<const Scalar*> bias,
+                    Y& y) {
+  packedProduct(std::array{packedOperand(x, weights)}, x.rows(), bias, y.data(), y.outerStride());
 }
 
 // y = (init + sum_s X_s M_s^T) + bias, the sum accumulated onto init (rows x N, row stride

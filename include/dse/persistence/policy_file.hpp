@@ -42,9 +42,7 @@
 
 #include <concepts>
 #include <cstdint>
-#include <cstdio>
 #include <filesystem>
-#include <limits>
 #include <optional>
 #include <span>
 #include <string>
@@ -64,6 +62,7 @@
 #include "dse/io/little_endian.hpp"
 #include "dse/io/read_file.hpp"
 #include "dse/models/diffusion_policy.hpp"
+#include "dse/persistence/policy_file_sections.hpp"
 #include "dse/training/trainable_model.hpp"
 
 namespace dse {
@@ -81,18 +80,7 @@ concept PersistentModel = TrainableModel<M> &&
   { a.numParameters() } -> std::convertible_to<Index>;
 };
 
-inline constexpr std::uint32_t kPolicyFormatVersion = 2;
-
 namespace detail {
-
-inline constexpr std::string_view kPolicyMagic{
-    "\x89"
-    "DSEPOL\n",
-    8};
-inline constexpr std::uint32_t kMaxPolicyTagLength = 64;
-inline constexpr std::uint32_t kMaxPolicyHyperParameters = 64;
-// Sizes past 2^31 would overflow the products the format implies; no real policy comes near.
-inline constexpr std::int64_t kMaxPolicyExtent = std::int64_t{1} << 31;
 
 // A BetaSchedule's construction; any other schedule is stored by its betas as custom.
 template <NoiseSchedule S>
@@ -108,12 +96,6 @@ std::uint32_t scheduleKindCode(const S& schedule) {
     }
   }
   return 2;
-}
-
-inline std::string hex32(std::uint32_t value) {
-  char buffer[16];
-  std::snprintf(buffer, sizeof buffer, "0x%08X", static_cast<unsigned>(value));
-  return buffer;
 }
 
 }  // namespace detail
@@ -169,35 +151,6 @@ template <PersistentModel M, NoiseSchedule S>
   return out;
 }
 
-// The policy in `bytes`; `source` names them in errors (the file name). ParseError as described in
-// the header comment.
-namespace detail {
-
-struct PolicyHeader {
-  std::uint32_t version;
-  std::string_view tag;  // the architecture tag, a view into the bytes
-};
-
-// Magic, format version and architecture tag: what every policy file starts with.
-inline PolicyHeader readPolicyHeader(ByteReader& in, std::string_view source) {
-  const auto fail = [&](std::string_view field, const auto&... what) {
-    return ParseError(formatMessage(source, ": field '", field, "': ", what...));
-  };
-  if (in.take(kPolicyMagic.size(), "field 'magic'") != kPolicyMagic)
-    throw ParseError(formatMessage(source, ": not a dse policy file (the magic bytes differ)"));
-  const auto version = in.read<std::uint32_t>("field 'format version'");
-  if (version < 1 || version > kPolicyFormatVersion)
-    throw fail("format version", version,
-               version > kPolicyFormatVersion ? " is newer than this build of dse reads (" : " is unknown (expected ",
-               "1 .. ", kPolicyFormatVersion, ")");
-  const auto tag_length = in.read<std::uint32_t>("field 'architecture.tag length'");
-  if (tag_length < 1 || tag_length > kMaxPolicyTagLength)
-    throw fail("architecture.tag length", tag_length, " is outside [1, ", kMaxPolicyTagLength, "]");
-  return {version, in.take(tag_length, "field 'architecture.tag'")};
-}
-
-}  // namespace detail
-
 // The architecture tag of the policy in `bytes` (e.g. "mlp"), read from its header only: which
 // model type decodes it. ParseError for a file that is not a policy file of a known version.
 [[nodiscard]] inline std::string policyArchitectureTag(std::string_view bytes, std::string_view source = "<memory>") {
@@ -205,154 +158,55 @@ inline PolicyHeader readPolicyHeader(ByteReader& in, std::string_view source) {
   return std::string(detail::readPolicyHeader(in, source).tag);
 }
 
+// The policy in `bytes`; `source` names them in errors (the file name). ParseError as described in
+// the header comment: the sections are read in order, the checksum checked, then their values
+// validated against model type M and built.
 template <PersistentModel M>
 [[nodiscard]] DiffusionPolicy<M> decodePolicy(std::string_view bytes, std::string_view source = "<memory>") {
   using Scalar = typename M::Scalar;
   using Architecture = typename M::Architecture;
-  const auto fail = [&](std::string_view field, const auto&... what) {
-    return ParseError(formatMessage(source, ": field '", field, "': ", what...));
-  };
-  // A count of `unit`-byte items that must fit in what remains of the file.
-  const auto count = [&](ByteReader& in, std::string_view field, std::int64_t n, std::size_t unit) {
-    if (n < 0 || static_cast<std::uint64_t>(n) > in.remaining() / unit)
-      throw fail(field, n, " items of ", unit, " bytes do not fit in the ", in.remaining(),
-                 " bytes that remain (truncated or corrupt)");
-    return static_cast<std::size_t>(n);
-  };
-
+  const detail::PolicyFieldErrors fail{source};
   ByteReader in(bytes, source);
   const auto [version, tag] = detail::readPolicyHeader(in, source);
-  const auto num_hyper = in.read<std::uint32_t>("field 'architecture.hyper-parameter count'");
-  if (num_hyper > detail::kMaxPolicyHyperParameters)
-    throw fail("architecture.hyper-parameter count", num_hyper, " exceeds ", detail::kMaxPolicyHyperParameters);
-  std::vector<std::int64_t> hyper(num_hyper);
-  for (auto& h : hyper) h = in.read<std::int64_t>("field 'architecture.hyper-parameters'");
-  const auto scalar_size = in.read<std::uint32_t>("field 'architecture.scalar size'");
-  if (scalar_size != 4 && scalar_size != 8) throw fail("architecture.scalar size", scalar_size, " is neither 4 nor 8");
-
-  const auto horizon = in.read<std::int64_t>("field 'shapes.horizon'");
-  const auto dof = in.read<std::int64_t>("field 'shapes.dof'");
-  const auto obs_dim = in.read<std::int64_t>("field 'shapes.observation dim'");
-
-  const auto normalizer_kind = in.read<std::uint32_t>("field 'normaliser.kind'");
-  const std::size_t dim = count(in, "normaliser.dimension", in.read<std::int64_t>("field 'normaliser.dimension'"), 16);
-  const std::string_view shift_bytes = in.take(8 * dim, "field 'normaliser.shift'");
-  const std::string_view scale_bytes = in.take(8 * dim, "field 'normaliser.scale'");
-  std::uint32_t basis_kind = 0, standard_kind = 0;
-  std::int64_t coefficients = horizon;
-  std::size_t standard_dim = 0;
-  std::string_view standard_shift, standard_scale;
-  if (version >= 2) {
-    basis_kind = in.read<std::uint32_t>("field 'basis.kind'");
-    coefficients = in.read<std::int64_t>("field 'basis.coefficients'");
-    standard_kind = in.read<std::uint32_t>("field 'basis.standardisation kind'");
-    standard_dim = count(in, "basis.standardisation dimension",
-                         in.read<std::int64_t>("field 'basis.standardisation dimension'"), 16);
-    standard_shift = in.take(8 * standard_dim, "field 'basis.standardisation shift'");
-    standard_scale = in.take(8 * standard_dim, "field 'basis.standardisation scale'");
-  }
-
-  const auto schedule_kind = in.read<std::uint32_t>("field 'schedule.kind'");
-  const std::size_t steps = count(in, "schedule.steps", in.read<std::int64_t>("field 'schedule.steps'"), 8);
-  const std::string_view beta_bytes = in.take(8 * steps, "field 'schedule.betas'");
-
-  const std::size_t num_params =
-      count(in, "parameters.count", in.read<std::int64_t>("field 'parameters.count'"), scalar_size);
-  const std::string_view param_bytes = in.take(scalar_size * num_params, "field 'parameters.values'");
-
-  const std::size_t checked = in.offset();
-  const auto stored_crc = in.read<std::uint32_t>("field 'checksum'");
-  if (in.remaining() != 0)
-    throw ParseError(formatMessage(source, ": ", in.remaining(), " unexpected bytes after the checksum"));
-  const std::uint32_t actual_crc = crc32(bytes.substr(0, checked));
-  if (actual_crc != stored_crc)
-    throw fail("checksum", "stored ", detail::hex32(stored_crc), ", computed ", detail::hex32(actual_crc),
-               ": the file is corrupt");
+  const detail::PolicyArchitectureSection arch = detail::readPolicyArchitecture(in, fail);
+  const detail::PolicyShapesSection shapes = detail::readPolicyShapes(in);
+  const detail::PolicyNormalizerSection normalizer = detail::readPolicyNormalizer(in, fail);
+  const detail::PolicyBasisSection basis = detail::readPolicyBasis(in, fail, version, shapes.horizon);
+  const detail::PolicyScheduleSection schedule = detail::readPolicySchedule(in, fail);
+  const detail::PolicyParametersSection params = detail::readPolicyParameters(in, fail, arch.scalar_size);
+  detail::readPolicyChecksum(in, bytes, fail);
 
   // The bytes are as written; now they must describe a policy of model type M.
   if (tag != M::kArchitectureTag)
     throw fail("architecture.tag", "'", tag, "', but the requested model type is '", M::kArchitectureTag, "'");
-  if (scalar_size != sizeof(Scalar))
-    throw fail("architecture.scalar size", scalar_size, " bytes, but the requested model has ", sizeof(Scalar),
+  if (arch.scalar_size != sizeof(Scalar))
+    throw fail("architecture.scalar size", arch.scalar_size, " bytes, but the requested model has ", sizeof(Scalar),
                "-byte scalars (load it with the other scalar type and cast())");
-  // Runs make(), turning an InvalidArgument of the value it builds into a ParseError for `field`.
-  const auto build = [&](std::string_view field, auto&& make) {
-    try {
-      return make();
-    } catch (const InvalidArgument& e) {
-      throw fail(field, e.what());
-    }
-  };
-  const Architecture architecture =
-      build("architecture.hyper-parameters", [&] { return Architecture::fromHyperParameters(hyper); });
-  const auto extent = [&](std::string_view field, std::int64_t value, std::int64_t lo) {
-    if (value < lo || value > detail::kMaxPolicyExtent)
-      throw fail(field, value, " is outside [", lo, ", ", detail::kMaxPolicyExtent, "]");
-  };
-  extent("shapes.horizon", horizon, 1);
-  extent("shapes.dof", dof, 1);
-  extent("shapes.observation dim", obs_dim, 0);
-  if (normalizer_kind > 2) throw fail("normaliser.kind", normalizer_kind, " is not 0, 1 or 2");
-  if (static_cast<std::int64_t>(dim) != dof) throw fail("normaliser.dimension", dim, ", but dof is ", dof);
-  if (basis_kind > 2) throw fail("basis.kind", basis_kind, " is not 0, 1 or 2");
-  extent("basis.coefficients", coefficients, 1);
-  if (standard_kind > 2) throw fail("basis.standardisation kind", standard_kind, " is not 0, 1 or 2");
-  if (standard_dim != 0 && static_cast<std::int64_t>(standard_dim) != coefficients * dof)
-    throw fail("basis.standardisation dimension", standard_dim, ", but coefficients x dof is ", coefficients * dof);
-  if (schedule_kind > 2) throw fail("schedule.kind", schedule_kind, " is not 0, 1 or 2");
-  if (steps < 1 || steps > static_cast<std::size_t>(std::numeric_limits<int>::max()))
-    throw fail("schedule.steps", steps, " is outside [1, ", std::numeric_limits<int>::max(), "]");
+  const Architecture architecture = fail.build(
+      "architecture.hyper-parameters", [&] { return Architecture::fromHyperParameters(arch.hyper_parameters); });
+  detail::checkPolicySections(shapes, normalizer, basis, schedule, fail);
   const Index expected_params = architecture.numParameters();
-  if (static_cast<Index>(num_params) != expected_params)
-    throw fail("parameters.count", num_params, ", but the architecture has ", expected_params, " parameters");
+  if (static_cast<Index>(params.count) != expected_params)
+    throw fail("parameters.count", params.count, ", but the architecture has ", expected_params, " parameters");
   // The model (its parameters fit in the file) fixes the coefficients x dof, which bound the basis
   // built below: the basis is H x K, and the horizon alone is not bounded by the bytes.
   M model(architecture);
-  if (model.actionDim() != coefficients * dof || model.observationDim() != obs_dim)
-    throw fail("shapes", "basis coefficients ", coefficients, " x dof ", dof, " and observation dim ", obs_dim,
-               " do not match the architecture's actionDim ", model.actionDim(), " and observationDim ",
+  if (model.actionDim() != basis.coefficients * shapes.dof || model.observationDim() != shapes.obs_dim)
+    throw fail("shapes", "basis coefficients ", basis.coefficients, " x dof ", shapes.dof, " and observation dim ",
+               shapes.obs_dim, " do not match the architecture's actionDim ", model.actionDim(), " and observationDim ",
                model.observationDim());
 
-  Eigen::VectorXd shift(static_cast<Index>(dim)), scale(static_cast<Index>(dim));
-  for (std::size_t i = 0; i < dim; ++i) {
-    shift[static_cast<Index>(i)] = loadLittleEndian<double>(shift_bytes.data() + 8 * i);
-    scale[static_cast<Index>(i)] = loadLittleEndian<double>(scale_bytes.data() + 8 * i);
-  }
-  std::vector<double> betas(steps);
-  for (std::size_t t = 0; t < steps; ++t) betas[t] = loadLittleEndian<double>(beta_bytes.data() + 8 * t);
-  Vector<Scalar> params(static_cast<Index>(num_params));
-  for (std::size_t i = 0; i < num_params; ++i)
-    params[static_cast<Index>(i)] = loadLittleEndian<Scalar>(param_bytes.data() + sizeof(Scalar) * i);
-
-  constexpr BetaSchedule::Kind kScheduleKinds[] = {BetaSchedule::Kind::kLinear, BetaSchedule::Kind::kCosine,
-                                                   BetaSchedule::Kind::kCustom};
-  Normalizer normalizer = build("normaliser", [&] {
-    return Normalizer(static_cast<Normalizer::Kind>(normalizer_kind), std::move(shift), std::move(scale));
-  });
-  BetaSchedule schedule =
-      build("schedule.betas", [&] { return BetaSchedule(std::move(betas), kScheduleKinds[schedule_kind]); });
-  const auto vectorAt = [](std::string_view bytes, std::size_t n) {
-    Eigen::VectorXd v(static_cast<Index>(n));
-    for (std::size_t i = 0; i < n; ++i) v[static_cast<Index>(i)] = loadLittleEndian<double>(bytes.data() + 8 * i);
-    return v;
-  };
-  TemporalBasis basis = build("basis", [&] {
-    return TemporalBasis::make(static_cast<TemporalBasis::Kind>(basis_kind), static_cast<Index>(horizon),
-                               static_cast<Index>(coefficients));
-  });
-  if (standard_dim > 0)
-    basis = build("basis.standardisation", [&] {
-      return basis.withStandardization(Normalizer(static_cast<Normalizer::Kind>(standard_kind),
-                                                  vectorAt(standard_shift, standard_dim),
-                                                  vectorAt(standard_scale, standard_dim)));
-    });
-  build("parameters.values", [&] {
-    model.setParameters(params);
+  Normalizer decoded_normalizer = detail::decodePolicyNormalizer(normalizer, fail);
+  BetaSchedule decoded_schedule = detail::decodePolicySchedule(schedule, fail);
+  TemporalBasis decoded_basis = detail::decodePolicyBasis(basis, shapes.horizon, fail);
+  fail.build("parameters.values", [&] {
+    model.setParameters(detail::decodePolicyParameters<Scalar>(params));
     return 0;
   });
-  return build("shapes", [&] {
-    return DiffusionPolicy<M>(std::move(model), std::move(schedule), std::move(normalizer), static_cast<Index>(horizon),
-                              static_cast<Index>(dof), std::move(basis));
+  return fail.build("shapes", [&] {
+    return DiffusionPolicy<M>(std::move(model), std::move(decoded_schedule), std::move(decoded_normalizer),
+                              static_cast<Index>(shapes.horizon), static_cast<Index>(shapes.dof),
+                              std::move(decoded_basis));
   });
 }
 

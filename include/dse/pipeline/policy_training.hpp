@@ -3,9 +3,9 @@
 // conditioned on a trajectory's initial configuration, trained with the DDPM loss on a dataset
 // normalised by the shared normaliser.
 //
-// The DiT (dse/models/dit_denoiser.hpp) trains as well, but costs ~70x the MLP per call
-// (docs/performance.md), and the weight search calls every member at every one of the 100
-// denoising steps hundreds of times; the pipeline therefore composes MLPs.
+// The DiT (dse/models/dit_denoiser.hpp) trains as well, but costs far more than the MLP per call,
+// and the weight search calls every member at every denoising step hundreds of times; the pipeline
+// therefore composes MLPs (docs/design.md, "The pipeline's policy").
 //
 // policyTrainingConfig() is the full configuration of a training run (options, schedule,
 // normaliser, and a fingerprint of the data bytes), the cache key of dse/pipeline/model_cache.hpp.
@@ -33,28 +33,22 @@
 
 namespace dse {
 
-// The defaults were chosen on the FR3 CircleX prior (200 demos, 3000 steps, 50 rollouts against
-// 50 of its training trajectories, docs/reproduction.md): the benchmark's reference MLP (width 256,
-// depth 3, lr 1e-3) reaches a loss of 0.23 and rollouts whose first waypoint is 0.16 rad^2 (MSE)
-// off the configuration they are conditioned on; width 512, depth 2, lr 3e-3 reaches 0.10 and
-// 0.008 rad^2 at 1.4x the cost per call. A 256-wide layer in front of a 224-wide output is a
-// bottleneck. The EMA of the parameters (decay 0.999, as Diffusion Policy) lowers the prior's
-// MMD-FK to its own data from 0.029 to 0.019 at no cost.
+// The defaults were chosen on the FR3 priors' samples against held-out data (docs/design.md, "The
+// pipeline's policy"): a 256-wide layer in front of a 224-wide output is a bottleneck, and the EMA
+// of the parameters (decay 0.999, as Diffusion Policy) lowers the priors' MMD-FK at no cost.
 struct PolicyTrainingOptions {
   // The temporal basis of the actions (dse/data/temporal_basis.hpp) and its coefficients per joint
   // (ignored for the identity, whose K is the horizon).
   TemporalBasis::Kind basis = TemporalBasis::Kind::kDct;
   Index coefficients = 12;
   // A floor under each coefficient's standardisation scale (normalised units; 0: none). The priors'
-  // high-frequency coefficients spread ~0.007, so a novel skill with more cycles than any prior lies
+  // high-frequency coefficients spread little, so a novel skill with more cycles than any prior lies
   // far out in those units, where x0-clipping and a unit-variance diffusion cannot follow it
-  // (measured on LoopLineY, 15 demos: the fine-tuned policy's MMD-FK 0.30 without the floor, 0.037
-  // with 0.05; the priors' gate is unchanged, docs/reproduction.md).
+  // (docs/design.md, "The pipeline's policy").
   double coefficient_floor = 0.05;
   Index width = 512, depth = 2, time_embedding = 64;
-  // 6000 steps: with 3000, 10 of the 11 FR3 priors passed the quality gate (Line +X/-Y, two modes,
-  // p = 0.014); with 6000 all 11 pass and the flange-path errors fall by a quarter
-  // (docs/reproduction.md). A few-shot policy on a handful of demos is given fewer by its caller.
+  // 6000 steps: the fewest with which all 11 FR3 priors pass the quality gate (docs/design.md, "The
+  // pipeline's policy"). A few-shot policy on a handful of demos is given fewer by its caller.
   int steps = 6000;
   Index batch_size = 256;
   double learning_rate = 3e-3;      // peak, after a linear warm-up over warmup_fraction * steps

@@ -4,7 +4,7 @@
 // generated DLS-IK demonstrations, on demand, through a ModelCache. With options.extended, also
 // the 41 skills of libraryExtensionSkills (dse/motion/skill_library.hpp): 52 priors.
 //
-// Construction generates every prior's dataset (cheap: ~0.15 s per 200 trajectories) and fits
+// Construction generates every prior's dataset (cheap next to training) and fits
 // the one min-max normaliser every policy of the pipeline shares, few-shot policies included, over
 // all of them, and the temporal basis' coefficient standardisation likewise; both therefore depend only on the
 // library's options, never on which priors or which novel skill an experiment uses, and a cached prior serves every

@@ -130,27 +130,9 @@ class ComposedMmdObjective {
     if (!exact_gradient_)
       throw InvalidArgument(
           "ComposedMmdObjective::valueAndGradient: a member or the chain has no derivatives; use "
-          "centralDifferenceGradient");
+          "centralDifferenceGradient (dse/search/weight_objective.hpp)");
     gradient.resize(numWeights());
     return evaluate(weights, &gradient);
-  }
-
-  // f(w) and the central-difference gradient, step h per weight: 2(N+1) + 1 evaluations of f.
-  double centralDifferenceGradient(const Eigen::VectorXd& weights, Eigen::VectorXd& gradient, double h = 1e-4) {
-    if (!(h > 0.0) || !std::isfinite(h))
-      throw InvalidArgument(formatMessage("ComposedMmdObjective::centralDifferenceGradient: h = ", h, " is not > 0"));
-    const double f = value(weights);
-    gradient.resize(numWeights());
-    Eigen::VectorXd probe = weights;
-    for (Index i = 0; i < numWeights(); ++i) {
-      probe[i] = weights[i] + h;
-      const double up = value(probe);
-      probe[i] = weights[i] - h;
-      const double down = value(probe);
-      probe[i] = weights[i];
-      gradient[i] = (up - down) / (2.0 * h);
-    }
-    return f;
   }
 
   // The composed samples of the last evaluation, in joint space: B x horizon * dof.

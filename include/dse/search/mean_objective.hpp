@@ -71,9 +71,6 @@ class MeanObjective {
   double valueAndGradient(const Eigen::VectorXd& w, Eigen::VectorXd& gradient) {
     return combine(&gradient, [&](O& p, Eigen::VectorXd* g) { return p.valueAndGradient(w, *g); });
   }
-  double centralDifferenceGradient(const Eigen::VectorXd& w, Eigen::VectorXd& gradient, double h = 1e-4) {
-    return combine(&gradient, [&](O& p, Eigen::VectorXd* g) { return p.centralDifferenceGradient(w, *g, h); });
-  }
 
  private:
   template <class F>

@@ -17,7 +17,7 @@
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
 #include "dse/finite_scan.hpp"
-#include "dse/row_chunks.hpp"
+#include "dse/training/parameter_passes.hpp"
 
 namespace dse {
 
@@ -81,23 +81,20 @@ class Adam {
     // Block by block, so that the four vector passes over a block run while it is in L1 cache; the
     // blocks are shared out on currentThreadPool() (element-wise: the same bits on any pool).
     const Index size = m_.size();
-    forEachRowChunk(
-        RowChunks::of(size, kParameterPassSegment),
-        [&](Index, Index first, Index length, int) {
-          alignas(64) Scalar buffer[kBlock];
-          for (Index begin = first; begin < first + length; begin += kBlock) {
-            const Index n = std::min(kBlock, first + length - begin);
-            auto p = params.segment(begin, n).array();
-            const auto g = Eigen::Map<const Eigen::Array<Scalar, Eigen::Dynamic, 1>>(gradient(begin, n, buffer), n);
-            auto m = m_.segment(begin, n).array();
-            auto v = v_.segment(begin, n).array();
-            if (options_.weight_decay > 0.0) p *= decay;
-            m = b1 * m + (Scalar(1) - b1) * g;
-            v = b2 * v + (Scalar(1) - b2) * g.square();
-            p -= step_size * m / ((v * inv_correction2).sqrt() + eps);
-          }
-        },
-        TaskSchedule::kContiguous);
+    forEachParameterSegment(size, [&](Index first, Index length) {
+      alignas(64) Scalar buffer[kBlock];
+      for (Index begin = first; begin < first + length; begin += kBlock) {
+        const Index n = std::min(kBlock, first + length - begin);
+        auto p = params.segment(begin, n).array();
+        const auto g = Eigen::Map<const Eigen::Array<Scalar, Eigen::Dynamic, 1>>(gradient(begin, n, buffer), n);
+        auto m = m_.segment(begin, n).array();
+        auto v = v_.segment(begin, n).array();
+        if (options_.weight_decay > 0.0) p *= decay;
+        m = b1 * m + (Scalar(1) - b1) * g;
+        v = b2 * v + (Scalar(1) - b2) * g.square();
+        p -= step_size * m / ((v * inv_correction2).sqrt() + eps);
+      }
+    });
   }
 
   // Zeroes the moments and the step count.

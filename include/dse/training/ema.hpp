@@ -15,7 +15,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
-#include "dse/row_chunks.hpp"
+#include "dse/training/parameter_passes.hpp"
 
 namespace dse {
 
@@ -40,15 +40,10 @@ class ParameterEma {
       throw DimensionMismatch(
           formatMessage("ParameterEma::update: got ", params.size(), " parameters, expected ", average_.size()));
     const auto d = static_cast<Scalar>(decayAt(updates_));
-    // In the trainer's contiguous blocks (dse/thread_pool.hpp), element-wise: the same bits on
-    // any pool.
-    forEachRowChunk(
-        RowChunks::of(average_.size(), kParameterPassSegment),
-        [&](Index, Index begin, Index length, int) {
-          average_.segment(begin, length) =
-              d * average_.segment(begin, length) + (Scalar(1) - d) * params.segment(begin, length);
-        },
-        TaskSchedule::kContiguous);
+    forEachParameterSegment(average_.size(), [&](Index begin, Index length) {
+      average_.segment(begin, length) =
+          d * average_.segment(begin, length) + (Scalar(1) - d) * params.segment(begin, length);
+    });
     ++updates_;
   }
 

@@ -9,8 +9,8 @@
 #include <limits>
 #include <string>
 
+#include "data/test_files.hpp"
 #include "dse/rng.hpp"
-#include "test_files.hpp"
 
 namespace dse {
 namespace {

@@ -12,7 +12,7 @@
 #include <mpi.h>
 #endif
 
-namespace examples {
+namespace dse_tools {
 
 class ProcessRanks {
  public:
@@ -62,4 +62,4 @@ class ProcessRanks {
   bool initialised_ = false;
 };
 
-}  // namespace examples
+}  // namespace dse_tools

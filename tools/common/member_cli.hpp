@@ -8,7 +8,7 @@
 
 #include "dse/pipeline/few_shot_members.hpp"
 
-namespace examples {
+namespace dse_tools {
 
 class MemberCli {
  public:
@@ -32,4 +32,4 @@ class MemberCli {
   dse::FewShotMemberOptions* options_;
 };
 
-}  // namespace examples
+}  // namespace dse_tools

@@ -11,7 +11,7 @@
 #include "dse/diffusion/corrector.hpp"
 #include "dse/error.hpp"
 
-namespace examples {
+namespace dse_tools {
 
 class CorrectorCli {
  public:
@@ -54,4 +54,4 @@ class CorrectorCli {
   std::string kind_ = "none";
 };
 
-}  // namespace examples
+}  // namespace dse_tools

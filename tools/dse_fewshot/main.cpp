@@ -36,7 +36,8 @@
 #include <string>
 #include <vector>
 
-#include "../common/member_cli.hpp"
+#include "common/member_cli.hpp"
+#include "common/sampling_cli.hpp"
 #include "dse/dse.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
 #include "dse/pipeline/rollout_figures.hpp"
@@ -163,7 +164,7 @@ int main(int argc, char** argv) try {
   app.add_option("--sample", sample_path, "draw rollouts of this composed policy from the demos' starts and exit")
       ->check(CLI::ExistingFile);
   app.add_option("--out", out, "output directory")->capture_default_str();
-  app.add_option("--cache", cache, "model cache directory ('' disables)")->capture_default_str();
+  dse_tools::addCacheOption(app, cache);
   app.add_option("--steps", training.steps, "training steps per prior dataset")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -173,7 +174,7 @@ int main(int argc, char** argv) try {
   app.add_option("--fine-tune-steps", members.fine_tune_steps,
                  "candidate fine-tuning step counts of the closest prior, chosen by the held-out score")
       ->capture_default_str();
-  const examples::MemberCli member_cli(app, members);
+  const dse_tools::MemberCli member_cli(app, members);
   app.add_option("--objective", objective,
                  "DSE's search objective: held-out (each demo from its own start), held-out-marginal (from every "
                  "demo's start) or in-sample (the paper's)")
@@ -182,11 +183,7 @@ int main(int argc, char** argv) try {
   app.add_option("--rollouts", options.rollouts, "rollouts per method")
       ->capture_default_str()
       ->check(CLI::Range(2, 100000));
-  app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
-      ->capture_default_str();
-  app.add_option("--clip", options.clip,
-                 "x0 clipping bound in the model's units, standardised basis coefficients (0: off)")
-      ->capture_default_str();
+  dse_tools::addSamplingOptions(app, options);
   app.add_option("--seed", options.seed, "seed of training, search and sampling")->capture_default_str();
   bool view = false;
   app.add_flag("--view", view,

@@ -8,9 +8,9 @@
 #include <set>
 #include <string>
 
+#include "data/test_files.hpp"
 #include "dse/io/little_endian.hpp"
 #include "dse/rng.hpp"
-#include "test_files.hpp"
 
 namespace dse {
 namespace {

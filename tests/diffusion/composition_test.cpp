@@ -204,8 +204,8 @@ TEST(Composition, RejectsWeightsOffTheSimplex) {
   expectInvalid(Eigen::Vector2d(1.5, -0.5), "weights (1.5, -0.5): weight[1] = -0.5 is not a finite number >= 0");
   expectInvalid(Eigen::Vector2d(nan, 1.0), "weight[0] = nan");
   expectInvalid(Eigen::Vector2d(0.5, 0.6), "sum to 1.1");
-  expectInvalid(Eigen::Vector2d(0.5, 0.5 + 2e-12), "not 1");
-  EXPECT_NO_THROW(dse::Composition(Eigen::Vector2d(0.5, 0.5 + 5e-13), gaussianA(), gaussianB()));
+  expectInvalid(Eigen::Vector2d(0.5, 0.5 + 2 * dse::kSimplexTolerance), "not 1");
+  EXPECT_NO_THROW(dse::Composition(Eigen::Vector2d(0.5, 0.5 + 0.5 * dse::kSimplexTolerance), gaussianA(), gaussianB()));
   EXPECT_THROW(dse::Composition(Eigen::Vector3d(0.2, 0.3, 0.5), gaussianA(), gaussianB()), dse::DimensionMismatch);
   EXPECT_THROW(dse::DynamicComposition<double>({gaussianA()}, Eigen::Vector2d(0.5, 0.5)), dse::DimensionMismatch);
   dse::Composition c(Eigen::Vector2d(0.5, 0.5), gaussianA(), gaussianB());

@@ -25,9 +25,6 @@ struct Quadratic {
     g = 2.0 * (w - c);
     return value(w);
   }
-  double centralDifferenceGradient(const Eigen::VectorXd& w, Eigen::VectorXd& g, double) {
-    return valueAndGradient(w, g);
-  }
 };
 static_assert(dse::WeightObjective<Quadratic>);
 static_assert(dse::WeightObjective<dse::MeanObjective<Quadratic>>);

@@ -72,6 +72,7 @@
 #include "dse/dse.hpp"
 #include "dse/persistence/composed_policy_file.hpp"
 // Counts the program's heap allocations (glibc, no sanitizer); this is its only translation unit.
+#include "common/sampling_cli.hpp"
 #include "dse/testing/heap_allocation_counter.hpp"
 
 namespace {
@@ -198,11 +199,7 @@ int main(int argc, char** argv) try {
                  "where the robot is, and (from the path) the plan's start are exact; 0: all exact")
       ->capture_default_str()
       ->check(CLI::NonNegativeNumber);
-  app.add_option("--inference-steps", options.inference_steps, "DDIM steps (0: DDPM over every training step)")
-      ->capture_default_str();
-  app.add_option("--clip", options.clip,
-                 "x0 clipping bound in the model's units, standardised basis coefficients (0: off)")
-      ->capture_default_str();
+  dse_tools::addSamplingOptions(app, options);
   app.add_option("--seed", options.seed, "seed of the noise (tick t draws from (seed, t))")->capture_default_str();
   app.add_option("--threads", threads, "threads of the sampler's pool (a batch of 1 is one row chunk: 1 is fastest)")
       ->capture_default_str()

@@ -1,1 +1,0 @@
-dse_add_tool(dse_replan dse-replan)
