@@ -81,6 +81,7 @@
 #include "dse/diffusion/sampling_plan.hpp"
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
+#include "dse/diffusion/score_model_declarations.hpp"
 #include "dse/diffusion/timesteps.hpp"
 
 // training: DDPM training
@@ -142,6 +143,7 @@
 
 // persistence: library types on disk: datasets, policies, composed policies
 #include "dse/persistence/composed_policy_file.hpp"
+#include "dse/persistence/persistent_model.hpp"
 #include "dse/persistence/policy_file.hpp"
 #include "dse/persistence/policy_file_sections.hpp"
 #include "dse/persistence/trajectory_dataset_file.hpp"

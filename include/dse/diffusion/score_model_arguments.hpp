@@ -9,87 +9,19 @@
 //   t                           in [0, T) when the model declares its number of training steps T
 // Violations throw DimensionMismatch (sizes) or InvalidArgument (t).
 //
-// A model may declare the T of the schedule it was trained on with `int numTrainSteps() const`.
-// The concept does not require it; where it is declared, samplers and compositions check that
-// every party agrees on T.
-//
-// Likewise a model may declare the normaliser of its data, `const Normalizer& normalizer() const`
-// (DiffusionPolicy does; type-erased wrappers and compositions forward it as
-// `const Normalizer* declaredNormalizer() const`). Noise predictions in different normalised
-// units must not be summed, so compositions and the weight search require every declared
-// normaliser to be the same one. The same holds for the temporal basis a model's actions are
-// coefficients of (dse/data/temporal_basis.hpp): `const TemporalBasis& basis() const`, forwarded
-// as `const TemporalBasis* declaredBasis() const`.
-
+// What a model may declare beyond the concept (its T, normaliser, basis, horizon), and how dse
+// reads it: dse/diffusion/score_model_declarations.hpp.
 #include <concepts>
 #include <string>
 #include <vector>
 
 #include "dse/batch.hpp"
-#include "dse/data/normalizer.hpp"
-#include "dse/data/temporal_basis.hpp"
+#include "dse/diffusion/score_model_declarations.hpp"
 #include "dse/error.hpp"
 
 namespace dse {
 
-// T of the model's training schedule if it declares one (m.numTrainSteps()), else 0 (unknown).
-template <class M>
-[[nodiscard]] int declaredTrainSteps(const M& model) {
-  if constexpr (requires {
-                  { model.numTrainSteps() } -> std::convertible_to<int>;
-                })
-    return static_cast<int>(model.numTrainSteps());
-  else
-    return 0;
-}
-
-// The normaliser the model declares (see above), or nullptr if it declares none.
-template <class M>
-[[nodiscard]] const Normalizer* declaredNormalizer(const M& model) {
-  if constexpr (requires {
-                  { model.declaredNormalizer() } -> std::convertible_to<const Normalizer*>;
-                })
-    return model.declaredNormalizer();
-  else if constexpr (requires {
-                       { model.normalizer() } -> std::convertible_to<const Normalizer&>;
-                     })
-    return &model.normalizer();
-  else
-    return nullptr;
-}
-
-// The temporal basis the model declares (see above), or nullptr if it declares none.
-template <class M>
-[[nodiscard]] const TemporalBasis* declaredBasis(const M& model) {
-  if constexpr (requires {
-                  { model.declaredBasis() } -> std::convertible_to<const TemporalBasis*>;
-                })
-    return model.declaredBasis();
-  else if constexpr (requires {
-                       { model.basis() } -> std::convertible_to<const TemporalBasis&>;
-                     })
-    return &model.basis();
-  else
-    return nullptr;
-}
-
 namespace detail {
-
-// The one value the members declare (nullptr if none does); InvalidArgument (T::requireSame) if two
-// differ. T is Normalizer or TemporalBasis.
-template <class T>
-const T* commonDeclared(const char* who, const std::vector<const T*>& declared) {
-  const T* common = nullptr;
-  std::size_t first = 0;
-  for (std::size_t i = 0; i < declared.size(); ++i) {
-    if (!declared[i]) continue;
-    if (common)
-      common->requireSame(*declared[i], formatMessage(who, ": member ", first, " and member ", i));
-    else
-      common = declared[i], first = i;
-  }
-  return common;
-}
 
 inline void checkObservations(const char* who, Index rows, Index observation_dim, Index obs_rows, Index obs_cols) {
   if (observation_dim == 0 && obs_rows == 0 && obs_cols == 0) return;

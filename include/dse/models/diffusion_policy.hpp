@@ -33,22 +33,6 @@
 
 namespace dse {
 
-// A model that knows the trajectory shape it was built for declares `Index horizon() const` (the
-// DiT's tokens are waypoints); the MLP sees only a flat row and declares none.
-template <class M>
-concept DeclaresHorizon = requires(const M& model) {
-  { model.horizon() } -> std::convertible_to<Index>;
-};
-
-// The model's horizon if it declares one, else 0 (unknown).
-template <class M>
-[[nodiscard]] Index declaredHorizon(const M& model) {
-  if constexpr (DeclaresHorizon<M>)
-    return static_cast<Index>(model.horizon());
-  else
-    return 0;
-}
-
 template <ScoreModel Model, NoiseSchedule Schedule = BetaSchedule>
 class DiffusionPolicy {
  public:

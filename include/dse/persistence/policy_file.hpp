@@ -62,23 +62,11 @@
 #include "dse/io/little_endian.hpp"
 #include "dse/io/read_file.hpp"
 #include "dse/models/diffusion_policy.hpp"
+#include "dse/persistence/persistent_model.hpp"
 #include "dse/persistence/policy_file_sections.hpp"
 #include "dse/training/trainable_model.hpp"
 
 namespace dse {
-
-// A model the policy file can hold: a TrainableModel in float or double whose architecture
-// round-trips through a list of integers and is enough to construct the model.
-template <class M>
-concept PersistentModel = TrainableModel<M> &&
-    (std::same_as<typename M::Scalar, float> || std::same_as<typename M::Scalar, double>)&&std::constructible_from<
-        M, const typename M::Architecture&>&& requires(const typename M::Architecture& a,
-                                                       std::span<const std::int64_t> values) {
-  { M::kArchitectureTag } -> std::convertible_to<std::string_view>;
-  { a.hyperParameters() } -> std::convertible_to<std::vector<std::int64_t>>;
-  { M::Architecture::fromHyperParameters(values) } -> std::convertible_to<typename M::Architecture>;
-  { a.numParameters() } -> std::convertible_to<Index>;
-};
 
 namespace detail {
 
