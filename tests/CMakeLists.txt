@@ -12,7 +12,7 @@ add_custom_target(dse_tests)
 # DSE_OTHER_BINARY_SOURCES); TEST_PROPERTIES are set on every test of the binary.
 set(DSE_OTHER_BINARY_SOURCES
   # What the readers construct, in the binary that CI runs under ASan + UBSan (the fuzz replay).
-  "${CMAKE_CURRENT_SOURCE_DIR}/models/packed_weights_degenerate_test.cpp")
+  "${CMAKE_CURRENT_SOURCE_DIR}/models/layers/packed_weights_degenerate_test.cpp")
 function(dse_add_test_suite name folder)
   cmake_parse_arguments(ARG "" "" "FOLDERS;LIBRARIES;PRECOMPILE;SOURCES;TEST_PROPERTIES" ${ARGN})
   set(_sources "")
@@ -38,21 +38,21 @@ endfunction()
 
 dse_add_test_suite(dse_core_tests core FOLDERS diffusion search LIBRARIES dse::core)
 dse_add_test_suite(dse_data_tests data FOLDERS io motion LIBRARIES dse::core)
-dse_add_test_suite(dse_models_tests models FOLDERS training LIBRARIES dse::core)
+dse_add_test_suite(dse_models_tests models FOLDERS models/layers training persistence LIBRARIES dse::core)
 # Its oracle needs the file to set a warning option before any include (the file says why).
 set_source_files_properties(training/minibatch_noise_test.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 # Every reader's fuzz seeds and past findings through the fuzzers' own harness (tests/fuzz/*_readers.hpp),
 # and the degenerate shapes a reader can hand to the packed kernel: a small binary of its own, so that
 # scripts/sanitize.sh asan --quick runs them under ASan + UBSan (undefined behaviour that Release hides).
 dse_add_test_suite(dse_fuzz_replay_tests fuzz/replay LIBRARIES dse::urdf
-                   SOURCES models/packed_weights_degenerate_test.cpp)
+                   SOURCES models/layers/packed_weights_degenerate_test.cpp)
 
 # The forward-kinematics oracle: orocos KDL and its URDF parser (test-only). kdl_parser's own CMake
 # config drags in ROS' ament machinery, so its library is found directly.
 include(dseKdlOracle)
 if(TARGET dse_kdl_oracle)
   # Ceres only for ceres::Jet: the chains are checked against autodiff.
-  dse_add_test_suite(dse_kinematics_tests kinematics LIBRARIES dse::urdf Ceres::ceres dse_kdl_oracle)
+  dse_add_test_suite(dse_kinematics_tests kinematics FOLDERS urdf LIBRARIES dse::urdf Ceres::ceres dse_kdl_oracle)
 else()
   message(WARNING "orocos KDL / kdl_parser not found: the kinematics tests are not built "
                   "(Debian: liborocos-kdl-dev libkdl-parser-dev)")
@@ -123,7 +123,7 @@ add_test(NAME layering.fails_on_a_broken_tree
   COMMAND ${CMAKE_COMMAND} -DDSE_INCLUDE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/layering/broken
           -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layering.cmake)
 set_tests_properties(layering.fails_on_a_broken_tree PROPERTIES PASS_REGULAR_EXPRESSION
-  "dse/data/unlisted.hpp: not included by dse/core.hpp.*dse/data/upward.hpp: includes dse/models/mlp_denoiser.hpp")
+  "dse/data/unlisted.hpp: not included by dse/core.hpp.*dse/data/upward.hpp: includes dse/models/mlp_denoiser.hpp.*dse/models/layers/upward.hpp: includes dse/models/mlp_denoiser.hpp")
 
 # Every header the README's header map names exists (tests/layering/check_readme_headers.cmake),
 # and the check failing on a map with a renamed header.

@@ -63,7 +63,7 @@ def _members(policy):
 
 
 def _time_embedding(t, size):
-    """emb(t) of dse/models/time_embedding.hpp: sine half first, in float64, rounded once."""
+    """emb(t) of dse/models/layers/time_embedding.hpp: sine half first, in float64, rounded once."""
     half = size // 2
     freqs = np.exp(-(np.log(10000.0) / half) * np.arange(half, dtype=np.float64))
     angles = np.asarray(t, np.float64)[..., None] * freqs

@@ -104,7 +104,7 @@ class MlpDenoiser(torch.nn.Module):
 def sinusoid(positions: torch.Tensor, size: int) -> torch.Tensor:
     """(len,) steps or positions -> (len, size) float64: [sin(p f_k), cos(p f_k)] with
     f_k = exp(-(ln(10000) / half) k), half = size / 2, sine half first, in the order of operations of
-    dse/models/time_embedding.hpp (round to float32 once, afterwards)."""
+    dse/models/layers/time_embedding.hpp (round to float32 once, afterwards)."""
     if size <= 0 or size % 2:
         raise ValueError(f"sinusoid: size = {size} is not even and positive")
     half = size // 2
@@ -120,7 +120,7 @@ def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch
 
 class Attention(torch.nn.Module):
     """Multi-head self-attention over the tokens: qkv columns [Q | K | V], head h owning columns
-    [h d, (h + 1) d) of each (timm's layout, dse/models/multi_head_attention.hpp)."""
+    [h d, (h + 1) d) of each (timm's layout, dse/models/layers/multi_head_attention.hpp)."""
 
     def __init__(self, hidden: int, heads: int):
         super().__init__()

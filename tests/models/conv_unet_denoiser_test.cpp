@@ -15,9 +15,9 @@
 
 #include "dse/io/crc32.hpp"
 #include "dse/io/little_endian.hpp"
-#include "dse/models/conv1d.hpp"
-#include "dse/models/group_norm.hpp"
-#include "dse/models/mish.hpp"
+#include "dse/models/layers/conv1d.hpp"
+#include "dse/models/layers/group_norm.hpp"
+#include "dse/models/layers/mish.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/persistence/policy_file.hpp"
 #include "dse/testing/score_model_properties.hpp"

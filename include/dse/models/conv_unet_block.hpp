@@ -16,11 +16,11 @@
 #include <type_traits>
 
 #include "dse/batch.hpp"
-#include "dse/models/conv1d.hpp"
 #include "dse/models/conv_unet_workspace.hpp"
-#include "dse/models/group_norm.hpp"
-#include "dse/models/linear_layout.hpp"
-#include "dse/models/mish.hpp"
+#include "dse/models/layers/conv1d.hpp"
+#include "dse/models/layers/group_norm.hpp"
+#include "dse/models/layers/linear_layout.hpp"
+#include "dse/models/layers/mish.hpp"
 
 namespace dse {
 

@@ -4,7 +4,7 @@
 // cond_predict_scale, the global condition only).
 //
 // A row a_t of horizon * dof entries (waypoint-major, dse/batch.hpp) is a dof-channel signal of
-// H = horizon positions (dse/models/conv1d.hpp). With C_l = channels 2^l and H_l = H / 2^l at
+// H = horizon positions (dse/models/layers/conv1d.hpp). With C_l = channels 2^l and H_l = H / 2^l at
 // levels l = 0 .. L-1, E = time_embedding, per sample:
 //
 //   g      = [W_t2 Mish(W_t1 emb_E(t) + b_t1) + b_t2, o]        the global condition, E + obs entries
@@ -17,13 +17,13 @@
 //   eps    = Conv_1(Mish(GN(Conv_k(x))))                         C_0 -> dof channels
 //
 // Conv_k is a kernel-k convolution with 'same' zero padding k / 2; GN is GroupNorm(groups, eps
-// 1e-5) with affine parameters (dse/models/group_norm.hpp); Mish(z) = z tanh(softplus(z))
-// (dse/models/mish.hpp); emb_E the sinusoidal embedding of dse/models/time_embedding.hpp; W_t1 is
+// 1e-5) with affine parameters (dse/models/layers/group_norm.hpp); Mish(z) = z tanh(softplus(z))
+// (dse/models/layers/mish.hpp); emb_E the sinusoidal embedding of dse/models/layers/time_embedding.hpp; W_t1 is
 // 4E x E as DP's diffusion_step_encoder. Up is ConvTranspose1d(C, C, 4, stride 2, padding 1),
 // written as its two phases (dse/models/conv_unet_upsample.hpp). As in DP, skip_0 is not used: the
 // up path concatenates at the lower resolution before upsampling, so L levels use L - 1 skips.
 //
-// Parameters live in ONE contiguous vector (dse/models/linear_layout.hpp), in forward order:
+// Parameters live in ONE contiguous vector (dse/models/layers/linear_layout.hpp), in forward order:
 //   time           W_t1 (4E x E), b_t1, W_t2 (E x 4E), b_t2
 //   block          conv1, norm1, conv2, norm2, film, residual (dse/models/conv_unet_block.hpp)
 //   level l        block, block, then Down W (C_l x 3 C_l), b below the last level
@@ -65,17 +65,17 @@
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
-#include "dse/models/conv1d.hpp"
 #include "dse/models/conv_unet_architecture.hpp"
 #include "dse/models/conv_unet_block.hpp"
 #include "dse/models/conv_unet_upsample.hpp"
 #include "dse/models/conv_unet_workspace.hpp"
 #include "dse/models/denoiser_base.hpp"
-#include "dse/models/group_norm.hpp"
-#include "dse/models/linear_layout.hpp"
-#include "dse/models/mish.hpp"
-#include "dse/models/time_embedding.hpp"
-#include "dse/models/time_mlp.hpp"
+#include "dse/models/layers/conv1d.hpp"
+#include "dse/models/layers/group_norm.hpp"
+#include "dse/models/layers/linear_layout.hpp"
+#include "dse/models/layers/mish.hpp"
+#include "dse/models/layers/time_embedding.hpp"
+#include "dse/models/layers/time_mlp.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/training/trainable_model.hpp"
@@ -242,7 +242,7 @@ class ConvUnetDenoiser : public DenoiserBase<ConvUnetDenoiser, ConvUnetArchitect
  private:
   using Base::architecture_, Base::params_, Base::weight, Base::bias, Base::gradWeight, Base::gradBias;
   friend Base;
-  // A dense layer or convolution (in = k cin); an identity residual is absent (dse/models/linear_layout.hpp).
+  // A dense layer or convolution (in = k cin); an identity residual is absent (dse/models/layers/linear_layout.hpp).
   using Linear = LinearLayer;
   using Norm = ConvUnetNorm;
   using Source = ConvUnetSource;

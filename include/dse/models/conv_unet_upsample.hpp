@@ -12,9 +12,9 @@
 #include <cstddef>
 
 #include "dse/batch.hpp"
-#include "dse/models/conv1d.hpp"
 #include "dse/models/conv_unet_workspace.hpp"
-#include "dse/models/linear_layout.hpp"
+#include "dse/models/layers/conv1d.hpp"
+#include "dse/models/layers/linear_layout.hpp"
 
 namespace dse {
 

@@ -1,6 +1,6 @@
 #pragma once
 // What every dse denoiser shares: its architecture, its one flat parameter vector with the views
-// of its linear layers in it (dse/models/linear_layout.hpp), the checks of the TrainableModel calls
+// of its linear layers in it (dse/models/layers/linear_layout.hpp), the checks of the TrainableModel calls
 // and the cast to another scalar type.
 //
 // A denoiser Model<Scalar> derives from DenoiserBase<Model, Architecture, Scalar> and declares
@@ -21,7 +21,7 @@
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
 #include "dse/finite_scan.hpp"
-#include "dse/models/linear_layout.hpp"
+#include "dse/models/layers/linear_layout.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/training/parameter_passes.hpp"
 

@@ -11,12 +11,12 @@
 #include <cstddef>
 
 #include "dse/batch.hpp"
-#include "dse/models/adaptive_layer_norm.hpp"
 #include "dse/models/dit_workspace.hpp"
-#include "dse/models/gelu.hpp"
-#include "dse/models/layer_norm.hpp"
-#include "dse/models/linear_layout.hpp"
-#include "dse/models/multi_head_attention.hpp"
+#include "dse/models/layers/adaptive_layer_norm.hpp"
+#include "dse/models/layers/gelu.hpp"
+#include "dse/models/layers/layer_norm.hpp"
+#include "dse/models/layers/linear_layout.hpp"
+#include "dse/models/layers/multi_head_attention.hpp"
 #include "dse/rng.hpp"
 
 namespace dse {

@@ -17,15 +17,15 @@
 //   eps   = (LN(x) (1 + sc) + sh) W_out^T + 1 b_out^T                horizon x dof, the row of eps
 //
 // The modulations are per sample and broadcast over its tokens (* is element-wise per token).
-// emb_n is the sinusoidal embedding of dse/models/time_embedding.hpp (sine half first; DiT puts
+// emb_n is the sinusoidal embedding of dse/models/layers/time_embedding.hpp (sine half first; DiT puts
 // cosines first, which only permutes W_t1's columns). LN is layer normalisation without affine
-// parameters, eps 1e-6 (dse/models/layer_norm.hpp). Attn(u) = MHA(u W_qkv^T + b_qkv) W_proj^T + b_proj
-// with `heads` heads of C / heads columns over the horizon (dse/models/multi_head_attention.hpp).
+// parameters, eps 1e-6 (dse/models/layers/layer_norm.hpp). Attn(u) = MHA(u W_qkv^T + b_qkv) W_proj^T + b_proj
+// with `heads` heads of C / heads columns over the horizon (dse/models/layers/multi_head_attention.hpp).
 // Mlp(u) = GELU(u W_1^T + b_1) W_2^T + b_2 with mlp_ratio * C hidden units and the tanh GELU
-// (dse/models/gelu.hpp). SiLU is that of dse/models/silu.hpp; the adaLN modulations are
-// dse/models/adaptive_layer_norm.hpp.
+// (dse/models/layers/gelu.hpp). SiLU is that of dse/models/layers/silu.hpp; the adaLN modulations are
+// dse/models/layers/adaptive_layer_norm.hpp.
 //
-// Parameters live in ONE contiguous vector (dse/models/linear_layout.hpp): every weight as
+// Parameters live in ONE contiguous vector (dse/models/layers/linear_layout.hpp): every weight as
 // out x in row-major (PyTorch's nn.Linear.weight) followed by its bias, in this order:
 //   x_embedder      W_x (C x dof), b_x
 //   t_embedder      W_t1 (C x E), b_t1, W_t2 (C x C), b_t2
@@ -67,16 +67,16 @@
 #include "dse/diffusion/score_model.hpp"
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
-#include "dse/models/adaptive_layer_norm.hpp"
 #include "dse/models/denoiser_base.hpp"
 #include "dse/models/dit_architecture.hpp"
 #include "dse/models/dit_block.hpp"
 #include "dse/models/dit_workspace.hpp"
-#include "dse/models/layer_norm.hpp"
-#include "dse/models/linear_layout.hpp"
-#include "dse/models/silu.hpp"
-#include "dse/models/time_embedding.hpp"
-#include "dse/models/time_mlp.hpp"
+#include "dse/models/layers/adaptive_layer_norm.hpp"
+#include "dse/models/layers/layer_norm.hpp"
+#include "dse/models/layers/linear_layout.hpp"
+#include "dse/models/layers/silu.hpp"
+#include "dse/models/layers/time_embedding.hpp"
+#include "dse/models/layers/time_mlp.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/training/trainable_model.hpp"

@@ -22,7 +22,7 @@
 // compared bit for bit with the next call's, so a caller cannot get a stale term. The observation
 // term is the sum's leading operand (packedProductOnto), so reusing it changes no bit.
 //
-// Storage (Stored): Scalar, or for float Eigen::half (dse/models/packed_weights.hpp), which halves
+// Storage (Stored): Scalar, or for float Eigen::half (dse/models/layers/packed_weights.hpp), which halves
 // the bytes a call streams: a batch-1 replanning call is bound by them. The entries are then the
 // members' weights (the output layer's times w_i) rounded to the nearest half, |relative error| <=
 // 2^-11, and the sums are still taken in float; every entry must lie within half's range, |x| <=
@@ -57,12 +57,12 @@
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
 #include "dse/models/hyper_parameters.hpp"
-#include "dse/models/linear_layout.hpp"
+#include "dse/models/layers/linear_layout.hpp"
+#include "dse/models/layers/packed_weights.hpp"
+#include "dse/models/layers/silu.hpp"
+#include "dse/models/layers/time_embedding.hpp"
 #include "dse/models/mlp_architecture.hpp"
 #include "dse/models/mlp_denoiser.hpp"
-#include "dse/models/packed_weights.hpp"
-#include "dse/models/silu.hpp"
-#include "dse/models/time_embedding.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
 

@@ -6,10 +6,10 @@
 //   h_{l+1} = SiLU(W_l h_l + b_l)               W_l: width x width,  l = 1 .. depth-1
 //   eps     = W_depth h_depth + b_depth         W_depth: actionDim x width
 //
-// with emb(t) the sinusoidal embedding of dse/models/time_embedding.hpp and SiLU that of
-// dse/models/silu.hpp (held at its floor for large negative inputs).
+// with emb(t) the sinusoidal embedding of dse/models/layers/time_embedding.hpp and SiLU that of
+// dse/models/layers/silu.hpp (held at its floor for large negative inputs).
 //
-// Parameters live in ONE contiguous vector (dse/models/linear_layout.hpp): the linear layers
+// Parameters live in ONE contiguous vector (dse/models/layers/linear_layout.hpp): the linear layers
 // l = 0 .. depth in order, each W_l (out x in, row-major as PyTorch's nn.Linear.weight) then b_l.
 //
 // A batch is evaluated as dense matrix products, one sample per row (dse/batch.hpp). The first
@@ -19,7 +19,7 @@
 // run on dse::currentThreadPool(): results are bit-identical for any number of threads.
 //
 // Every product with a weight matrix runs on weights packed once per parameter change
-// (dse/models/packed_weights.hpp), forward and transposed for the reverse passes, so that the
+// (dse/models/layers/packed_weights.hpp), forward and transposed for the reverse passes, so that the
 // thousand model calls of a sampling run do not repack them each time; the weight gradients
 // dz^T x of training pack the layer's input x, once per chunk. The two packed copies make a model
 // take three times its parameters' memory (3.2 MB for the reference MLP in float).
@@ -47,11 +47,11 @@
 #include "dse/diffusion/score_model_arguments.hpp"
 #include "dse/error.hpp"
 #include "dse/models/denoiser_base.hpp"
-#include "dse/models/linear_layout.hpp"
+#include "dse/models/layers/linear_layout.hpp"
+#include "dse/models/layers/packed_weights.hpp"
+#include "dse/models/layers/silu.hpp"
+#include "dse/models/layers/time_embedding.hpp"
 #include "dse/models/mlp_architecture.hpp"
-#include "dse/models/packed_weights.hpp"
-#include "dse/models/silu.hpp"
-#include "dse/models/time_embedding.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
@@ -237,7 +237,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   using Base::architecture_, Base::params_, Base::gradBias, Base::grow;
   friend Base;
 
-  // Every weight matrix packed for the products (dse/models/packed_weights.hpp): the first layer
+  // Every weight matrix packed for the products (dse/models/layers/packed_weights.hpp): the first layer
   // by input block, then layers 1 .. depth; and transposed for the reverse passes, where
   // back[l] = W_l^T for l >= 1 and first_actions_back = W_0[:, actions]^T.
   struct Packed {

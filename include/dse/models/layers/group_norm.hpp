@@ -2,7 +2,7 @@
 // Group normalisation (Wu & He 2018; PyTorch's nn.GroupNorm(groups, C, eps) with its per-channel
 // affine weight gamma and bias beta, the norm of Diffusion Policy's Conv1dBlock) for signals laid
 // out position-major: a sample is `length` consecutive rows of a row-major matrix, one row per
-// position, one column per channel (dse/models/conv1d.hpp). The C channels form `groups`
+// position, one column per channel (dse/models/layers/conv1d.hpp). The C channels form `groups`
 // consecutive groups of C / groups; every (sample, group) block of length x C / groups entries is
 // normalised by its own mean and biased variance:
 //

@@ -16,7 +16,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
-#include "dse/models/elementwise_arguments.hpp"
+#include "dse/models/layers/elementwise_arguments.hpp"
 
 namespace dse {
 

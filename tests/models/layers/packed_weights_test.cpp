@@ -1,4 +1,4 @@
-#include "dse/models/packed_weights.hpp"
+#include "dse/models/layers/packed_weights.hpp"
 
 #include <gtest/gtest.h>
 

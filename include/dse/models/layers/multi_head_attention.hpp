@@ -26,7 +26,7 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
-#include "dse/models/subnormal_floor.hpp"
+#include "dse/models/layers/subnormal_floor.hpp"
 
 namespace dse {
 

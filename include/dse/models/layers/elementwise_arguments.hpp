@@ -1,5 +1,5 @@
 #pragma once
-// The argument check of dse's element-wise activations (dse/models/gelu.hpp, mish.hpp, silu.hpp):
+// The argument check of dse's element-wise activations (dse/models/layers/gelu.hpp, mish.hpp, silu.hpp):
 // an output, or a gradient updated in place, has its input's size.
 
 #include "dse/batch.hpp"

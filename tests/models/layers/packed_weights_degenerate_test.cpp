@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "dse/models/packed_weights.hpp"
+#include "dse/models/layers/packed_weights.hpp"
 #include "random_batch.hpp"
 
 namespace {

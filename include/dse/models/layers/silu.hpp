@@ -14,8 +14,8 @@
 
 #include "dse/batch.hpp"
 #include "dse/error.hpp"
-#include "dse/models/elementwise_arguments.hpp"
-#include "dse/models/subnormal_floor.hpp"
+#include "dse/models/layers/elementwise_arguments.hpp"
+#include "dse/models/layers/subnormal_floor.hpp"
 
 namespace dse {
 

@@ -9,10 +9,10 @@
 #include <limits>
 #include <vector>
 
-#include "dse/models/gelu.hpp"
-#include "dse/models/layer_norm.hpp"
-#include "dse/models/multi_head_attention.hpp"
-#include "dse/models/silu.hpp"
+#include "dse/models/layers/gelu.hpp"
+#include "dse/models/layers/layer_norm.hpp"
+#include "dse/models/layers/multi_head_attention.hpp"
+#include "dse/models/layers/silu.hpp"
 #include "dse/rng.hpp"
 
 namespace {

@@ -1,15 +1,15 @@
 #pragma once
 // The diffusion-step encoder of the DiT and the U-Net (DiT's TimestepEmbedder, Diffusion Policy's
-// diffusion_step_encoder): two linear layers of a parameter vector (dse/models/linear_layout.hpp)
+// diffusion_step_encoder): two linear layers of a parameter vector (dse/models/layers/linear_layout.hpp)
 // around an activation, applied to rows of step embeddings,
 //
 //   pre = emb W_1^T + 1 b_1^T,   hidden = act(pre),   out = hidden W_2^T + 1 b_2^T
 //
 // and its reverse mode. `act(z, out)` and `act_backward(z, d)` are the activation's forward and
-// reverse mode (dse/models/silu.hpp, dse/models/mish.hpp). Thread-safe: pure functions.
+// reverse mode (dse/models/layers/silu.hpp, dse/models/layers/mish.hpp). Thread-safe: pure functions.
 
 #include "dse/batch.hpp"
-#include "dse/models/linear_layout.hpp"
+#include "dse/models/layers/linear_layout.hpp"
 
 namespace dse {
 

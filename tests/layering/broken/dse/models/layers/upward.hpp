@@ -1,0 +1,3 @@
+#pragma once
+// Breaks the rule: a layer sits below the networks built from it.
+#include "dse/models/mlp_denoiser.hpp"
