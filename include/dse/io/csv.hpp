@@ -51,8 +51,8 @@ struct TrajectoryCsv {
 
 namespace detail {
 
-// Appended rather than "q" + std::to_string(...): GCC 12 warns (-Wstringop-overflow, a false
-// positive of its string-insert inlining, GCC bug 105651) on the operator+ form.
+// Appended, not "q" + std::to_string(...), which GCC 12 warns about falsely (docs/design.md,
+// Decisions: "A warning-free build").
 [[nodiscard]] inline std::string defaultJointName(Index j) {
   std::string name(1, 'q');
   name += std::to_string(j + 1);

@@ -145,6 +145,31 @@ void laneAngles(const ChainGeometry<Scalar>& geometry, const Eigen::Ref<const Ba
   laneSinCos(angle[0].data(), sine[0].data(), cosine[0].data(), joints * kFkLanes);
 }
 
+// One sweep of the lanes' frames from the base to the tip for rows [c0, c0 + valid) of q: at each
+// joint i, before_move(i, joint) with the frame at the joint (translated and rotated, not yet
+// moved by its angle), then at_frame(i) with frame i; at_frame(n) with the tip's frame.
+template <class Scalar, class BeforeMove, class AtFrame>
+void sweepLaneFrames(const ChainGeometry<Scalar>& geometry, const Eigen::Ref<const Batch<Scalar>>& q, Index c0,
+                     int valid, LaneFrame<Scalar>& frame, BeforeMove&& before_move, AtFrame&& at_frame) {
+  using Lanes = typename LaneFrame<Scalar>::Lanes;
+  const Index n = static_cast<Index>(geometry.joints.size());
+  Lanes angle[kFkSinCosJoints], sine[kFkSinCosJoints], cosine[kFkSinCosJoints];
+  frame.setIdentity();
+  for (Index i = 0; i < n; ++i) {
+    const auto g = static_cast<int>(i % kFkSinCosJoints);
+    if (g == 0) laneAngles(geometry, q, c0, valid, i, angle, sine, cosine);
+    const ChainJoint<Scalar>& j = geometry.joints[static_cast<std::size_t>(i)];
+    frame.translate(j.translation);
+    frame.rotate(j.rotation);
+    before_move(i, j);
+    frame.move(j, angle[g], sine[g], cosine[g]);
+    at_frame(i);
+  }
+  frame.translate(geometry.tip_translation);
+  frame.rotate(geometry.tip_rotation);
+  at_frame(n);
+}
+
 }  // namespace detail
 
 // points (count x 3M, row c = [x_0 y_0 z_0 x_1 ...]) = the base-frame positions of the M control
@@ -156,11 +181,11 @@ void batchedControlPointPositions(const ChainGeometry<Scalar>& geometry, std::sp
                                   const Eigen::Ref<const Batch<Scalar>>& q, Eigen::Ref<Batch<Scalar>> points) {
   constexpr int L = kFkLanes;
   using Lanes = typename detail::LaneFrame<Scalar>::Lanes;
-  const Index n = static_cast<Index>(geometry.joints.size()), count = q.rows();
+  const Index count = q.rows();
   const auto num_points = static_cast<Index>(point_frames.size());
-  DSE_ASSERT(q.cols() == n && points.rows() == count && points.cols() == 3 * num_points);
+  DSE_ASSERT(q.cols() == static_cast<Index>(geometry.joints.size()) && points.rows() == count &&
+             points.cols() == 3 * num_points);
   detail::LaneFrame<Scalar> frame;
-  Lanes angle[kFkSinCosJoints], sine[kFkSinCosJoints], cosine[kFkSinCosJoints];
   const auto emitPoints = [&](Index frame_index, Index c0, int valid) {
     for (Index m = 0; m < num_points; ++m) {
       if (point_frames[static_cast<std::size_t>(m)] != frame_index) continue;
@@ -173,19 +198,9 @@ void batchedControlPointPositions(const ChainGeometry<Scalar>& geometry, std::sp
   };
   for (Index c0 = 0; c0 < count; c0 += L) {
     const int valid = static_cast<int>(std::min<Index>(L, count - c0));
-    frame.setIdentity();
-    for (Index i = 0; i < n; ++i) {
-      const auto g = static_cast<int>(i % kFkSinCosJoints);
-      if (g == 0) detail::laneAngles(geometry, q, c0, valid, i, angle, sine, cosine);
-      const ChainJoint<Scalar>& j = geometry.joints[static_cast<std::size_t>(i)];
-      frame.translate(j.translation);
-      frame.rotate(j.rotation);
-      frame.move(j, angle[g], sine[g], cosine[g]);
-      emitPoints(i, c0, valid);
-    }
-    frame.translate(geometry.tip_translation);
-    frame.rotate(geometry.tip_rotation);
-    emitPoints(n, c0, valid);
+    detail::sweepLaneFrames(
+        geometry, q, c0, valid, frame, [](Index, const ChainJoint<Scalar>&) {},
+        [&](Index frame_index) { emitPoints(frame_index, c0, valid); });
   }
 }
 
@@ -208,7 +223,6 @@ void batchedControlPointVjp(const ChainGeometry<Scalar>& geometry, std::span<con
   constexpr Index kMaxVjpJoints = kMaxBatchedVjpJoints;
   DSE_ASSERT(n <= kMaxVjpJoints);
   detail::LaneFrame<Scalar> frame;
-  Lanes angle[kFkSinCosJoints], sine[kFkSinCosJoints], cosine[kFkSinCosJoints];
   Lanes axis[kMaxVjpJoints][3], origin[kMaxVjpJoints][3], moment[kMaxVjpJoints + 1][3], force[kMaxVjpJoints + 1][3];
   const auto collectPoints = [&](Index frame_index, Index c0, int valid) {
     auto& a_sum = moment[frame_index];
@@ -233,27 +247,18 @@ void batchedControlPointVjp(const ChainGeometry<Scalar>& geometry, std::span<con
   };
   for (Index c0 = 0; c0 < count; c0 += L) {
     const int valid = static_cast<int>(std::min<Index>(L, count - c0));
-    frame.setIdentity();
-    for (Index i = 0; i < n; ++i) {
-      const auto g = static_cast<int>(i % kFkSinCosJoints);
-      if (g == 0) detail::laneAngles(geometry, q, c0, valid, i, angle, sine, cosine);
-      const ChainJoint<Scalar>& j = geometry.joints[static_cast<std::size_t>(i)];
-      frame.translate(j.translation);
-      frame.rotate(j.rotation);
-      // The joint's axis in the base frame, signed as its angle: rotating about (or sliding along)
-      // it leaves the frame's origin on the axis.
+    // At each joint its axis in the base frame, signed as its angle: rotating about (or sliding
+    // along) it leaves the frame's origin on the axis.
+    const auto recordAxis = [&](Index i, const ChainJoint<Scalar>& j) {
       const Scalar sign = j.axis_sign < 0 ? Scalar(-1) : Scalar(1);
       for (int a = 0; a < 3; ++a) {
         axis[i][a] =
             (j.axis_index >= 0 && j.axis_index < 3 ? frame.r[a][j.axis_index] : frame.rowTimes(a, j.axis)) * sign;
         origin[i][a] = frame.p[a];
       }
-      frame.move(j, angle[g], sine[g], cosine[g]);
-      collectPoints(i, c0, valid);
-    }
-    frame.translate(geometry.tip_translation);
-    frame.rotate(geometry.tip_rotation);
-    collectPoints(n, c0, valid);
+    };
+    detail::sweepLaneFrames(geometry, q, c0, valid, frame, recordAxis,
+                            [&](Index frame_index) { collectPoints(frame_index, c0, valid); });
     // From the tip down: joint i moves the points of frames i .. n.
     Lanes a_sum[3], b_sum[3];
     for (int a = 0; a < 3; ++a) {

@@ -16,8 +16,8 @@
 namespace dse {
 
 // The hyper-parameters of a ConvUnetDenoiser. The defaults (64 channels, 2 levels, kernel 5, 8
-// groups; about 1.04 M parameters at horizon 32 x dof 7 x observation 7) are a small Diffusion
-// Policy U-Net; the data sizes have no default.
+// groups) are a small Diffusion Policy U-Net (its size: docs/performance.md, "Temporal 1-D conv U-Net"); the
+// data sizes have no default.
 struct ConvUnetArchitecture {
   Index horizon = 0;          // H, positions of the signal: the trajectory's waypoints
   Index dof = 0;              // channels of the signal: the robot's joints
