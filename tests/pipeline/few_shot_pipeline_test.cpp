@@ -104,6 +104,9 @@ TEST(FewShotPipeline, RunsEndToEndAndARerunReusesTheCache) {
   EXPECT_EQ(library.cache().misses(), 3 + 4 + chosen);
 
   ASSERT_EQ(r.methods().size(), 5u);
+  std::vector<std::string> ids;
+  for (const dse::MethodResult* m : r.methods()) ids.push_back(m->id);
+  EXPECT_EQ(ids, (std::vector<std::string>{"vanilla", "trained", "fine-tuned", "dse", "bound"}));
   EXPECT_GT(r.gamma, 0.0);
   ASSERT_EQ(r.vanilla.weights.size(), 2);
   ASSERT_EQ(r.dse.weights.size(), 3);
@@ -184,6 +187,17 @@ TEST(FewShotPipeline, AnOracleSearchesDsesObjectiveOnItsOwnSet) {
                                                      members.memberPolicy()};
   for (std::size_t k = 0; k < oracles.size(); ++k) {
     const dse::MethodResult& o = r.oracles[k];
+    EXPECT_EQ(o.id, dse::formatMessage("oracle-", k + 1));
+    // The rollouts alone: the method's scored rollouts, and the samples composedMmd scores, bit for bit.
+    const std::uint64_t score_tape = dse::fewShotTapeSeed(tinyExperiment().seed, dse::FewShotTape::kScore);
+    const dse::Batch<double> rollouts = experiment.sample(dse_members, o.weights, tiny.fresh[0], 8, score_tape);
+    EXPECT_EQ(rollouts, o.rollouts) << o.name;
+    dse::Batch<double> scored;
+    EXPECT_NEAR(
+        experiment.composedMmd(dse_members, o.weights, tiny.reference, r.gamma, 8, score_tape, &scored, &tiny.fresh[0]),
+        o.mmd_fk, 1e-9 * (1.0 + std::abs(o.mmd_fk)))
+        << o.name;
+    EXPECT_EQ(scored, rollouts) << o.name;
     expectOnSimplex(o.weights);
     EXPECT_EQ(o.members, r.dse.members);
     EXPECT_GT(o.evaluations, 0);

@@ -96,6 +96,25 @@ TEST(FewShotSeedPlan, RangesAreDisjointForAnySeedSkillCountAndDraw) {
   EXPECT_THROW((void)P::experiment(0, 0, 1), dse::InvalidArgument);
 }
 
+// The plan's numbers, which every published few_shot result was drawn with: a change here changes
+// every run.
+TEST(FewShotSeedPlan, GivesTheSeedsEveryRunWasDrawnWith) {
+  using P = dse::FewShotSeedPlan;
+  EXPECT_EQ(P::demos(0, 1), 10'000'100u);
+  EXPECT_EQ(P::demos(4, 3), 10'000'304u);
+  EXPECT_EQ(P::reference(2), 20'000'002u);
+  EXPECT_EQ(P::fresh(1, 4), 30'000'401u);
+  EXPECT_EQ(P::oracle(3, 10), 60'001'003u);
+  EXPECT_EQ(P::priorReference(7), 40'000'007u);
+  EXPECT_EQ(P::priorFresh(10), 50'000'010u);
+  EXPECT_EQ(P::training(1, 5, 2), 100'101'004u);  // ((2 - 1) * 100 + 1) * 1000 + 5 - 1
+  EXPECT_EQ(P::experiment(0, 15, 1), 300'000'014u);
+  // Tapes: seed * 10^6 + purpose (kScore = 5) * 10^4 + part.
+  EXPECT_EQ(P::priorGateTape(1, 3), 1'050'003u);
+  EXPECT_EQ(P::objectiveDiagnosisTape(300'000'014), 300'000'014'050'077u);
+  EXPECT_THROW((void)P::priorGateTape(1, P::kMaxSkills), dse::InvalidArgument);
+}
+
 TEST(CrossFitFolds, LeaveOneOutUpToTheLimitThenKFoldsEachDemoOnce) {
   for (const Index n : {Index{2}, Index{3}, Index{5}, Index{8}, Index{9}, Index{15}, Index{40}}) {
     const auto folds = dse::crossFitFoldsOf(n, 8, 5);

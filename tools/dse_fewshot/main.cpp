@@ -370,14 +370,7 @@ int main(int argc, char** argv) try {
   std::string report = dse::formatMessage(
       "| method | MMD-FK vs reference | excess over the floor | p-value | roughness ratio | path error [mm] | MSE to "
       "the demos [rad^2] |\n|---|---|---|---|---|---|---|\n");
-  const auto slug = [&](const dse::MethodResult* m) -> std::string {
-    return m == &r.vanilla      ? "vanilla"
-           : m == &r.trained    ? "trained"
-           : m == &r.fine_tuned ? "fine-tuned"
-           : m == &r.dse        ? "dse"
-                                : "bound";
-  };
-  const auto file = [&](const dse::MethodResult* m) { return "rollouts-" + slug(m) + ".npy"; };
+  const auto file = [&](const dse::MethodResult* m) { return "rollouts-" + m->id + ".npy"; };
   for (const dse::MethodResult* method : r.methods()) {
     for (dse::Index i = 0; i < method->weights.size(); ++i)
       weights += dse::formatMessage(method->name, ",", method->members[static_cast<std::size_t>(i)], ",",
@@ -415,7 +408,7 @@ int main(int argc, char** argv) try {
     scene.addGroup("demos", demos.trajectories(),
                    reference ? figures(demos.trajectories()) : std::vector<dse::ViewFigure>{});
     for (const dse::MethodResult* method : r.methods())
-      scene.addGroup(slug(method), method->rollouts, figures(method->rollouts));
+      scene.addGroup(method->id, method->rollouts, figures(method->rollouts));
     if (reference) scene.addGroup("reference", reference->trajectories());
     dse::writeViewPage(out / "view.html", scene, view_template);
   }

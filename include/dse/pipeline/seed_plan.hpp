@@ -9,6 +9,7 @@
 #include <cstdint>
 
 #include "dse/error.hpp"
+#include "dse/pipeline/few_shot_tape.hpp"
 
 namespace dse {
 
@@ -44,6 +45,16 @@ struct FewShotSeedPlan {
   }
   [[nodiscard]] static std::uint64_t experiment(std::uint64_t skill, std::uint64_t count, std::uint64_t seed) {
     return 300'000'000 + cell(skill, count, seed);
+  }
+
+  // Noise tapes drawn outside an experiment's run, from an experiment's seed: a prior's quality-gate
+  // rollouts (the score's tape, part the prior's index) and the reference's held-out objective of
+  // few_shot --diagnose-objective (the score's tape, part 77: clear of the cell's own parts).
+  [[nodiscard]] static std::uint64_t priorGateTape(std::uint64_t experiment_seed, std::uint64_t prior) {
+    return fewShotTapeSeed(experiment_seed, FewShotTape::kScore, check(prior, 0, kMaxSkills - 1, "prior"));
+  }
+  [[nodiscard]] static std::uint64_t objectiveDiagnosisTape(std::uint64_t experiment_seed) {
+    return fewShotTapeSeed(experiment_seed, FewShotTape::kScore, 77);
   }
 
  private:
