@@ -1,6 +1,8 @@
 #pragma once
-// End-effector paths of trajectory sets as gnuplot data and a PNG of side-by-side panels.
+// End-effector paths of trajectory sets as gnuplot data and a PNG of side-by-side panels, and the
+// same panels on the 3-D viewer's page.
 #include <algorithm>
+#include <cctype>
 #include <cstdlib>
 #include <filesystem>
 #include <string>
@@ -9,6 +11,8 @@
 #include "dse/batch.hpp"
 #include "dse/io/atomic_file.hpp"
 #include "dse/kinematics/serial_chain.hpp"
+#include "dse/pipeline/rollout_figures.hpp"
+#include "dse/view/view_page.hpp"
 
 namespace few_shot {
 
@@ -49,6 +53,31 @@ inline bool plotPaths(const dse::SerialChain<double>& chain, dse::Index horizon,
   script += "unset multiplot\n";
   dse::writeFileAtomically(gp, script);
   return std::system(("gnuplot '" + gp + "' 2>/dev/null").c_str()) == 0;
+}
+
+// A file name's stem for a skill's name: every character but letters and digits an underscore.
+inline std::string fileStem(std::string name) {
+  for (char& c : name)
+    if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
+  return name;
+}
+
+// The panels' sets as the viewer's groups `names` (one a panel), with each trajectory's path error
+// and MMD-FK share against the reference, and the reference.
+inline void writePanelsPage(const dse::SerialChain<double>& chain, const std::vector<PathPanel>& panels,
+                            const std::vector<std::string>& names, const dse::TrajectoryDataset& reference,
+                            double gamma, const std::filesystem::path& page,
+                            const std::filesystem::path& view_template) {
+  dse::ViewScene scene(chain, "few_shot: " + panels.front().title);
+  for (std::size_t p = 0; p < panels.size(); ++p) {
+    const PathPanel& panel = panels[p];
+    scene.addGroup(names[p], panel.trajectories,
+                   {{"path error to the reference [mm]",
+                     1e3 * dse::rolloutPathErrors(chain, panel.trajectories, reference.trajectories())},
+                    {"MMD-FK share", dse::mmdShares(chain, panel.trajectories, reference.trajectories(), gamma)}});
+  }
+  scene.addGroup("reference", reference.trajectories());
+  dse::writeViewPage(page, scene, view_template);
 }
 
 }  // namespace few_shot

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -144,6 +145,29 @@ inline std::string cellTableHeader() {
   return "| skill | demos | seeds | vanilla | trained on the demos | fine-tuned | DSE | bound | DSE vs the better "
          "baseline: reduction of the excess [95 % CI]; paired Δ MMD-FK [95 % CI]; sign test | DSE's member weight | "
          "floor (mean ± sd of draws) |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+}
+
+// A run's floor and every method's scores, as the log shows them.
+inline void printRun(std::ostream& log, const Run& run, int floor_draws) {
+  log << "  floor (" << floor_draws << " fresh sets): MMD-FK " << run.result.floor.mean << " ± " << run.result.floor.sd
+      << "\n";
+  for (const dse::MethodResult* method : run.result.methods())
+    log << "  " << method->name << ": " << method->quality << ", MSE " << method->mse << ", start offset "
+        << 1000 * method->start_offset << " mm\n";
+}
+
+// What the cell table shows, below it.
+inline std::string resultsNote(int floor_draws, const std::string& objective, const std::string& member,
+                               const std::string& corrector) {
+  return dse::formatMessage(
+      "\nExcess MMD^2_u-FK over the floor (a method's MMD-FK minus the floor's mean) of 50 rollouts against 50 "
+      "held-out "
+      "trajectories of the skill, mean ± sd over seeds (seeds rejected by the permutation test at 0.05). Rollouts "
+      "start from the starts of an independent set of the skill; ",
+      floor_draws, " such sets scored the same way are the floor's draws. DSE's search: ", objective,
+      "; its few-shot member: ", member, "; scored rollouts' corrector: ", corrector,
+      " (the searches sample without it)",
+      ". The bound is DSE's members with weights searched against the reference itself.\n\n");
 }
 
 // The criteria over the cells: the bound's gain over the better baseline, how much of it
