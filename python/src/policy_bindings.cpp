@@ -2,7 +2,7 @@
 // its schedule, normaliser, basis and shape) and the DiT's (one class template for both), composed
 // policies, their files, and training.
 //
-// A policy samples as the pipeline does (dse/pipeline/few_shot_experiment.hpp): observations are
+// A policy samples as the pipeline does (dse/pipeline/few_shot_sampling.hpp): observations are
 // normalised in double and rounded to float; the sampler runs in float on a NoiseTape drawn from
 // the seed; the model-space samples are decoded by the basis and denormalised in double.
 #include <pybind11/eigen.h>

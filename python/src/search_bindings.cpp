@@ -2,7 +2,7 @@
 // exact adjoint gradient), and the multi-start L-BFGS search on the simplex. DSE and vanilla
 // composition are the same search; the members decide (priors + few-shot policy, or priors only).
 //
-// The objective is built as the pipeline builds it (dse/pipeline/few_shot_experiment.hpp): the
+// The objective is built as the pipeline builds it (dse/pipeline/few_shot_sampling.hpp): the
 // rollouts are conditioned on the initial configurations of `starts` (the demos by default,
 // cycled), normalised by the members' normaliser; the RQ kernel's gamma defaults to the median
 // heuristic over the distinct pairs of the demos.

@@ -31,7 +31,7 @@
 // dse/persistence/composed_policy_file.hpp). Episode e starts at the first waypoint of trajectory e
 // of --start (.npy/.npz/.csv, radians; e modulo their count), else (one episode) at the FR3 ready
 // pose. A replan is
-// sampled as the pipeline samples (dse/pipeline/few_shot_experiment.hpp): the observation q normalised in double
+// sampled as the pipeline samples (dse/pipeline/few_shot_sampling.hpp): the observation q normalised in double
 // and rounded to float, DDIM with trailing spacing (0 steps: DDPM), x0 clipped to +-clip, the
 // model-space sample decoded by the basis and denormalised in double.
 //
