@@ -19,7 +19,7 @@ endif()
 
 option(DSE_BUILD_TESTS "Build dse's tests" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_BUILD_EXAMPLES "Build dse's examples" ${PROJECT_IS_TOP_LEVEL})
-option(DSE_BUILD_TOOLS "Build dse's command-line tools (dse-fewshot, dse-replan, dse-view)" ${PROJECT_IS_TOP_LEVEL})
+option(DSE_BUILD_TOOLS "Build dse's command-line tools (dse-fewshot, dse-replan, dse-view) and the reproduction (few_shot)" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_BUILD_BENCHMARKS "Build dse's benchmarks" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_INSTALL "Generate dse's install rules" ${PROJECT_IS_TOP_LEVEL})
 option(DSE_LONG_TESTS "Also register the long-running tests (minutes each)" OFF)

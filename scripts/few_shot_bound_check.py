@@ -29,7 +29,7 @@ def ranks(x):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("runs_csv", help="runs.csv written by examples/few_shot")
+    parser.add_argument("runs_csv", help="runs.csv written by tools/few_shot")
     args = parser.parse_args()
     rows = load_runs(args.runs_csv, {"skill", "demos", "seed", "method", "search_cost", "held_out_cost", "member_weight"}, "few_shot_bound_check")
     runs = collections.defaultdict(dict)

@@ -24,7 +24,7 @@ def bootstrap_ci(d, draws=4000, seed=1):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("runs_csv", help="runs.csv written by examples/few_shot --oracle-sizes ...")
+    parser.add_argument("runs_csv", help="runs.csv written by tools/few_shot --oracle-sizes ...")
     args = parser.parse_args()
     rows = load_runs(args.runs_csv, {"skill", "demos", "seed", "method", "excess"}, "few_shot_oracle_table")
     runs = collections.defaultdict(dict)

@@ -1,4 +1,4 @@
-"""Reading a runs.csv written by examples/few_shot, for the scripts that tabulate it."""
+"""Reading a runs.csv written by tools/few_shot, for the scripts that tabulate it."""
 import csv
 import sys
 

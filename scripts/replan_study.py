@@ -94,7 +94,7 @@ def main():
     parser.add_argument("--cache", default="out/cache", help="model cache")
     args = parser.parse_args()
     build, out, work = pathlib.Path(args.build), pathlib.Path(args.out), pathlib.Path(args.work)
-    few_shot = build / "examples/few_shot/few_shot"
+    few_shot = build / "tools/few_shot/few_shot"
     fewshot = build / "tools/dse_fewshot/dse-fewshot"
     replan = build / "tools/dse_replan/dse-replan"
     for tool in (few_shot, fewshot, replan):

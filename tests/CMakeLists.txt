@@ -125,6 +125,17 @@ add_test(NAME layering.fails_on_a_broken_tree
 set_tests_properties(layering.fails_on_a_broken_tree PROPERTIES PASS_REGULAR_EXPRESSION
   "dse/data/unlisted.hpp: not included by dse/core.hpp.*dse/data/upward.hpp: includes dse/models/mlp_denoiser.hpp.*dse/models/layers/upward.hpp: includes dse/models/mlp_denoiser.hpp")
 
+# No header over 450 lines, no example over 200 (tests/layering/check_sizes.cmake), and the check
+# failing where tighter limits are broken.
+add_test(NAME layering.sizes
+  COMMAND ${CMAKE_COMMAND} -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_sizes.cmake)
+add_test(NAME layering.sizes_fail_when_exceeded
+  COMMAND ${CMAKE_COMMAND} -DDSE_SOURCE_DIR=${PROJECT_SOURCE_DIR} -DDSE_MAX_HEADER_LINES=440
+          -DDSE_MAX_EXAMPLE_LINES=150 -P ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_sizes.cmake)
+set_tests_properties(layering.sizes_fail_when_exceeded PROPERTIES PASS_REGULAR_EXPRESSION
+  "conv_unet_denoiser.hpp: 449 lines.*examples/two_gaussians: 175 lines")
+
 # Every header the README's header map names exists (tests/layering/check_readme_headers.cmake),
 # and the check failing on a map with a renamed header.
 add_test(NAME layering.readme_header_map

@@ -1,5 +1,6 @@
-# The programs users install (DSE_BUILD_TOOLS): every folder under tools/ with a CMakeLists.txt is
-# one, declared with dse_add_tool; tools/common/ holds the command-line options they share.
+# The programs users install (DSE_BUILD_TOOLS), and the paper's reproduction (few_shot, run by
+# scripts/run.sh, not installed): every folder under tools/ with a CMakeLists.txt is one, the
+# installed ones declared with dse_add_tool; tools/common/ holds the command-line options they share.
 include(dsePrograms)
 
 # dse_add_tool(<target> <executable> [<required options>...]): e.g. dse_fewshot -> dse-fewshot,

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """The paper's SLSQP weight search against dse's, on trained policies, through the Python bindings.
 
-Builds the pipeline's objective once (dse/pipeline/few_shot_experiment.hpp, examples/few_shot):
+Builds the pipeline's objective once (dse/pipeline/few_shot_experiment.hpp, tools/few_shot):
 
     f(w) = MMD^2_u-FK( 50 rollouts of sum_i w_i member_i (DDIM 10 trailing steps, x0 clip +-4,
                        noise tape seed 10 * seed + 20, conditioned on the demos' starts), demos )
@@ -41,7 +41,7 @@ import sys
 import time
 import zlib
 
-PAPER_SKILLS = ["SpiralX", "Step", "OscX+LineXZ", "SMotion", "Spring"]  # examples/few_shot paperSkills()
+PAPER_SKILLS = ["SpiralX", "Step", "OscX+LineXZ", "SMotion", "Spring"]  # tools/few_shot paperSkills()
 NOISY_SKILLS = {"SMotion", "Spring"}
 PRIOR_NAMES = ["LineX", "LineY", "LineZ", "CircleX", "CircleY", "CircleZ", "OscX", "OscY", "OscZ",
                "Line+X/+Y", "Line+X/-Y"]
@@ -55,7 +55,7 @@ def parse_args(argv):
                                      allow_abbrev=False)
     parser.add_argument("--cache", default=str(pathlib.Path(__file__).resolve().parents[2] / "out" / "cache"),
                         help="the pipeline's model cache, read only (default: out/cache of this checkout)")
-    parser.add_argument("--skill", default="SpiralX", help="novel skill (default SpiralX; priors as examples/few_shot)")
+    parser.add_argument("--skill", default="SpiralX", help="novel skill (default SpiralX; priors as tools/few_shot)")
     parser.add_argument("--demos", type=int, default=5, help="few-shot demonstrations (default 5)")
     parser.add_argument("--seed", type=int, default=1,
                         help="the pipeline's seed: demos 100*seed+skill, noise tape 10*seed+20, starts (default 1)")
@@ -71,7 +71,7 @@ def parse_args(argv):
     parser.add_argument("--fd-step", type=float, default=None,
                         help="SLSQP's finite-difference step eps (default: SciPy's, sqrt(machine eps))")
     parser.add_argument("--max-iterations", type=int, default=20,
-                        help="dse's max_iterations per solve (default 20, examples/few_shot)")
+                        help="dse's max_iterations per solve (default 20, tools/few_shot)")
     parser.add_argument("--restarts", type=int, default=3, help="dse's restarts (default 3)")
     parser.add_argument("--rollouts", type=int, default=50, help="samples per evaluation (default 50)")
     parser.add_argument("--threads", type=int, default=1,

@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """Few-shot learning of SpiralX on the FR3 from 5 demonstrations by composing diffusion policies
-(the C++ examples/few_shot quick run, in Python): train two priors and a few-shot policy, find the
+(the C++ tools/few_shot quick run, in Python): train two priors and a few-shot policy, find the
 vanilla and the DSE weights by minimising MMD-FK to the demos, score both against held-out data.
 
     /usr/bin/python3 python/examples/few_shot.py [--quick] [--steps N] [--out DIR]

@@ -1,5 +1,5 @@
 #pragma once
-// The seeds of the few-shot experiments' generated sets and trainings (examples/few_shot), one
+// The seeds of the few-shot experiments' generated sets and trainings (tools/few_shot), one
 // range per purpose, so that no two sets share a trajectory and no two trainings a stream: for any
 // seed in [1, kMaxSeed], skill index in [0, kMaxSkills), prior index in [0, kMaxSkills),
 // demonstration count in [1, kMaxDemos] and floor draw in [0, kMaxDraws), the seeds of different
