@@ -19,7 +19,7 @@ set(allowed_urdf         . io kinematics urdf)
 set(allowed_view         . io kinematics view)
 set(allowed_ceres        . data diffusion kinematics mmd search ceres)
 set(allowed_pipeline     . io data kinematics mmd diffusion training models motion search persistence ceres view pipeline)
-set(allowed_testing      . data diffusion training kinematics mmd search testing)
+set(allowed_testing      . data diffusion training models kinematics mmd motion search persistence testing)
 set(allowed_hdf5         . io data persistence hdf5)
 # Umbrella headers gather folders and are not part of the layering.
 set(umbrellas core.hpp dse.hpp ceres.hpp urdf.hpp pipeline.hpp hdf5.hpp)
