@@ -95,6 +95,15 @@ Batch<typename M::Scalar> noise(const M& model, ConstBatchRef<typename M::Scalar
   return noise(model, a_t, t, obs, ws);
 }
 
+// The diffusion steps a suite checks: `steps`, or {0, T / 2, T - 1} for a model that declares T,
+// else {0, 1, 10}.
+template <class M>
+std::vector<int> stepsToCheck(const M& model, const std::vector<int>& steps) {
+  if (!steps.empty()) return steps;
+  const int T = declaredTrainSteps(model);
+  return T > 0 ? std::vector<int>{0, T / 2, T - 1} : std::vector<int>{0, 1, 10};
+}
+
 }  // namespace detail
 
 // The prediction for the batch equals the predictions for each row alone.
@@ -198,13 +207,8 @@ template <DifferentiableScoreModel M>
 template <ScoreModel M>
 ::testing::AssertionResult scoreModelPropertiesHold(const M& model, const ScoreModelCheckOptions& options = {}) {
   using S = typename M::Scalar;
-  std::vector<int> steps = options.steps;
-  if (steps.empty()) {
-    const int T = declaredTrainSteps(model);
-    steps = T > 0 ? std::vector<int>{0, T / 2, T - 1} : std::vector<int>{0, 1, 10};
-  }
   Rng rng(options.seed);
-  for (const int t : steps) {
+  for (const int t : detail::stepsToCheck(model, options.steps)) {
     const Batch<S> a_t = detail::normalBatch<S>(rng, options.batch, model.actionDim(), options.input_scale);
     const Batch<S> obs = detail::normalBatch<S>(rng, options.batch, model.observationDim(), 1.0);
     const Batch<S> cotangent = detail::normalBatch<S>(rng, options.batch, model.actionDim(), 1.0);
