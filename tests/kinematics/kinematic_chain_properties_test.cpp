@@ -282,4 +282,63 @@ TEST(KinematicChainProperties, ThrowingChainFailsInsteadOfCrashing) {
   EXPECT_THAT(message(r), HasSubstr("controlPointPositionsAreDeterministic: threw SerialChain::")) << message(r);
 }
 
+// The hand-written arm with the batched calls of BatchedDifferentiableKinematicChain, each broken on
+// request: kFirstRowOnly gives every row row 0's points, kElbowDropped leaves the elbow's cotangent
+// out of the VJP.
+enum class BatchBreak { kNone, kFirstRowOnly, kElbowDropped };
+
+template <BatchBreak kBreak>
+struct BatchedArm : PlanarArm<Break::kNone> {
+  void controlPointPositions(Data& data, const Eigen::VectorXd& q,
+                             Eigen::Matrix<double, 3, Eigen::Dynamic>& points) const {
+    PlanarArm<Break::kNone>::controlPointPositions(data, q, points);
+  }
+  void controlPointPositions(const dse::Batch<double>& q, dse::Batch<double>& points) const {
+    Data data;
+    Eigen::Matrix<double, 3, Eigen::Dynamic> one(3, 2);
+    for (Index c = 0; c < q.rows(); ++c) {
+      PlanarArm<Break::kNone>::controlPointPositions(
+          data, q.row(kBreak == BatchBreak::kFirstRowOnly ? 0 : c).transpose(), one);
+      points.row(c) = one.reshaped().transpose();
+    }
+  }
+  void controlPointVjp(const dse::Batch<double>& q, const dse::Batch<double>& cotangent,
+                       dse::Batch<double>& grad) const {
+    Data data;
+    Eigen::MatrixXd J;
+    for (Index c = 0; c < q.rows(); ++c) {
+      controlPointJacobians(data, q.row(c).transpose(), J);
+      Eigen::VectorXd g = cotangent.row(c).transpose();
+      if (kBreak == BatchBreak::kElbowDropped) g.head<3>().setZero();
+      grad.row(c) = (J.transpose() * g).transpose();
+    }
+  }
+};
+static_assert(dse::BatchedDifferentiableKinematicChain<BatchedArm<BatchBreak::kNone>>);
+
+TEST(KinematicChainProperties, BatchedPathsHoldForSerialChainsAndTheHandWrittenArm) {
+  static_assert(dse::BatchedDifferentiableKinematicChain<dse::SerialChain<double>>);
+  static_assert(dse::BatchedDifferentiableKinematicChain<dse::SerialChain<float>>);
+  // Fr3Holds and UrdfFr3Holds run both batched checks on SerialChains; here 33 rows (4 full lanes
+  // of 8 and one more) at the tolerance tests/kinematics/batched_control_points_test.cpp holds.
+  const auto chain = dse::fr3Chain<double>();
+  EXPECT_TRUE(dse::testing::batchedPositionsMatchOneConfiguration(
+      chain, dse::testing::randomChainConfigurations(chain, 33, 4), 1e-15));
+  EXPECT_TRUE(dse::testing::kinematicChainPropertiesHold(BatchedArm<BatchBreak::kNone>{}));
+  EXPECT_TRUE(dse::testing::kinematicChainPropertiesHold(BatchedArm<BatchBreak::kNone>{}, {.configurations = 33}));
+}
+
+TEST(KinematicChainProperties, BrokenBatchedPathsFail) {
+  const auto first = dse::testing::kinematicChainPropertiesHold(BatchedArm<BatchBreak::kFirstRowOnly>{});
+  EXPECT_FALSE(first);
+  EXPECT_THAT(message(first), HasSubstr("batchedPositionsMatchOneConfiguration at row 1 of 8")) << message(first);
+  const auto elbow = dse::testing::kinematicChainPropertiesHold(BatchedArm<BatchBreak::kElbowDropped>{});
+  EXPECT_FALSE(elbow);
+  EXPECT_THAT(message(elbow), HasSubstr("controlPointVjpMatchesJacobianTranspose at row 0 of 8")) << message(elbow);
+  // One configuration: row 0 is the only row, and the fault cannot show.
+  EXPECT_TRUE(dse::testing::batchedPositionsMatchOneConfiguration(
+      BatchedArm<BatchBreak::kFirstRowOnly>{},
+      dse::testing::randomChainConfigurations(BatchedArm<BatchBreak::kNone>{}, 1, 1), 0.0));
+}
+
 }  // namespace

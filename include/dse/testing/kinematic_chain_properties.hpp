@@ -17,12 +17,18 @@
 //                                                differences of the tip translation, its angular
 //                                                rows against the rotation vector of
 //                                                R(q + h e_i) R(q - h e_i)^T / (2 h)
+//   batchedPositionsMatchOneConfiguration        (Batched) controlPointPositions(q, points) for the
+//                                                configurations as rows is, row by row, the
+//                                                one-configuration path's
+//   controlPointVjpMatchesJacobianTranspose      (BatchedDifferentiable) controlPointVjp(q, g, grad)
+//                                                is, row by row, J^T g from controlPointJacobians
 //
 // kinematicChainPropertiesHold runs each on random configurations (uniform within the limits,
 // within [-pi, pi] where a limit is infinite) and picks the refined checks by concept. Entries
-// compare as |a - b| <= tolerance * (1 + |b|). A chain on ceres::Jet is checked through the real
-// parts .a of its results (this header does not include Ceres).
-// Requires GoogleTest (link GTest::gtest).
+// compare as |a - b| <= tolerance * (1 + |b|). The batched paths may round otherwise (SerialChain's
+// runs SIMD lanes with its own sine and cosine), so they are held to a tolerance, not to the bits. A chain on
+// ceres::Jet is checked through the real parts .a of its results (this header does not include Ceres). Requires
+// GoogleTest (link GTest::gtest).
 
 #include <algorithm>
 #include <cmath>
@@ -58,6 +64,8 @@ struct KinematicChainCheckOptions {
   // in float).
   std::optional<double> jacobian_step{};
   std::optional<double> jacobian_tolerance{};
+  // The batched checks against the one-configuration path. Unset: 1000 epsilon of the scalar.
+  std::optional<double> batched_tolerance{};
 };
 
 namespace detail::chain {
@@ -314,6 +322,60 @@ template <ManipulatorChain C>
   });
 }
 
+// controlPointPositions(q, points) with the configurations qs as the rows of q, against
+// controlPointPositions(data, q_c, points_c) for each: row c of points is [x_0 y_0 z_0 x_1 ...].
+template <BatchedKinematicChain C>
+::testing::AssertionResult batchedPositionsMatchOneConfiguration(
+    const C& chain, const std::vector<detail::chain::VectorX<typename C::Scalar>>& qs, double tolerance) {
+  using S = typename C::Scalar;
+  return detail::chain::guarded("batchedPositionsMatchOneConfiguration", [&]() -> ::testing::AssertionResult {
+    const Index n = chain.dof(), M = chain.numControlPoints(), count = Index(qs.size());
+    Batch<S> q(count, n), points(count, 3 * M);
+    for (Index c = 0; c < count; ++c) q.row(c) = qs[std::size_t(c)].transpose();
+    chain.controlPointPositions(q, points);
+    typename C::Data data = chain.makeData();
+    for (Index c = 0; c < count; ++c) {
+      const Eigen::MatrixXd one = detail::chain::positions(chain, data, qs[std::size_t(c)]);
+      const Eigen::MatrixXd batched =
+          detail::chain::realMatrix(Batch<S>(points.row(c))).reshaped(3, M);  // row c: point m at 3m..3m+2
+      if (const std::string d = detail::chain::firstDifference(batched, one, tolerance); !d.empty())
+        return ::testing::AssertionFailure()
+               << "batchedPositionsMatchOneConfiguration at row " << c << " of " << count << ", "
+               << detail::chain::configuration(qs[std::size_t(c)]) << ": the batch's point " << d;
+    }
+    return ::testing::AssertionSuccess();
+  });
+}
+
+// controlPointVjp(q, cotangent, grad), the configurations qs as the rows of q, against
+// J_c^T cotangent.row(c)^T from controlPointJacobians at each (J_c: 3M x n, the cotangent in the
+// batched points' layout).
+template <BatchedDifferentiableKinematicChain C>
+::testing::AssertionResult controlPointVjpMatchesJacobianTranspose(
+    const C& chain, const std::vector<detail::chain::VectorX<typename C::Scalar>>& qs,
+    const Batch<typename C::Scalar>& cotangent, double tolerance) {
+  using S = typename C::Scalar;
+  return detail::chain::guarded("controlPointVjpMatchesJacobianTranspose", [&]() -> ::testing::AssertionResult {
+    const Index n = chain.dof(), M = chain.numControlPoints(), count = Index(qs.size());
+    Batch<S> q(count, n), grad(count, n);
+    for (Index c = 0; c < count; ++c) q.row(c) = qs[std::size_t(c)].transpose();
+    chain.controlPointVjp(q, cotangent, grad);
+    typename C::Data data = chain.makeData();
+    detail::chain::MatrixX<S> J(3 * M, n);
+    for (Index c = 0; c < count; ++c) {
+      chain.controlPointJacobians(data, qs[std::size_t(c)], J);
+      const Eigen::MatrixXd expected =
+          detail::chain::realMatrix(J).transpose() * detail::chain::realMatrix(cotangent.row(c)).transpose();
+      const Eigen::MatrixXd batched = detail::chain::realMatrix(grad.row(c)).transpose();
+      if (const std::string d = detail::chain::firstDifference(batched, expected, tolerance); !d.empty())
+        return ::testing::AssertionFailure()
+               << "controlPointVjpMatchesJacobianTranspose at row " << c << " of " << count << ", "
+               << detail::chain::configuration(qs[std::size_t(c)]) << ": the VJP's " << d;
+    }
+    return ::testing::AssertionSuccess();
+  });
+}
+
 // Every property above that the chain's concepts call for, on options.configurations random
 // configurations drawn from options.seed.
 template <KinematicChain C>
@@ -339,6 +401,19 @@ template <KinematicChain C>
         if (auto r = tipJacobianMatchesCentralDifferences(chain, q, step, tolerance); !r) return r;
       }
     }
+  }
+  if constexpr (BatchedKinematicChain<C>) {
+    if (auto r = batchedPositionsMatchOneConfiguration(chain, qs, options.batched_tolerance.value_or(1000.0 * eps)); !r)
+      return r;
+  }
+  if constexpr (BatchedDifferentiableKinematicChain<C>) {
+    Rng rng(options.seed + 1);
+    Batch<S> cotangent(Index(qs.size()), 3 * chain.numControlPoints());
+    for (Index i = 0; i < cotangent.size(); ++i) cotangent.data()[i] = S(rng.normal());
+    if (auto r = controlPointVjpMatchesJacobianTranspose(chain, qs, cotangent,
+                                                         options.batched_tolerance.value_or(1000.0 * eps));
+        !r)
+      return r;
   }
   return ::testing::AssertionSuccess();
 }
