@@ -31,12 +31,17 @@ struct TanhPair {
   };
 
   explicit TanhPair(Fault f = Fault::kNone) : fault(f) {
-    if (f == Fault::kOffSimplex) w = Eigen::Vector2d(0.7, 0.7);
-    if (f == Fault::kMoreWeightsThanMembers) w = Eigen::Vector3d(0.5, 0.25, 0.25);
+    // Filled in place: GCC 12 misreads a fixed-size vector's copy into a dynamic one under AVX-512
+    // as out of bounds (-Warray-bounds).
+    if (f == Fault::kOffSimplex) w << 0.7, 0.7;
+    if (f == Fault::kMoreWeightsThanMembers) {
+      w.resize(3);
+      w << 0.5, 0.25, 0.25;
+    }
   }
 
   Fault fault = Fault::kNone;
-  Eigen::VectorXd w = Eigen::Vector2d(0.7, 0.3);
+  Eigen::VectorXd w = (Eigen::VectorXd(2) << 0.7, 0.3).finished();
   mutable std::uint64_t calls = 0;
 
   [[nodiscard]] Index actionDim() const { return 3; }
