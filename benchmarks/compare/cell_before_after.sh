@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# One few-shot cell's wall time, the code of an earlier revision against this checkout's, in
+# alternating rounds: few_shot --skill SpiralX --demos 5 --seeds 1 on 2 threads, its two priors
+# cached and the cell's own models not (a fresh copy of a priors-only cache each run). Prints every
+# round, the paired ratios' median, and whether results.md is identical.
+#
+#   benchmarks/compare/cell_before_after.sh BASE_REV [ROUNDS=3] [WORK_DIR=/tmp/dse-cell-ab]
+#
+# BASE_REV is built in a worktree under WORK_DIR (its few_shot target only); this checkout's
+# build/release must hold a current few_shot (scripts/build.sh --target few_shot).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+base_rev=${1:?usage: cell_before_after.sh BASE_REV [ROUNDS] [WORK_DIR]}
+rounds=${2:-3}
+work=${3:-/tmp/dse-cell-ab}
+new_bin=$PWD/build/release/tools/few_shot/few_shot
+[ -x "$new_bin" ] || { echo "cell_before_after.sh: build few_shot first ($new_bin)" >&2; exit 1; }
+mkdir -p "$work"
+if [ ! -d "$work/base" ]; then git worktree add --detach "$work/base" "$base_rev" >/dev/null; fi
+base_bin=$(find "$work/base/build/release" -name few_shot -type f -perm -u+x 2>/dev/null | head -n 1 || true)
+if [ -z "$base_bin" ]; then
+  (cd "$work/base" && cmake --preset release -DDSE_BUILD_PYTHON=OFF -DDSE_BUILD_TESTS=OFF >/dev/null &&
+    cmake --build build/release -j2 --target few_shot >/dev/null)
+  base_bin=$(find "$work/base/build/release" -name few_shot -type f -perm -u+x | head -n 1)
+fi
+run() {  # run SIDE BIN -> seconds
+  rm -rf "$work/cache-$1" "$work/out-$1"
+  cp -r "$work/priors" "$work/cache-$1"
+  local s e
+  s=$(date +%s.%N)
+  "$2" --skill SpiralX --demos 5 --seeds 1 --cache "$work/cache-$1" --out "$work/out-$1" >"$work/$1.log" 2>&1
+  e=$(date +%s.%N)
+  echo "$e - $s" | bc
+}
+if [ ! -d "$work/priors" ]; then  # the two priors, trained once by this checkout
+  "$new_bin" --skill SpiralX --demos 5 --seeds 1 --cache "$work/priors" --out "$work/out-priors" >/dev/null 2>&1
+  find "$work/priors" -name 'fewshot-*' -delete
+fi
+ratios=()
+for r in $(seq "$rounds"); do
+  b=$(run base "$base_bin")
+  n=$(run new "$new_bin")
+  ratio=$(echo "scale=4; $b / $n" | bc)
+  ratios+=("$ratio")
+  echo "round $r: base $b s, new $n s, base / new $ratio"
+done
+printf '%s\n' "${ratios[@]}" | sort -n | awk '{a[NR]=$1} END {print "median paired ratio: " a[int((NR+1)/2)]}'
+if cmp -s "$work/out-base/results.md" "$work/out-new/results.md"; then
+  echo "results.md: identical"
+else
+  echo "results.md: differs"
+fi
