@@ -28,7 +28,6 @@
 #include "dse/batch.hpp"
 #include "dse/diffusion/linearizing_composition.hpp"
 #include "dse/erased_value.hpp"
-#include "dse/rng.hpp"
 #include "dse/testing/composed_score_model_properties.hpp"
 #include "dse/testing/property_check.hpp"
 #include "dse/testing/score_model_properties.hpp"
@@ -114,24 +113,19 @@ template <LinearizingComposition M>
 template <LinearizingComposition M>
 ::testing::AssertionResult linearizingCompositionPropertiesHold(
     const M& model, const LinearizingCompositionCheckOptions& options = {}) {
-  using S = typename M::Scalar;
-  const std::vector<int> steps = detail::stepsToCheck(model, options.steps);
-  Rng rng(options.seed);
-  for (std::size_t k = 0; k < steps.size(); ++k) {
-    const int t = steps[k], other_t = steps[(k + 1) % steps.size()];
-    const Batch<S> a_t = detail::normalBatch<S>(rng, options.batch, model.actionDim(), options.input_scale);
-    const Batch<S> other = detail::normalBatch<S>(rng, options.batch, model.actionDim(), options.input_scale);
-    const Batch<S> obs = detail::normalBatch<S>(rng, options.batch, model.observationDim(), 1.0);
-    const Batch<S> cotangent = detail::normalBatch<S>(rng, options.batch, model.actionDim(), 1.0);
-    for (Index i = 0; i < model.numMembers(); ++i) {
-      if (auto r = linearizedMemberNoiseMatchesMemberNoise(model, i, a_t, t, obs); !r) return r;
-      if (auto r = linearizedMemberVjpMatchesMemberVjp(model, i, a_t, t, obs, cotangent, other, other_t,
-                                                       options.vjp_step, options.vjp_tolerance);
-          !r)
-        return r;
-    }
-  }
-  return ::testing::AssertionSuccess();
+  return detail::forEachLinearizationPoint(
+      model, options,
+      [&](int t, int other_t, const auto& a_t, const auto& other, const auto& obs,
+          const auto& cotangent) -> ::testing::AssertionResult {
+        for (Index i = 0; i < model.numMembers(); ++i) {
+          if (auto r = linearizedMemberNoiseMatchesMemberNoise(model, i, a_t, t, obs); !r) return r;
+          if (auto r = linearizedMemberVjpMatchesMemberVjp(model, i, a_t, t, obs, cotangent, other, other_t,
+                                                           options.vjp_step, options.vjp_tolerance);
+              !r)
+            return r;
+        }
+        return ::testing::AssertionSuccess();
+      });
 }
 
 }  // namespace dse::testing

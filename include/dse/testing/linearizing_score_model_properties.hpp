@@ -21,7 +21,6 @@
 
 #include "dse/batch.hpp"
 #include "dse/diffusion/linearizing_score_model.hpp"
-#include "dse/rng.hpp"
 #include "dse/testing/property_check.hpp"
 #include "dse/testing/score_model_properties.hpp"
 
@@ -81,19 +80,13 @@ template <LinearizingScoreModel M>
 template <LinearizingScoreModel M>
 ::testing::AssertionResult linearizingScoreModelPropertiesHold(const M& model,
                                                                const LinearizingScoreModelCheckOptions& options = {}) {
-  using S = typename M::Scalar;
-  const std::vector<int> steps = detail::stepsToCheck(model, options.steps);
-  Rng rng(options.seed);
-  for (std::size_t k = 0; k < steps.size(); ++k) {
-    const int t = steps[k], other_t = steps[(k + 1) % steps.size()];
-    const Batch<S> a_t = detail::normalBatch<S>(rng, options.batch, model.actionDim(), options.input_scale);
-    const Batch<S> other = detail::normalBatch<S>(rng, options.batch, model.actionDim(), options.input_scale);
-    const Batch<S> obs = detail::normalBatch<S>(rng, options.batch, model.observationDim(), 1.0);
-    const Batch<S> cotangent = detail::normalBatch<S>(rng, options.batch, model.actionDim(), 1.0);
-    if (auto r = linearizedNoiseMatchesNoise(model, a_t, t, obs); !r) return r;
-    if (auto r = linearizedVjpMatchesVjp(model, a_t, t, obs, cotangent, other, other_t); !r) return r;
-  }
-  return ::testing::AssertionSuccess();
+  return detail::forEachLinearizationPoint(model, options,
+                                           [&](int t, int other_t, const auto& a_t, const auto& other, const auto& obs,
+                                               const auto& cotangent) -> ::testing::AssertionResult {
+                                             if (auto r = linearizedNoiseMatchesNoise(model, a_t, t, obs); !r) return r;
+                                             return linearizedVjpMatchesVjp(model, a_t, t, obs, cotangent, other,
+                                                                            other_t);
+                                           });
 }
 
 }  // namespace dse::testing

@@ -104,6 +104,26 @@ std::vector<int> stepsToCheck(const M& model, const std::vector<int>& steps) {
   return T > 0 ? std::vector<int>{0, T / 2, T - 1} : std::vector<int>{0, 1, 10};
 }
 
+// The linearized suites' points: at each step t checked (options.steps, see stepsToCheck), random
+// a_t, another batch `other` that the workspace moves on to at the next step checked `other_t`
+// (the first, for the last), observations and a cotangent, drawn from options.seed in that order;
+// check(t, other_t, a_t, other, obs, cotangent) until one fails.
+template <class M, class Options, class Check>
+::testing::AssertionResult forEachLinearizationPoint(const M& model, const Options& options, Check&& check) {
+  using S = typename M::Scalar;
+  const std::vector<int> steps = stepsToCheck(model, options.steps);
+  Rng rng(options.seed);
+  for (std::size_t k = 0; k < steps.size(); ++k) {
+    const int t = steps[k], other_t = steps[(k + 1) % steps.size()];
+    const Batch<S> a_t = normalBatch<S>(rng, options.batch, model.actionDim(), options.input_scale);
+    const Batch<S> other = normalBatch<S>(rng, options.batch, model.actionDim(), options.input_scale);
+    const Batch<S> obs = normalBatch<S>(rng, options.batch, model.observationDim(), 1.0);
+    const Batch<S> cotangent = normalBatch<S>(rng, options.batch, model.actionDim(), 1.0);
+    if (auto r = check(t, other_t, a_t, other, obs, cotangent); !r) return r;
+  }
+  return ::testing::AssertionSuccess();
+}
+
 }  // namespace detail
 
 // The prediction for the batch equals the predictions for each row alone.
