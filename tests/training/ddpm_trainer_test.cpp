@@ -17,6 +17,7 @@
 #include "dse/models/diffusion_policy.hpp"
 #include "dse/models/mlp_denoiser.hpp"
 #include "dse/thread_pool.hpp"
+#include "dse/training/ema.hpp"
 #include "dse/training/gradient_clipping.hpp"
 
 namespace {
@@ -97,6 +98,44 @@ TEST(DdpmLoss, IsTheMeanSquaredNoiseErrorAndItsGradientIsExact) {
                dse::InvalidArgument);
 }
 
+// The denoiser without its trainingBackwardInto: ddpmLoss's overwrite then zeroes and adds.
+struct AddingBackwardOnly : MlpDenoiser<float> {
+  using MlpDenoiser<float>::MlpDenoiser;
+  void trainingBackwardInto(dse::ConstBatchRef<float>, Eigen::Ref<Vector<float>>, Workspace&) const = delete;
+};
+static_assert(dse::TrainableModel<AddingBackwardOnly>);
+
+// Written over a vector of any contents, the gradient has the bits of the gradient added to zeros,
+// with and without the model's trainingBackwardInto, at one and several row blocks.
+template <class Model>
+void checkOverwrittenGradient() {
+  const BetaSchedule schedule = BetaSchedule::cosine(100);
+  Rng rng(21);
+  const Model model(kSmall, rng);
+  for (const Index rows : {Index{1}, Index{11}, Index{40}}) {
+    const Dataset data = smallDataset(rows, 22);
+    const Batch<float> a0 = data.trajectories.cast<float>(), obs = data.observations.cast<float>();
+    const Batch<float> eps = gaussianSamples(rows, 8, 0.0, 1.0, 23).cast<float>();
+    std::vector<int> t(static_cast<std::size_t>(rows));
+    for (Index i = 0; i < rows; ++i) t[static_cast<std::size_t>(i)] = static_cast<int>((37 * i) % 100);
+    dse::DdpmLossWorkspace<Model> ws;
+    const Index params = model.numParameters();
+    Vector<float> added = Vector<float>::Zero(params);
+    Vector<float> written = gaussianSamples(params, 1, 0.0, 1.0, 24).cast<float>();
+    const double loss_added = dse::ddpmLoss(model, schedule, a0, obs, t, eps, ws, &added, 0.0);
+    const double loss_written =
+        dse::ddpmLoss(model, schedule, a0, obs, t, eps, ws, &written, 0.0, dse::GradientWrite::kOverwrite);
+    EXPECT_EQ(loss_added, loss_written);
+    EXPECT_EQ(std::memcmp(added.data(), written.data(), sizeof(float) * added.size()), 0) << rows << " rows";
+    EXPECT_GT(added.cwiseAbs().maxCoeff(), 0.0f);
+  }
+}
+
+TEST(DdpmLoss, AnOverwrittenGradientHasTheBitsOfOneAddedToZeros) {
+  checkOverwrittenGradient<MlpDenoiser<float>>();
+  checkOverwrittenGradient<AddingBackwardOnly>();
+}
+
 DdpmTrainerOptions quickOptions(std::uint64_t seed) {
   DdpmTrainerOptions o;
   o.steps = 12;
@@ -145,13 +184,15 @@ TEST(DdpmTrainer, OneAndTwoThreadsGiveIdenticalBits) {
 
 // One step is, to the bit: the chunks' loss gradients summed in chunk order, clipped by
 // clipGradientNorm, then one Adam step at the schedule's first rate. The trainer applies the clip
-// factor inside Adam's pass instead of to a stored gradient; this holds it to the stored form.
-TEST(DdpmTrainer, AStepIsTheChunkGradientsSummedClippedThenAdam) {
+// factor inside Adam's pass instead of to a stored gradient, and with one chunk reads its gradient
+// where the chunk wrote it; this holds it to the stored form.
+void checkFirstStep(Index batch_size, Index expected_chunks, std::uint64_t seed) {
   const Dataset data = smallDataset(300, 11);
   Rng init(5);
   MlpDenoiser<float> model(kSmall, init);
   const MlpDenoiser<float> start = model;
-  DdpmTrainerOptions o = quickOptions(6);
+  DdpmTrainerOptions o = quickOptions(seed);
+  o.batch_size = batch_size;
   o.clip_norm = 1e-3;  // below the gradient's norm, so that the step clips
   o.ema_decay = 0.0;
   const BetaSchedule schedule = BetaSchedule::cosine(100);
@@ -161,19 +202,23 @@ TEST(DdpmTrainer, AStepIsTheChunkGradientsSummedClippedThenAdam) {
   const Index a = kSmall.action_dim, obs = kSmall.observation_dim, params = start.numParameters();
   const dse::MinibatchSampler<float> sampler(data.trajectories, data.observations, schedule.numTrainSteps());
   const dse::RowChunks chunks = dse::RowChunks::of(o.batch_size, DdpmTrainer<MlpDenoiser<float>>::kRowsPerChunk);
-  ASSERT_EQ(chunks.count, 2);
-  std::vector<Vector<float>> parts;
+  ASSERT_EQ(chunks.count, expected_chunks);
+  ASSERT_EQ(trainer.numChunks(), expected_chunks);
+  Vector<float> grad;
   for (Index c = 0; c < chunks.count; ++c) {
     dse::Minibatch<float> batch;
     batch.resize(chunks.size(c), a, obs);
     Rng rng(o.seed, static_cast<std::uint64_t>(c));  // step 0's stream of chunk c
     sampler.draw(batch, rng);
     dse::DdpmLossWorkspace<MlpDenoiser<float>> ws;
-    parts.push_back(Vector<float>::Zero(params));
-    dse::ddpmLoss(start, schedule, batch.a0, batch.obs, batch.t, batch.eps, ws, &parts.back(),
+    Vector<float> part = Vector<float>::Zero(params);
+    dse::ddpmLoss(start, schedule, batch.a0, batch.obs, batch.t, batch.eps, ws, &part,
                   1.0 / (static_cast<double>(o.batch_size) * static_cast<double>(a)));
+    if (c == 0)
+      grad = part;
+    else
+      grad += part;
   }
-  Vector<float> grad = parts[0] + parts[1];
   const double norm = dse::clipGradientNorm(grad, o.clip_norm);
   EXPECT_EQ(norm, trainer.lastGradientNorm());
   ASSERT_GT(norm, o.clip_norm);
@@ -183,6 +228,93 @@ TEST(DdpmTrainer, AStepIsTheChunkGradientsSummedClippedThenAdam) {
             dse::WarmupCosineSchedule(o.learning_rate, o.warmup_steps, o.steps, o.min_learning_rate)(0));
   EXPECT_EQ(std::memcmp(expected.data(), model.parameters().data(), sizeof(float) * params), 0);
   EXPECT_GT((expected - start.parameters()).cwiseAbs().maxCoeff(), 0.0f);
+}
+
+TEST(DdpmTrainer, AStepIsTheChunkGradientsSummedClippedThenAdam) { checkFirstStep(256, 2, 6); }
+TEST(DdpmTrainer, AOneChunkStepIsThatChunksGradientClippedThenAdam) { checkFirstStep(64, 1, 7); }
+
+// The EMA, blended inside Adam's pass, is ParameterEma::update applied to every step's parameters,
+// to the bit, with one row chunk and with two.
+TEST(DdpmTrainer, TheEmaIsItsUpdateOfEveryStepsParameters) {
+  const Dataset data = smallDataset(300, 13);
+  for (const Index batch : {Index{40}, Index{256}}) {
+    Rng init(5);
+    MlpDenoiser<float> model(kSmall, init);
+    DdpmTrainerOptions o = quickOptions(8);
+    o.batch_size = batch;
+    o.ema_decay = 0.9;
+    dse::ThreadPool pool(2);
+    o.pool = &pool;
+    DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+    dse::ParameterEma<float> expected(model.parameters(), o.ema_decay);
+    for (int k = 0; k < 6; ++k) {
+      trainer.step();
+      expected.update(model.parameters());
+    }
+    EXPECT_EQ(std::memcmp(expected.parameters().data(), trainer.emaParameters().data(),
+                          sizeof(float) * expected.parameters().size()),
+              0)
+        << "batch " << batch;
+    EXPECT_GT((expected.parameters() - model.parameters()).cwiseAbs().maxCoeff(), 0.0f);
+  }
+}
+
+// A TrainableModel with setParameters alone (no updateParametersInPlace) is trained through a copy
+// of its parameters: the same bits as dse's denoiser updated in place, its EMA included.
+struct SetParametersOnly : MlpDenoiser<float> {
+  using MlpDenoiser<float>::MlpDenoiser;
+  template <class Update>
+  void updateParametersInPlace(Update&&) = delete;
+  void setParameters(const Eigen::Ref<const Vector<float>>& p) {
+    ++calls;
+    MlpDenoiser<float>::setParameters(p);
+  }
+  int calls = 0;
+};
+static_assert(dse::TrainableModel<SetParametersOnly>);
+
+TEST(DdpmTrainer, AModelWithSetParametersAloneTrainsToTheSameBits) {
+  const Dataset data = smallDataset(300, 14);
+  for (const Index batch : {Index{64}, Index{256}}) {
+    DdpmTrainerOptions o = quickOptions(9);
+    o.batch_size = batch;
+    Rng init_a(5), init_b(5);
+    MlpDenoiser<float> in_place(kSmall, init_a);
+    SetParametersOnly copied(kSmall, init_b);
+    DdpmTrainer a(in_place, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+    DdpmTrainer b(copied, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+    a.train();
+    b.train();
+    EXPECT_EQ(copied.calls, o.steps);  // the copy path ran
+    const auto same = [](const Vector<float>& x, const Vector<float>& y) {
+      return x.size() == y.size() && std::memcmp(x.data(), y.data(), sizeof(float) * x.size()) == 0;
+    };
+    EXPECT_TRUE(same(in_place.parameters(), copied.parameters())) << "batch " << batch;
+    EXPECT_TRUE(same(a.emaParameters(), b.emaParameters())) << "batch " << batch;
+  }
+}
+
+// A rate beyond float's range makes the first update infinite: the in-place update names it, and a
+// model with setParameters alone rejects it there and keeps its parameters.
+TEST(DdpmTrainer, AnUpdateThatLeavesANonFiniteParameterIsAnError) {
+  const Dataset data = smallDataset(100, 15);
+  DdpmTrainerOptions o = quickOptions(10);
+  o.learning_rate = 1e300;
+  o.warmup_steps = 0;
+  Rng init_a(5), init_b(5);
+  MlpDenoiser<float> in_place(kSmall, init_a);
+  DdpmTrainer a(in_place, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  try {
+    a.step();
+    ADD_FAILURE() << "no error";
+  } catch (const dse::NumericalError& e) {
+    EXPECT_NE(std::string(e.what()).find("step 1 left a parameter that is not finite"), std::string::npos) << e.what();
+  }
+  SetParametersOnly copied(kSmall, init_b);
+  const Vector<float> before = copied.parameters();
+  DdpmTrainer b(copied, BetaSchedule::cosine(100), data.trajectories, data.observations, o);
+  EXPECT_THROW(b.step(), dse::InvalidArgument);
+  EXPECT_EQ(copied.parameters(), before);
 }
 
 TEST(DdpmTrainer, StopsWithNumericalErrorOnANonFiniteLoss) {

@@ -65,9 +65,18 @@ class DenoiserBase {
           formatMessage(kName(), "::setParameters: parameter ", bad, " = ", p[bad], " is not finite"));
     forEachParameterSegment(
         p.size(), [&](Index begin, Index length) { params_.segment(begin, length) = p.segment(begin, length); });
-    // A model that keeps a derived form of its weights (MlpDenoiser's packed copies) refreshes it.
-    auto& model = static_cast<Model<Scalar>&>(*this);
-    if constexpr (requires { model.parametersChanged(); }) model.parametersChanged();
+    refreshDerivedForms();
+  }
+
+  // For a trainer that updates the parameters where they are (dse::DdpmTrainer): update(params)
+  // receives this model's own vector, P entries, changes it (on currentThreadPool() if it likes)
+  // and must leave every entry finite, which it checks itself; the derived forms are refreshed
+  // afterwards. setParameters' finite check and copy, a pass each over a megabyte, are what a
+  // training step saves.
+  template <class Update>
+  void updateParametersInPlace(Update&& update) {
+    update(Eigen::Ref<Vector<Scalar>>(params_));
+    refreshDerivedForms();
   }
 
   // The same network in another scalar type (parameters rounded once). InvalidArgument if a
@@ -83,6 +92,12 @@ class DenoiserBase {
   // Every parameter zero. InvalidArgument for an invalid architecture.
   explicit DenoiserBase(const Architecture& architecture)
       : architecture_(architecture), params_(Vector<Scalar>::Zero(architecture.numParameters())) {}
+
+  // A model that keeps a derived form of its weights (MlpDenoiser's packed copies) refreshes it.
+  void refreshDerivedForms() {
+    auto& model = static_cast<Model<Scalar>&>(*this);
+    if constexpr (requires { model.parametersChanged(); }) model.parametersChanged();
+  }
 
   [[nodiscard]] WeightMap<Scalar> weight(const LinearLayer& l) const { return weightOf(params_.data(), l); }
   [[nodiscard]] BiasMap<Scalar> bias(const LinearLayer& l) const { return biasOf(params_.data(), l); }

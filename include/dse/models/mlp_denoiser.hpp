@@ -221,16 +221,13 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   // grad has numParameters() entries. DimensionMismatch on wrong sizes, InvalidArgument if ws holds
   // no training forward.
   void trainingBackward(ConstBatchRef<Scalar> d_eps, Eigen::Ref<Vector<Scalar>> grad, Workspace& ws) const {
-    const Index rows = this->checkTrainingBackward("MlpDenoiser::trainingBackward", d_eps, grad, ws);
-    Batch<Scalar>* last = backThroughHidden(d_eps, 0, rows, ws, grad.data());
-    const auto dz = last->topRows(rows);
-    const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim();
-    Scalar* g0 = grad.data() + layers_[0].weight;
-    const Index stride = layers_[0].in;
-    addWeightGradient(dz, ws.actions.topRows(rows), g0, stride, ws);
-    addWeightGradient(dz, ws.embeddings.topRows(rows), g0 + a, stride, ws);
-    if (o > 0) addWeightGradient(dz, ws.observations.topRows(rows), g0 + a + e, stride, ws);
-    gradBias(grad.data(), layers_[0]) += dz.colwise().sum();
+    backward<true>("MlpDenoiser::trainingBackward", d_eps, grad, ws);
+  }
+
+  // grad = d L / d theta, every entry written: trainingBackward onto a zero vector, to the bit,
+  // without zeroing it first or reading it (dse::ddpmLoss's GradientWrite::kOverwrite).
+  void trainingBackwardInto(ConstBatchRef<Scalar> d_eps, Eigen::Ref<Vector<Scalar>> grad, Workspace& ws) const {
+    backward<false>("MlpDenoiser::trainingBackwardInto", d_eps, grad, ws);
   }
 
  private:
@@ -275,14 +272,40 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       for (Index l = 0; l <= depth; ++l) task(l, 0);
   }
 
+  // Every layer's gradient: added to grad (Accumulate) or written into it.
+  template <bool Accumulate>
+  void backward(const char* who, ConstBatchRef<Scalar> d_eps, Eigen::Ref<Vector<Scalar>> grad, Workspace& ws) const {
+    const Index rows = this->checkTrainingBackward(who, d_eps, grad, ws);
+    Batch<Scalar>* last = backThroughHidden<Accumulate>(d_eps, 0, rows, ws, grad.data());
+    const auto dz = last->topRows(rows);
+    const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim();
+    Scalar* g0 = grad.data() + layers_[0].weight;
+    const Index stride = layers_[0].in;
+    addWeightGradient<Accumulate>(dz, ws.actions.topRows(rows), g0, stride, ws);
+    addWeightGradient<Accumulate>(dz, ws.embeddings.topRows(rows), g0 + a, stride, ws);
+    if (o > 0) addWeightGradient<Accumulate>(dz, ws.observations.topRows(rows), g0 + a + e, stride, ws);
+    addBiasGradient<Accumulate>(dz, grad.data(), layers_[0]);
+  }
+
   // grad_w (out x in, row stride `stride`) += dz^T x for a chunk's dz (n x out) and layer input x
   // (n x in): the packed product with dz^T as the rows, read from dz as it is, and x^T packed (K = n).
-  template <class Dz, class X>
+  // Without Accumulate, grad_w = dz^T x.
+  template <bool Accumulate, class Dz, class X>
   static void addWeightGradient(const Dz& dz, const X& x, Scalar* grad_w, Index stride, Workspace& ws) {
     static_assert(bool(Dz::IsRowMajor));
     DSE_ASSERT(dz.innerStride() == 1);
     ws.activations_t.pack(x.transpose());
-    packedProductAddTransposed(dz.data(), dz.outerStride(), ws.activations_t, dz.cols(), grad_w, stride);
+    if constexpr (Accumulate)
+      packedProductAddTransposed(dz.data(), dz.outerStride(), ws.activations_t, dz.cols(), grad_w, stride);
+    else
+      packedProductTransposed(dz.data(), dz.outerStride(), ws.activations_t, dz.cols(), grad_w, stride);
+  }
+  template <bool Accumulate, class Dz>
+  static void addBiasGradient(const Dz& dz, Scalar* grad, const LinearLayer& layer) {
+    if constexpr (Accumulate)
+      gradBias(grad, layer) += dz.colwise().sum();
+    else
+      gradBias(grad, layer) = dz.colwise().sum();
   }
 
   const LinearLayer& layerAt(Index l) const {
@@ -365,20 +388,21 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   // hidden layers to the first layer's pre-activation, which it returns (rows r0 .. r0+n of the
   // buffer). With `grad` non-null, adds the gradients of layers 1 .. depth to it. slope(l, dz)
   // multiplies dz by silu'(z_l); by default from the sigmoids and outputs the forward pass left in ws.
-  template <class Cotangent>
+  // Without Accumulate the gradients are written into grad instead of added.
+  template <bool Accumulate = true, class Cotangent>
   Batch<Scalar>* backThroughHidden(const Cotangent& d_out, Index r0, Index n, Workspace& ws, Scalar* grad) const {
-    return backThroughHidden(d_out, r0, n, ws, grad, [&](std::size_t l, auto& dz) {
+    return backThroughHidden<Accumulate>(d_out, r0, n, ws, grad, [&](std::size_t l, auto& dz) {
       siluBackward<Scalar>(ws.sigmoid[l].middleRows(r0, n), ws.hidden[l].middleRows(r0, n), dz);
     });
   }
-  template <class Cotangent, class Slope>
+  template <bool Accumulate = true, class Cotangent, class Slope>
   Batch<Scalar>* backThroughHidden(const Cotangent& d_out, Index r0, Index n, Workspace& ws, Scalar* grad,
                                    const Slope& slope) const {
     const Index depth = architecture_.depth;
     const auto& h_last = ws.hidden[static_cast<std::size_t>(depth - 1)];
     if (grad) {
-      addWeightGradient(d_out, h_last.middleRows(r0, n), grad + layer(depth).weight, layer(depth).in, ws);
-      gradBias(grad, layer(depth)) += d_out.colwise().sum();
+      addWeightGradient<Accumulate>(d_out, h_last.middleRows(r0, n), grad + layer(depth).weight, layer(depth).in, ws);
+      addBiasGradient<Accumulate>(d_out, grad, layer(depth));
     }
     Batch<Scalar>* current = &ws.back[0];
     auto first = current->middleRows(r0, n);
@@ -389,8 +413,9 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       slope(idx, dz);
       if (l == 0) break;
       if (grad) {
-        addWeightGradient(dz, ws.hidden[idx - 1].middleRows(r0, n), grad + layer(l).weight, layer(l).in, ws);
-        gradBias(grad, layer(l)) += dz.colwise().sum();
+        addWeightGradient<Accumulate>(dz, ws.hidden[idx - 1].middleRows(r0, n), grad + layer(l).weight, layer(l).in,
+                                      ws);
+        addBiasGradient<Accumulate>(dz, grad, layer(l));
       }
       Batch<Scalar>* next = current == &ws.back[0] ? &ws.back[1] : &ws.back[0];
       auto back = next->middleRows(r0, n);

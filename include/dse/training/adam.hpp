@@ -29,6 +29,12 @@ struct AdamOptions {
   double weight_decay = 0.0;  // lambda, decoupled; 0 gives plain Adam
 };
 
+namespace detail {
+struct NoBlockHook {
+  void operator()(Index, Index) const {}
+};
+}  // namespace detail
+
 template <class Scalar>
 class Adam {
  public:
@@ -68,8 +74,12 @@ class Adam {
   // pointer to entries [begin, begin + n) of the gradient, written into buffer (kBlock entries, one
   // per thread) or kept elsewhere; n <= kBlock. The gradient must be finite, which the caller has
   // checked (the trainer by its norm): step() checks it. Same bits as step() on the whole gradient.
-  template <class GradientBlock>
-  void stepOnFiniteBlocks(Eigen::Ref<Vector<Scalar>> params, double learning_rate, const GradientBlock& gradient) {
+  //
+  // after(begin, n), when given, runs on each block once it is updated, while the block is in L1: a
+  // trainer's EMA and finite check ride on this pass instead of making passes of their own.
+  template <class GradientBlock, class AfterBlock = detail::NoBlockHook>
+  void stepOnFiniteBlocks(Eigen::Ref<Vector<Scalar>> params, double learning_rate, const GradientBlock& gradient,
+                          const AfterBlock& after = {}) {
     checkCall(params.size(), m_.size(), learning_rate);
     ++steps_;
     const double k = static_cast<double>(steps_);
@@ -93,6 +103,7 @@ class Adam {
         m = b1 * m + (Scalar(1) - b1) * g;
         v = b2 * v + (Scalar(1) - b2) * g.square();
         p -= step_size * m / ((v * inv_correction2).sqrt() + eps);
+        after(begin, n);
       }
     });
   }

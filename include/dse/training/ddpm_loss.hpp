@@ -29,15 +29,21 @@ struct DdpmLossWorkspace {
   typename M::TrainingWorkspace model;
 };
 
+// How the gradient reaches *grad: added to it, or written over it (a trainer's chunk, which then
+// needs no zeroing; through the model's trainingBackwardInto where it has one, else zeroed and added).
+enum class GradientWrite { kAdd, kOverwrite };
+
 // Returns L for rows a0 (B x actionDim), obs (B x observationDim), steps t (B, each in [0, T)) and
 // noise eps (B x actionDim). With `grad` non-null, adds d L / d theta to *grad (numParameters()
-// entries). weight <= 0 selects the default 1 / (B * actionDim). DimensionMismatch on wrong sizes,
+// entries), or writes it there with GradientWrite::kOverwrite (the same bits as adding it to
+// zeros). weight <= 0 selects the default 1 / (B * actionDim). DimensionMismatch on wrong sizes,
 // InvalidArgument for a step outside [0, T). Runs on the calling thread; distinct workspaces may be
 // used from several threads at once.
 template <TrainableModel M, NoiseSchedule S>
 double ddpmLoss(const M& model, const S& schedule, ConstBatchRef<typename M::Scalar> a0,
                 ConstBatchRef<typename M::Scalar> obs, std::span<const int> t, ConstBatchRef<typename M::Scalar> eps,
-                DdpmLossWorkspace<M>& ws, Vector<typename M::Scalar>* grad = nullptr, double weight = 0.0) {
+                DdpmLossWorkspace<M>& ws, Vector<typename M::Scalar>* grad = nullptr, double weight = 0.0,
+                GradientWrite write = GradientWrite::kAdd) {
   using Scalar = typename M::Scalar;
   const Index rows = a0.rows(), cols = model.actionDim();
   if (a0.cols() != cols || eps.rows() != rows || eps.cols() != cols || static_cast<Index>(t.size()) != rows)
@@ -47,7 +53,10 @@ double ddpmLoss(const M& model, const S& schedule, ConstBatchRef<typename M::Sca
   if (grad && grad->size() != model.numParameters())
     throw DimensionMismatch(
         formatMessage("ddpmLoss: grad has ", grad->size(), " entries, expected ", model.numParameters()));
-  if (rows == 0) return 0.0;
+  if (rows == 0) {
+    if (grad && write == GradientWrite::kOverwrite) grad->setZero();
+    return 0.0;
+  }
   if (weight <= 0.0) weight = 1.0 / (static_cast<double>(rows) * static_cast<double>(cols));
   const int num_steps = schedule.numTrainSteps();
   ws.noisy.resize(rows, cols);
@@ -65,7 +74,14 @@ double ddpmLoss(const M& model, const S& schedule, ConstBatchRef<typename M::Sca
   const double loss = weight * squaredNormInDouble(ws.residual.data(), ws.residual.size());
   if (grad) {
     ws.residual *= static_cast<Scalar>(2.0 * weight);
-    model.trainingBackward(ws.residual, *grad, ws.model);
+    if (write == GradientWrite::kAdd) {
+      model.trainingBackward(ws.residual, *grad, ws.model);
+    } else if constexpr (requires { model.trainingBackwardInto(ws.residual, *grad, ws.model); }) {
+      model.trainingBackwardInto(ws.residual, *grad, ws.model);
+    } else {
+      grad->setZero();
+      model.trainingBackward(ws.residual, *grad, ws.model);
+    }
   }
   return loss;
 }

@@ -12,16 +12,18 @@
 //
 // Determinism: the minibatch is split into ceil(B / kRowsPerChunk) near-equal row chunks
 // (dse/row_chunks.hpp) with bounds that depend only on B. Chunk c of step k draws its rows, steps
-// and noise from its own stream Rng(seed, k * chunks + c) and computes its gradient into its own
+// and noise from its own stream Rng(seed, k * chunks + c) and writes its gradient into its own
 // vector with its own workspace; the chunks run on dse::currentThreadPool()
 // (DdpmTrainerOptions::pool) and their gradients are summed in chunk order. The same seed therefore
 // gives the same parameters bit for bit, whatever the number of threads.
 //
-// The trainer holds a reference to the model, which must outlive it, and writes the parameters
-// into it after every step. It copies the dataset (cast to the model's scalar once). Not
+// The trainer holds a reference to the model, which must outlive it, and updates its parameters at
+// every step: where they are when the model offers updateParametersInPlace (dse's denoisers), else
+// through a copy and setParameters. It copies the dataset (cast to the model's scalar once). Not
 // thread-safe: one trainer per model, driven from one thread.
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -37,6 +39,7 @@
 #include "dse/batch.hpp"
 #include "dse/diffusion/noise_schedule.hpp"
 #include "dse/error.hpp"
+#include "dse/finite_scan.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/squared_norm.hpp"
@@ -71,8 +74,7 @@ class DdpmTrainer {
                        options_.min_learning_rate),
         adam_(model.numParameters(), AdamOptions{options_.learning_rate, options_.beta1, options_.beta2,
                                                  options_.epsilon, options_.weight_decay}),
-        params_(model.parameters()),
-        grad_(Vector<Scalar>::Zero(model.numParameters())),
+        params_(kUpdatesInPlace ? Vector<Scalar>() : model.parameters()),
         plateau_(options_.plateau_patience, options_.plateau_tolerance, options_.loss_smoothing) {
     const Index n = trajectories.rows(), a = model.actionDim(), o = model.observationDim();
     if (n == 0) throw InvalidArgument("DdpmTrainer: the dataset is empty");
@@ -85,9 +87,10 @@ class DdpmTrainer {
     if (!trajectories.allFinite()) throw InvalidArgument("DdpmTrainer: trajectories contain NaN or Inf");
     if (o > 0 && !observations.allFinite()) throw InvalidArgument("DdpmTrainer: observations contain NaN or Inf");
     sampler_ = MinibatchSampler<Scalar>(trajectories, observations, schedule_.numTrainSteps());
-    if (options_.ema_decay > 0.0) ema_.emplace(params_, options_.ema_decay);
+    if (options_.ema_decay > 0.0) ema_.emplace(model.parameters(), options_.ema_decay);
 
     row_chunks_ = RowChunks::of(options_.batch_size, kRowsPerChunk);
+    if (row_chunks_.count > 1) grad_.setZero(model.numParameters());  // one chunk's gradient is used where it is
     gradient_segments_ = RowChunks::of(model.numParameters(), kGradientSegment);
     segment_squared_norms_.assign(static_cast<std::size_t>(gradient_segments_.count), 0.0);
     chunks_.resize(static_cast<std::size_t>(row_chunks_.count));
@@ -105,16 +108,18 @@ class DdpmTrainer {
       throw InvalidArgument(formatMessage("DdpmTrainer::startFrom: the pretrained model's architecture ",
                                           describe(pretrained.architecture()), " differs from ",
                                           describe(model_.architecture())));
-    params_ = pretrained.parameters();
-    model_.setParameters(params_);
+    model_.setParameters(pretrained.parameters());
+    if constexpr (!kUpdatesInPlace) params_ = pretrained.parameters();
     adam_.reset();
-    if (ema_) ema_->reset(params_);
+    if (ema_) ema_->reset(pretrained.parameters());
     steps_ = 0;
     plateau_.reset();
   }
 
   // One optimiser step; returns the minibatch loss. NumericalError if the loss or the gradient is
-  // not finite (the model keeps its previous parameters).
+  // not finite (the model keeps its previous parameters), or if the update leaves a parameter that
+  // is not finite (a model updated in place then holds it; one with setParameters alone throws
+  // InvalidArgument from there and keeps its previous parameters).
   double step() {
     const auto chunks = static_cast<Index>(chunks_.size());
     const double weight = 1.0 / (static_cast<double>(options_.batch_size) * static_cast<double>(model_.actionDim()));
@@ -124,9 +129,9 @@ class DdpmTrainer {
       Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
       Rng rng(options_.seed, stream0 + static_cast<std::uint64_t>(c));
       sampler_.draw(chunk.batch, rng);
-      chunk.grad.setZero();
       const Minibatch<Scalar>& b = chunk.batch;
-      chunk.loss = ddpmLoss(model_, schedule_, b.a0, b.obs, b.t, b.eps, chunk.ws, &chunk.grad, weight);
+      chunk.loss = ddpmLoss(model_, schedule_, b.a0, b.obs, b.t, b.eps, chunk.ws, &chunk.grad, weight,
+                            GradientWrite::kOverwrite);
     });
     double loss = 0.0;
     for (const Chunk& chunk : chunks_) loss += chunk.loss;
@@ -140,14 +145,36 @@ class DdpmTrainer {
     const bool clip = options_.clip_norm > 0.0 && last_gradient_norm_ > options_.clip_norm;
     const auto factor = clip ? static_cast<Scalar>(options_.clip_norm / last_gradient_norm_) : Scalar(1);
     last_learning_rate_ = learning_rate_(steps_);
-    adam_.stepOnFiniteBlocks(params_, last_learning_rate_, [&](Index begin, Index n, Scalar* buffer) {
-      const Scalar* g = grad_.data() + begin;
+    const Scalar* gradient = chunks_.size() == 1 ? chunks_[0].grad.data() : grad_.data();
+    const auto gradient_block = [&](Index begin, Index n, Scalar* buffer) {
+      const Scalar* g = gradient + begin;
       if (!clip) return g;
       Eigen::Map<Vector<Scalar>>(buffer, n) = Eigen::Map<const Vector<Scalar>>(g, n) * factor;
       return static_cast<const Scalar*>(buffer);
-    });
-    model_.setParameters(params_);
-    if (ema_) ema_->update(params_);
+    };
+    // One pass over the parameters: Adam's update, then, while each block is in L1, the EMA's blend
+    // and (in place) the finite check that setParameters would make.
+    const Scalar decay = ema_ ? ema_->nextDecay() : Scalar(0);
+    if constexpr (kUpdatesInPlace) {
+      std::atomic<bool> finite = true;
+      model_.updateParametersInPlace([&](Eigen::Ref<Vector<Scalar>> params) {
+        adam_.stepOnFiniteBlocks(params, last_learning_rate_, gradient_block, [&](Index begin, Index n) {
+          const Scalar* p = params.data() + begin;
+          if (firstNonFinite(Eigen::Map<const Vector<Scalar>>(p, n)))  // vectorised, unlike allFinite()
+            finite.store(false, std::memory_order_relaxed);
+          if (ema_) ema_->blend(begin, n, p, decay);
+        });
+      });
+      if (!finite.load())
+        throw NumericalError(formatMessage("DdpmTrainer: step ", steps_ + 1,
+                                           " left a parameter that is not finite; the model holds it"));
+    } else {
+      adam_.stepOnFiniteBlocks(params_, last_learning_rate_, gradient_block, [&](Index begin, Index n) {
+        if (ema_) ema_->blend(begin, n, params_.data() + begin, decay);
+      });
+      model_.setParameters(params_);
+    }
+    if (ema_) ema_->countUpdate();
     ++steps_;
     last_loss_ = loss;
     plateau_.update(loss, steps_);
@@ -220,19 +247,27 @@ class DdpmTrainer {
     }
   }
 
-  // grad_ = sum of the chunk gradients in chunk order, element-wise; returns its norm (in double:
-  // the segments' squared norms added in segment order). The parameter range is split in segments
-  // of a fixed size only to use every core, so the result has the same bits on any pool.
+  // Whether the model lets the trainer update its parameters where they are
+  // (DenoiserBase::updateParametersInPlace); a model with setParameters alone gets a copy each step.
+  static constexpr bool kUpdatesInPlace = requires(M & m) {
+    m.updateParametersInPlace([](Eigen::Ref<Vector<Scalar>>) {});
+  };
+
+  // grad_ = sum of the chunk gradients in chunk order, element-wise (one chunk's is used where it
+  // is); returns its norm (in double: the segments' squared norms added in segment order). The
+  // parameter range is split in segments of a fixed size only to use every core, so the result has
+  // the same bits on any pool.
   double reduceGradients() {
     forEachRowChunk(
         gradient_segments_,
         [&](Index s, Index begin, Index length, int) {
-          auto out = grad_.segment(begin, length);
           const auto chunk = [&](std::size_t c) { return chunks_[c].grad.segment(begin, length); };
-          if (chunks_.size() == 1)
-            out = chunk(0);
-          else
-            out = chunk(0) + chunk(1);  // one pass for the usual two chunks, with the same additions
+          if (chunks_.size() == 1) {
+            segment_squared_norms_[static_cast<std::size_t>(s)] = squaredNormInDouble(chunk(0).data(), length);
+            return;
+          }
+          auto out = grad_.segment(begin, length);
+          out = chunk(0) + chunk(1);  // one pass for the usual two chunks, with the same additions
           for (std::size_t c = 2; c < chunks_.size(); ++c) out += chunk(c);
           segment_squared_norms_[static_cast<std::size_t>(s)] = squaredNormInDouble(out.data(), length);
         },
@@ -248,7 +283,8 @@ class DdpmTrainer {
   WarmupCosineSchedule learning_rate_;
   Adam<Scalar> adam_;
   std::optional<ParameterEma<Scalar>> ema_;
-  Vector<Scalar> params_, grad_;
+  Vector<Scalar> params_;  // the parameters Adam updates when the model has no in-place update
+  Vector<Scalar> grad_;    // the chunks' gradients summed, with more than one chunk
   MinibatchSampler<Scalar> sampler_;
   RowChunks row_chunks_;
   static constexpr Index kGradientSegment = Index{1} << 14;

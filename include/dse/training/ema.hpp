@@ -39,13 +39,21 @@ class ParameterEma {
     if (params.size() != average_.size())
       throw DimensionMismatch(
           formatMessage("ParameterEma::update: got ", params.size(), " parameters, expected ", average_.size()));
-    const auto d = static_cast<Scalar>(decayAt(updates_));
-    forEachParameterSegment(average_.size(), [&](Index begin, Index length) {
-      average_.segment(begin, length) =
-          d * average_.segment(begin, length) + (Scalar(1) - d) * params.segment(begin, length);
-    });
-    ++updates_;
+    const Scalar d = nextDecay();
+    forEachParameterSegment(average_.size(),
+                            [&](Index begin, Index length) { blend(begin, length, params.data() + begin, d); });
+    countUpdate();
   }
+
+  // update() in pieces, for a pass that has the new parameters at hand block by block (the
+  // trainer's Adam pass): blend(begin, n, params + begin, nextDecay()) over every entry, from any
+  // threads on disjoint blocks, then countUpdate() once. The same bits as update().
+  [[nodiscard]] Scalar nextDecay() const { return static_cast<Scalar>(decayAt(updates_)); }
+  void blend(Index begin, Index n, const Scalar* params, Scalar d) {
+    average_.segment(begin, n) =
+        d * average_.segment(begin, n) + (Scalar(1) - d) * Eigen::Map<const Vector<Scalar>>(params, n);
+  }
+  void countUpdate() { ++updates_; }
 
   // Restarts the average at `params`, with the update count at 0.
   void reset(const Eigen::Ref<const Vector<Scalar>>& params) {

@@ -18,6 +18,9 @@
 //        grad += (d L / d theta) given d_eps = d L / d eps of the last trainingForward on `ws`
 //        (same rows). grad has P entries, in the layout of parameters(); it is accumulated into,
 //        not overwritten, so minibatch chunks can share one vector or be reduced later.
+// Optional: m.trainingBackwardInto(d_eps, grad, ws) writes the gradient instead of adding it, every
+// entry (the bits of trainingBackward onto zeros); a trainer's chunks then skip zeroing their
+// vectors (dse::ddpmLoss, GradientWrite::kOverwrite).
 // trainingForward and trainingBackward are const and run on the calling thread: several threads
 // may train-forward one model at once with distinct workspaces (the trainer splits a minibatch
 // into row chunks that way). An MLP and a DiT-style transformer both fit: the flat vector is the

@@ -151,6 +151,16 @@ void checkTransposedProduct() {
         dse::packedProductAdd(std::span<const PackedOperand<Scalar>>(operand), rows, expected.data(), n + 1);
         ASSERT_EQ(std::memcmp(y.data(), expected.data(), sizeof(Scalar) * static_cast<std::size_t>(y.size())), 0)
             << "rows " << rows << " outputs " << n << " depth " << k;
+        // Written instead of added: the bits of adding onto zeros, whatever y held, and nothing
+        // outside the rows x N block (the padding column) touched.
+        Batch<Scalar> written = randomBatch<Scalar>(rows, n + 1, ++seed), onto_zeros = written;
+        onto_zeros.leftCols(n).setZero();
+        dse::packedProductTransposed(a.data(), rows + 3, transposed, rows, written.data(), n + 1);
+        dse::packedProductAddTransposed(a.data(), rows + 3, transposed, rows, onto_zeros.data(), n + 1);
+        ASSERT_EQ(
+            std::memcmp(written.data(), onto_zeros.data(), sizeof(Scalar) * static_cast<std::size_t>(written.size())),
+            0)
+            << "rows " << rows << " outputs " << n << " depth " << k;
       }
 }
 

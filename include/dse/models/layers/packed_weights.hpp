@@ -387,4 +387,14 @@ void packedProductAddTransposed(const Scalar* a, Index a_stride, const PackedWei
                                         detail::PackedOutput<Scalar>{y, y_stride});
 }
 
+// y = A M^T, otherwise as packedProductAddTransposed: the bits of adding onto zeros, without
+// zeroing y or reading it (a weight gradient written, not accumulated).
+template <class Scalar>
+void packedProductTransposed(const Scalar* a, Index a_stride, const PackedWeights<Scalar>& weights, Index rows,
+                             Scalar* y, Index y_stride) {
+  const std::array operand{PackedOperand<Scalar>{a, a_stride, &weights}};
+  detail::packedProductInto<false, true>(std::span<const PackedOperand<Scalar>>(operand), rows,
+                                         detail::PackedOutput<Scalar>{y, y_stride});
+}
+
 }  // namespace dse
