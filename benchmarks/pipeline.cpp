@@ -216,11 +216,12 @@ void scalingArgs(benchmark::internal::Benchmark* b) {
   b->UseRealTime()->Unit(benchmark::kMillisecond);
 }
 
-// One training step of one member at the pipeline's options, on range(0) threads. The data are
-// smooth model-space coefficients near the unit range (standardised DCT coefficients); FLOPs as
-// executed: the forward pass, every layer's weight gradient, and the input gradients of the layers
-// after the first (the embedding is multiplied per row here: rows have their own t).
-void BM_PipelineTrainingStep(benchmark::State& state) {
+// One training step of one member at the pipeline's options, batch `rows` on `threads` threads.
+// The data are smooth model-space coefficients near the unit range (standardised DCT
+// coefficients); FLOPs as executed: the forward pass, every layer's weight gradient, and the input
+// gradients of the layers after the first (the embedding is multiplied per row here: rows have
+// their own t).
+void runTrainingStep(benchmark::State& state, Index rows, int threads) {
   const auto& a = architecture();
   const Index n = 4096;
   Batch<double> x(n, a.action_dim), obs(n, kDof);
@@ -231,10 +232,10 @@ void BM_PipelineTrainingStep(benchmark::State& state) {
   }
   dse::Rng init(303);
   Model model(a, init);
-  dse::ThreadPool pool(static_cast<int>(state.range(0)));
+  dse::ThreadPool pool(threads);
   dse::DdpmTrainerOptions o;
   o.steps = 1 << 30;
-  o.batch_size = kTrainBatch;
+  o.batch_size = rows;
   o.learning_rate = 3e-3;
   o.min_learning_rate = 3e-4;
   o.warmup_steps = 300;
@@ -247,11 +248,20 @@ void BM_PipelineTrainingStep(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(trainer.step());
   const double w = static_cast<double>(a.width), in = static_cast<double>(a.inputDim()),
                out = static_cast<double>(a.action_dim), hidden = static_cast<double>(a.depth - 1) * w * w,
-               forward = in * w + hidden + w * out, rows = kTrainBatch;
-  const double flops = 2.0 * rows * (2.0 * forward + hidden + w * out);
+               forward = in * w + hidden + w * out;
+  const double flops = 2.0 * static_cast<double>(rows) * (2.0 * forward + hidden + w * out);
   state.counters["GFLOP"] = flops * 1e-9;
   state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
+
+// The priors' step: batch 256 on range(0) threads.
+void BM_PipelineTrainingStep(benchmark::State& state) {
+  runTrainingStep(state, kTrainBatch, static_cast<int>(state.range(0)));
+}
+
+// A few-shot cell's fine-tuning step: batch 64 on one thread, the cell running one training per core
+// (dse::FineTuneOptions; its own rate and EMA do not change the work).
+void BM_PipelineFineTuneStep(benchmark::State& state) { runTrainingStep(state, 64, 1); }
 
 // MMD^2_u-FK of 50 rollouts against 15 demos and its gradient in the rollouts' joints, as
 // dse.MmdFk.value_and_gradient computes it: the FR3's control points of every waypoint, the
@@ -432,6 +442,7 @@ BENCHMARK_TEMPLATE(BM_PipelineReplan, FusedHalf)
     ->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineScaling)->Apply(scalingArgs);
 BENCHMARK(BM_PipelineTrainingStep)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineFineTuneStep)->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineMmdFk)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_ReadBandwidth)
     ->ArgNames({"MB", "threads"})

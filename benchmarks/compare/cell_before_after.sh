@@ -2,7 +2,9 @@
 # One few-shot cell's wall time, the code of an earlier revision against this checkout's, in
 # alternating rounds: few_shot --skill SpiralX --demos 5 --seeds 1 on 2 threads, its two priors
 # cached and the cell's own models not (a fresh copy of a priors-only cache each run). Prints every
-# round, the paired ratios' median, and whether results.md is identical.
+# round, the paired ratios' median, whether results.md is identical, and the last round's phases:
+# the cell's trainings side by side (from the cell's first line to the final fine-tune's) and the
+# rest (that fine-tune, the searches, the scoring), from the log's lines stamped as they arrive.
 #
 #   benchmarks/compare/cell_before_after.sh BASE_REV [ROUNDS=3] [WORK_DIR=/tmp/dse-cell-ab]
 #
@@ -28,7 +30,10 @@ run() {  # run SIDE BIN -> seconds
   cp -r "$work/priors" "$work/cache-$1"
   local s e
   s=$(date +%s.%N)
-  "$2" --skill SpiralX --demos 5 --seeds 1 --cache "$work/cache-$1" --out "$work/out-$1" >"$work/$1.log" 2>&1
+  stdbuf -oL -eL "$2" --skill SpiralX --demos 5 --seeds 1 --cache "$work/cache-$1" --out "$work/out-$1" 2>&1 |
+    python3 -u -c 'import sys, time
+t0 = time.time()
+for line in sys.stdin: print("%.3f %s" % (time.time() - t0, line), end="")' >"$work/$1.log"
   e=$(date +%s.%N)
   echo "$e - $s" | bc
 }
@@ -50,3 +55,8 @@ if cmp -s "$work/out-base/results.md" "$work/out-new/results.md"; then
 else
   echo "results.md: differs"
 fi
+for side in base new; do
+  awk -v side="$side" '/ == / && !c { c = $1 } /-fine-tuned, up to/ && !f { f = $1 } { last = $1 }
+    END { printf "last %s run: trainings side by side %.2f s, the rest %.2f s (from %.2f s to %.2f s)\n",
+          side, f - c, last - f, c, last }' "$work/$side.log"
+done
