@@ -11,6 +11,16 @@
 # BASE_REV is built in a worktree under WORK_DIR (its few_shot target only); this checkout's
 # build/release must hold a current few_shot (scripts/build.sh --target few_shot).
 set -euo pipefail
+case "${1:-}" in
+  -h | --help)
+    sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'
+    exit 0
+    ;;
+  -*)
+    echo "cell_before_after.sh: unknown option '$1'" >&2
+    exit 2
+    ;;
+esac
 cd "$(dirname "$0")/../.."
 base_rev=${1:?usage: cell_before_after.sh BASE_REV [ROUNDS] [WORK_DIR]}
 rounds=${2:-3}
