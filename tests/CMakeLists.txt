@@ -11,8 +11,11 @@ add_custom_target(dse_tests)
 # SOURCES adds files of other folders (they then belong to this binary only: see
 # DSE_OTHER_BINARY_SOURCES); TEST_PROPERTIES are set on every test of the binary.
 set(DSE_OTHER_BINARY_SOURCES
-  # What the readers construct, in the binary that CI runs under ASan + UBSan (the fuzz replay).
-  "${CMAKE_CURRENT_SOURCE_DIR}/models/layers/packed_weights_degenerate_test.cpp")
+  # What the readers construct, in the binary that CI runs under ASan + UBSan (the fuzz replay):
+  # the packed kernel's degenerate shapes, and the bfloat16 products of a policy read from a file
+  # (the sanitizer build targets no AVX512_BF16, so there they run the portable loop).
+  "${CMAKE_CURRENT_SOURCE_DIR}/models/layers/packed_weights_degenerate_test.cpp"
+  "${CMAKE_CURRENT_SOURCE_DIR}/models/layers/packed_weights_bf16_test.cpp")
 function(dse_add_test_suite name folder)
   cmake_parse_arguments(ARG "" "" "FOLDERS;LIBRARIES;PRECOMPILE;SOURCES;TEST_PROPERTIES" ${ARGN})
   set(_sources "")
@@ -39,13 +42,28 @@ endfunction()
 dse_add_test_suite(dse_core_tests core FOLDERS diffusion search LIBRARIES dse::core)
 dse_add_test_suite(dse_data_tests data FOLDERS io motion LIBRARIES dse::core)
 dse_add_test_suite(dse_models_tests models FOLDERS models/layers training persistence LIBRARIES dse::core)
+# The bfloat16 products' portable loop, which a release build on an AVX512_BF16 CPU never takes: the
+# same tests built without the instruction, in a binary of their own (no inline function of it
+# meets one compiled with the instruction).
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-mno-avx512bf16 DSE_HAVE_NO_AVX512BF16_FLAG)
+if(DSE_HAVE_NO_AVX512BF16_FLAG)
+  add_executable(dse_portable_bf16_tests models/layers/packed_weights_bf16_test.cpp)
+  add_dependencies(dse_tests dse_portable_bf16_tests)
+  target_link_libraries(dse_portable_bf16_tests PRIVATE dse::core GTest::gtest_main)
+  target_include_directories(dse_portable_bf16_tests PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
+  target_compile_options(dse_portable_bf16_tests PRIVATE -mno-avx512bf16 -Wall -Wextra -Wpedantic
+                                                         $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
+  gtest_discover_tests(dse_portable_bf16_tests TEST_PREFIX "portable." DISCOVERY_TIMEOUT 60
+                       PROPERTIES TIMEOUT ${DSE_TEST_TIMEOUT})
+endif()
 # Its oracle needs the file to set a warning option before any include (the file says why).
 set_source_files_properties(training/minibatch_noise_test.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 # Every reader's fuzz seeds and past findings through the fuzzers' own harness (tests/fuzz/*_readers.hpp),
 # and the degenerate shapes a reader can hand to the packed kernel: a small binary of its own, so that
 # scripts/sanitize.sh asan --quick runs them under ASan + UBSan (undefined behaviour that Release hides).
 dse_add_test_suite(dse_fuzz_replay_tests fuzz/replay LIBRARIES dse::urdf
-                   SOURCES models/layers/packed_weights_degenerate_test.cpp)
+                   SOURCES models/layers/packed_weights_degenerate_test.cpp models/layers/packed_weights_bf16_test.cpp)
 
 # The forward-kinematics oracle: orocos KDL and its URDF parser (test-only). kdl_parser's own CMake
 # config drags in ROS' ament machinery, so its library is found directly.

@@ -113,6 +113,7 @@
 #include "dse/models/fused_mlp_composition.hpp"
 #include "dse/models/hyper_parameters.hpp"
 #include "dse/models/layers/adaptive_layer_norm.hpp"
+#include "dse/models/layers/bfloat16_pairs.hpp"
 #include "dse/models/layers/conv1d.hpp"
 #include "dse/models/layers/elementwise_arguments.hpp"
 #include "dse/models/layers/gelu.hpp"

@@ -21,6 +21,12 @@
 // vcvtph2ps on AVX2 and AVX-512) and every sum is still taken in float. A batch-1 call is bound by
 // those bytes (docs/performance.md). pack() rounds to the nearest half; callers check the range.
 //
+// bfloat16 products (Stored = Eigen::bfloat16, for float): the entries and X's entries are both
+// rounded to bfloat16 and multiplied in pairs of consecutive k, summed in float (AVX512_BF16's
+// vdpbf16ps, dse/models/layers/bfloat16_pairs.hpp, which gives the rounding rule). Panel p then
+// holds, for each pair q, the entries M(p P + j, 2q) and M(p P + j, 2q + 1) side by side (zero past
+// K). Only the forward product (X row-major) is provided.
+//
 // Eigen::internal's packet functions (pset1, pload, pmadd, ...) are the same ones Eigen's own
 // kernels are written with; they select SSE, AVX, AVX-512, NEON or plain scalars at compile time.
 
@@ -33,16 +39,20 @@
 
 #include "dse/assert.hpp"
 #include "dse/batch.hpp"
+#include "dse/models/layers/bfloat16_pairs.hpp"
 
 namespace dse {
 
 template <class Scalar, class Stored = Scalar>
 class PackedWeights {
   static_assert(std::is_same_v<Stored, Scalar> ||
-                    (std::is_same_v<Scalar, float> && std::is_same_v<Stored, Eigen::half>),
-                "PackedWeights stores Scalar, or float as Eigen::half");
+                    (std::is_same_v<Scalar, float> &&
+                     (std::is_same_v<Stored, Eigen::half> || std::is_same_v<Stored, Eigen::bfloat16>)),
+                "PackedWeights stores Scalar, or float as Eigen::half or Eigen::bfloat16");
 
  public:
+  // Entries in pairs of consecutive k (bfloat16 products), K padded to even.
+  static constexpr bool kPairs = std::is_same_v<Stored, Eigen::bfloat16>;
   using Packet = typename Eigen::internal::packet_traits<Scalar>::type;
   static constexpr int kPacketSize = Eigen::internal::unpacket_traits<Packet>::size;
   // The tile of accumulators as large as the vector registers allow: with 32 (AVX-512), 8 rows x
@@ -73,7 +83,11 @@ class PackedWeights {
     // product adds no term. Storage of no entries has no address, so no panel view is formed.
     if (depth_ == 0 || outputs_ == 0) return;
     const Index panels = numPanels();
-    if (data_.size() < panels * depth_ * kPanel) data_.resize(panels * depth_ * kPanel);
+    if (data_.size() < panels * storedDepth() * kPanel) data_.resize(panels * storedDepth() * kPanel);
+    if constexpr (kPairs) {
+      packPairs(m);
+      return;
+    }
     using PanelMap = Eigen::Map<Eigen::Matrix<Stored, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
     for (Index p = 0; p < panels; ++p) {
       const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize, valid = std::min(width, outputs_ - j0);
@@ -104,13 +118,15 @@ class PackedWeights {
   }
   // Panel p, aligned to the packet: depth() rows of panelPackets(p) packets (null when depth() is 0).
   [[nodiscard]] const Stored* panel(Index p) const {
-    return depth_ == 0 ? nullptr : data_.data() + p * depth_ * kPanel;
+    return depth_ == 0 ? nullptr : data_.data() + p * storedDepth() * kPanel;
   }
   // Bytes of the packed entries, the zero padding included: what one pass of a product reads.
   [[nodiscard]] Index bytes() const {
     const Index packets = (outputs_ + kPacketSize - 1) / kPacketSize;
-    return packets * kPacketSize * depth_ * Index{sizeof(Stored)};
+    return packets * kPacketSize * storedDepth() * Index{sizeof(Stored)};
   }
+  // Rows of k a panel stores: depth(), or with pairs depth() rounded up to even.
+  [[nodiscard]] Index storedDepth() const { return kPairs ? (depth_ + 1) / 2 * 2 : depth_; }
 
  private:
   template <class Derived>
@@ -153,6 +169,23 @@ class PackedWeights {
     panel.rightCols(width - rows).setZero();
   }
 #pragma GCC diagnostic pop
+
+  // Panel p, pair q, output j: (m(j0 + j, 2q), m(j0 + j, 2q + 1)) at 2 (q width + j), as bfloat16.
+  template <class Derived>
+  void packPairs(const Eigen::MatrixBase<Derived>& m) {
+    const Index pairs = storedDepth() / 2;
+    for (Index p = 0; p < numPanels(); ++p) {
+      const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize, valid = std::min(width, outputs_ - j0);
+      Stored* out = data_.data() + p * storedDepth() * kPanel;
+      for (Index q = 0; q < pairs; ++q)
+        for (Index j = 0; j < width; ++j)
+          for (Index h = 0; h < 2; ++h) {
+            const Index k = 2 * q + h;
+            out[2 * (q * width + j) + h] =
+                j < valid && k < depth_ ? Stored(static_cast<float>(m(j0 + j, k))) : Stored(0.0f);
+          }
+    }
+  }
 
   Index outputs_ = 0, depth_ = 0;
   Vector<Stored> data_;  // aligned by Eigen to its widest packet
@@ -242,19 +275,24 @@ void packedTile(std::span<const PackedOperand<Scalar, Stored>> operands, Index p
     }
   for (const PackedOperand<Scalar, Stored>& op : operands) {
     if (op.weights->depth() == 0) continue;  // no term; its x and panels may have no address
-    const Stored* w[Panels];
-    for (int q = 0; q < Panels; ++q) w[q] = op.weights->panel(panel + q);
-    const Scalar* x = KMajor ? op.x + r0 : op.x + r0 * op.stride;
-    const Index depth = op.weights->depth(), stride = op.stride;
-    for (Index k = 0; k < depth; ++k) {
-      Packet b[P];
-      for (int q = 0; q < Panels; ++q)
-        for (int j = 0; j < Packets; ++j) b[q * Packets + j] = loadWeights<Packet>(w[q] + j * S);
-      for (int r = 0; r < Rows; ++r) {
-        const Packet a = pset1<Packet>(KMajor ? x[k * stride + r] : x[r * stride + k]);
-        for (int j = 0; j < P; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
+    if constexpr (Weights::kPairs) {
+      static_assert(!KMajor, "bfloat16 products take X row-major");
+      addPairProducts<Rows, Packets, Panels>(op, panel, r0, acc);
+    } else {
+      const Stored* w[Panels];
+      for (int q = 0; q < Panels; ++q) w[q] = op.weights->panel(panel + q);
+      const Scalar* x = KMajor ? op.x + r0 : op.x + r0 * op.stride;
+      const Index depth = op.weights->depth(), stride = op.stride;
+      for (Index k = 0; k < depth; ++k) {
+        Packet b[P];
+        for (int q = 0; q < Panels; ++q)
+          for (int j = 0; j < Packets; ++j) b[q * Packets + j] = loadWeights<Packet>(w[q] + j * S);
+        for (int r = 0; r < Rows; ++r) {
+          const Packet a = pset1<Packet>(KMajor ? x[k * stride + r] : x[r * stride + k]);
+          for (int j = 0; j < P; ++j) acc[r][j] = pmadd(a, b[j], acc[r][j]);
+        }
+        for (int q = 0; q < Panels; ++q) w[q] += width;
       }
-      for (int q = 0; q < Panels; ++q) w[q] += width;
     }
   }
   const Scalar* bias = to.bias;
