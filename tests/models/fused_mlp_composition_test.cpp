@@ -245,6 +245,41 @@ TEST(FusedMlpComposition, HalfStorageIsTheCompositionOfTheWeightsRoundedToHalf) 
   }
 }
 
+// bfloat16 products: within bfloat16's rounding of the float composition (and not equal to it: the
+// test sees the rounding), half the bytes streamed, the same bits on one and two threads, and the
+// ScoreModel properties (rows independent, deterministic, the cached terms never stale).
+TEST(FusedMlpComposition, Bfloat16ProductsAreTheFloatCompositionWithinTheirRounding) {
+  const auto m = members<float>(4);
+  const Batch<float> a = randomBatch<float>(50, 12, 1), o = randomBatch<float>(50, 3, 2);
+  for (const Eigen::VectorXd& w : weightCases()) {
+    const dse::FusedMlpComposition<float, Eigen::bfloat16> bf16(m, w);
+    const dse::FusedMlpComposition<float> exact(m, w);
+    // Half the bytes, but for the observation block's odd depth (3), padded to a pair.
+    constexpr Index S = dse::PackedWeights<float, Eigen::bfloat16>::kPacketSize;
+    const auto padding = static_cast<Index>(bf16.activeMembers().size()) * ((40 + S - 1) / S * S) * 4;
+    EXPECT_EQ(2 * bf16.forwardBytes(), exact.forwardBytes() + padding);
+    Batch<float> eps[2], reference(50, 12);
+    for (int threads = 1; threads <= 2; ++threads) {
+      dse::ThreadPool pool(threads);
+      const dse::ThreadPoolScope scope(&pool);
+      decltype(bf16)::Workspace ws;
+      eps[threads - 1].resize(50, 12);
+      bf16.predictNoise(a, 11, o, eps[threads - 1], ws);
+    }
+    EXPECT_TRUE(sameBits(eps[0], eps[1])) << w.transpose();
+    decltype(exact)::Workspace float_ws;
+    exact.predictNoise(a, 11, o, reference, float_ws);
+    const double off = maxAbsDifference(eps[0], reference) / reference.cwiseAbs().maxCoeff();
+    EXPECT_GT(off, 1e-5) << w.transpose();
+    EXPECT_LT(off, 2e-2) << w.transpose();
+  }
+  dse::testing::ScoreModelCheckOptions options;
+  options.batch = 40;
+  options.steps = {0, 50, 99};
+  EXPECT_TRUE(dse::testing::scoreModelPropertiesHold(
+      dse::FusedMlpComposition<float, Eigen::bfloat16>(members<float>(4), weightCases()[0]), options));
+}
+
 TEST(FusedMlpComposition, SamplesAsTheUnfusedComposition) {
   const auto m = members<float>(4);
   const Eigen::VectorXd& w = weightCases()[0];

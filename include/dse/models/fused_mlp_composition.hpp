@@ -28,12 +28,19 @@
 // 2^-11, and the sums are still taken in float; every entry must lie within half's range, |x| <=
 // 65504 (InvalidArgument naming the member, layer and entry otherwise).
 //
+// Or Eigen::bfloat16: bfloat16 products (packed_weights.hpp), each product's inputs, weights and
+// activations alike, rounded to bfloat16 (|relative error| <= 2^-8), the sums in float: faster
+// than float products where the CPU has AVX512_BF16. The function then differs from the float one
+// by that rounding (docs/performance.md measures both), and is piecewise constant in a_t: there is
+// no noiseVjp.
+//
 // Rounding: the same function as Composition over the members, not the same bits: the first layer
 // adds the observation term first, and a member's output term is w_i eps_i without its bias, the
 // biases added after the terms' sum. With half storage the function is that of the rounded weights.
 //
-// Models dse::DifferentiableScoreModel: noiseVjp is the exact VJP of the fused form (of the
-// rounded weights with half storage), its rows split into ceil(B / kRowsPerChunk) chunks. Every
+// Models dse::DifferentiableScoreModel (dse::ScoreModel with bfloat16 products): noiseVjp is the
+// exact VJP of the fused form (of the rounded weights with half storage), its rows split into
+// ceil(B / kRowsPerChunk) chunks. Every
 // split depends on the sizes alone, so results are bit-identical for any number of threads; const
 // calls are safe from several threads with distinct Workspaces; setWeights must not run
 // concurrently with any call. The composition copies the members' parameters: they need not
@@ -76,6 +83,8 @@ class FusedMlpComposition {
   using Weights = PackedWeights<Scalar, Stored>;
   static constexpr Index kRowsPerChunk = 32;
   static constexpr int kCachedSteps = 4096;  // steps whose first-layer term a workspace keeps
+  static constexpr bool kHalfWeights = std::is_same_v<Stored, Eigen::half>;
+  static constexpr bool kDifferentiable = !std::is_same_v<Stored, Eigen::bfloat16>;
 
   // Scratch and the terms cached across calls (see the header comment); contents unspecified
   // between calls otherwise. Grows to the largest batch seen, then allocates nothing.
@@ -139,7 +148,7 @@ class FusedMlpComposition {
     std::vector<Index> active;
     for (Index i = 0; i < weights.size(); ++i)
       if (weights[i] != 0.0) active.push_back(i);
-    if constexpr (!std::is_same_v<Stored, Scalar>) checkHalfRange(active, weights);
+    if constexpr (kHalfWeights) checkHalfRange(active, weights);
     weights_ = weights;
     active_ = std::move(active);
     pack();
@@ -189,7 +198,7 @@ class FusedMlpComposition {
   // grad = cotangent d eps / d a_t of the fused form, by hand-written reverse mode; shapes and
   // errors as MlpDenoiser::noiseVjp.
   void noiseVjp(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, ConstBatchRef<Scalar> cotangent,
-                BatchRef<Scalar> grad, Workspace& ws) const {
+                BatchRef<Scalar> grad, Workspace& ws) const requires kDifferentiable {
     detail::checkVjpCall("FusedMlpComposition::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent,
                          grad);
     forEachHiddenChunk(a_t, t, obs, ws, [&](Index r0, Index n) {
@@ -270,15 +279,18 @@ class FusedMlpComposition {
       first_bias_.segment(block(m), W) = biasOf(i, 0).transpose();
       for (Index l = 1; l < depth; ++l) {
         hidden_[static_cast<std::size_t>(l)].emplace_back(weightOf(i, l));
-        hidden_back_[static_cast<std::size_t>(l)].emplace_back(weightOf(i, l).transpose());
+        if constexpr (kDifferentiable)
+          hidden_back_[static_cast<std::size_t>(l)].emplace_back(weightOf(i, l).transpose());
       }
       output.middleCols(block(m), W) = Scalar(weights_[i]) * weightOf(i, depth);
       output_[m].pack(output.middleCols(block(m), W));
       output_bias += weights_[i] * biasOf(i, depth).template cast<double>();
     }
-    first_actions_back_.pack(actions.transpose());
+    if constexpr (kDifferentiable) {
+      first_actions_back_.pack(actions.transpose());
+      output_back_.pack(output.transpose());
+    }
     first_embedding_.pack(embedding);
-    output_back_.pack(output.transpose());
     output_bias_ = output_bias.template cast<Scalar>();
     packing_ = next_packing_.fetch_add(1);
   }
@@ -408,5 +420,7 @@ class FusedMlpComposition {
 static_assert(DifferentiableScoreModel<FusedMlpComposition<float>>);
 static_assert(DifferentiableScoreModel<FusedMlpComposition<float, Eigen::half>>);
 static_assert(DifferentiableScoreModel<FusedMlpComposition<double>>);
+static_assert(ScoreModel<FusedMlpComposition<float, Eigen::bfloat16>> &&
+              !DifferentiableScoreModel<FusedMlpComposition<float, Eigen::bfloat16>>);
 
 }  // namespace dse
