@@ -336,7 +336,8 @@ class ComposedPolicy:
     @property
     def dof(self) -> int: ...
     def sample(self, observations: ArrayLike, *, seed: int = 0, inference_steps: int = 10,
-               clip: float = 4.0, fused: bool = False, half_weights: bool = False) -> np.ndarray: ...
+               clip: float = 4.0, fused: bool = False, half_weights: bool = False,
+               bf16_products: bool = False) -> np.ndarray: ...
 
 class TrainingProgress:
     step: int

@@ -125,6 +125,7 @@ class CachedComposedPolicy {
   using Unfused = dse::DynamicComposition<float>;
   using Fused = dse::FusedMlpComposition<float>;
   using FusedHalf = dse::FusedMlpComposition<float, Eigen::half>;
+  using FusedBf16 = dse::FusedMlpComposition<float, Eigen::bfloat16>;
 
   explicit CachedComposedPolicy(ComposedPolicy policy) : policy_(std::move(policy)), unfused_(policy_.composition()) {}
 
@@ -133,11 +134,12 @@ class CachedComposedPolicy {
   // Joint trajectories of the composition for `obs` (count x dof); see Policy.sample. fused: the
   // members evaluated as one network (dse/models/fused_mlp_composition.hpp), the same function to
   // rounding, faster at small batches; half_weights: that network's weights stored in half
-  // precision (a batch-1 call streams half the bytes).
+  // precision (a batch-1 call streams half the bytes); bf16_products: its products in bfloat16.
   Batch<double> sample(dse::ConstBatchRef<double> obs, std::uint64_t seed, int inference_steps, double clip, bool fused,
-                       bool half_weights) {
+                       bool half_weights, bool bf16_products) {
     if (!fused) return sampleWith(unfused_, unfused_slots_, obs, seed, inference_steps, clip);
     if (half_weights) return sampleWith(builtOnce(fused_half_), fused_half_slots_, obs, seed, inference_steps, clip);
+    if (bf16_products) return sampleWith(builtOnce(fused_bf16_), fused_bf16_slots_, obs, seed, inference_steps, clip);
     return sampleWith(builtOnce(fused_), fused_slots_, obs, seed, inference_steps, clip);
   }
 
@@ -193,10 +195,12 @@ class CachedComposedPolicy {
   Unfused unfused_;
   std::optional<Fused> fused_;
   std::optional<FusedHalf> fused_half_;
+  std::optional<FusedBf16> fused_bf16_;
   std::mutex slots_mutex_;  // guards the slot lists and the fused networks' construction
   Slots<Unfused> unfused_slots_;
   Slots<Fused> fused_slots_;
   Slots<FusedHalf> fused_half_slots_;
+  Slots<FusedBf16> fused_bf16_slots_;
 };
 
 // ---- Policies of any model -------------------------------------------------------------------
@@ -255,14 +259,19 @@ const char* kSampleDoc =
     "DDIM (eta 0) over that many trailing steps, 0 for DDPM over every training step; clip: x0 clipped to +-clip in "
     "the model's units (standardised coefficients; 0: off). The defaults are the pipeline's.";
 
-const std::string kComposedSampleDoc = std::string(kSampleDoc) +
-                                       " fused: evaluate the members as one network (the same function to float "
-                                       "rounding, not the same bits; faster at small batches, e.g. replanning); the "
-                                       "default evaluates them one by one, as the pipeline's search does. "
-                                       "half_weights (with fused): that network's weights stored in half precision, "
-                                       "the sums in float (about 1.8x as fast at batch 1, which streams the weights; "
-                                       "plans within a few 1e-4 rad of float's); InvalidArgument without fused or "
-                                       "for a weight beyond half's range.";
+const std::string kComposedSampleDoc =
+    std::string(kSampleDoc) +
+    " fused: evaluate the members as one network (the same function to float "
+    "rounding, not the same bits; faster at small batches, e.g. replanning); the "
+    "default evaluates them one by one, as the pipeline's search does. "
+    "half_weights (with fused): that network's weights stored in half precision, "
+    "the sums in float (about 1.8x as fast at batch 1, which streams the weights; "
+    "plans within a few 1e-4 rad of float's); InvalidArgument without fused or "
+    "for a weight beyond half's range. bf16_products (with fused): that network's "
+    "products taken in bfloat16, weights and activations rounded to bfloat16, the "
+    "sums in float (about 1.7x as fast at batch 50 and 2-3x at batch 1 on CPUs "
+    "with AVX512_BF16; plans within a few 1e-3 rad of float's, docs/performance.md); "
+    "InvalidArgument without fused or with half_weights.";
 
 // What differs between the Python classes of DiffusionPolicy<Model>: the name and the docstrings.
 struct PolicyClassDocs {
@@ -477,9 +486,13 @@ void bindPolicies(py::module_& m) {
       .def(
           "sample",
           [](CachedComposedPolicy& c, const Array<double>& observations, std::uint64_t seed, int inference_steps,
-             double clip, bool fused, bool half_weights) {
+             double clip, bool fused, bool half_weights, bool bf16_products) {
             if (half_weights && !fused)
               throw dse::InvalidArgument("ComposedPolicy.sample: half_weights=True needs fused=True");
+            if (bf16_products && !fused)
+              throw dse::InvalidArgument("ComposedPolicy.sample: bf16_products=True needs fused=True");
+            if (bf16_products && half_weights)
+              throw dse::InvalidArgument("ComposedPolicy.sample: half_weights and bf16_products exclude each other");
             const Policy& first = c.policy().members.front();
             bool single = false;
             const Batch<double> obs = observationBatch(observations, first.dof(), &single);
@@ -487,12 +500,13 @@ void bindPolicies(py::module_& m) {
             Batch<double> joints;
             {
               py::gil_scoped_release release;
-              joints = c.sample(obs, seed, inference_steps, clip, fused, half_weights);
+              joints = c.sample(obs, seed, inference_steps, clip, fused, half_weights, bf16_products);
             }
             return samplesFor(std::move(joints), first.horizon(), first.dof(), single);
           },
           py::arg("observations"), py::kw_only(), py::arg("seed") = 0, py::arg("inference_steps") = 10,
-          py::arg("clip") = 4.0, py::arg("fused") = false, py::arg("half_weights") = false, kComposedSampleDoc.c_str())
+          py::arg("clip") = 4.0, py::arg("fused") = false, py::arg("half_weights") = false,
+          py::arg("bf16_products") = false, kComposedSampleDoc.c_str())
       .def("__repr__", [](const CachedComposedPolicy& cached) {
         const ComposedPolicy& c = cached.policy();
         std::string out = "dse.ComposedPolicy(";

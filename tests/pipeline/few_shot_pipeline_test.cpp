@@ -619,8 +619,9 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
   // normalised in double then float, DDIM 10 trailing, clip 4, decoded, denormalised) on the tape
   // of seed Rng(seed, t)().
   // The default network is the members fused into one (FusedMlpComposition); --network members
-  // samples them one by one, as the weight search did, and --network half fuses them with half-
-  // precision weights. Each run's plans are that composition's samples.
+  // samples them one by one, as the weight search did, --network half fuses them with half-
+  // precision weights and --network bf16 with bfloat16 products. Each run's plans are that
+  // composition's samples.
   const dse::PipelinePolicy& first = composed.members.front();
   const dse::FewShotExperiment experiment(tiny.chain, first.normalizer(), first.schedule(), dse::FewShotOptions{});
   const auto expectPlansOf = [&](const auto& composition, const dse::TrajectoryDataset& run_path,
@@ -640,7 +641,7 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
     }
   };
   expectPlansOf(composed.fusedComposition(), path, plans, "fused");
-  for (const std::string network : {"members", "half"}) {
+  for (const std::string network : {"members", "half", "bf16"}) {
     ASSERT_EQ(replan(policy + " --network " + network + " --out '" + (out / (network + ".npy")).string() +
                          "' --plans '" + (out / (network + "-plans.npy")).string() + "'",
                      network + ".txt"),
@@ -651,10 +652,12 @@ TEST(DseFewshotTool, LearnsFromFilesAndWritesLoadableResults) {
     const auto run_plans = dse::loadTrajectoryDataset(out / (network + "-plans.npy"));
     if (network == "members")
       expectPlansOf(composed.composition(), run_path, run_plans, network);
-    else
+    else if (network == "half")
       expectPlansOf(composed.fusedComposition<Eigen::half>(), run_path, run_plans, network);
-    // From the same start, the first plan is the fused one's up to float rounding (members) or
-    // the weights' rounding to half (half): differences in rad.
+    else
+      expectPlansOf(composed.fusedComposition<Eigen::bfloat16>(), run_path, run_plans, network);
+    // From the same start, the first plan is the fused one's up to float rounding (members), the
+    // weights' rounding to half (half) or the products' to bfloat16 (bf16): differences in rad.
     const double first_plan_gap = (run_plans.trajectories().row(0) - plans.trajectories().row(0)).cwiseAbs().maxCoeff();
     std::cout << "dse-replan --network " << network << ": first plan within " << first_plan_gap
               << " rad of the fused one\n";

@@ -120,6 +120,19 @@ def test_composed_policy_reuses_its_samplers_without_changing_samples(circle_pol
     assert reused.sample(obs, seed=5, fused=True).tobytes() == fused.tobytes()
     with pytest.raises(dse.InvalidArgument, match="half_weights=True needs fused=True"):
         reused.sample(obs, seed=5, half_weights=True)
+    # Its products in bfloat16: near the float network's samples, not its bits, deterministic; only
+    # with fused, not with half_weights. Activations are rounded too (to 2^-8, not half's 2^-11), so
+    # a few entries move more: here a median of 5e-4 rad and at most 0.07, where another seed's
+    # samples are a median 0.33 rad away.
+    bf16 = reused.sample(obs, seed=5, fused=True, bf16_products=True)
+    off = np.abs(bf16 - fused)
+    assert np.median(off) < 2e-3 and off.max() < 0.1
+    assert bf16.tobytes() != fused.tobytes()
+    assert reused.sample(obs, seed=5, fused=True, bf16_products=True).tobytes() == bf16.tobytes()
+    with pytest.raises(dse.InvalidArgument, match="bf16_products=True needs fused=True"):
+        reused.sample(obs, seed=5, bf16_products=True)
+    with pytest.raises(dse.InvalidArgument, match="exclude each other"):
+        reused.sample(obs, seed=5, fused=True, half_weights=True, bf16_products=True)
     assert reused.sample(obs, seed=5).tobytes() == expected
 
 

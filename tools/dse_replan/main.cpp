@@ -25,7 +25,9 @@
 // weight search sampled it (a plan then has the search's bits); `fused` (the default), the members
 // as one network (dse/models/fused_mlp_composition.hpp: the same function to float rounding,
 // fewer bytes per call); `half`, fused with the weights stored in half precision (half the bytes
-// again, the weights rounded to 11 significant bits: a different, nearby policy).
+// again, the weights rounded to 11 significant bits: a different, nearby policy); `bf16`, fused with
+// its products in bfloat16 (weights and activations rounded to 8 significant bits, the sums in
+// float: about twice as fast where the CPU has AVX512_BF16; a nearby policy again).
 //
 // The policy is a composed-policy manifest (dse-fewshot's dse.composed or vanilla.composed; see
 // dse/persistence/composed_policy_file.hpp). Episode e starts at the first waypoint of trajectory e
@@ -206,9 +208,9 @@ int main(int argc, char** argv) try {
       ->check(CLI::Range(1, 256));
   app.add_option("--network", network,
                  "members: one MLP after another, as the weight search; fused: one network; half: fused, weights in "
-                 "half precision")
+                 "half precision; bf16: fused, products in bfloat16")
       ->capture_default_str()
-      ->check(CLI::IsMember({"members", "fused", "half"}));
+      ->check(CLI::IsMember({"members", "fused", "half", "bf16"}));
   app.add_option("--out", out_path, "write the executed paths, (episodes, ticks * execute + 1, dof)");
   app.add_option("--plans", plans_path, "write every tick's plan, (episodes * ticks, horizon, dof)");
   CLI11_PARSE(app, argc, argv);
@@ -467,6 +469,7 @@ int main(int argc, char** argv) try {
   };
   if (network == "members") return replanningLoop(members);
   if (network == "fused") return replanningLoop(composed.fusedComposition());
+  if (network == "bf16") return replanningLoop(composed.fusedComposition<Eigen::bfloat16>());
   return replanningLoop(composed.fusedComposition<Eigen::half>());
 } catch (const dse::Error& e) {
   std::cerr << "dse-replan: " << e.what() << "\n";
