@@ -91,10 +91,11 @@ std::vector<Model> members(Index count) {
 Eigen::VectorXd equalWeights(Index count) { return Eigen::VectorXd::Constant(count, 1.0 / static_cast<double>(count)); }
 
 // The forms a composition runs in: members one by one (what the weight search samples), fused into
-// one network with float or half weights (what a deployed policy runs).
+// one network with float or half weights, or with bfloat16 products (what a deployed policy runs).
 using Unfused = dse::DynamicComposition<float>;
 using Fused = dse::FusedMlpComposition<float>;
 using FusedHalf = dse::FusedMlpComposition<float, Eigen::half>;
+using FusedBf16 = dse::FusedMlpComposition<float, Eigen::bfloat16>;
 
 template <class Composition>
 Composition composed(Index count) {
@@ -366,6 +367,42 @@ void BM_FmaPeak(benchmark::State& state) {
   state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
+#if defined(__AVX512BF16__)
+// The bfloat16 product rate (vdpbf16ps: 16 lanes, each two multiply-adds, 4 FLOP per lane per
+// instruction), measured as BM_FmaPeak, whose harness this repeats (through one helper that took
+// the chains as a lambda, both peaks read lower): what the bfloat16-product figures are a fraction
+// of.
+void BM_Bf16Peak(benchmark::State& state) {
+  const int threads = static_cast<int>(state.range(0));
+  dse::ThreadPool pool(threads);
+  constexpr long kIterations = 1 << 22;
+  std::vector<float> sink(static_cast<std::size_t>(threads));
+  const auto run = [&] {
+    pool.parallelFor(
+        threads,
+        [&](Index t, int) {
+          __m512 acc[16];
+          for (int i = 0; i < 16; ++i) acc[i] = _mm512_set1_ps(0.001f * static_cast<float>(i + 1));
+          const __m512bh a = reinterpret_cast<__m512bh>(_mm512_set1_epi16(0x3f80));  // 1.0
+          const __m512bh b = reinterpret_cast<__m512bh>(_mm512_set1_epi16(0x3380));  // 2^-24
+          for (long it = 0; it < kIterations; ++it)
+            for (__m512& v : acc) v = _mm512_dpbf16_ps(v, a, b);
+          float s = 0.0f;
+          for (const __m512& v : acc) s += _mm512_reduce_add_ps(v);
+          sink[static_cast<std::size_t>(t)] = s;
+        },
+        dse::TaskSchedule::kContiguous);
+  };
+  run();
+  for (auto _ : state) {
+    run();
+    benchmark::DoNotOptimize(sink.data());
+  }
+  const double flops = 4.0 * 16.0 * 16.0 * static_cast<double>(kIterations) * threads;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+#endif
+
 // range(1) threads reading range(0) MB of floats again and again, each its own contiguous share,
 // summed into 8 independent vector accumulators (so that the adds' latency does not bound the
 // loads): the buffer is the size of a fused composition's weights (L3) or larger than L3 (memory).
@@ -423,8 +460,12 @@ void threadsArg(benchmark::internal::Benchmark* b) { b->ArgNames({"threads"})->A
 }  // namespace
 
 BENCHMARK(BM_FmaPeak)->Apply(threadsArg)->Unit(benchmark::kMillisecond);
+#if defined(__AVX512BF16__)
+BENCHMARK(BM_Bf16Peak)->Apply(threadsArg)->Unit(benchmark::kMillisecond);
+#endif
 BENCHMARK_TEMPLATE(BM_PipelineComposed, Unfused)->Apply(threadsArg)->Unit(benchmark::kMillisecond);
 BENCHMARK_TEMPLATE(BM_PipelineComposed, Fused)->Apply(threadsArg)->Unit(benchmark::kMillisecond);
+BENCHMARK_TEMPLATE(BM_PipelineComposed, FusedBf16)->Apply(threadsArg)->Unit(benchmark::kMillisecond);
 BENCHMARK_TEMPLATE(BM_PipelineReplan, Unfused)
     ->ArgNames({"members", "threads"})
     ->ArgsProduct({{10, 11}, {1, 2}})
@@ -436,6 +477,11 @@ BENCHMARK_TEMPLATE(BM_PipelineReplan, Fused)
     ->UseRealTime()
     ->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_PipelineReplan, FusedHalf)
+    ->ArgNames({"members", "threads"})
+    ->ArgsProduct({{10, 11}, {1, 2}})
+    ->UseRealTime()
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_PipelineReplan, FusedBf16)
     ->ArgNames({"members", "threads"})
     ->ArgsProduct({{10, 11}, {1, 2}})
     ->UseRealTime()

@@ -8,6 +8,7 @@
   composed  dse.ComposedPolicy.sample: 11 members, batch 50, DDIM-10, x0 clipped to +-4, the members
             one by one and fused into one network (fused=True)
   replan    the same at batch 1, 10 and 11 members, also fused with half-precision weights
+            (both: also fused with bfloat16 products)
   train     dse.train_policy per step at batch 256 (width 512, depth 2, 12 DCT coefficients, the
             pipeline's clipping, EMA and schedule): the difference of a 2S- and an S-step run over
             S steps, so that the set-up both runs pay cancels
@@ -74,13 +75,17 @@ def main(argv=None):
             composed = dse.compose([member] * count, np.full(count, 1.0 / count))
             obs = starts[np.arange(rows) % len(starts)] if rows > 1 else starts[0]
             n = repeats if rows > 1 else 10 * repeats
-            # Half-precision weights only where they pay, at batch 1 (the weight stream).
-            forms = [(False, False), (True, False)] + ([(True, True)] if rows == 1 else [])
-            for fused, half in forms:
-                seconds = median_range(lambda: composed.sample(obs, seed=7, fused=fused, half_weights=half), n, 3)
+            # Half-precision weights only where they pay, at batch 1 (the weight stream); bfloat16
+            # products at both batches.
+            forms = [(False, False, False), (True, False, False), (True, False, True)]
+            forms += [(True, True, False)] if rows == 1 else []
+            for fused, half, bf16 in forms:
+                seconds = median_range(lambda: composed.sample(obs, seed=7, fused=fused, half_weights=half,
+                                                               bf16_products=bf16), n, 3)
                 emit(figure, seconds, threads, n, members=count, batch=rows, fused=fused, half_weights=half,
+                     bf16_products=bf16,
                      formulation="ComposedPolicy.sample" + (", fused" if fused else "") +
-                     (", half-precision weights" if half else ""))
+                     (", half-precision weights" if half else "") + (", bfloat16 products" if bf16 else ""))
 
     if "train" in figures:
         steps = 40 if args.quick else 300

@@ -109,7 +109,7 @@ run_dse_cpp() {  # $1: output stem, $2...: extra flags
   local stem="$1"
   shift
   "$bench/dse_bench_pipeline" --benchmark_min_time="$min_time" --benchmark_format=json \
-    --benchmark_filter='^BM_(FmaPeak|PipelineComposed|PipelineReplan|PipelineTrainingStep|PipelineMmdFk|ReadBandwidth)' \
+    --benchmark_filter='^BM_(FmaPeak|Bf16Peak|PipelineComposed|PipelineReplan|PipelineTrainingStep|PipelineMmdFk|ReadBandwidth)' \
     --benchmark_out="$stem-pipeline.json" --benchmark_out_format=json "$@" >/dev/null 2>"$stem-pipeline.log"
 }
 

@@ -135,15 +135,17 @@ def main(argv=None):
     print("|---|---|---|---|---|---|---|---|")
 
     def row(title, cpp_pattern, py, torch, flops=True):
+        """py: (figure, match), or a list of them whose best is taken."""
         c = [rd.best_cpp(cpp_pattern) for rd in rounds]
-        p = [rd.best_python(*py[0:1], **py[1]) for rd in rounds] if py else None
+        alternatives = py if isinstance(py, list) else [py]
+        p = [min((rd.best_python(f, **m) for f, m in alternatives), key=lambda x: x[0]) for rd in rounds]
         t = [rd.best_torch(torch[0], **torch[1]) for rd in rounds]
         cells = [title,
                  f"{summary([x[0] for x in c], fmt_time)} ({most_common([x[1] for x in c])})",
-                 f"{summary([x[0] for x in p], fmt_time)} ({most_common([x[1] for x in p])})" if p else "—",
+                 f"{summary([x[0] for x in p], fmt_time)} ({most_common([x[1] for x in p])})",
                  f"{summary([x[0] for x in t], fmt_time)} ({most_common([x[1] for x in t])})",
                  summary([tt[0] / cc[0] for tt, cc in zip(t, c)], lambda v: f"{v:.2f}×"),
-                 summary([tt[0] / pp[0] for tt, pp in zip(t, p)], lambda v: f"{v:.2f}×") if p else "—"]
+                 summary([tt[0] / pp[0] for tt, pp in zip(t, p)], lambda v: f"{v:.2f}×")]
         if flops:
             cells.append(f"{c[0][2] * 1e-9:.4g} / {t[0][2] * 1e-9:.4g}")
             dse_peak = [cc[2] / cc[0] / rd.peak(cc[3]) * 100 for cc, rd in zip(c, rounds)]
@@ -153,22 +155,28 @@ def main(argv=None):
             cells += ["—", "—"]
         print("| " + " | ".join(cells) + " |")
 
+    float_py = {"half_weights": False, "bf16_products": False}
     row("composed objective's rollouts: 11 members, DDIM-10, clip ±4, batch 50",
-        r"BM_PipelineComposed<(Unfused|Fused)>/threads:\d/real_time", ("composed", {}), ("composed", {}))
+        r"BM_PipelineComposed<(Unfused|Fused)>/threads:\d/real_time", ("composed", {"bf16_products": False}),
+        ("composed", {"dtype": "float32"}))
+    row("the same, 16-bit: dse's bfloat16 products (float sums), torch's best in float32 or bfloat16",
+        r"BM_PipelineComposed<FusedBf16>/threads:\d/real_time", ("composed", {"bf16_products": True}),
+        ("composed", {}), flops=False)
     for members in (10, 11):
         row(f"replanning, batch 1, {members} members, DDIM-10, 1 thread",
             rf"BM_PipelineReplan<Fused>/members:{members}/threads:1/real_time",
-            ("replan", {"members": members, "threads": 1, "half_weights": False}),
+            ("replan", {"members": members, "threads": 1, **float_py}),
             ("replan", {"members": members, "threads": 1, "dtype": "float32"}))
         row("the same, either side's best thread count",
             rf"BM_PipelineReplan<(Fused|Unfused)>/members:{members}/threads:\d/real_time",
-            ("replan", {"members": members, "half_weights": False}),
+            ("replan", {"members": members, **float_py}),
             ("replan", {"members": members, "dtype": "float32"}))
-        row("the same, 16-bit weights: dse's in half precision (float sums), torch's in bfloat16; "
-            "either side's best thread count",
-            rf"BM_PipelineReplan<FusedHalf>/members:{members}/threads:\d/real_time",
-            ("replan", {"members": members, "half_weights": True}),
-            ("replan", {"members": members, "dtype": "bfloat16"}), flops=False)
+        row("the same, 16-bit: dse's best of half-precision weights and bfloat16 products (float sums), "
+            "torch's best in float32 or bfloat16; either side's best thread count",
+            rf"BM_PipelineReplan<(FusedHalf|FusedBf16)>/members:{members}/threads:\d/real_time",
+            [("replan", {"members": members, "half_weights": True}),
+             ("replan", {"members": members, "bf16_products": True})],
+            ("replan", {"members": members}), flops=False)
     row("training step, one member, batch 256 (clip, EMA, warm-up + cosine)",
         r"BM_PipelineTrainingStep/threads:\d/real_time", ("train", {}), ("train", {}))
     row("MMD-FK value + gradient in the joints, 50 × 32 × 7 against 15 demos, float64",
@@ -184,13 +192,18 @@ def main(argv=None):
         ("composed, 11 members, batch 50, one by one, 2 threads",
          "BM_PipelineComposed<Unfused>/threads:2/real_time", ("composed", {"threads": 2, "fused": False})),
         ("composed, the same fused, 2 threads",
-         "BM_PipelineComposed<Fused>/threads:2/real_time", ("composed", {"threads": 2, "fused": True})),
+         "BM_PipelineComposed<Fused>/threads:2/real_time", ("composed", {"threads": 2, "fused": True, **float_py})),
+        ("composed, the same with bfloat16 products, 2 threads",
+         "BM_PipelineComposed<FusedBf16>/threads:2/real_time", ("composed", {"threads": 2, "bf16_products": True})),
         ("replanning, 10 members, batch 1, one by one, 1 thread",
          "BM_PipelineReplan<Unfused>/members:10/threads:1/real_time",
-         ("replan", {"threads": 1, "members": 10, "fused": False, "half_weights": False})),
+         ("replan", {"threads": 1, "members": 10, "fused": False, **float_py})),
         ("replanning, 10 members, batch 1, fused, 1 thread",
          "BM_PipelineReplan<Fused>/members:10/threads:1/real_time",
-         ("replan", {"threads": 1, "members": 10, "fused": True, "half_weights": False})),
+         ("replan", {"threads": 1, "members": 10, "fused": True, **float_py})),
+        ("replanning, 10 members, batch 1, bfloat16 products, 1 thread",
+         "BM_PipelineReplan<FusedBf16>/members:10/threads:1/real_time",
+         ("replan", {"threads": 1, "members": 10, "bf16_products": True})),
         ("training step, batch 256, 2 threads", "BM_PipelineTrainingStep/threads:2/real_time", ("train", {"threads": 2})),
         ("MMD-FK value + gradient, 2 threads", "BM_PipelineMmdFk/threads:2/real_time", ("mmd", {"threads": 2})),
     ]
@@ -207,6 +220,20 @@ def main(argv=None):
     print(f"- Replanning with the fused network's weights stored in half precision (float sums; no torch "
           f"counterpart measured): {summary([h[0] for h in half], fmt_time)} for 10 members on 1 thread, "
           f"{summary([f[0] / h[0] for f, h in zip(fused, half)], lambda v: f'{v:.2f}×')} the float weights' speed.")
+    # bfloat16 products against the rate of the instruction they run on, in the same round.
+    if all("BM_Bf16Peak/threads:2/real_time" in rd.pipeline for rd in rounds):
+        bf16_peak = [rd.pipeline["BM_Bf16Peak/threads:2/real_time"]["GFLOP/s"] for rd in rounds]
+        composed_bf16 = [rd.pipeline["BM_PipelineComposed<FusedBf16>/threads:2/real_time"] for rd in rounds]
+        float_run = [rd.pipeline["BM_PipelineComposed<Fused>/threads:2/real_time"] for rd in rounds]
+        print(f"- bfloat16 products (`vdpbf16ps`, 4 FLOP a lane): BM_Bf16Peak {summary(bf16_peak, lambda v: f'{v:.0f}')} "
+              f"GFLOP/s on 2 threads, {summary([b / rd.peak(2) * 1e9 for b, rd in zip(bf16_peak, rounds)], lambda v: f'{v:.2f}×')} "
+              f"the FMA peak; the composed run with them executes the float run's "
+              f"{composed_bf16[0]['GFLOP']:.4g} GFLOP at "
+              f"{summary([c['GFLOP/s'] for c in composed_bf16], lambda v: f'{v:.0f}')} GFLOP/s, "
+              f"{summary([c['GFLOP/s'] / b * 100 for c, b in zip(composed_bf16, bf16_peak)], lambda v: f'{v:.0f}')} % of "
+              f"that peak, {summary([f['seconds'] / c['seconds'] for f, c in zip(float_run, composed_bf16)], lambda v: f'{v:.2f}×')} "
+              f"the float run's speed (odd depths padded to a pair: the observation block's 7 columns run as 8).")
+
     def rate(name):
         return [rd.pipeline[name]["GB/s"] for rd in rounds]
 

@@ -702,7 +702,7 @@ def figure_composed(ctx, setup):
             if not d["composed_samples_rad"] < AGREEMENT:
                 raise SystemExit(f"composed samples differ from dse's by {d['composed_samples_rad']:.3g} rad")
     measure_sampling(ctx, "composed", models, plan, obs, setup["embeddings"], x_T, ctx.repeats(5), ctx.warmup(2),
-                     dse_run)
+                     dse_run, bfloat16=True)
 
 
 def figure_replan(ctx, setup):
