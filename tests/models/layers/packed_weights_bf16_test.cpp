@@ -156,4 +156,43 @@ TEST(PackedWeights, Bfloat16ProductsFlushSubnormalsAndRoundToEven) {
   EXPECT_EQ(product({1.0f, 0.0f, 0x1p-30f, -1.0f}, {1.0f, 0.0f, 1.0f, 1.0f}), 0x1p-30f);
 }
 
+// The packing reads a row-major matrix row by row, a column-major one (the reverse passes' W^T)
+// column by column, and any other expression entry by entry: the same panels from each, every
+// entry Eigen::bfloat16's rounding of the weight (ties to even, a NaN to the quiet NaN of its
+// sign) and zero in the padding.
+TEST(PackedWeights, Bfloat16PackingIsTheSameFromEveryLayout) {
+  using Bf16 = PackedWeights<float, Eigen::bfloat16>;
+  constexpr int P = Bf16::kPanel;
+  std::uint64_t seed = 700;
+  for (const Index n : {Index{1}, Index{P - 1}, Index{2 * P + 5}})
+    for (const Index k : {Index{1}, Index{6}, Index{33}}) {
+      Batch<float> m = randomBatch<float>(n, k, ++seed);
+      m(0, 0) = 1.0f + 0x1p-8f;          // halfway: to the even 1
+      m(n - 1, k - 1) = -(1.0f + 3 * 0x1p-8f);  // halfway: to the even one above
+      if (k > 1) m(0, 1) = -std::numeric_limits<float>::quiet_NaN();
+      const Eigen::MatrixXf column_major = m;
+      const Batch<float> transposed = m.transpose();
+      const Bf16 rows(m), columns(column_major), of_transpose(transposed.transpose()), expression(m * 1.0f);
+      ASSERT_EQ(rows.bytes(), columns.bytes());
+      for (const Bf16* other : {&columns, &of_transpose, &expression})
+        for (Index p = 0; p < rows.numPanels(); ++p) {
+          const auto entries = static_cast<std::size_t>(rows.storedDepth() * rows.panelPackets(p) * Bf16::kPacketSize);
+          ASSERT_EQ(std::memcmp(rows.panel(p), other->panel(p), sizeof(Eigen::bfloat16) * entries), 0)
+              << "outputs " << n << " depth " << k << " panel " << p;
+        }
+      for (Index p = 0; p < rows.numPanels(); ++p) {
+        const Index width = rows.panelPackets(p) * Bf16::kPacketSize;
+        for (Index q = 0; q < rows.storedDepth() / 2; ++q)
+          for (Index j = 0; j < width; ++j)
+            for (Index h = 0; h < 2; ++h) {
+              const Index row = p * P + j, col = 2 * q + h;
+              const Eigen::bfloat16 expected = row < n && col < k ? Eigen::bfloat16(m(row, col)) : Eigen::bfloat16(0.0f);
+              ASSERT_EQ(Eigen::numext::bit_cast<std::uint16_t>(rows.panel(p)[2 * (q * width + j) + h]),
+                        Eigen::numext::bit_cast<std::uint16_t>(expected))
+                  << "outputs " << n << " depth " << k << " at (" << row << ", " << col << ")";
+            }
+      }
+    }
+}
+
 }  // namespace

@@ -14,6 +14,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <type_traits>
 
 #include <Eigen/Core>
 
@@ -38,6 +39,108 @@ inline float addProductFlushed(float s, float a, float b) {
   const float v = std::fma(a, b, s);
   return std::fabs(v) < std::numeric_limits<float>::min() ? std::copysign(0.0f, v) : v;
 }
+
+// x rounded to the nearest bfloat16, ties to even, as Eigen::bfloat16(x) (a NaN to the quiet
+// NaN of its sign), in integer steps without a branch that GCC vectorises.
+inline std::uint16_t roundedBfloat16Bits(float x) {
+  const auto u = Eigen::numext::bit_cast<std::uint32_t>(x);
+  const std::uint32_t rounded = (u + 0x7fffu + ((u >> 16) & 1u)) >> 16;
+  const std::uint32_t nan = ((u >> 16) & 0x8000u) | 0x7fc0u;
+  return static_cast<std::uint16_t>((u & 0x7fffffffu) > 0x7f800000u ? nan : rounded);
+}
+
+// Entries k and k + 1 of a row (k + 1 < depth) as one pair: k in the low half.
+inline std::uint32_t pairWord(const float* row, Index k) {
+  return roundedBfloat16Bits(row[k]) | static_cast<std::uint32_t>(roundedBfloat16Bits(row[k + 1])) << 16;
+}
+
+// One panel of PackedWeights<float, Eigen::bfloat16>: (m(j0 + j, 2q), m(j0 + j, 2q + 1)) at
+// out[2 (q width + j)], j < valid, as bfloat16 bits; zero past m's rows and columns. A training
+// step repacks its weights every step, so a direct-access m is read in its storage order: a
+// row-major one (the forward weights) a row at a time into pairs, which blocks of 8 x 8 register
+// transposes (Eigen's ptranspose; moves only, so the bits stay) place a panel row apart; a
+// column-major one (the reverse passes' W^T) two columns at a time, interleaved.
+// (GCC 12 warns that Packet8f's alignment attribute is dropped as a template argument, as in
+// packed_weights.hpp's transposes.)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wignored-attributes"
+template <class Derived>
+void packPairPanel(const Eigen::MatrixBase<Derived>& m, Index j0, Index valid, Index width, std::uint16_t* out) {
+  using namespace Eigen::internal;
+  const Index depth = m.cols(), pairs = (depth + 1) / 2, even = depth / 2;
+  const auto set = [&](Index q, Index j, std::uint32_t word) {
+    out[2 * (q * width + j)] = static_cast<std::uint16_t>(word);
+    out[2 * (q * width + j) + 1] = static_cast<std::uint16_t>(word >> 16);
+  };
+  for (Index q = 0; q < pairs; ++q)
+    for (Index j = valid; j < width; ++j) set(q, j, 0);
+  if constexpr ((Derived::Flags & Eigen::DirectAccessBit) != 0 && std::is_same_v<typename Derived::Scalar, float>) {
+    const Derived& d = m.derived();
+    if (d.innerStride() == 1) {
+      const float* data = d.data();
+      const Index ld = d.outerStride();
+      if constexpr (bool(Derived::IsRowMajor)) {
+        Index j = 0;
+#if defined(EIGEN_VECTORIZE_AVX)
+        constexpr int S = 8;
+        constexpr Index QB = 128;
+        alignas(32) float words[S][QB];  // the pairs' bits, as floats for the transposes
+        for (; j + S <= valid; j += S)
+          for (Index q0 = 0; q0 < pairs; q0 += QB) {
+            const Index qb = std::min(QB, pairs - q0);
+            for (int i = 0; i < S; ++i) {
+              const float* row = data + (j0 + j + i) * ld;
+              for (Index q = q0; q < std::min(q0 + qb, even); ++q)
+                words[i][q - q0] = Eigen::numext::bit_cast<float>(pairWord(row, 2 * q));
+              if (q0 + qb > even)  // odd depth: the last pair's high half is zero
+                words[i][even - q0] =
+                    Eigen::numext::bit_cast<float>(static_cast<std::uint32_t>(roundedBfloat16Bits(row[depth - 1])));
+            }
+            float* panel = reinterpret_cast<float*>(out);
+            Index q = 0;
+            for (; q + S <= qb; q += S) {
+              PacketBlock<Packet8f, S> block;
+              for (int i = 0; i < S; ++i) block.packet[i] = ploadu<Packet8f>(&words[i][q]);
+              ptranspose(block);
+              for (int i = 0; i < S; ++i) pstoreu(panel + (q0 + q + i) * width + j, block.packet[i]);
+            }
+            for (; q < qb; ++q)
+              for (int i = 0; i < S; ++i) set(q0 + q, j + i, Eigen::numext::bit_cast<std::uint32_t>(words[i][q]));
+          }
+#endif
+        for (; j < valid; ++j) {
+          const float* row = data + (j0 + j) * ld;
+          for (Index q = 0; q < even; ++q) set(q, j, pairWord(row, 2 * q));
+          if (depth % 2 != 0) set(even, j, roundedBfloat16Bits(row[depth - 1]));
+        }
+      } else {
+        for (Index q = 0; q < pairs; ++q) {
+          const float* low = data + 2 * q * ld + j0;
+          std::uint16_t* o = out + 2 * q * width;
+          if (2 * q + 1 < depth) {
+            const float* high = low + ld;
+            for (Index j = 0; j < valid; ++j) {
+              o[2 * j] = roundedBfloat16Bits(low[j]);
+              o[2 * j + 1] = roundedBfloat16Bits(high[j]);
+            }
+          } else {
+            for (Index j = 0; j < valid; ++j) {
+              o[2 * j] = roundedBfloat16Bits(low[j]);
+              o[2 * j + 1] = 0;
+            }
+          }
+        }
+      }
+      return;
+    }
+  }
+  for (Index j = 0; j < valid; ++j) {
+    for (Index k = 0; k < depth; ++k)
+      out[2 * ((k / 2) * width + j) + (k & 1)] = roundedBfloat16Bits(static_cast<float>(m(j0 + j, k)));
+    if (depth % 2 != 0) out[2 * (even * width + j) + 1] = 0;
+  }
+}
+#pragma GCC diagnostic pop
 
 // acc[r][j] += rows r0 .. r0 + Rows of op's X (a PackedOperand<float, Eigen::bfloat16>), rounded
 // to bfloat16, times panels panel .. panel + Panels of its pairs, k in pairs, odd k first: what

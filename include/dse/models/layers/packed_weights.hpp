@@ -170,20 +170,12 @@ class PackedWeights {
   }
 #pragma GCC diagnostic pop
 
-  // Panel p, pair q, output j: (m(j0 + j, 2q), m(j0 + j, 2q + 1)) at 2 (q width + j), as bfloat16.
   template <class Derived>
   void packPairs(const Eigen::MatrixBase<Derived>& m) {
-    const Index pairs = storedDepth() / 2;
     for (Index p = 0; p < numPanels(); ++p) {
-      const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize, valid = std::min(width, outputs_ - j0);
-      Stored* out = data_.data() + p * storedDepth() * kPanel;
-      for (Index q = 0; q < pairs; ++q)
-        for (Index j = 0; j < width; ++j)
-          for (Index h = 0; h < 2; ++h) {
-            const Index k = 2 * q + h;
-            out[2 * (q * width + j) + h] =
-                j < valid && k < depth_ ? Stored(static_cast<float>(m(j0 + j, k))) : Stored(0.0f);
-          }
+      const Index j0 = p * kPanel, width = panelPackets(p) * kPacketSize;
+      detail::packPairPanel(m, j0, std::min(width, outputs_ - j0), width,
+                            reinterpret_cast<std::uint16_t*>(data_.data() + p * storedDepth() * kPanel));
     }
   }
 
