@@ -122,6 +122,7 @@
 #include "dse/models/layers/linear_layout.hpp"
 #include "dse/models/layers/mish.hpp"
 #include "dse/models/layers/multi_head_attention.hpp"
+#include "dse/models/layers/packed_mlp_layers.hpp"
 #include "dse/models/layers/packed_weights.hpp"
 #include "dse/models/layers/silu.hpp"
 #include "dse/models/layers/subnormal_floor.hpp"
@@ -129,6 +130,7 @@
 #include "dse/models/layers/time_mlp.hpp"
 #include "dse/models/mlp_architecture.hpp"
 #include "dse/models/mlp_denoiser.hpp"
+#include "dse/models/mlp_workspace.hpp"
 
 // motion: motion primitives and demonstration generation
 #include "dse/motion/demonstration_generator.hpp"

@@ -286,6 +286,168 @@ TEST(MlpDenoiser, TrainingForwardWithOneStepEqualsPredictNoise) {
   EXPECT_LT(maxAbs(eps - eps_train), 1e-13);
 }
 
+// A float through bfloat16 (ties to even), as the bfloat16 products round their inputs.
+double bfloat16Of(double x) { return static_cast<float>(Eigen::bfloat16(static_cast<float>(x))); }
+
+// One layer in long double from the model's own inputs: z = b + sum_c W(r, c) in(i, c), every
+// factor rounded to bfloat16 or not; `magnitude` gets sum |b| + |W| |in|, the scale of the error.
+Batch<double> layerOracle(const MlpDenoiser<float>& m, Index l, const Batch<double>& in, bool rounded,
+                          Batch<double>* magnitude = nullptr) {
+  const auto w = m.weight(l);
+  const auto b = m.bias(l);
+  Batch<double> z(in.rows(), w.rows());
+  if (magnitude) magnitude->resize(in.rows(), w.rows());
+  for (Index i = 0; i < in.rows(); ++i)
+    for (Index r = 0; r < w.rows(); ++r) {
+      long double s = b[r], a = std::fabs(b[r]);
+      for (Index c = 0; c < w.cols(); ++c) {
+        const long double p = rounded ? static_cast<long double>(bfloat16Of(w(r, c))) * bfloat16Of(in(i, c))
+                                      : static_cast<long double>(w(r, c)) * in(i, c);
+        s += p;
+        a += std::fabs(p);
+      }
+      z(i, r) = static_cast<double>(s);
+      if (magnitude) (*magnitude)(i, r) = static_cast<double>(a);
+    }
+  return z;
+}
+
+// With bfloat16 training products, each layer of trainingForward is the product of its input and
+// weights rounded to bfloat16, summed in float: checked layer by layer from the model's own
+// activations against a long-double oracle within float's rounding, where the float products differ
+// from it by bfloat16's. predictNoise stays the float network to the bit, and turning the products
+// off gives trainingForward's float bits back.
+TEST(MlpDenoiser, Bfloat16TrainingProductsRoundEveryProductsInputs) {
+  const MlpArchitecture arch{24, 3, 64, 2, 8};
+  Rng rng(31);
+  MlpDenoiser<float> model(arch, rng);
+  const Index rows = 37;
+  const Batch<float> a = randomBatch<float>(rows, 24, 5), o = randomBatch<float>(rows, 3, 6);
+  std::vector<int> t(static_cast<std::size_t>(rows));
+  for (Index i = 0; i < rows; ++i) t[static_cast<std::size_t>(i)] = static_cast<int>(7 * i % 50);
+  Batch<float> eps_float(rows, 24), eps(rows, 24), eps_again(rows, 24), noise_float(rows, 24), noise(rows, 24);
+  MlpDenoiser<float>::Workspace ws;
+  model.predictNoise(a, 9, o, noise_float, ws);
+  model.trainingForward(a, t, o, eps_float, ws);
+  model.setBfloat16TrainingProducts(true);
+  ASSERT_TRUE(model.bfloat16TrainingProducts());
+  model.trainingForward(a, t, o, eps, ws);
+  Batch<double> in(rows, arch.action_dim + arch.time_embedding + arch.observation_dim);
+  in << a.cast<double>(), ws.embeddings.topRows(rows).cast<double>(), o.cast<double>();
+  double worst_rounded = 0.0, worst_unrounded = 0.0;
+  for (Index l = 0; l <= arch.depth; ++l) {
+    Batch<double> magnitude;
+    const Batch<double> z = layerOracle(model, l, in, true, &magnitude), z_float = layerOracle(model, l, in, false);
+    const auto silu = [&](double v) { return l < arch.depth ? v / (1.0 + std::exp(-v)) : v; };
+    const Batch<double> out = l < arch.depth
+                                  ? Batch<double>(ws.hidden[static_cast<std::size_t>(l)].topRows(rows).cast<double>())
+                                  : Batch<double>(eps.cast<double>());
+    for (Index i = 0; i < rows; ++i)
+      for (Index r = 0; r < z.cols(); ++r) {
+        const double scale = magnitude(i, r) + 1e-30;
+        worst_rounded = std::max(worst_rounded, std::fabs(out(i, r) - silu(z(i, r))) / scale);
+        worst_unrounded = std::max(worst_unrounded, std::fabs(out(i, r) - silu(z_float(i, r))) / scale);
+      }
+    in = out;
+  }
+  EXPECT_LT(worst_rounded, 2e-6);      // float's rounding of the sums and of SiLU
+  EXPECT_GT(worst_unrounded, 1e-3);    // bfloat16's of the inputs: the products are rounded
+  model.predictNoise(a, 9, o, noise, ws);
+  EXPECT_EQ(std::memcmp(noise.data(), noise_float.data(), sizeof(float) * noise.size()), 0);
+  model.setBfloat16TrainingProducts(false);
+  model.trainingForward(a, t, o, eps_again, ws);
+  EXPECT_EQ(std::memcmp(eps_again.data(), eps_float.data(), sizeof(float) * eps.size()), 0);
+}
+
+// trainingBackward with bfloat16 products: the reverse pass's products (the cotangent times each
+// layer's W) rounded as the forward's, the weight gradients dz^T x in float. Against a long-double
+// oracle of exactly that, from the model's own forward activations, block by block; the float
+// backward differs from the oracle by bfloat16's rounding. Parameters set while the products are on
+// repack the bfloat16 copy: the gradient is that of a model built with them.
+TEST(MlpDenoiser, Bfloat16TrainingGradientRoundsTheReversePassProducts) {
+  const MlpArchitecture arch{24, 3, 64, 2, 8};
+  Rng rng(32);
+  MlpDenoiser<float> model(arch, rng);
+  Rng other_rng(33);
+  const MlpDenoiser<float> initial(arch, other_rng);
+  model.setBfloat16TrainingProducts(true);
+  model.setParameters(initial.parameters());  // repacks the bfloat16 copy from these parameters
+  const Index rows = 29, depth = arch.depth;
+  const Batch<float> a = randomBatch<float>(rows, 24, 7), o = randomBatch<float>(rows, 3, 8);
+  const Batch<float> d_eps = randomBatch<float>(rows, 24, 9);
+  const std::vector<int> t(static_cast<std::size_t>(rows), 17);
+  Batch<float> eps(rows, 24);
+  MlpDenoiser<float>::Workspace ws;
+  Vector<float> grad(model.numParameters()), grad_float(model.numParameters());
+  model.trainingForward(a, t, o, eps, ws);
+  model.trainingBackwardInto(d_eps, grad, ws);
+  // Each layer's input in the last forward pass.
+  const auto layer_inputs = [&] {
+    std::vector<Batch<double>> in{Batch<double>(rows, arch.action_dim + arch.time_embedding + arch.observation_dim)};
+    in[0] << a.cast<double>(), ws.embeddings.topRows(rows).cast<double>(), o.cast<double>();
+    for (Index l = 0; l < depth; ++l) in.push_back(ws.hidden[static_cast<std::size_t>(l)].topRows(rows).cast<double>());
+    return in;
+  };
+  const std::vector<Batch<double>> inputs_bf16 = layer_inputs();
+  // The oracle's gradient from the layers' inputs, rounding every product (but dz^T x) or none.
+  const auto oracle = [&](const std::vector<Batch<double>>& inputs, bool rounded) {
+    std::vector<Batch<double>> blocks;  // per layer: [W gradient (out x in), b gradient as a last column]
+    Batch<double> dz = d_eps.cast<double>();
+    for (Index l = depth; l >= 0; --l) {
+      if (l < depth) {  // dz = (dz_{l+1} W_{l+1}) * SiLU'(z_l), z_l from the model's own inputs
+        const auto w = model.weight(l + 1);
+        const Batch<double> zl = layerOracle(model, l, inputs[static_cast<std::size_t>(l)], rounded);
+        Batch<double> next(rows, w.cols());
+        for (Index i = 0; i < rows; ++i)
+          for (Index c = 0; c < w.cols(); ++c) {
+            long double s = 0.0L;
+            for (Index r = 0; r < w.rows(); ++r)
+              s += rounded ? static_cast<long double>(bfloat16Of(static_cast<float>(dz(i, r)))) * bfloat16Of(w(r, c))
+                           : static_cast<long double>(dz(i, r)) * w(r, c);
+            const double sigma = 1.0 / (1.0 + std::exp(-zl(i, c)));
+            next(i, c) = static_cast<double>(s) * sigma * (1.0 + zl(i, c) * (1.0 - sigma));
+          }
+        dz = next;
+      }
+      const Batch<double>& x = inputs[static_cast<std::size_t>(l)];
+      Batch<double> block(dz.cols(), x.cols() + 1);
+      block.leftCols(x.cols()) = dz.transpose() * x;
+      block.col(x.cols()) = dz.colwise().sum().transpose();
+      blocks.insert(blocks.begin(), block);
+    }
+    return blocks;
+  };
+  const auto model_blocks = [&](const Vector<float>& g) {
+    std::vector<Batch<double>> blocks;
+    Index offset = 0;
+    for (Index l = 0; l <= depth; ++l) {
+      const Index out = model.weight(l).rows(), in = model.weight(l).cols();
+      Batch<double> block(out, in + 1);
+      for (Index r = 0; r < out; ++r)
+        for (Index c = 0; c < in; ++c) block(r, c) = g[offset + r * in + c];
+      for (Index r = 0; r < out; ++r) block(r, in) = g[offset + out * in + r];
+      offset += out * in + out;
+      blocks.push_back(block);
+    }
+    return blocks;
+  };
+  model.setBfloat16TrainingProducts(false);
+  model.trainingForward(a, t, o, eps, ws);
+  model.trainingBackwardInto(d_eps, grad_float, ws);
+  const std::vector<Batch<double>> rounded = oracle(inputs_bf16, true), unrounded = oracle(layer_inputs(), false);
+  const std::vector<Batch<double>> ours = model_blocks(grad), ours_float = model_blocks(grad_float);
+  for (Index l = 0; l < depth; ++l) {  // the output layer's gradient takes no reverse-pass product
+    const auto i = static_cast<std::size_t>(l);
+    const double error = (ours[i] - rounded[i]).norm() / rounded[i].norm();
+    const double float_error = (ours_float[i] - rounded[i]).norm() / rounded[i].norm();
+    EXPECT_LT(error, 2e-4) << "layer " << l;
+    EXPECT_GT(float_error, 5 * error + 5e-4) << "layer " << l;
+    EXPECT_LT((ours_float[i] - unrounded[i]).norm() / unrounded[i].norm(), 1e-4) << "layer " << l;
+  }
+  const auto last = static_cast<std::size_t>(depth);
+  EXPECT_LT((ours[last] - rounded[last]).norm() / rounded[last].norm(), 1e-5);
+}
+
 TEST(MlpDenoiser, BitIdenticalForAnyThreadCount) {
   Rng rng(12);
   const MlpDenoiser<float> model(kReference, rng);

@@ -24,6 +24,13 @@
 // dz^T x of training pack the layer's input x, once per chunk. The two packed copies make a model
 // take three times its parameters' memory (3.2 MB for the reference MLP in float).
 //
+// A float model can train with bfloat16 products (setBfloat16TrainingProducts): trainingForward
+// and the reverse pass of trainingBackward then take their products with the weights and
+// activations rounded to bfloat16 and the sums in float (packed_weights.hpp), from a third packed
+// copy; the weight gradients dz^T x, the parameters, the optimiser and every other call stay in
+// float. The gradient is then that of the float network evaluated with those products: mixed
+// precision as in PyTorch's autocast, not the exact gradient of either function.
+//
 // Models dse::ScoreModel, dse::DifferentiableScoreModel, dse::LinearizingScoreModel (its
 // Linearization keeps the SiLU slopes of every hidden layer, depth x width scalars per row) and
 // dse::TrainableModel. The model is
@@ -37,6 +44,7 @@
 #include <ostream>
 #include <span>
 #include <string_view>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -48,10 +56,11 @@
 #include "dse/error.hpp"
 #include "dse/models/denoiser_base.hpp"
 #include "dse/models/layers/linear_layout.hpp"
-#include "dse/models/layers/packed_weights.hpp"
+#include "dse/models/layers/packed_mlp_layers.hpp"
 #include "dse/models/layers/silu.hpp"
 #include "dse/models/layers/time_embedding.hpp"
 #include "dse/models/mlp_architecture.hpp"
+#include "dse/models/mlp_workspace.hpp"
 #include "dse/rng.hpp"
 #include "dse/row_chunks.hpp"
 #include "dse/thread_pool.hpp"
@@ -72,29 +81,9 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   static constexpr Scalar kSiluFloor = dse::kSiluFloor<Scalar>;
   static constexpr Index kRowsPerChunk = 32;
 
-  // Scratch of one evaluation, owned by the caller (Pinocchio's Data). Contents are unspecified
-  // between calls, except that trainingBackward reads what the last trainingForward left.
-  struct Workspace {
-    std::vector<Batch<Scalar>> hidden;   // h_1 .. h_depth, rows x width
-    std::vector<Batch<Scalar>> sigmoid;  // sigmoid of the pre-activations, for backward
-    std::array<Batch<Scalar>, 2> back;   // back-propagated gradients, alternating by layer
-    Vector<Scalar> embedding;            // emb(t) of predictNoise / noiseVjp
-    Vector<Scalar> first_bias;           // b_0 + W_0[:, emb] emb(t)
-    Batch<Scalar> actions;               // trainingForward: copies of its inputs ...
-    Batch<Scalar> observations;
-    Batch<Scalar> embeddings;             // ... and emb(t_i) row by row
-    Batch<Scalar> embedding_table;        // row t = emb(t), grown on demand
-    Index training_rows = -1;             // rows of the last trainingForward, -1 if none
-    PackedWeights<Scalar> activations_t;  // trainingBackward: a layer's input packed, for the weight gradient
-  };
+  using Workspace = MlpWorkspace<Scalar>;
   using TrainingWorkspace = Workspace;
-
-  // What noiseVjp needs of a forward pass: silu'(z_l) of every hidden layer, rows x width.
-  struct Linearization {
-    std::vector<Batch<Scalar>> slopes;
-    Index rows = -1;  // of the recording call, -1 if none
-    int t = -1;
-  };
+  using Linearization = MlpLinearization<Scalar>;
 
   // A model with every parameter zero.
   explicit MlpDenoiser(const MlpArchitecture& architecture) : Base(architecture) {
@@ -113,6 +102,20 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
 
   [[nodiscard]] Index numLayers() const { return architecture_.numLayers(); }
 
+  // Whether trainingForward and trainingBackward take bfloat16 products (the header comment says
+  // which). Turning it on packs a third copy of the weights, at every parameter change until it is
+  // turned off; no other call changes.
+  void setBfloat16TrainingProducts(bool on)
+    requires std::is_same_v<Scalar, float>
+  {
+    bf16_training_ = on;
+    if (on)
+      pack(false);
+    else
+      training_packed_ = {};
+  }
+  [[nodiscard]] bool bfloat16TrainingProducts() const { return bf16_training_; }
+
   // Layer l's weight, out x in as in PyTorch, and bias (a row of out); l in [0, depth], views of
   // parameters().
   [[nodiscard]] WeightMap weight(Index l) const { return Base::weight(layerAt(l)); }
@@ -124,7 +127,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   void predictNoise(ConstBatchRef<Scalar> a_t, int t, ConstBatchRef<Scalar> obs, BatchRef<Scalar> eps,
                     Workspace& ws) const {
     detail::checkNoiseCall("MlpDenoiser::predictNoise", actionDim(), observationDim(), t, 0, a_t, obs, eps);
-    forEachHiddenChunk(a_t, t, obs, false, ws, [&](Index r0, Index n) { output(r0, n, ws, eps); });
+    forEachHiddenChunk(a_t, t, obs, false, ws, [&](Index r0, Index n) { output(packed_, r0, n, ws, eps); });
   }
 
   // grad(i, :) = cotangent(i, :) * d eps(i, :) / d a_t(i, :) by exact reverse mode (hand-written
@@ -134,7 +137,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
                 BatchRef<Scalar> grad, Workspace& ws) const {
     detail::checkVjpCall("MlpDenoiser::noiseVjp", actionDim(), observationDim(), t, 0, a_t, obs, cotangent, grad);
     forEachHiddenChunk(a_t, t, obs, true, ws, [&](Index r0, Index n) {
-      Batch<Scalar>* last = backThroughHidden(cotangent.middleRows(r0, n), r0, n, ws, nullptr);
+      Batch<Scalar>* last = backThroughHidden(packed_, cotangent.middleRows(r0, n), r0, n, ws, nullptr);
       auto out = grad.middleRows(r0, n);
       packedMultiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
     });
@@ -154,7 +157,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       for (std::size_t l = 0; l < lin.slopes.size(); ++l)
         lin.slopes[l].middleRows(r0, n).array() =
             detail::siluSlope<Scalar>(ws.sigmoid[l].middleRows(r0, n).array(), ws.hidden[l].middleRows(r0, n).array());
-      output(r0, n, ws, eps);
+      output(packed_, r0, n, ws, eps);
     });
     lin.rows = rows;
     lin.t = t;
@@ -174,7 +177,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     prepare(ws, rows, true);
     forEachRowChunk(RowChunks::of(rows, kRowsPerChunk), [&](Index, Index r0, Index n, int) {
       const auto slope = [&](std::size_t l, auto& dz) { dz.array() *= lin.slopes[l].middleRows(r0, n).array(); };
-      Batch<Scalar>* last = backThroughHidden(cotangent.middleRows(r0, n), r0, n, ws, nullptr, slope);
+      Batch<Scalar>* last = backThroughHidden(packed_, cotangent.middleRows(r0, n), r0, n, ws, nullptr, slope);
       auto out = grad.middleRows(r0, n);
       packedMultiply(last->middleRows(r0, n), packed_.first_actions_back, nullptr, out);
     });
@@ -207,13 +210,15 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       ws.embeddings.row(i) = ws.embedding_table.row(step);
     }
     auto h0 = ws.hidden[0].topRows(rows);
-    const std::array operands{packedOperand(ws.actions.topRows(rows), packed_.first_actions),
-                              packedOperand(ws.embeddings.topRows(rows), packed_.first_embedding),
-                              packedOperand(ws.observations.topRows(rows), packed_.first_observations)};
-    packedProduct(std::span(operands.data(), observationDim() > 0 ? 3 : 2), rows, bias(0).data(), h0.data(),
-                  h0.outerStride());
-    hiddenLayers(0, rows, true, ws);
-    output(0, rows, ws, eps);
+    withTrainingPacks([&](const auto& packs) {
+      const std::array operands{packedOperand(ws.actions.topRows(rows), packs.first_actions),
+                                packedOperand(ws.embeddings.topRows(rows), packs.first_embedding),
+                                packedOperand(ws.observations.topRows(rows), packs.first_observations)};
+      packedProduct(std::span(operands.data(), observationDim() > 0 ? 3 : 2), rows, bias(0).data(), h0.data(),
+                    h0.outerStride());
+      hiddenLayers(packs, 0, rows, true, ws);
+      output(packs, 0, rows, ws, eps);
+    });
     ws.training_rows = rows;
   }
 
@@ -234,13 +239,9 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   using Base::architecture_, Base::params_, Base::gradBias, Base::grow;
   friend Base;
 
-  // Every weight matrix packed for the products (dse/models/layers/packed_weights.hpp): the first layer
-  // by input block, then layers 1 .. depth; and transposed for the reverse passes, where
-  // back[l] = W_l^T for l >= 1 and first_actions_back = W_0[:, actions]^T.
-  struct Packed {
-    PackedWeights<Scalar> first_actions, first_embedding, first_observations, first_actions_back;
-    std::vector<PackedWeights<Scalar>> forward, back;  // index l in [1, depth]; entry 0 unused
-  };
+  // bfloat16 packs for a float model's training; a never-used float set for a double one.
+  using TrainingStored = std::conditional_t<std::is_same_v<Scalar, float>, Eigen::bfloat16, Scalar>;
+  using Packed = PackedMlpLayers<Scalar>;
 
   // Called by DenoiserBase::setParameters, once per training step: the matrices are packed in
   // parallel on currentThreadPool(). The constructors pack on the calling thread.
@@ -251,20 +252,13 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   // are in layer order), from its own cache. For the reference MLP the halves are 264 k and 246 k
   // packed entries.
   void pack(bool on_pool) {
-    const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim(), depth = architecture_.depth;
-    packed_.forward.resize(static_cast<std::size_t>(depth + 1));
-    packed_.back.resize(static_cast<std::size_t>(depth + 1));
+    const Index a = actionDim(), e = architecture_.time_embedding, depth = architecture_.depth;
+    packed_.resize(depth);
+    if (bf16_training_) training_packed_.resize(depth);
+    const auto weight_of = [this](Index l) { return weight(l); };
     const auto task = [&](Index l, int) {
-      if (l == 0) {
-        const auto w0 = weight(0);
-        packed_.first_actions.pack(w0.leftCols(a));
-        packed_.first_embedding.pack(w0.middleCols(a, e));
-        packed_.first_observations.pack(w0.rightCols(o));
-        packed_.first_actions_back.pack(w0.leftCols(a).transpose());
-      } else {
-        packed_.forward[static_cast<std::size_t>(l)].pack(weight(l));
-        packed_.back[static_cast<std::size_t>(l)].pack(weight(l).transpose());
-      }
+      packed_.packLayer(l, a, e, true, weight_of);
+      if (bf16_training_) training_packed_.packLayer(l, a, e, false, weight_of);
     };
     if (on_pool)
       currentThreadPool().parallelFor(depth + 1, task, TaskSchedule::kContiguous);
@@ -272,11 +266,20 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       for (Index l = 0; l <= depth; ++l) task(l, 0);
   }
 
+  // body(packs) with the packs of the training's products.
+  template <class Body>
+  void withTrainingPacks(Body&& body) const {
+    if constexpr (std::is_same_v<Scalar, float>)
+      if (bf16_training_) return body(training_packed_);
+    body(packed_);
+  }
+
   // Every layer's gradient: added to grad (Accumulate) or written into it.
   template <bool Accumulate>
   void backward(const char* who, ConstBatchRef<Scalar> d_eps, Eigen::Ref<Vector<Scalar>> grad, Workspace& ws) const {
     const Index rows = this->checkTrainingBackward(who, d_eps, grad, ws);
-    Batch<Scalar>* last = backThroughHidden<Accumulate>(d_eps, 0, rows, ws, grad.data());
+    Batch<Scalar>* last = nullptr;
+    withTrainingPacks([&](const auto& packs) { last = backThroughHidden<Accumulate>(packs, d_eps, 0, rows, ws, grad.data()); });
     const auto dz = last->topRows(rows);
     const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim();
     Scalar* g0 = grad.data() + layers_[0].weight;
@@ -337,7 +340,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     foldEmbedding(t, ws);
     forEachRowChunk(RowChunks::of(rows, kRowsPerChunk), [&](Index, Index r0, Index n, int) {
       firstLayerFolded(a_t, obs, r0, n, ws);
-      hiddenLayers(r0, n, with_sigmoid, ws);
+      hiddenLayers(packed_, r0, n, with_sigmoid, ws);
       body(r0, n);
     });
   }
@@ -364,12 +367,13 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   }
 
   // hidden[0] holds the first pre-activation; leaves h_1 .. h_depth (and sigmoids if asked).
-  void hiddenLayers(Index r0, Index n, bool with_sigmoid, Workspace& ws) const {
+  template <class Packs>
+  void hiddenLayers(const Packs& packs, Index r0, Index n, bool with_sigmoid, Workspace& ws) const {
     for (Index l = 0; l < architecture_.depth; ++l) {
       auto h = ws.hidden[static_cast<std::size_t>(l)].middleRows(r0, n);
       if (l > 0)
         packedMultiply(ws.hidden[static_cast<std::size_t>(l - 1)].middleRows(r0, n),
-                       packed_.forward[static_cast<std::size_t>(l)], bias(l).data(), h);
+                       packs.forward[static_cast<std::size_t>(l)], bias(l).data(), h);
       if (with_sigmoid)
         silu<Scalar>(h, h, ws.sigmoid[static_cast<std::size_t>(l)].middleRows(r0, n));
       else
@@ -377,11 +381,12 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     }
   }
 
-  void output(Index r0, Index n, Workspace& ws, BatchRef<Scalar>& eps) const {
+  template <class Packs>
+  void output(const Packs& packs, Index r0, Index n, Workspace& ws, BatchRef<Scalar>& eps) const {
     const Index depth = architecture_.depth;
     auto out = eps.middleRows(r0, n);
     packedMultiply(ws.hidden[static_cast<std::size_t>(depth - 1)].middleRows(r0, n),
-                   packed_.forward[static_cast<std::size_t>(depth)], bias(depth).data(), out);
+                   packs.forward[static_cast<std::size_t>(depth)], bias(depth).data(), out);
   }
 
   // Back-propagates d_out (n x actionDim, rows r0 .. r0+n of the workspace) through the output and
@@ -389,15 +394,16 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   // buffer). With `grad` non-null, adds the gradients of layers 1 .. depth to it. slope(l, dz)
   // multiplies dz by silu'(z_l); by default from the sigmoids and outputs the forward pass left in ws.
   // Without Accumulate the gradients are written into grad instead of added.
-  template <bool Accumulate = true, class Cotangent>
-  Batch<Scalar>* backThroughHidden(const Cotangent& d_out, Index r0, Index n, Workspace& ws, Scalar* grad) const {
-    return backThroughHidden<Accumulate>(d_out, r0, n, ws, grad, [&](std::size_t l, auto& dz) {
+  template <bool Accumulate = true, class Packs, class Cotangent>
+  Batch<Scalar>* backThroughHidden(const Packs& packs, const Cotangent& d_out, Index r0, Index n, Workspace& ws,
+                                   Scalar* grad) const {
+    return backThroughHidden<Accumulate>(packs, d_out, r0, n, ws, grad, [&](std::size_t l, auto& dz) {
       siluBackward<Scalar>(ws.sigmoid[l].middleRows(r0, n), ws.hidden[l].middleRows(r0, n), dz);
     });
   }
-  template <bool Accumulate = true, class Cotangent, class Slope>
-  Batch<Scalar>* backThroughHidden(const Cotangent& d_out, Index r0, Index n, Workspace& ws, Scalar* grad,
-                                   const Slope& slope) const {
+  template <bool Accumulate = true, class Packs, class Cotangent, class Slope>
+  Batch<Scalar>* backThroughHidden(const Packs& packs, const Cotangent& d_out, Index r0, Index n, Workspace& ws,
+                                   Scalar* grad, const Slope& slope) const {
     const Index depth = architecture_.depth;
     const auto& h_last = ws.hidden[static_cast<std::size_t>(depth - 1)];
     if (grad) {
@@ -406,7 +412,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
     }
     Batch<Scalar>* current = &ws.back[0];
     auto first = current->middleRows(r0, n);
-    packedMultiply(d_out, packed_.back[static_cast<std::size_t>(depth)], nullptr, first);
+    packedMultiply(d_out, packs.back[static_cast<std::size_t>(depth)], nullptr, first);
     for (Index l = depth - 1; l >= 0; --l) {
       const auto idx = static_cast<std::size_t>(l);
       auto dz = current->middleRows(r0, n);
@@ -419,7 +425,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
       }
       Batch<Scalar>* next = current == &ws.back[0] ? &ws.back[1] : &ws.back[0];
       auto back = next->middleRows(r0, n);
-      packedMultiply(dz, packed_.back[static_cast<std::size_t>(l)], nullptr, back);
+      packedMultiply(dz, packs.back[static_cast<std::size_t>(l)], nullptr, back);
       current = next;
     }
     return current;
@@ -427,6 +433,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
 
   std::vector<LinearLayer> layers_;
   Packed packed_;
+  PackedMlpLayers<Scalar, TrainingStored> training_packed_;  // with bfloat16 training products only
+  bool bf16_training_ = false;
 };
 
 static_assert(LinearizingScoreModel<MlpDenoiser<float>>);
