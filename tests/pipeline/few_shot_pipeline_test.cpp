@@ -405,6 +405,48 @@ TEST(FewShotPipeline, FineTuneCheckpointsAreThePoliciesOfShorterRuns) {
                dse::InvalidArgument);
 }
 
+// Training with bfloat16 products is another configuration (its own cache entries; float keys
+// unchanged, so the float caches stay valid) and another, nearby policy, handed back in float.
+TEST(FewShotPipeline, Bfloat16TrainingProductsAreAnotherCacheKeyAndANearbyPolicy) {
+  Tiny tiny;
+  dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary({}));
+  dse::PolicyTrainingOptions t = library.options().training;
+  t.steps = 20;
+  dse::PolicyTrainingOptions bf16 = t;
+  bf16.bfloat16_products = true;
+  const auto key = [&](const dse::PolicyTrainingOptions& o) {
+    return dse::policyTrainingConfig(tiny.demos, library.normalizer(), library.basis(), library.schedule(), o).text();
+  };
+  EXPECT_EQ(key(t).find("products"), std::string::npos);
+  EXPECT_NE(key(bf16).find("products = bfloat16\n"), std::string::npos);
+  const auto without_products = [](std::string text) {
+    return text.erase(text.find("products = bfloat16\n"), std::string("products = bfloat16\n").size());
+  };
+  EXPECT_EQ(without_products(key(bf16)), key(t));
+  dse::FineTuneOptions fine, fine_bf16;
+  fine_bf16.bfloat16_products = true;
+  EXPECT_NE(dse::fineTuneConfig({}, tiny.demos, fine, 5).text(), dse::fineTuneConfig({}, tiny.demos, fine_bf16, 5).text());
+
+  const auto train = [&](const dse::PolicyTrainingOptions& o) {
+    return dse::trainPolicy(tiny.demos, library.normalizer(), library.basis(), library.schedule(), o);
+  };
+  const dse::PipelinePolicy a = train(t), b = train(bf16);
+  EXPECT_FALSE(b.model().bfloat16TrainingProducts());
+  dse::Rng init(t.seed);  // trainPolicy's initial parameters
+  const dse::Vector<float> start = dse::MlpDenoiser<float>(a.model().architecture(), init).parameters();
+  const double moved = (a.model().parameters() - start).norm();
+  const double apart = (b.model().parameters() - a.model().parameters()).norm();
+  EXPECT_GT(apart, 0.0);
+  EXPECT_LT(apart, 0.05 * moved) << "bfloat16 training moved the parameters " << apart << " from float's, which moved "
+                                 << moved;
+  std::vector<dse::Vector<float>> checkpoints;
+  dse::fineTunePolicy(a, tiny.demos, fine_bf16, {3}, [&](int, const dse::PipelinePolicy& p) {
+    EXPECT_FALSE(p.model().bfloat16TrainingProducts());
+    checkpoints.push_back(p.model().parameters());
+  });
+  EXPECT_EQ(checkpoints.size(), 1u);
+}
+
 TEST(FewShotPipeline, RejectsBadInput) {
   Tiny tiny;
   dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary({}));

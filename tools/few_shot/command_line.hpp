@@ -21,7 +21,7 @@ struct CommandLine {
   int seeds = 1, floor_draws = 5;
   bool priors_only = false;
   int prior_steps = 6000;
-  std::string basis = "dct", library_kind = "paper";
+  std::string basis = "dct", library_kind = "paper", products = "float";
   dse::PolicyTrainingOptions training_defaults;
   dse::FewShotMemberOptions members;
   dse::FewShotOptions options;
@@ -66,6 +66,9 @@ struct CommandLine {
     members.trained.coefficients = training_defaults.coefficients;
     members.trained.width = training_defaults.width;
     members.trained.depth = training_defaults.depth;
+    training_defaults.bfloat16_products = products == "bf16";
+    members.trained.bfloat16_products = training_defaults.bfloat16_products;
+    members.fine_tune.bfloat16_products = training_defaults.bfloat16_products;
     options.search.max_iterations = 20;
     options.log = &std::cout;
   }
@@ -179,6 +182,11 @@ struct CommandLine {
     app.add_option("--depth", training_defaults.depth, "MLP hidden layers")
         ->capture_default_str()
         ->check(CLI::PositiveNumber);
+    app.add_option("--products", products,
+                   "the trainings' matrix products: float, or bf16 (bfloat16 inputs, float sums; "
+                   "another set of models, cached apart)")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"float", "bf16"}));
     dse_tools::addSamplingOptions(app, options);
     return app;
   }

@@ -57,6 +57,9 @@ struct PolicyTrainingOptions {
   double clip_norm = 1.0;
   double ema_decay = 0.999;  // > 0: the policy gets the EMA of the parameters (0: off)
   std::uint64_t seed = 0;    // of the initial parameters and the minibatches
+  // The training's products in bfloat16, sums in float (MlpDenoiser::setBfloat16TrainingProducts):
+  // fewer cycles a step where the CPU has AVX512_BF16, and another policy (docs/performance.md).
+  bool bfloat16_products = false;
 };
 
 using PipelinePolicy = DiffusionPolicy<MlpDenoiser<float>>;
@@ -145,8 +148,9 @@ inline bool warnOfCoefficientsBeyondTheClip(std::ostream& log, const TrajectoryD
       .add("warmup_fraction", o.warmup_fraction)
       .add("clip_norm", o.clip_norm)
       .add("ema_decay", o.ema_decay)
-      .add("seed", o.seed)
-      .add("data.skill", data.skill())
+      .add("seed", o.seed);
+  if (o.bfloat16_products) c.add("products", "bfloat16");  // absent in float: float keys stay as they were
+  c.add("data.skill", data.skill())
       .add("data.robot", data.robot())
       .add("data.bytes", dataFingerprint(data))
       .add("normalizer.kind", static_cast<int>(normalizer.kind()))
@@ -184,6 +188,7 @@ inline bool warnOfCoefficientsBeyondTheClip(std::ostream& log, const TrajectoryD
   arch.time_embedding = o.time_embedding;
   Rng rng(o.seed);
   MlpDenoiser<float> model(arch, rng);
+  if (o.bfloat16_products) model.setBfloat16TrainingProducts(true);
   DdpmTrainerOptions t;
   t.steps = o.steps;
   t.batch_size = o.batch_size;
@@ -199,6 +204,7 @@ inline bool warnOfCoefficientsBeyondTheClip(std::ostream& log, const TrajectoryD
   }
   DdpmTrainer<MlpDenoiser<float>> trainer(model, schedule, x, obs, t);
   trainer.train();
+  model.setBfloat16TrainingProducts(false);
   if (trainer.hasEma()) model.setParameters(trainer.emaParameters());
   return {std::move(model), schedule, normalizer, data.horizon(), data.dof(), basis};
 }
@@ -217,6 +223,7 @@ struct FineTuneOptions {
   double clip_norm = 1.0;
   double ema_decay = 0.99;  // > 0: each checkpoint is the EMA of the parameters (0: off)
   std::uint64_t seed = 0;   // of the minibatches
+  bool bfloat16_products = false;  // as PolicyTrainingOptions'
 };
 
 // The configuration of `base` fine-tuned on `data` for `steps` steps: the cache key (base_config is
@@ -232,8 +239,9 @@ struct FineTuneOptions {
       .add("fine_tune.batch_size", o.batch_size)
       .add("fine_tune.clip_norm", o.clip_norm)
       .add("fine_tune.ema_decay", o.ema_decay)
-      .add("fine_tune.seed", o.seed)
-      .add("data.skill", data.skill())
+      .add("fine_tune.seed", o.seed);
+  if (o.bfloat16_products) c.add("fine_tune.products", "bfloat16");
+  c.add("data.skill", data.skill())
       .add("data.bytes", dataFingerprint(data));
   return c;
 }
@@ -255,6 +263,7 @@ void fineTunePolicy(const PipelinePolicy& base, const TrajectoryDataset& data, c
   const Batch<double> obs = normalized.leftCols(data.dof());
   const Batch<double> x = base.basis().encode<double>(normalized);
   MlpDenoiser<float> model = base.model();
+  if (o.bfloat16_products) model.setBfloat16TrainingProducts(true);
   DdpmTrainerOptions t;
   t.steps = std::max(checkpoints.back(), o.warmup_steps);
   t.batch_size = o.batch_size;
@@ -267,6 +276,7 @@ void fineTunePolicy(const PipelinePolicy& base, const TrajectoryDataset& data, c
   DdpmTrainer<MlpDenoiser<float>> trainer(model, base.schedule(), x, obs, t);
   const auto snapshot = [&](int steps) {
     MlpDenoiser<float> m = model;
+    m.setBfloat16TrainingProducts(false);
     if (trainer.hasEma()) m.setParameters(trainer.emaParameters());
     checkpoint(steps, PipelinePolicy(std::move(m), base.schedule(), base.normalizer(), base.horizon(), base.dof(),
                                      base.basis()));
