@@ -222,7 +222,7 @@ void scalingArgs(benchmark::internal::Benchmark* b) {
 // coefficients); FLOPs as executed: the forward pass, every layer's weight gradient, and the input
 // gradients of the layers after the first (the embedding is multiplied per row here: rows have
 // their own t).
-void runTrainingStep(benchmark::State& state, Index rows, int threads) {
+void runTrainingStep(benchmark::State& state, Index rows, int threads, bool bf16 = false) {
   const auto& a = architecture();
   const Index n = 4096;
   Batch<double> x(n, a.action_dim), obs(n, kDof);
@@ -233,6 +233,7 @@ void runTrainingStep(benchmark::State& state, Index rows, int threads) {
   }
   dse::Rng init(303);
   Model model(a, init);
+  model.setBfloat16TrainingProducts(bf16);
   dse::ThreadPool pool(threads);
   dse::DdpmTrainerOptions o;
   o.steps = 1 << 30;
@@ -263,6 +264,13 @@ void BM_PipelineTrainingStep(benchmark::State& state) {
 // A few-shot cell's fine-tuning step: batch 64 on one thread, the cell running one training per core
 // (dse::FineTuneOptions; its own rate and EMA do not change the work).
 void BM_PipelineFineTuneStep(benchmark::State& state) { runTrainingStep(state, 64, 1); }
+
+// The same two steps with bfloat16 training products (dse::PolicyTrainingOptions::bfloat16_products;
+// FLOPs as the float step's).
+void BM_PipelineTrainingStepBf16(benchmark::State& state) {
+  runTrainingStep(state, kTrainBatch, static_cast<int>(state.range(0)), true);
+}
+void BM_PipelineFineTuneStepBf16(benchmark::State& state) { runTrainingStep(state, 64, 1, true); }
 
 // MMD^2_u-FK of 50 rollouts against 15 demos and its gradient in the rollouts' joints, as
 // dse.MmdFk.value_and_gradient computes it: the FR3's control points of every waypoint, the
@@ -489,6 +497,8 @@ BENCHMARK_TEMPLATE(BM_PipelineReplan, FusedBf16)
 BENCHMARK(BM_PipelineScaling)->Apply(scalingArgs);
 BENCHMARK(BM_PipelineTrainingStep)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineFineTuneStep)->UseRealTime()->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineTrainingStepBf16)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineFineTuneStepBf16)->UseRealTime()->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineMmdFk)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_ReadBandwidth)
     ->ArgNames({"MB", "threads"})
