@@ -51,7 +51,7 @@ TEST(ComposedScoreModelProperties, HoldForCompositions) {
 TEST(ComposedScoreModelProperties, HoldForDynamicCompositions) {
   static_assert(dse::ComposedScoreModel<dse::DynamicComposition<double>>);
   const dse::DynamicComposition<double> dynamic({mlp(2), gaussian(0.2), mixture(), mlp(3)},
-                                                Eigen::Vector4d(0.1, 0.2, 0.3, 0.4));
+                                                (Eigen::VectorXd(4) << 0.1, 0.2, 0.3, 0.4).finished());
   EXPECT_TRUE(dse::testing::composedScoreModelPropertiesHold(dynamic));
   const dse::DynamicComposition<double> vertex({mlp(4), gaussian(0.2)}, Eigen::Vector2d(0.0, 1.0));
   EXPECT_TRUE(dse::testing::composedScoreModelPropertiesHold(vertex));
