@@ -364,11 +364,12 @@ class TrainingOptions:
     clip_norm: float
     ema_decay: float
     seed: int
+    bf16_products: bool
     def __init__(self, *, basis: BasisKind = "dct", coefficients: int = 12, coefficient_floor: float = 0.05,
                  width: int = 512, depth: int = 2, time_embedding: int = 64, steps: int = 6000,
                  batch_size: int = 256, learning_rate: float = 3e-3, min_learning_rate: float = 3e-4,
                  warmup_fraction: float = 0.05, clip_norm: float = 1.0, ema_decay: float = 0.999,
-                 seed: int = 0) -> None: ...
+                 seed: int = 0, bf16_products: bool = False) -> None: ...
 
 def fit_training_basis(options: TrainingOptions, normalizer: Normalizer, data: TrajectoryDataset) -> TemporalBasis: ...
 def train_policy(data: TrajectoryDataset, normalizer: Normalizer, basis: TemporalBasis, schedule: BetaSchedule,

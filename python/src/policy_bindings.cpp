@@ -528,34 +528,36 @@ void bindPolicies(py::module_& m) {
   using Options = dse::PolicyTrainingOptions;
   const Options defaults;
   py::class_<Options>(m, "TrainingOptions", "The recipe of train_policy (the pipeline's defaults).")
-      .def(
-          py::init([](const std::string& basis, Index coefficients, double coefficient_floor, Index width, Index depth,
-                      Index time_embedding, int steps, Index batch_size, double learning_rate, double min_learning_rate,
-                      double warmup_fraction, double clip_norm, double ema_decay, std::uint64_t seed) {
-            Options o;
-            o.basis = basisKind(basis);
-            o.coefficients = coefficients;
-            o.coefficient_floor = coefficient_floor;
-            o.width = width;
-            o.depth = depth;
-            o.time_embedding = time_embedding;
-            o.steps = steps;
-            o.batch_size = batch_size;
-            o.learning_rate = learning_rate;
-            o.min_learning_rate = min_learning_rate;
-            o.warmup_fraction = warmup_fraction;
-            o.clip_norm = clip_norm;
-            o.ema_decay = ema_decay;
-            o.seed = seed;
-            return o;
-          }),
-          py::kw_only(), py::arg("basis") = "dct", py::arg("coefficients") = defaults.coefficients,
-          py::arg("coefficient_floor") = defaults.coefficient_floor, py::arg("width") = defaults.width,
-          py::arg("depth") = defaults.depth, py::arg("time_embedding") = defaults.time_embedding,
-          py::arg("steps") = defaults.steps, py::arg("batch_size") = defaults.batch_size,
-          py::arg("learning_rate") = defaults.learning_rate, py::arg("min_learning_rate") = defaults.min_learning_rate,
-          py::arg("warmup_fraction") = defaults.warmup_fraction, py::arg("clip_norm") = defaults.clip_norm,
-          py::arg("ema_decay") = defaults.ema_decay, py::arg("seed") = defaults.seed)
+      .def(py::init([](const std::string& basis, Index coefficients, double coefficient_floor, Index width, Index depth,
+                       Index time_embedding, int steps, Index batch_size, double learning_rate,
+                       double min_learning_rate, double warmup_fraction, double clip_norm, double ema_decay,
+                       std::uint64_t seed, bool bf16_products) {
+             Options o;
+             o.basis = basisKind(basis);
+             o.coefficients = coefficients;
+             o.coefficient_floor = coefficient_floor;
+             o.width = width;
+             o.depth = depth;
+             o.time_embedding = time_embedding;
+             o.steps = steps;
+             o.batch_size = batch_size;
+             o.learning_rate = learning_rate;
+             o.min_learning_rate = min_learning_rate;
+             o.warmup_fraction = warmup_fraction;
+             o.clip_norm = clip_norm;
+             o.ema_decay = ema_decay;
+             o.seed = seed;
+             o.bfloat16_products = bf16_products;
+             return o;
+           }),
+           py::kw_only(), py::arg("basis") = "dct", py::arg("coefficients") = defaults.coefficients,
+           py::arg("coefficient_floor") = defaults.coefficient_floor, py::arg("width") = defaults.width,
+           py::arg("depth") = defaults.depth, py::arg("time_embedding") = defaults.time_embedding,
+           py::arg("steps") = defaults.steps, py::arg("batch_size") = defaults.batch_size,
+           py::arg("learning_rate") = defaults.learning_rate, py::arg("min_learning_rate") = defaults.min_learning_rate,
+           py::arg("warmup_fraction") = defaults.warmup_fraction, py::arg("clip_norm") = defaults.clip_norm,
+           py::arg("ema_decay") = defaults.ema_decay, py::arg("seed") = defaults.seed,
+           py::arg("bf16_products") = defaults.bfloat16_products)
       .def_property(
           "basis", [](const Options& o) { return dse::TemporalBasis::kindName(o.basis); },
           [](Options& o, const std::string& kind) { o.basis = basisKind(kind); })
@@ -571,7 +573,9 @@ void bindPolicies(py::module_& m) {
       .def_readwrite("warmup_fraction", &Options::warmup_fraction)
       .def_readwrite("clip_norm", &Options::clip_norm)
       .def_readwrite("ema_decay", &Options::ema_decay)
-      .def_readwrite("seed", &Options::seed);
+      .def_readwrite("seed", &Options::seed)
+      .def_readwrite("bf16_products", &Options::bfloat16_products,
+                     "the training's products in bfloat16, sums in float (another, nearby policy)");
 
   m.def(
       "fit_training_basis",

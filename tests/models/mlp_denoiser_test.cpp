@@ -350,8 +350,8 @@ TEST(MlpDenoiser, Bfloat16TrainingProductsRoundEveryProductsInputs) {
       }
     in = out;
   }
-  EXPECT_LT(worst_rounded, 2e-6);      // float's rounding of the sums and of SiLU
-  EXPECT_GT(worst_unrounded, 1e-3);    // bfloat16's of the inputs: the products are rounded
+  EXPECT_LT(worst_rounded, 2e-6);    // float's rounding of the sums and of SiLU
+  EXPECT_GT(worst_unrounded, 1e-3);  // bfloat16's of the inputs: the products are rounded
   model.predictNoise(a, 9, o, noise, ws);
   EXPECT_EQ(std::memcmp(noise.data(), noise_float.data(), sizeof(float) * noise.size()), 0);
   model.setBfloat16TrainingProducts(false);

@@ -425,7 +425,8 @@ TEST(FewShotPipeline, Bfloat16TrainingProductsAreAnotherCacheKeyAndANearbyPolicy
   EXPECT_EQ(without_products(key(bf16)), key(t));
   dse::FineTuneOptions fine, fine_bf16;
   fine_bf16.bfloat16_products = true;
-  EXPECT_NE(dse::fineTuneConfig({}, tiny.demos, fine, 5).text(), dse::fineTuneConfig({}, tiny.demos, fine_bf16, 5).text());
+  EXPECT_NE(dse::fineTuneConfig({}, tiny.demos, fine, 5).text(),
+            dse::fineTuneConfig({}, tiny.demos, fine_bf16, 5).text());
 
   const auto train = [&](const dse::PolicyTrainingOptions& o) {
     return dse::trainPolicy(tiny.demos, library.normalizer(), library.basis(), library.schedule(), o);

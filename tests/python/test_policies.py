@@ -26,6 +26,22 @@ def test_training_is_deterministic_and_the_callback_does_not_change_it(circle, n
     assert reports[-1].smoothed_loss < reports[0].smoothed_loss  # it learns
 
 
+def test_bf16_products_train_a_nearby_policy(circle, normalizer, basis, schedule, tiny_options, circle_policy):
+    options = dse.TrainingOptions(steps=tiny_options.steps, width=tiny_options.width, depth=tiny_options.depth,
+                                  batch_size=tiny_options.batch_size, seed=tiny_options.seed, bf16_products=True)
+    assert options.bf16_products and not tiny_options.bf16_products
+    bf16 = dse.train_policy(circle, normalizer, basis, schedule, options)
+    start = dse.train_policy(circle, normalizer, basis, schedule,
+                             dse.TrainingOptions(steps=1, width=tiny_options.width, depth=tiny_options.depth,
+                                                 batch_size=tiny_options.batch_size, seed=tiny_options.seed,
+                                                 learning_rate=1e-30, min_learning_rate=0.0, ema_decay=0.0))
+    moved = np.linalg.norm(circle_policy.parameters - start.parameters)
+    apart = np.linalg.norm(bf16.parameters - circle_policy.parameters)
+    assert 0.0 < apart < 0.05 * moved, (apart, moved)
+    assert np.abs(bf16.sample(circle.observations[:5], seed=2) - circle_policy.sample(circle.observations[:5],
+                                                                                      seed=2)).max() < 0.1
+
+
 def test_progress_callback_exception_stops_training(circle, normalizer, basis, schedule, tiny_options):
     def stop(progress):
         raise KeyboardInterrupt("stop")

@@ -105,9 +105,7 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   // Whether trainingForward and trainingBackward take bfloat16 products (the header comment says
   // which). Turning it on packs a third copy of the weights, at every parameter change until it is
   // turned off; no other call changes.
-  void setBfloat16TrainingProducts(bool on)
-    requires std::is_same_v<Scalar, float>
-  {
+  void setBfloat16TrainingProducts(bool on) requires std::is_same_v<Scalar, float> {
     bf16_training_ = on;
     if (on)
       pack(false);
@@ -279,7 +277,8 @@ class MlpDenoiser : public DenoiserBase<MlpDenoiser, MlpArchitecture, Scalar> {
   void backward(const char* who, ConstBatchRef<Scalar> d_eps, Eigen::Ref<Vector<Scalar>> grad, Workspace& ws) const {
     const Index rows = this->checkTrainingBackward(who, d_eps, grad, ws);
     Batch<Scalar>* last = nullptr;
-    withTrainingPacks([&](const auto& packs) { last = backThroughHidden<Accumulate>(packs, d_eps, 0, rows, ws, grad.data()); });
+    withTrainingPacks(
+        [&](const auto& packs) { last = backThroughHidden<Accumulate>(packs, d_eps, 0, rows, ws, grad.data()); });
     const auto dz = last->topRows(rows);
     const Index a = actionDim(), e = architecture_.time_embedding, o = observationDim();
     Scalar* g0 = grad.data() + layers_[0].weight;

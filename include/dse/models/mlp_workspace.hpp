@@ -13,12 +13,12 @@ namespace dse {
 
 template <class Scalar>
 struct MlpWorkspace {
-  std::vector<Batch<Scalar>> hidden;    // h_1 .. h_depth, rows x width
-  std::vector<Batch<Scalar>> sigmoid;   // sigmoid of the pre-activations, for backward
-  std::array<Batch<Scalar>, 2> back;    // back-propagated gradients, alternating by layer
-  Vector<Scalar> embedding;             // emb(t) of predictNoise / noiseVjp
-  Vector<Scalar> first_bias;            // b_0 + W_0[:, emb] emb(t)
-  Batch<Scalar> actions;                // trainingForward: copies of its inputs ...
+  std::vector<Batch<Scalar>> hidden;   // h_1 .. h_depth, rows x width
+  std::vector<Batch<Scalar>> sigmoid;  // sigmoid of the pre-activations, for backward
+  std::array<Batch<Scalar>, 2> back;   // back-propagated gradients, alternating by layer
+  Vector<Scalar> embedding;            // emb(t) of predictNoise / noiseVjp
+  Vector<Scalar> first_bias;           // b_0 + W_0[:, emb] emb(t)
+  Batch<Scalar> actions;               // trainingForward: copies of its inputs ...
   Batch<Scalar> observations;
   Batch<Scalar> embeddings;             // ... and emb(t_i) row by row
   Batch<Scalar> embedding_table;        // row t = emb(t), grown on demand

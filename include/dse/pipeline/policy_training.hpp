@@ -221,8 +221,8 @@ struct FineTuneOptions {
   // scored as well on held-out data, at a quarter of the cost (docs/reproduction.md).
   Index batch_size = 64;
   double clip_norm = 1.0;
-  double ema_decay = 0.99;  // > 0: each checkpoint is the EMA of the parameters (0: off)
-  std::uint64_t seed = 0;   // of the minibatches
+  double ema_decay = 0.99;         // > 0: each checkpoint is the EMA of the parameters (0: off)
+  std::uint64_t seed = 0;          // of the minibatches
   bool bfloat16_products = false;  // as PolicyTrainingOptions'
 };
 
@@ -241,8 +241,7 @@ struct FineTuneOptions {
       .add("fine_tune.ema_decay", o.ema_decay)
       .add("fine_tune.seed", o.seed);
   if (o.bfloat16_products) c.add("fine_tune.products", "bfloat16");
-  c.add("data.skill", data.skill())
-      .add("data.bytes", dataFingerprint(data));
+  c.add("data.skill", data.skill()).add("data.bytes", dataFingerprint(data));
   return c;
 }
 

@@ -167,7 +167,7 @@ TEST(PackedWeights, Bfloat16PackingIsTheSameFromEveryLayout) {
   for (const Index n : {Index{1}, Index{P - 1}, Index{2 * P + 5}})
     for (const Index k : {Index{1}, Index{6}, Index{33}}) {
       Batch<float> m = randomBatch<float>(n, k, ++seed);
-      m(0, 0) = 1.0f + 0x1p-8f;          // halfway: to the even 1
+      m(0, 0) = 1.0f + 0x1p-8f;                 // halfway: to the even 1
       m(n - 1, k - 1) = -(1.0f + 3 * 0x1p-8f);  // halfway: to the even one above
       if (k > 1) m(0, 1) = -std::numeric_limits<float>::quiet_NaN();
       const Eigen::MatrixXf column_major = m;
@@ -186,7 +186,8 @@ TEST(PackedWeights, Bfloat16PackingIsTheSameFromEveryLayout) {
           for (Index j = 0; j < width; ++j)
             for (Index h = 0; h < 2; ++h) {
               const Index row = p * P + j, col = 2 * q + h;
-              const Eigen::bfloat16 expected = row < n && col < k ? Eigen::bfloat16(m(row, col)) : Eigen::bfloat16(0.0f);
+              const Eigen::bfloat16 expected =
+                  row < n && col < k ? Eigen::bfloat16(m(row, col)) : Eigen::bfloat16(0.0f);
               ASSERT_EQ(Eigen::numext::bit_cast<std::uint16_t>(rows.panel(p)[2 * (q * width + j) + h]),
                         Eigen::numext::bit_cast<std::uint16_t>(expected))
                   << "outputs " << n << " depth " << k << " at (" << row << ", " << col << ")";
