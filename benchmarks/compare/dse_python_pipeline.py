@@ -36,10 +36,11 @@ def emit(figure, seconds, threads, repeats, **extra):
                       "seconds_min": low, "seconds_max": high, "repeats": repeats, **extra}), flush=True)
 
 
-def pipeline_options(steps):
+def pipeline_options(steps, bf16_products=False):
     # The pipeline's defaults (dse.TrainingOptions() mirrors dse::PolicyTrainingOptions), fewer steps.
     o = dse.TrainingOptions()
     o.steps = steps
+    o.bf16_products = bf16_products
     return o
 
 
@@ -89,16 +90,17 @@ def main(argv=None):
 
     if "train" in figures:
         steps = 40 if args.quick else 300
-        runs = {}
-        for s in (steps, 2 * steps):
-            runs[s] = median_range(lambda: dse.train_policy(demos, normalizer, basis, schedule,
-                                                            pipeline_options(s)), 3, 1)
-        per_step = tuple((runs[2 * steps][i] - runs[steps][i]) / steps for i in range(3))
-        # The difference of two medians; min and max are those of the difference of the extremes.
-        per_step = (per_step[0], (runs[2 * steps][1] - runs[steps][2]) / steps,
-                    (runs[2 * steps][2] - runs[steps][1]) / steps)
-        emit("train", per_step, threads, 3, batch=256, formulation="train_policy, per step",
-             steps=[steps, 2 * steps])
+        for bf16 in (False, True):
+            runs = {}
+            for s in (steps, 2 * steps):
+                runs[s] = median_range(lambda: dse.train_policy(demos, normalizer, basis, schedule,
+                                                                pipeline_options(s, bf16)), 3, 1)
+            per_step = tuple((runs[2 * steps][i] - runs[steps][i]) / steps for i in range(3))
+            # The difference of two medians; min and max are those of the difference of the extremes.
+            per_step = (per_step[0], (runs[2 * steps][1] - runs[steps][2]) / steps,
+                        (runs[2 * steps][2] - runs[steps][1]) / steps)
+            emit("train", per_step, threads, 3, batch=256, bf16_products=bf16, steps=[steps, 2 * steps],
+                 formulation="train_policy, per step" + (", bfloat16 products" if bf16 else ""))
 
     if "mmd" in figures:
         rng = np.random.default_rng(3)

@@ -178,7 +178,12 @@ def main(argv=None):
              ("replan", {"members": members, "bf16_products": True})],
             ("replan", {"members": members}), flops=False)
     row("training step, one member, batch 256 (clip, EMA, warm-up + cosine)",
-        r"BM_PipelineTrainingStep/threads:\d/real_time", ("train", {}), ("train", {}))
+        r"BM_PipelineTrainingStep/threads:\d/real_time", ("train", {"bf16_products": False}),
+        ("train", {"dtype": "float32"}))
+    row("the same, 16-bit: dse's bfloat16 products (float sums, weight gradients and Adam), "
+        "torch's best in float32 or bfloat16 (CPU autocast)",
+        r"BM_PipelineTrainingStepBf16/threads:\d/real_time", ("train", {"bf16_products": True}), ("train", {}),
+        flops=False)
     row("MMD-FK value + gradient in the joints, 50 × 32 × 7 against 15 demos, float64",
         r"BM_PipelineMmdFk/threads:\d/real_time", ("mmd", {}), ("mmd", {"dtype": "float64"}), flops=False)
     row("the same, torch in float32 (dse float64)",
@@ -204,7 +209,8 @@ def main(argv=None):
         ("replanning, 10 members, batch 1, bfloat16 products, 1 thread",
          "BM_PipelineReplan<FusedBf16>/members:10/threads:1/real_time",
          ("replan", {"threads": 1, "members": 10, "bf16_products": True})),
-        ("training step, batch 256, 2 threads", "BM_PipelineTrainingStep/threads:2/real_time", ("train", {"threads": 2})),
+        ("training step, batch 256, 2 threads", "BM_PipelineTrainingStep/threads:2/real_time",
+         ("train", {"threads": 2, "bf16_products": False})),
         ("MMD-FK value + gradient, 2 threads", "BM_PipelineMmdFk/threads:2/real_time", ("mmd", {"threads": 2})),
     ]
     for title, name, (figure, match) in same:

@@ -169,8 +169,9 @@ def linear_macs(model):
 class PipelineTrainer:
     """One member's DdpmTrainer step as the pipeline configures it (dse/training/ddpm_trainer.hpp)."""
 
-    def __init__(self, model, actions, observations, alpha_bars, foreach, generator, first_step=0):
+    def __init__(self, model, actions, observations, alpha_bars, foreach, generator, first_step=0, autocast=False):
         self.model, self.actions, self.observations, self.generator = model, actions, observations, generator
+        self.autocast = autocast  # CPU autocast: the products in bfloat16, the master weights and Adam in float32
         self.params = list(model.parameters())
         self.optimiser = torch.optim.Adam(self.params, lr=PEAK_LR, betas=(0.9, 0.999), eps=1e-8, foreach=foreach)
         self.ema = [p.detach().clone() for p in self.params]
@@ -186,7 +187,9 @@ class PipelineTrainer:
         eps = torch.randn(TRAIN_BATCH, ACTION_DIM, generator=self.generator)
         a0, obs = self.actions[idx], self.observations[idx]
         a_t = torch.addcmul(self.sqrt_ab[t, None] * a0, self.sqrt_one_minus_ab[t, None], eps)
-        loss = torch.nn.functional.mse_loss(self.model(a_t, t, obs), eps)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.autocast):
+            predicted = self.model(a_t, t, obs)
+        loss = torch.nn.functional.mse_loss(predicted.float(), eps)
         self.optimiser.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.params, CLIP_NORM)
@@ -721,16 +724,18 @@ def figure_train(ctx, setup):
     for threads in ctx.args.threads:
         torch.set_num_threads(threads)
         results = {}
-        for name, foreach in (("adam_default", None), ("adam_foreach", True)):
-            # The same start for both: a copy of the trained member, fresh Adam, the rate at the setup's step.
+        forms = (("adam_default", None, False), ("adam_foreach", True, False),
+                 ("adam_default_autocast_bf16", None, True), ("adam_foreach_autocast_bf16", True, True))
+        for name, foreach, autocast in forms:
+            # The same start for all: a copy of the trained member, fresh Adam, the rate at the setup's step.
             trainer = PipelineTrainer(copy.deepcopy(setup["base"]), setup["actions"], setup["observations"],
                                       setup["alpha_bars"], foreach, torch.Generator().manual_seed(99),
-                                      first_step=setup["setup_steps"])
+                                      first_step=setup["setup_steps"], autocast=autocast)
             results[name] = median_range(trainer.step, repeats, warmup)
         fastest = min(results, key=lambda n: results[n][0])
-        for name, seconds in results.items():
-            ctx.emit("train", name, threads, seconds, repeats, flops, members=1, batch=TRAIN_BATCH, dtype="float32",
-                     fastest=name == fastest)
+        for name, foreach, autocast in forms:
+            ctx.emit("train", name, threads, results[name], repeats, flops, members=1, batch=TRAIN_BATCH,
+                     dtype="bfloat16" if autocast else "float32", fastest=name == fastest)
         log(f"  train {threads}T: the figure is {fastest} ({results[fastest][0] * 1e3:.2f} ms)")
 
 
