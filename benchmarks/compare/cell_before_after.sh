@@ -9,11 +9,13 @@
 #   benchmarks/compare/cell_before_after.sh BASE_REV [ROUNDS=3] [WORK_DIR=/tmp/dse-cell-ab]
 #
 # BASE_REV is built in a worktree under WORK_DIR (its few_shot target only); this checkout's
-# build/release must hold a current few_shot (scripts/build.sh --target few_shot).
+# build/release must hold a current few_shot (scripts/build.sh --target few_shot). NEW_ARGS, when
+# set, are extra few_shot options of this checkout's runs and of the priors they start from (e.g.
+# NEW_ARGS="--products bf16": other models, so results.md then differs by design).
 set -euo pipefail
 case "${1:-}" in
   -h | --help)
-    sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'
     exit 0
     ;;
   -*)
@@ -35,26 +37,32 @@ if [ -z "$base_bin" ]; then
     cmake --build build/release -j2 --target few_shot >/dev/null)
   base_bin=$(find "$work/base/build/release" -name few_shot -type f -perm -u+x | head -n 1)
 fi
-run() {  # run SIDE BIN -> seconds
+read -r -a new_args <<<"${NEW_ARGS:-}"
+priors_new=$work/priors${NEW_ARGS:+-$(echo "$NEW_ARGS" | tr -c 'A-Za-z0-9' _)}
+run() {  # run SIDE BIN PRIORS [OPTION...] -> seconds
   rm -rf "$work/cache-$1" "$work/out-$1"
-  cp -r "$work/priors" "$work/cache-$1"
-  local s e
+  cp -r "$3" "$work/cache-$1"
+  local s e side=$1 bin=$2
+  shift 3
   s=$(date +%s.%N)
-  stdbuf -oL -eL "$2" --skill SpiralX --demos 5 --seeds 1 --cache "$work/cache-$1" --out "$work/out-$1" 2>&1 |
+  stdbuf -oL -eL "$bin" --skill SpiralX --demos 5 --seeds 1 "$@" --cache "$work/cache-$side" --out "$work/out-$side" 2>&1 |
     python3 -u -c 'import sys, time
 t0 = time.time()
-for line in sys.stdin: print("%.3f %s" % (time.time() - t0, line), end="")' >"$work/$1.log"
+for line in sys.stdin: print("%.3f %s" % (time.time() - t0, line), end="")' >"$work/$side.log"
   e=$(date +%s.%N)
   echo "$e - $s" | bc
 }
-if [ ! -d "$work/priors" ]; then  # the two priors, trained once by this checkout
-  "$new_bin" --skill SpiralX --demos 5 --seeds 1 --cache "$work/priors" --out "$work/out-priors" >/dev/null 2>&1
-  find "$work/priors" -name 'fewshot-*' -delete
-fi
+for priors in "$work/priors" "$priors_new"; do  # the two priors, trained once by this checkout
+  [ -d "$priors" ] && continue
+  options=()
+  [ "$priors" = "$priors_new" ] && options=("${new_args[@]}")
+  "$new_bin" --skill SpiralX --demos 5 --seeds 1 "${options[@]}" --cache "$priors" --out "$work/out-priors" >/dev/null 2>&1
+  find "$priors" -name 'fewshot-*' -delete
+done
 ratios=()
 for r in $(seq "$rounds"); do
-  b=$(run base "$base_bin")
-  n=$(run new "$new_bin")
+  b=$(run base "$base_bin" "$work/priors")
+  n=$(run new "$new_bin" "$priors_new" "${new_args[@]}")
   ratio=$(echo "scale=4; $b / $n" | bc)
   ratios+=("$ratio")
   echo "round $r: base $b s, new $n s, base / new $ratio"
