@@ -99,7 +99,9 @@ class ThreadPool {
   void parallelFor(Index n, Task&& task, TaskSchedule schedule = TaskSchedule::kDynamic) {
     if (n <= 0) return;
     if (workers_.empty() || n == 1 || inside_task_) {
-      for (Index i = 0; i < n; ++i) task(i, currentWorker());
+      // A pool of one thread has worker 0 alone, even inside another pool's task.
+      const int worker = workers_.empty() ? 0 : currentWorker();
+      for (Index i = 0; i < n; ++i) task(i, worker);
       return;
     }
     std::lock_guard run_lock(run_mutex_);  // one parallelFor at a time per pool
@@ -243,6 +245,13 @@ class ThreadPoolScope {
  private:
   ThreadPool* previous_;
 };
+
+// A pool of one thread, shared: it never dispatches, so any thread may run on it at once. Under a
+// ThreadPoolScope of it, a computation runs on the calling thread alone.
+inline ThreadPool& serialThreadPool() {
+  static ThreadPool serial(1);
+  return serial;
+}
 
 // Replaces the default pool with one of `num_threads` threads. Not thread-safe: call it while no
 // dse computation is running (at start-up, or between runs in a test).

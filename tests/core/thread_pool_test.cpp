@@ -6,6 +6,7 @@
 #include <numeric>
 #include <set>
 #include <stdexcept>
+#include <thread>
 #include <vector>
 
 namespace {
@@ -113,6 +114,33 @@ TEST(ThreadPool, NestedCallsRunInline) {
   std::atomic<int> n{0};
   pool.parallelFor(4, [&](dse::Index, int) { pool.parallelFor(5, [&](dse::Index, int) { ++n; }); });
   EXPECT_EQ(n.load(), 20);
+}
+
+// The serial pool inside a task of a two-thread pool: everything on the task's thread, as worker 0
+// of its one thread (the index of per-thread scratch sized by its numThreads()), never dispatched.
+TEST(ThreadPool, TheSerialPoolRunsOnTheCallersThreadAsItsWorkerZero) {
+  dse::ThreadPool pool(2);
+  dse::ThreadPool& serial = dse::serialThreadPool();
+  ASSERT_EQ(serial.numThreads(), 1);
+  std::atomic<int> ran{0}, wrong_worker{0}, other_thread{0}, outer_workers{0};
+  pool.parallelFor(
+      2,
+      [&](dse::Index, int outer) {
+        outer_workers |= 1 << outer;
+        const std::thread::id self = std::this_thread::get_id();
+        const dse::ThreadPoolScope scope(&serial);
+        dse::currentThreadPool().parallelFor(6, [&](dse::Index, int worker) {
+          ++ran;
+          if (worker != 0) ++wrong_worker;
+          if (std::this_thread::get_id() != self) ++other_thread;
+        });
+      },
+      dse::TaskSchedule::kContiguous);
+  EXPECT_EQ(outer_workers.load(), 3) << "both threads of the outer pool ran a task";
+  EXPECT_EQ(ran.load(), 12);
+  EXPECT_EQ(wrong_worker.load(), 0);
+  EXPECT_EQ(other_thread.load(), 0);
+  EXPECT_EQ(serial.numDispatches(), 0u);
 }
 
 TEST(ThreadPool, RejectsZeroThreads) { EXPECT_THROW(dse::ThreadPool(0), dse::InvalidArgument); }
