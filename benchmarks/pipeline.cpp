@@ -261,16 +261,19 @@ void BM_PipelineTrainingStep(benchmark::State& state) {
   runTrainingStep(state, kTrainBatch, static_cast<int>(state.range(0)));
 }
 
-// A few-shot cell's fine-tuning step: batch 64 on one thread, the cell running one training per core
-// (dse::FineTuneOptions; its own rate and EMA do not change the work).
-void BM_PipelineFineTuneStep(benchmark::State& state) { runTrainingStep(state, 64, 1); }
+// A few-shot cell's fine-tuning step: batch 64 (dse::FineTuneOptions; its own rate and EMA do not
+// change the work) on range(0) threads: one, as the cell runs one training per core, or two, as its
+// last fine-tune would on its own.
+void BM_PipelineFineTuneStep(benchmark::State& state) { runTrainingStep(state, 64, static_cast<int>(state.range(0))); }
 
 // The same two steps with bfloat16 training products (dse::PolicyTrainingOptions::bfloat16_products;
 // FLOPs as the float step's).
 void BM_PipelineTrainingStepBf16(benchmark::State& state) {
   runTrainingStep(state, kTrainBatch, static_cast<int>(state.range(0)), true);
 }
-void BM_PipelineFineTuneStepBf16(benchmark::State& state) { runTrainingStep(state, 64, 1, true); }
+void BM_PipelineFineTuneStepBf16(benchmark::State& state) {
+  runTrainingStep(state, 64, static_cast<int>(state.range(0)), true);
+}
 
 // MMD^2_u-FK of 50 rollouts against 15 demos and its gradient in the rollouts' joints, as
 // dse.MmdFk.value_and_gradient computes it: the FR3's control points of every waypoint, the
@@ -496,9 +499,9 @@ BENCHMARK_TEMPLATE(BM_PipelineReplan, FusedBf16)
     ->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineScaling)->Apply(scalingArgs);
 BENCHMARK(BM_PipelineTrainingStep)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_PipelineFineTuneStep)->UseRealTime()->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineFineTuneStep)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineTrainingStepBf16)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_PipelineFineTuneStepBf16)->UseRealTime()->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineFineTuneStepBf16)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineMmdFk)->Apply(threadsArg)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_ReadBandwidth)
     ->ArgNames({"MB", "threads"})

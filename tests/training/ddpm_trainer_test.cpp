@@ -182,6 +182,30 @@ TEST(DdpmTrainer, OneAndTwoThreadsGiveIdenticalBits) {
   EXPECT_NE(std::memcmp(one.data(), other.data(), sizeof(float) * one.size()), 0);
 }
 
+// A step of one row chunk runs on the calling thread: the pool passed in the options gets no
+// dispatch from it (a two-chunk step does), and its bits are those of a one-thread pool.
+TEST(DdpmTrainer, AStepOfOneChunkRunsOnTheCallingThread) {
+  const Dataset data = smallDataset(300, 8);
+  dse::ThreadPool one_thread(1), two_threads(2);
+  const auto train = [&](Index batch, dse::ThreadPool& pool) {
+    Rng init(5);
+    MlpDenoiser<float> model(kSmall, init);
+    DdpmTrainerOptions options = quickOptions(3);
+    options.batch_size = batch;
+    options.pool = &pool;
+    DdpmTrainer trainer(model, BetaSchedule::cosine(100), data.trajectories, data.observations, options);
+    const std::uint64_t before = pool.numDispatches();
+    trainer.train();
+    return std::pair{model.parameters(), pool.numDispatches() - before};
+  };
+  const auto [small_one, small_one_dispatches] = train(64, one_thread);
+  const auto [small_two, small_two_dispatches] = train(64, two_threads);
+  EXPECT_EQ(small_two_dispatches, 0u) << "a one-chunk step dispatched to the pool";
+  EXPECT_EQ(std::memcmp(small_one.data(), small_two.data(), sizeof(float) * small_one.size()), 0);
+  const auto [large_two, large_two_dispatches] = train(256, two_threads);
+  EXPECT_GT(large_two_dispatches, 0u) << "two chunks run on the pool";
+}
+
 // One step is, to the bit: the chunks' loss gradients summed in chunk order, clipped by
 // clipGradientNorm, then one Adam step at the schedule's first rate. The trainer applies the clip
 // factor inside Adam's pass instead of to a stored gradient, and with one chunk reads its gradient

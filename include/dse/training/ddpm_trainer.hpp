@@ -15,7 +15,9 @@
 // and noise from its own stream Rng(seed, k * chunks + c) and writes its gradient into its own
 // vector with its own workspace; the chunks run on dse::currentThreadPool()
 // (DdpmTrainerOptions::pool) and their gradients are summed in chunk order. The same seed therefore
-// gives the same parameters bit for bit, whatever the number of threads.
+// gives the same parameters bit for bit, whatever the number of threads. A step of one chunk
+// (B <= kRowsPerChunk) runs on the calling thread: split inside its layers across cores, a small
+// step moved its activations and gradient between them and took longer (docs/performance.md).
 //
 // The trainer holds a reference to the model, which must outlive it, and updates its parameters at
 // every step: where they are when the model offers updateParametersInPlace (dse's denoisers), else
@@ -125,6 +127,7 @@ class DdpmTrainer {
     const double weight = 1.0 / (static_cast<double>(options_.batch_size) * static_cast<double>(model_.actionDim()));
     const auto stream0 = static_cast<std::uint64_t>(steps_) * static_cast<std::uint64_t>(chunks);
     const ThreadPoolScope scope(options_.pool);
+    const ThreadPoolScope one_chunk_inline(chunks == 1 ? &serialThreadPool() : nullptr);
     forEachRowChunk(row_chunks_, [&](Index c, Index, Index, int) {
       Chunk& chunk = chunks_[static_cast<std::size_t>(c)];
       Rng rng(options_.seed, stream0 + static_cast<std::uint64_t>(c));
