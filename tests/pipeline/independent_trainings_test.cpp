@@ -71,6 +71,62 @@ TEST(IndependentTrainings, ATrainingsOwnParallelPassesRunOnItsThread) {
     for (const std::thread::id& id : ids) EXPECT_EQ(id, ids.front());
 }
 
+// A training's `then` runs on its thread as soon as it has trained, while another still trains,
+// and never two at once.
+TEST(IndependentTrainings, EachThenRunsOnItsTrainingsThreadAsItEndsOneAtATime) {
+  dse::ThreadPool pool(2);
+  const dse::ThreadPoolScope scope(&pool);
+  std::atomic<bool> short_one_stored{false};
+  std::atomic<int> inside{0}, overlaps{0}, wrong_thread{0};
+  bool long_one_saw_the_store = false;
+  std::thread::id short_thread, long_thread;
+  const auto then = [&](const std::thread::id& trained_on, bool is_short) {
+    if (inside.fetch_add(1) != 0) ++overlaps;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    if (std::this_thread::get_id() != trained_on) ++wrong_thread;
+    if (is_short) short_one_stored = true;
+    inside.fetch_sub(1);
+  };
+  dse::IndependentTrainings trainings;
+  trainings.add(
+      2.0,
+      [&] {
+        long_thread = std::this_thread::get_id();
+        const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+        while (!short_one_stored.load() && std::chrono::steady_clock::now() < give_up) std::this_thread::yield();
+        long_one_saw_the_store = short_one_stored.load();
+      },
+      [&] { then(long_thread, false); });
+  trainings.add(
+      1.0, [&] { short_thread = std::this_thread::get_id(); }, [&] { then(short_thread, true); });
+  trainings.run();
+  EXPECT_TRUE(long_one_saw_the_store) << "the short training's then() waited for the long training";
+  EXPECT_TRUE(short_one_stored.load());
+  EXPECT_NE(short_thread, long_thread);
+  EXPECT_EQ(wrong_thread.load(), 0);
+  EXPECT_EQ(overlaps.load(), 0);
+}
+
+// The `then`s of trainings that end together still run one at a time.
+TEST(IndependentTrainings, ThensOfTrainingsThatEndTogetherRunOneAtATime) {
+  dse::ThreadPool pool(2);
+  const dse::ThreadPoolScope scope(&pool);
+  std::atomic<int> inside{0}, overlaps{0}, ran{0};
+  dse::IndependentTrainings trainings;
+  for (int t = 0; t < 6; ++t)
+    trainings.add(
+        1.0, [] {},
+        [&] {
+          if (inside.fetch_add(1) != 0) ++overlaps;
+          std::this_thread::sleep_for(std::chrono::milliseconds(5));
+          inside.fetch_sub(1);
+          ++ran;
+        });
+  trainings.run();
+  EXPECT_EQ(ran.load(), 6);
+  EXPECT_EQ(overlaps.load(), 0);
+}
+
 TEST(IndependentTrainings, RethrowsATrainingsErrorAfterAllHaveStopped) {
   dse::ThreadPool pool(2);
   const dse::ThreadPoolScope scope(&pool);

@@ -7,11 +7,13 @@
 // side use both. Each training, started from inside a pool task, runs its own parallel passes inline
 // on that task's thread (ThreadPool: nested calls run inline), and a training's result does not
 // depend on the threads it runs on (DdpmTrainer), so the models are those of a serial run, bit for
-// bit. A training must touch only its own outputs: the caller looks models up in and stores them to
-// a ModelCache, and writes its log, before and after run(), on its own thread.
+// bit. A training must touch only its own outputs; what it shares with the others (a ModelCache it
+// stores to, a log) it touches in its `then`, which runs on its thread as soon as it has trained,
+// one `then` at a time: a model's files are written while the other core still trains.
 
 #include <algorithm>
 #include <functional>
+#include <mutex>
 #include <numeric>
 #include <utility>
 #include <vector>
@@ -24,8 +26,11 @@ namespace dse {
 class IndependentTrainings {
  public:
   // A training of `cost` (any one unit for all, e.g. steps x batch rows: it only orders them), run by
-  // train(), which writes its model where the caller will read it after run().
-  void add(double cost, std::function<void()> train) { trainings_.push_back({cost, std::move(train)}); }
+  // train(), which writes its model where the caller will read it after run(); then(), if given,
+  // right after it.
+  void add(double cost, std::function<void()> train, std::function<void()> then = {}) {
+    trainings_.push_back({cost, std::move(train), std::move(then)});
+  }
 
   [[nodiscard]] bool empty() const { return trainings_.empty(); }
   [[nodiscard]] std::size_t size() const { return trainings_.size(); }
@@ -39,15 +44,20 @@ class IndependentTrainings {
     std::stable_sort(order.begin(), order.end(),
                      [&](std::size_t a, std::size_t b) { return trainings_[a].cost > trainings_[b].cost; });
     std::vector<Training> trainings = std::exchange(trainings_, {});
+    std::mutex shared;
     currentThreadPool().parallelFor(static_cast<Index>(order.size()), [&](Index i, int /*worker*/) {
-      trainings[order[static_cast<std::size_t>(i)]].train();
+      const Training& t = trainings[order[static_cast<std::size_t>(i)]];
+      t.train();
+      if (!t.then) return;
+      const std::lock_guard lock(shared);
+      t.then();
     });
   }
 
  private:
   struct Training {
     double cost;
-    std::function<void()> train;
+    std::function<void()> train, then;
   };
   std::vector<Training> trainings_;
 };
