@@ -10,6 +10,7 @@
 #include <functional>
 #include <iostream>
 #include <numeric>
+#include <optional>
 #include <span>
 #include <sstream>
 #include <string>
@@ -67,7 +68,7 @@ struct Tiny {
   Outcome run(dse::PriorLibrary& library, std::span<const dse::TrajectoryDataset> oracles = {},
               const std::function<void(dse::FewShotMemberOptions&)>& edit = {},
               const dse::FewShotOptions& options = tinyExperiment(),
-              const std::vector<std::string>& prior_names = {"LineX", "CircleX"}) const {
+              const std::vector<std::string>& prior_names = {"LineX", "CircleX"}, bool vanilla_beside = false) const {
     std::vector<dse::NamedPolicy> priors;
     std::vector<dse::BasePolicy> bases;
     for (const std::string& name : prior_names) {
@@ -77,14 +78,21 @@ struct Tiny {
     const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), options);
     dse::FewShotMemberOptions mo = memberOptions(library);
     if (edit) edit(mo);
+    // With vanilla_beside, the vanilla composition is searched beside the trainings, as few_shot does.
+    std::optional<dse::MethodResult> vanilla;
+    std::function<void()> beside;
+    if (vanilla_beside) beside = [&] { vanilla = experiment.vanillaComposition(priors, demos, nullptr); };
     dse::FewShotMembers m = dse::trainFewShotMembers(experiment, bases, demos, library.normalizer(), library.basis(),
-                                                     library.schedule(), mo, library.cache(), "fewshot");
+                                                     library.schedule(), mo, library.cache(), "fewshot", beside);
+    if (vanilla_beside) {
+      EXPECT_TRUE(vanilla.has_value()) << "trainFewShotMembers did not run the work beside";
+    }
     const dse::FewShotPolicies policies{priors,
                                         {"trained", m.trained},
                                         {"fine-tuned", m.fine_tuned},
                                         {"SpiralX demos", m.memberPolicy()},
                                         m.crossFitFolds()};
-    dse::FewShotResult r = experiment.run(policies, demos, &reference, fresh, oracles);
+    dse::FewShotResult r = experiment.run(policies, demos, &reference, fresh, oracles, vanilla ? &*vanilla : nullptr);
     return {std::move(m), std::move(r)};
   }
 };
@@ -380,6 +388,55 @@ TEST(FewShotPipeline, TrainingsSideBySideGiveTheResultsOfOneThread) {
   EXPECT_EQ(one.members.member, two.members.member);
   EXPECT_EQ(one.result.dse.weights, two.result.dse.weights);
   EXPECT_EQ(one.result.dse.mmd_fk, two.result.dse.mmd_fk);
+}
+
+// The vanilla composition searched beside the trainings (vanillaComposition, as few_shot runs it)
+// is the one run() finds itself, to the bit, and so is everything after it; with screening too.
+TEST(FewShotPipeline, TheVanillaSearchBesideTheTrainingsIsTheOneRunFinds) {
+  Tiny tiny;
+  dse::ThreadPool pool(2);
+  const dse::ThreadPoolScope scope(&pool);
+  for (const int screen : {0, 1}) {
+    dse::FewShotOptions options = tinyExperiment();
+    options.screen_priors = screen;
+    const auto runWith = [&](bool beside) {
+      dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(),
+                                tinyLibrary(tiny.dir / dse::formatMessage("cache-", screen, "-", beside)));
+      return tiny.run(library, {}, {}, options, {"LineX", "CircleX"}, beside).result;
+    };
+    const dse::FewShotResult in_run = runWith(false), beside = runWith(true);
+    EXPECT_EQ(in_run.vanilla.members, beside.vanilla.members) << "screen " << screen;
+    EXPECT_EQ(beside.vanilla.members.size(), screen == 0 ? 2u : 1u);
+    EXPECT_EQ(in_run.vanilla.weights, beside.vanilla.weights) << "screen " << screen;
+    // One prior kept has nothing to search: its costs are NaN on both sides.
+    const auto same = [](double a, double b) { return (std::isnan(a) && std::isnan(b)) || a == b; };
+    EXPECT_TRUE(same(in_run.vanilla.search_cost, beside.vanilla.search_cost));
+    EXPECT_TRUE(same(in_run.vanilla.search_cost_fresh, beside.vanilla.search_cost_fresh));
+    EXPECT_EQ(std::isnan(beside.vanilla.search_cost), screen == 1);
+    EXPECT_EQ(in_run.vanilla.evaluations, beside.vanilla.evaluations);
+    EXPECT_EQ(in_run.vanilla.mmd_fk, beside.vanilla.mmd_fk);
+    EXPECT_TRUE(std::isfinite(beside.vanilla.mmd_fk));
+    EXPECT_EQ(in_run.dse.members, beside.dse.members);
+    EXPECT_EQ(in_run.dse.weights, beside.dse.weights);
+    EXPECT_EQ(in_run.dse.mmd_fk, beside.dse.mmd_fk);
+  }
+  // run() refuses a vanilla composition of a prior it does not have.
+  dse::PriorLibrary library(tiny.chain, dse::fr3ReadyPose(), tinyLibrary(tiny.dir / "cache-0-0"));
+  const dse::FewShotExperiment experiment(tiny.chain, library.normalizer(), library.schedule(), tinyExperiment());
+  const std::vector<dse::NamedPolicy> priors{{"LineX", library.policy("LineX")},
+                                             {"CircleX", library.policy("CircleX")}};
+  dse::MethodResult stranger = experiment.vanillaComposition(priors, tiny.demos, nullptr);
+  EXPECT_EQ(stranger.members, (std::vector<std::string>{"LineX", "CircleX"}));
+  stranger.members = {"LineX", "LineY"};
+  const dse::FewShotPolicies policies{
+      priors, {"trained", priors[0].model}, {"fine-tuned", priors[0].model}, {"member", priors[0].model}, {}};
+  dse::FewShotOptions in_sample = tinyExperiment();
+  in_sample.objective = dse::SearchObjective::kInSample;
+  const dse::FewShotExperiment in_sample_experiment(tiny.chain, library.normalizer(), library.schedule(), in_sample);
+  EXPECT_THROW((void)in_sample_experiment.run(policies, tiny.demos, nullptr, {}, {}, &stranger), dse::InvalidArgument);
+  EXPECT_THROW((void)experiment.vanillaComposition({}, tiny.demos, nullptr), dse::InvalidArgument);
+  EXPECT_THROW((void)experiment.vanillaComposition(priors, tiny.demos.select(std::vector<dse::Index>{0}), nullptr),
+               dse::InvalidArgument);
 }
 
 // A fine-tune's checkpoint after s steps is the policy of a run of s steps: one run serves every

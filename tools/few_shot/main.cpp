@@ -17,6 +17,8 @@
 #include <chrono>
 #include <filesystem>
 #include <iostream>
+#include <optional>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -147,15 +149,22 @@ int main(int argc, char** argv) try {
         (void)dse::warnOfCoefficientsBeyondTheClip(std::cout, demos, library.normalizer(), library.basis(),
                                                    options.clip, dse::formatMessage(s.name, " demos"));
         const dse::FewShotExperiment experiment(chain, library.normalizer(), library.schedule(), c.experiment);
-        few_shot::Run run{s.name,
-                          count,
-                          seed,
-                          dse::trainFewShotMembers(experiment, bases, demos, library.normalizer(), library.basis(),
-                                                   library.schedule(), c.members, library.cache(), c.label),
-                          {}};
+        // The vanilla composition needs no member: it is searched beside their trainings.
+        std::optional<dse::MethodResult> vanilla;
+        std::ostringstream vanilla_log;
+        few_shot::Run run{
+            s.name,
+            count,
+            seed,
+            dse::trainFewShotMembers(experiment, bases, demos, library.normalizer(), library.basis(),
+                                     library.schedule(), c.members, library.cache(), c.label,
+                                     [&] { vanilla = experiment.vanillaComposition(priors, demos, &vanilla_log); }),
+            {}};
+        std::cout << vanilla_log.str();
         const dse::FewShotPolicies policies = dse::fewShotPolicies(priors, run.members, s.name);
-        run.result = experiment.run(policies, demos, &reference, fresh,
-                                    dse::fewShotOracleSets(chain, s, si, seed, cli.oracle_sizes));
+        run.result =
+            experiment.run(policies, demos, &reference, fresh,
+                           dse::fewShotOracleSets(chain, s, si, seed, cli.oracle_sizes), vanilla ? &*vanilla : nullptr);
         if (cli.diagnose_objective) {
           const dse::ObjectiveDiagnosis d = dse::diagnoseObjective(experiment, policies, reference, run.result);
           std::cout << "  conditional score on the reference: DSE's weights " << d.dse << ", the bound's " << d.bound

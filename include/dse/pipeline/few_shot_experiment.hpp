@@ -35,6 +35,7 @@
 #include <cmath>
 #include <concepts>
 #include <cstdint>
+#include <ostream>
 #include <span>
 #include <string>
 #include <utility>
@@ -97,16 +98,34 @@ class FewShotExperiment : public FewShotSampling<Chain> {
     return scores;
   }
 
+  // The vanilla composition alone, as run() finds it: the priors screened as run() screens them
+  // and their weights searched on run()'s tape, the summary on `log`. Needs no few-shot member, so
+  // it can run beside their trainings; run() then takes it as it is. InvalidArgument for < 2 demos.
+  [[nodiscard]] MethodResult vanillaComposition(const std::vector<NamedPolicy>& priors, const TrajectoryDataset& demos,
+                                                std::ostream* log) const {
+    if (demos.count() < 2)
+      throw InvalidArgument(formatMessage("FewShotExperiment::vanillaComposition: ", demos.count(),
+                                          " demonstrations; MMD^2_u needs >= 2"));
+    if (priors.empty()) throw InvalidArgument("FewShotExperiment::vanillaComposition: no prior policies");
+    const double g = medianGamma(demos);
+    const std::vector<NamedPolicy> screened = screenedOf(priors, demos, g, log);
+    MethodResult vanilla = vanillaMethod(screened);
+    searchVanilla(vanilla, modelsOf(screened), demos, g, log);
+    return vanilla;
+  }
+
   // The experiment on one skill; `reference` may be null (then the scores stay NaN, gamma is the
   // search gamma and there is no bound), `fresh` empty (the scoring rollouts then start from the
   // reference's starts, and there is no floor). Each `oracles` set (trajectories of the skill that
   // neither the demonstrations, the reference nor the fresh sets hold) gets an oracle, searched
   // in options().oracle_form on that set alone. Needs >= 2 demos;
-  // kHeldOut needs folds that hold out every demonstration once. InvalidArgument /
-  // DimensionMismatch for inputs that do not fit.
+  // kHeldOut needs folds that hold out every demonstration once. `vanilla_found`, when given, is
+  // vanillaComposition's of these priors and demos, taken as it is (InvalidArgument if it names a
+  // prior `policies` lack); null: searched here. InvalidArgument / DimensionMismatch for inputs
+  // that do not fit.
   FewShotResult run(const FewShotPolicies& policies, const TrajectoryDataset& demos, const TrajectoryDataset* reference,
-                    std::span<const TrajectoryDataset> fresh = {},
-                    std::span<const TrajectoryDataset> oracles = {}) const {
+                    std::span<const TrajectoryDataset> fresh = {}, std::span<const TrajectoryDataset> oracles = {},
+                    const MethodResult* vanilla_found = nullptr) const {
     const auto start = std::chrono::steady_clock::now();
     checkInputs(policies, demos, reference, fresh, oracles);
     FewShotResult result;
@@ -116,23 +135,19 @@ class FewShotExperiment : public FewShotSampling<Chain> {
     const PolicyQualityOptions scoring{.gamma = result.gamma};
     if (reference) result.floor = floorDraws(*reference, fresh, scoring);
 
-    std::vector<NamedPolicy> screened;
-    for (const std::size_t i : screenedPriors(policies.priors, demos, result.search_gamma))
-      screened.push_back(policies.priors[i]);
-    std::vector<AnyScoreModel<float>> priors, dse_members;
-    std::vector<std::string> prior_names;
-    for (const NamedPolicy& p : screened) priors.push_back(p.model), prior_names.push_back(p.name);
-    dse_members = priors;
+    const std::vector<NamedPolicy> screened =
+        vanilla_found ? policiesNamed(policies.priors, vanilla_found->members, "FewShotExperiment::run")
+                      : screenedOf(policies.priors, demos, result.search_gamma, options_.log);
+    const std::vector<AnyScoreModel<float>> priors = modelsOf(screened);
+    std::vector<AnyScoreModel<float>> dse_members = priors;
     dse_members.push_back(policies.member.model);
 
     MethodResult& vanilla = result.vanilla;
-    vanilla.name = "Vanilla composition";
-    vanilla.id = "vanilla";
-    vanilla.members = prior_names;
+    vanilla = vanilla_found ? *vanilla_found : vanillaMethod(screened);
     MethodResult& dse = result.dse;
     dse.name = "Diffusion Score Equilibrium";
     dse.id = "dse";
-    dse.members = prior_names;
+    dse.members = vanilla.members;
     dse.members.push_back(policies.member.name);
     const auto single = [](MethodResult& r, const char* name, const char* id, const NamedPolicy& p) {
       r.name = name;
@@ -144,6 +159,7 @@ class FewShotExperiment : public FewShotSampling<Chain> {
     single(result.fine_tuned, "Fine-tuned", "fine-tuned", policies.fine_tuned);
 
     const TrajectoryDataset* starts = fresh.empty() ? reference : &fresh.front();
+    const double g = result.search_gamma;
     if (reference && options_.bound) {
       result.has_bound = true;
       result.bound.name = "Bound (weights searched on the reference)";
@@ -155,8 +171,6 @@ class FewShotExperiment : public FewShotSampling<Chain> {
       });
     }
 
-    const std::vector<Index> every = allIndices(demos.count());
-    const double g = result.search_gamma;
     result.oracles.reserve(oracles.size());
     for (std::size_t k = 0; k < oracles.size(); ++k) {
       MethodResult& oracle = result.oracles.emplace_back();
@@ -178,11 +192,9 @@ class FewShotExperiment : public FewShotSampling<Chain> {
         });
       }
     }
+    if (!vanilla_found) searchVanilla(vanilla, priors, demos, g, options_.log);
     if (options_.objective != SearchObjective::kInSample) {
       const bool marginal = options_.objective == SearchObjective::kHeldOutMarginal;
-      search(vanilla, FewShotTape::kVanillaSearch, [&](FewShotTape tape) {
-        return heldOutObjective(priors, demos, every, g, fewShotTapeSeed(options_.seed, tape), marginal);
-      });
       const auto dse_objective = [&](FewShotTape tape, std::uint64_t draw = 0) {
         std::vector<HeldOutObjective> parts;
         std::vector<double> sizes;
@@ -226,9 +238,6 @@ class FewShotExperiment : public FewShotSampling<Chain> {
                         << (dse.took_member ? ": DSE keeps the member alone\n" : "\n");
       }
     } else {
-      search(vanilla, FewShotTape::kVanillaSearch, [&](FewShotTape tape) {
-        return marginalObjective(priors, demos, g, options_.rollouts, fewShotTapeSeed(options_.seed, tape), demos);
-      });
       // The paper's start: the priors' held-out scores (they saw no demonstration), the member as
       // much as the closest prior; never an in-sample score.
       WeightSearchOptions o = options_.search;
@@ -270,23 +279,51 @@ class FewShotExperiment : public FewShotSampling<Chain> {
   }
 
  private:
+  static MethodResult vanillaMethod(const std::vector<NamedPolicy>& priors) {
+    MethodResult vanilla;
+    vanilla.name = "Vanilla composition";
+    vanilla.id = "vanilla";
+    for (const NamedPolicy& p : priors) vanilla.members.push_back(p.name);
+    return vanilla;
+  }
+  // The vanilla composition's weights: the held-out objective over every demonstration (each prior
+  // saw none), or with SearchObjective::kInSample the marginal one on the demonstrations.
+  void searchVanilla(MethodResult& vanilla, const std::vector<AnyScoreModel<float>>& priors,
+                     const TrajectoryDataset& demos, double g, std::ostream* log) const {
+    const auto seed = [&](FewShotTape tape) { return fewShotTapeSeed(options_.seed, tape); };
+    const bool marginal = options_.objective == SearchObjective::kHeldOutMarginal;
+    if (options_.objective == SearchObjective::kInSample)
+      search(
+          vanilla, FewShotTape::kVanillaSearch,
+          [&](FewShotTape t) { return marginalObjective(priors, demos, g, options_.rollouts, seed(t), demos); },
+          nullptr, log);
+    else
+      search(
+          vanilla, FewShotTape::kVanillaSearch,
+          [&](FewShotTape t) {
+            return heldOutObjective(priors, demos, allIndices(demos.count()), g, seed(t), marginal);
+          },
+          nullptr, log);
+  }
   // The priors kept by options().screen_priors, in their order: every one, or the lowest scores.
-  std::vector<std::size_t> screenedPriors(const std::vector<NamedPolicy>& priors, const TrajectoryDataset& demos,
-                                          double gamma) const {
+  std::vector<NamedPolicy> screenedOf(const std::vector<NamedPolicy>& priors, const TrajectoryDataset& demos,
+                                      double gamma, std::ostream* log) const {
+    const auto K = static_cast<std::size_t>(options_.screen_priors);
+    if (K == 0 || K >= priors.size()) return priors;
+    const std::vector<double> scores = priorScores(priors, demos, gamma);
     std::vector<std::size_t> kept(priors.size());
     for (std::size_t i = 0; i < kept.size(); ++i) kept[i] = i;
-    const auto K = static_cast<std::size_t>(options_.screen_priors);
-    if (K == 0 || K >= priors.size()) return kept;
-    const std::vector<double> scores = priorScores(priors, demos, gamma);
     std::stable_sort(kept.begin(), kept.end(), [&](std::size_t a, std::size_t b) { return scores[a] < scores[b]; });
     kept.resize(K);
     std::sort(kept.begin(), kept.end());
-    if (options_.log) {
-      *options_.log << "  screened " << K << " of " << priors.size() << " priors:";
-      for (const std::size_t i : kept) *options_.log << " " << priors[i].name << " " << scores[i];
-      *options_.log << "\n";
+    std::vector<NamedPolicy> out;
+    if (log) *log << "  screened " << K << " of " << priors.size() << " priors:";
+    for (const std::size_t i : kept) {
+      out.push_back(priors[i]);
+      if (log) *log << " " << priors[i].name << " " << scores[i];
     }
-    return kept;
+    if (log) *log << "\n";
+    return out;
   }
   static std::vector<Index> allIndices(Index n) {
     std::vector<Index> all(static_cast<std::size_t>(n));
@@ -376,6 +413,11 @@ class FewShotExperiment : public FewShotSampling<Chain> {
   // member has nothing to search: its weight is 1.
   template <class Make>
   void search(MethodResult& r, FewShotTape tape, Make&& make, const WeightSearchOptions* options = nullptr) const {
+    search(r, tape, make, options, options_.log);
+  }
+  template <class Make>
+  void search(MethodResult& r, FewShotTape tape, Make&& make, const WeightSearchOptions* options,
+              std::ostream* log) const {
     if (r.members.size() == 1) {
       r.weights = Eigen::VectorXd::Ones(1);
       return;
@@ -390,13 +432,13 @@ class FewShotExperiment : public FewShotSampling<Chain> {
     r.search_seconds = found.seconds;
     auto again = make(FewShotTape::kRescore);
     r.search_cost_fresh = again.value(r.weights);
-    if (options_.log) {
-      *options_.log << r.name << ": weights";
+    if (log) {
+      *log << r.name << ": weights";
       for (Index i = 0; i < r.weights.size(); ++i)
-        *options_.log << " " << r.members[static_cast<std::size_t>(i)] << " " << r.weights[i];
-      *options_.log << "; " << searchObjectiveName(options_.objective) << " cost " << found.cost << " (another tape "
-                    << r.search_cost_fresh << "; start " << found.best_start << " won; " << found.evaluations
-                    << " evaluations, " << found.seconds << " s)\n";
+        *log << " " << r.members[static_cast<std::size_t>(i)] << " " << r.weights[i];
+      *log << "; " << searchObjectiveName(options_.objective) << " cost " << found.cost << " (another tape "
+           << r.search_cost_fresh << "; start " << found.best_start << " won; " << found.evaluations << " evaluations, "
+           << found.seconds << " s)\n";
     }
   }
 };

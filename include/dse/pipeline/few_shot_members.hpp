@@ -125,12 +125,16 @@ struct FewShotMembers {
   return demos.select(kept);
 }
 
+// The members `o` asks for, trained or from the cache. `beside`, when given, is work that needs none
+// of them (e.g. FewShotExperiment::vanillaComposition): it runs side by side with their trainings,
+// after the costliest, and touches neither the cache nor the log.
 template <class Chain>
 [[nodiscard]] FewShotMembers trainFewShotMembers(const FewShotExperiment<Chain>& experiment,
                                                  const std::vector<BasePolicy>& bases, const TrajectoryDataset& demos,
                                                  const Normalizer& normalizer, const TemporalBasis& basis,
                                                  const BetaSchedule& schedule, const FewShotMemberOptions& o,
-                                                 ModelCache& cache, const std::string& label) {
+                                                 ModelCache& cache, const std::string& label,
+                                                 std::function<void()> beside = {}) {
   if (bases.empty()) throw InvalidArgument("trainFewShotMembers: no base policies to fine-tune");
   if (o.fine_tune_steps.empty() || !std::is_sorted(o.fine_tune_steps.begin(), o.fine_tune_steps.end()) ||
       o.fine_tune_steps.front() < 0)
@@ -150,23 +154,23 @@ template <class Chain>
 
   // Every training the scores need (the trained policy, each fold's fine-tune and, with the trained
   // recipe, each fold's trained policy) is looked up in the cache here, and those it misses run
-  // side by side below; the cache and the log are used on this thread only.
+  // side by side below, each storing its model as it ends; `beside` runs with them, last.
   IndependentTrainings trainings;
   const auto trainedOrQueued = [&](const TrajectoryDataset& data, std::string name,
                                    std::optional<PipelinePolicy>& out) {
     ConfigText config = policyTrainingConfig(data, normalizer, basis, schedule, o.trained);
     out = cache.find<MlpDenoiser<float>>(name, config);
-    if (out) return std::function<void()>{};
+    if (out) return;
     if (o.log) *o.log << "training " << name << " on " << data.count() << " demos, " << o.trained.steps << " steps\n";
-    trainings.add(static_cast<double>(o.trained.steps) * static_cast<double>(o.trained.batch_size),
-                  [&data, &out, &o, &normalizer, &basis, &schedule] {
-                    out = trainPolicy(data, normalizer, basis, schedule, o.trained);
-                  });
-    return std::function<void()>{
-        [&cache, &out, name = std::move(name), config = std::move(config)] { cache.store(name, config, *out); }};
+    trainings.add(
+        static_cast<double>(o.trained.steps) * static_cast<double>(o.trained.batch_size),
+        [&data, &out, &o, &normalizer, &basis, &schedule] {
+          out = trainPolicy(data, normalizer, basis, schedule, o.trained);
+        },
+        [&cache, &out, name = std::move(name), config = std::move(config)] { cache.store(name, config, *out); });
   };
   // The checkpoints `steps` of a fine-tune of `base` on `data`: from the cache, else queued as one
-  // run (out left empty until it has run). Returns what stores the run's checkpoints afterwards.
+  // run (out left empty until it has run) that stores them as it ends.
   const auto fineTunedOrQueued = [&](const TrajectoryDataset& data, const std::string& name,
                                      const std::vector<int>& steps, std::vector<PipelinePolicy>& out) {
     std::vector<ConfigText> configs;
@@ -182,39 +186,37 @@ template <class Chain>
         break;
       }
     }
-    if (out.size() == steps.size()) return std::function<void()>{};
+    if (out.size() == steps.size()) return;
     if (o.log)
       *o.log << "fine-tuning " << base.name << " on " << data.count() << " demos (" << name << ", up to "
              << steps.back() << " steps)\n";
-    trainings.add(static_cast<double>(std::max(steps.back(), o.fine_tune.warmup_steps)) *
-                      static_cast<double>(o.fine_tune.batch_size),
-                  [&data, &steps, &out, &o, &base] {
-                    fineTunePolicy(base.policy, data, o.fine_tune, steps,
-                                   [&](int, PipelinePolicy policy) { out.push_back(std::move(policy)); });
-                  });
-    return std::function<void()>{[&cache, &out, name, &steps, configs = std::move(configs)] {
-      for (std::size_t i = 0; i < steps.size(); ++i)
-        if (steps[i] > 0) cache.store(formatMessage(name, "-", steps[i]), configs[i], out[i]);
-    }};
+    trainings.add(
+        static_cast<double>(std::max(steps.back(), o.fine_tune.warmup_steps)) *
+            static_cast<double>(o.fine_tune.batch_size),
+        [&data, &steps, &out, &o, &base] {
+          fineTunePolicy(base.policy, data, o.fine_tune, steps,
+                         [&](int, PipelinePolicy policy) { out.push_back(std::move(policy)); });
+        },
+        [&cache, &out, name, &steps, configs = std::move(configs)] {
+          for (std::size_t i = 0; i < steps.size(); ++i)
+            if (steps[i] > 0) cache.store(formatMessage(name, "-", steps[i]), configs[i], out[i]);
+        });
   };
 
   const bool try_trained = o.member == FewShotMember::kTrained ||
                            (o.member == FewShotMember::kChosen && demos.count() >= o.choose_trained_from);
   std::vector<TrajectoryDataset> fold_data;
   for (const std::vector<Index>& fold : folds) fold_data.push_back(withoutDemos(demos, fold));
-  std::vector<std::function<void()>> stores;
   std::optional<PipelinePolicy> trained;
-  stores.push_back(trainedOrQueued(demos, label + "-trained", trained));
+  trainedOrQueued(demos, label + "-trained", trained);
   std::vector<std::vector<PipelinePolicy>> fold_checkpoints(folds.size());
   for (std::size_t k = 0; k < folds.size(); ++k)
-    stores.push_back(
-        fineTunedOrQueued(fold_data[k], formatMessage(label, "-fold", k), o.fine_tune_steps, fold_checkpoints[k]));
+    fineTunedOrQueued(fold_data[k], formatMessage(label, "-fold", k), o.fine_tune_steps, fold_checkpoints[k]);
   std::vector<std::optional<PipelinePolicy>> trained_folds(try_trained ? folds.size() : 0);
   for (std::size_t k = 0; k < trained_folds.size(); ++k)
-    stores.push_back(trainedOrQueued(fold_data[k], formatMessage(label, "-trained-fold", k), trained_folds[k]));
+    trainedOrQueued(fold_data[k], formatMessage(label, "-trained-fold", k), trained_folds[k]);
+  if (beside) trainings.add(0.0, std::move(beside));
   trainings.run();
-  for (const std::function<void()>& store : stores)
-    if (store) store();
 
   // The step count: the held-out score of each checkpoint over the folds, weighted by their sizes.
   std::vector<double> step_scores(o.fine_tune_steps.size(), 0.0);
@@ -229,10 +231,8 @@ template <class Chain>
   // The chosen count on every demonstration: one training, on the whole pool.
   const std::vector<int> chosen_steps{o.fine_tune_steps[chosen]};
   std::vector<PipelinePolicy> fine_tuned;
-  const std::function<void()> store_fine_tuned =
-      fineTunedOrQueued(demos, label + "-fine-tuned", chosen_steps, fine_tuned);
+  fineTunedOrQueued(demos, label + "-fine-tuned", chosen_steps, fine_tuned);
   trainings.run();
-  if (store_fine_tuned) store_fine_tuned();
 
   FewShotMembers out(std::move(*trained), std::move(fine_tuned.front()));
   out.folds = folds;

@@ -2,11 +2,13 @@
 // The policies a few-shot experiment composes and compares (dse/pipeline/few_shot_experiment.hpp):
 // the priors, the two baselines, DSE's few-shot member and its cross-fitting folds.
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
 #include "dse/batch.hpp"
 #include "dse/diffusion/any_score_model.hpp"
+#include "dse/error.hpp"
 
 namespace dse {
 
@@ -14,6 +16,26 @@ struct NamedPolicy {
   std::string name;
   AnyScoreModel<float> model;
 };
+
+// The models of `policies`, in their order.
+[[nodiscard]] inline std::vector<AnyScoreModel<float>> modelsOf(const std::vector<NamedPolicy>& policies) {
+  std::vector<AnyScoreModel<float>> models;
+  for (const NamedPolicy& p : policies) models.push_back(p.model);
+  return models;
+}
+
+// The policies of `names`, in that order; InvalidArgument naming `who` for a name none has.
+[[nodiscard]] inline std::vector<NamedPolicy> policiesNamed(const std::vector<NamedPolicy>& policies,
+                                                            const std::vector<std::string>& names, const char* who) {
+  std::vector<NamedPolicy> out;
+  for (const std::string& name : names) {
+    const auto it =
+        std::find_if(policies.begin(), policies.end(), [&](const NamedPolicy& p) { return p.name == name; });
+    if (it == policies.end()) throw InvalidArgument(formatMessage(who, ": no policy is named '", name, "'"));
+    out.push_back(*it);
+  }
+  return out;
+}
 
 // One fold of the held-out search: the few-shot member's recipe applied to the demonstrations
 // less `held_out` (indices into them).
