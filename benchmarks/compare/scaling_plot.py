@@ -78,7 +78,9 @@ def main(argv=None):
             "set terminal png size 1500,460",
             f"set output '{args.png}'",
             "set multiplot layout 1,3 title 'dse fused composition, DDIM-10: executed GFLOP/s (dashed: FMA peak)'",
-            "set logscale x 2", "set grid", "set key top left", "set ylabel 'GFLOP/s'", "set yrange [0:*]",
+            "set logscale x 2", "set grid", "set key bottom right", "set ylabel 'GFLOP/s'",
+            # Autoscaling stops at the data's last tic and can cut a peak line off: the range holds both.
+            f"set yrange [0:{1.08 * max([p['gflops'] for p in points] + list(peak.values())):.0f}]",
         ]
         for _, key, label in plots:
             script.append(f"set xlabel '{label}'")
